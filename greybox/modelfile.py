@@ -1,0 +1,208 @@
+"""TOML model files → :class:`~greybox.statespace.ParametricStateSpace`.
+
+Format::
+
+    [model]
+    name = "seed-2.5"
+    time = "discrete"            # "discrete" or "continuous"
+    Ts = 1.0                     # seconds; required when time = "continuous"
+    discretization = "zoh"       # "zoh" (exact, 2.4) or "euler" (first order, 2.5); continuous models only
+    delay = 0                    # d, whole samples
+    [parameters]                 # name = value, or a table {value, min, max, fixed, unit, description}
+    theta1 = 0.6
+    theta2 = { value = 2.1, min = -5, max = 5 }
+    [matrices]                   # rows of numbers or expression strings
+    A = [["-theta1 + theta2", "-theta3 + theta4"], [1, 0]]   # discrete: A, B, C, optional D
+    # continuous: F, G, C, optional D
+
+Every problem is an :class:`~greybox.errors.InputError` that names the file and the key. Expressions are parsed by
+:mod:`greybox.expressions`, never evaluated by Python.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .errors import InputError
+from .expressions import parse_expression
+from .parameters import Parameter, ParameterSet
+from .statespace import ParametricStateSpace
+
+__all__ = ["load_model", "model_from_dict"]
+
+_TOP_KEYS = {"model", "parameters", "matrices"}
+_MODEL_KEYS = {"name", "description", "time", "Ts", "discretization", "delay"}
+_PARAM_KEYS = {"value", "min", "max", "fixed", "unit", "description"}
+_MATRIX_KEYS = {"discrete": ("A", "B", "C", "D"), "continuous": ("F", "G", "C", "D")}
+
+
+def load_model(path: str | Path) -> ParametricStateSpace:
+    """Read and validate a TOML model file."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{path}: file not found") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, expected a TOML model file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        doc = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: invalid TOML: {exc}") from None
+    return model_from_dict(doc, source=str(path))
+
+
+def model_from_dict(doc: Mapping, *, source: str = "<model>") -> ParametricStateSpace:
+    """Build a model from the parsed TOML document ``doc``; ``source`` names it in messages."""
+    _check_keys(doc, _TOP_KEYS, source, "top level")
+    for section in ("model", "matrices"):
+        if section not in doc:
+            raise InputError(f"{source}: missing [{section}] section")
+        if not isinstance(doc[section], Mapping):
+            raise InputError(f"{source}: '{section}' must be a table")
+    meta = doc["model"]
+    _check_keys(meta, _MODEL_KEYS, source, "[model]")
+
+    time = meta.get("time", "discrete")
+    if time not in _MATRIX_KEYS:
+        raise InputError(f"{source}: [model] time must be \"discrete\" or \"continuous\", got {time!r}")
+    if time == "continuous" and "Ts" not in meta:
+        raise InputError(f"{source}: [model] Ts is required when time = \"continuous\"")
+    Ts = meta.get("Ts", 1.0)
+    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) or Ts <= 0:
+        raise InputError(f"{source}: [model] Ts must be a positive number of seconds, got {Ts!r}")
+    discretization = meta.get("discretization", "zoh")
+    if discretization not in ("zoh", "euler"):
+        raise InputError(f"{source}: [model] discretization must be \"zoh\" or \"euler\", got {discretization!r}")
+    if time == "discrete" and "discretization" in meta:
+        raise InputError(f"{source}: [model] discretization applies to continuous models only")
+    delay = meta.get("delay", 0)
+    if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
+        raise InputError(f"{source}: [model] delay must be a non-negative whole number of samples, got {delay!r}")
+    name = meta.get("name", Path(source).stem)
+    if not isinstance(name, str):
+        raise InputError(f"{source}: [model] name must be a string, got {name!r}")
+
+    params = _parameters(doc.get("parameters", {}), source)
+    symbols = {p.name: ca.SX.sym(p.name) for p in params}
+    mats = doc["matrices"]
+    keys = _MATRIX_KEYS[time]
+    other = _MATRIX_KEYS["continuous" if time == "discrete" else "discrete"]
+    for key in mats:
+        if key not in keys:
+            hint = f" (that is a {'continuous' if time == 'discrete' else 'discrete'}-time key)" if key in other else ""
+            raise InputError(f"{source}: [matrices] unknown key {key!r}{hint}; expected {', '.join(keys)}")
+    for key in keys[:3]:
+        if key not in mats:
+            raise InputError(f"{source}: [matrices] missing matrix {key}")
+    sx = {key: _matrix(mats[key], key, symbols, source) for key in keys if key in mats}
+
+    n = sx[keys[0]].shape[0]
+    nu, ny = sx[keys[1]].shape[1], sx["C"].shape[0]
+    expected = {keys[0]: (n, n), keys[1]: (n, nu), "C": (ny, n), "D": (ny, nu)}
+    for key, matrix in sx.items():
+        if matrix.shape != expected[key]:
+            raise InputError(
+                f"{source}: [matrices] {key} is {matrix.shape[0]}×{matrix.shape[1]}, expected "
+                f"{expected[key][0]}×{expected[key][1]} (n = {n} states from {keys[0]}, {nu} inputs from {keys[1]}, "
+                f"{ny} outputs from C)"
+            )
+    _check_nominal_finite(sx, symbols, params, source)
+    vector = ca.vertcat(*symbols.values()) if symbols else ca.SX(0, 1)
+    return ParametricStateSpace(
+        parameters=params,
+        symbols=vector,
+        matrices=sx,
+        time=time,
+        Ts=float(Ts),
+        discretization=discretization,
+        delay=delay,
+        name=name,
+    )
+
+
+def _check_keys(table: Mapping, allowed: set[str], source: str, where: str) -> None:
+    if not isinstance(table, Mapping):
+        raise InputError(f"{source}: {where} must be a table")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise InputError(f"{source}: {where} has unknown key {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
+
+
+def _parameters(table: Mapping, source: str) -> ParameterSet:
+    if not isinstance(table, Mapping):
+        raise InputError(f"{source}: 'parameters' must be a table")
+    params = []
+    for name, spec in table.items():
+        where = f"{source}: [parameters] {name}"
+        if isinstance(spec, Mapping):
+            _check_keys(spec, _PARAM_KEYS, source, f"[parameters] {name}")
+            if "value" not in spec:
+                raise InputError(f"{where}: missing 'value'")
+            kwargs = dict(spec)
+        else:
+            kwargs = {"value": spec}
+        for key in ("value", "min", "max"):
+            if key in kwargs and (isinstance(kwargs[key], bool) or not isinstance(kwargs[key], (int, float))):
+                raise InputError(f"{where}: {key} must be a number, got {kwargs[key]!r}")
+        for key in ("unit", "description"):
+            if key in kwargs and not isinstance(kwargs[key], str):
+                raise InputError(f"{where}: {key} must be a string")
+        if "fixed" in kwargs and not isinstance(kwargs["fixed"], bool):
+            raise InputError(f"{where}: fixed must be true or false, got {kwargs['fixed']!r}")
+        try:
+            params.append(Parameter(name, **kwargs))
+        except InputError as exc:
+            raise InputError(f"{source}: [parameters] {exc}") from None
+    return ParameterSet(params)
+
+
+def _matrix(rows: object, key: str, symbols: Mapping[str, ca.SX], source: str) -> ca.SX:
+    where = f"{source}: [matrices] {key}"
+    if not isinstance(rows, list) or not rows:
+        raise InputError(f"{where}: expected a non-empty list of rows, e.g. [[1, 0], [0, 1]]")
+    if not all(isinstance(r, list) for r in rows):
+        raise InputError(f"{where}: expected a list of rows (lists), e.g. [[1], [0]] for a column")
+    width = len(rows[0])
+    if width == 0:
+        raise InputError(f"{where}: rows must not be empty")
+    out = ca.SX.zeros(len(rows), width)
+    for i, row in enumerate(rows):
+        if len(row) != width:
+            raise InputError(f"{where}: row {i} has {len(row)} entries, row 0 has {width}")
+        for j, entry in enumerate(row):
+            at = f"{where}[{i}][{j}]"
+            if isinstance(entry, bool):
+                raise InputError(f"{at}: expected a number or an expression string, got {entry!r}")
+            if isinstance(entry, (int, float)):
+                if not math.isfinite(entry):
+                    raise InputError(f"{at}: value {entry!r} is not finite")
+                out[i, j] = float(entry)
+            elif isinstance(entry, str):
+                out[i, j] = parse_expression(entry, symbols, where=at)
+            else:
+                raise InputError(f"{at}: expected a number or an expression string, got {type(entry).__name__}")
+    return out
+
+
+def _check_nominal_finite(sx: Mapping[str, ca.SX], symbols: Mapping[str, ca.SX], params: ParameterSet, source: str):
+    vector = ca.vertcat(*symbols.values()) if symbols else ca.SX(0, 1)
+    values = params.values()
+    for key, matrix in sx.items():
+        numeric = np.array(ca.Function("m", [vector], [matrix])(values), dtype=float).reshape(matrix.shape)
+        bad = np.argwhere(~np.isfinite(numeric))
+        if bad.size:
+            i, j = (int(v) for v in bad[0])
+            raise InputError(
+                f"{source}: [matrices] {key}[{i}][{j}] is not finite ({numeric[i, j]}) at the nominal parameter values"
+            )

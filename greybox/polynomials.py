@@ -1,0 +1,168 @@
+"""Polynomials in q⁻¹ and the transfer-function coefficients Γ(θ).
+
+Convention: a polynomial is a 1-D float array of coefficients, the q⁰ term first, so A = [1, a1, ..., an] means
+A(q⁻¹) = 1 + a1 q⁻¹ + ... + an q⁻ⁿ. A numerator B keeps its q⁰ term too (B = [b0, b1, ..., bn], b0 = 0 for a strictly
+proper plant); the input delay d is kept apart, so the plant is q⁻ᵈ B(q⁻¹)/A(q⁻¹).
+
+:func:`faddeev_leverrier` computes A(q⁻¹) = det(I − q⁻¹A0) and the numerators q⁻¹ C0 adj(I − q⁻¹A0) B0 (2.13–2.16)
+without a symbolic determinant or adjugate: n matrix products, on CasADi SX, MX or numpy alike.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = [
+    "as_poly",
+    "poly_mul",
+    "poly_add",
+    "poly_sub",
+    "poly_eval",
+    "freq_response",
+    "poly_roots",
+    "is_stable",
+    "faddeev_leverrier",
+    "to_transfer_function",
+    "to_dlti",
+]
+
+
+def as_poly(p, *, name: str = "polynomial") -> np.ndarray:
+    """Validate and copy a coefficient array (q⁰ term first)."""
+    arr = np.array(p, dtype=float).reshape(-1) if np.ndim(p) <= 1 else None
+    if arr is None:
+        raise InputError(f"{name}: expected a 1-D coefficient array, got shape {np.shape(p)}")
+    if arr.size == 0:
+        raise InputError(f"{name}: empty coefficient array")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: coefficients must be finite, got {arr.tolist()}")
+    return arr
+
+
+def poly_mul(*polys) -> np.ndarray:
+    """Product of polynomials in q⁻¹."""
+    out = np.array([1.0])
+    for p in polys:
+        out = np.convolve(out, as_poly(p))
+    return out
+
+
+def poly_add(p, q) -> np.ndarray:
+    """Sum of two polynomials in q⁻¹ (the shorter one is padded with higher-order zeros)."""
+    p, q = as_poly(p), as_poly(q)
+    out = np.zeros(max(p.size, q.size))
+    out[: p.size] += p
+    out[: q.size] += q
+    return out
+
+
+def poly_sub(p, q) -> np.ndarray:
+    """Difference p − q of two polynomials in q⁻¹."""
+    return poly_add(p, -as_poly(q))
+
+
+def poly_eval(p, z) -> np.ndarray:
+    """Evaluate p(q⁻¹) at q = z, that is Σ p_k z⁻ᵏ, for scalar or array z (z ≠ 0)."""
+    p = as_poly(p)
+    zinv = 1.0 / np.asarray(z, dtype=complex)
+    return np.polyval(p[::-1], zinv)
+
+
+def freq_response(p, omega) -> np.ndarray:
+    """p(e^{-jω}) on the unit circle, ω in rad/sample."""
+    omega = np.asarray(omega, dtype=float)
+    return poly_eval(p, np.exp(1j * omega))
+
+
+def poly_roots(p) -> np.ndarray:
+    """Roots in z of p(z⁻¹) = 0: the poles (for A) or zeros (for B) of the discrete system.
+
+    Leading zero coefficients (b0 = 0) are a delay, not a root; trailing zeros give roots at z = 0.
+    """
+    p = np.trim_zeros(as_poly(p), "f")
+    if p.size <= 1:
+        return np.zeros(0, dtype=complex)
+    return np.roots(p).astype(complex)
+
+
+def is_stable(p, *, radius: float = 1.0) -> bool:
+    """True when every root of p(z⁻¹) lies strictly inside the circle |z| < radius."""
+    roots = poly_roots(p)
+    return bool(np.all(np.abs(roots) < radius))
+
+
+def faddeev_leverrier(A0, B0=None, C0=None):
+    """Denominator and numerators of C0 (zI − A0)⁻¹ B0 in q⁻¹ by the Faddeev–LeVerrier recursion.
+
+    With M_1 = I, c_k = −tr(A0 M_k)/k and M_{k+1} = A0 M_k + c_k I:
+    det(I − q⁻¹A0) = 1 + c_1 q⁻¹ + ... + c_n q⁻ⁿ and q⁻¹ adj(I − q⁻¹A0) = Σ_k M_k q⁻ᵏ.
+
+    Parameters
+    ----------
+    A0 : n×n casadi SX/MX/DM or numpy array
+    B0, C0 : n×m and p×n, optional
+        When given, the numerator coefficient matrices C0 M_k B0 (p×m each) are returned too.
+
+    Returns
+    -------
+    a : list of n scalars
+        a1..an of A(q⁻¹) (same type as the input entries).
+    b : list of n p×m matrices, or None
+        b_k, the coefficient of q⁻ᵏ in q⁻¹ C0 adj(I − q⁻¹A0) B0, k = 1..n.
+
+    Notes
+    -----
+    O(n⁴) operations, no division but by k. The recursion loses accuracy for large n with widely spread eigenvalues,
+    as every characteristic-polynomial method does; for the model sizes of grey-box identification (n ≤ 16) it agrees
+    with ``scipy.signal.ss2tf`` to about 1e-10 relative on random stable systems (see the tests).
+    """
+    import casadi as ca
+
+    n = A0.shape[0]
+    numeric = isinstance(A0, np.ndarray)
+    mul = (lambda x, y: x @ y) if numeric else ca.mtimes
+    trace = np.trace if numeric else ca.trace
+    eye = np.eye(n) if numeric else ca.DM.eye(n)
+    a, b = [], []
+    M = eye
+    for k in range(1, n + 1):
+        if B0 is not None:
+            b.append(mul(C0, mul(M, B0)))
+        AM = mul(A0, M)
+        c = -trace(AM) / k
+        a.append(c)
+        M = AM + c * eye
+    return a, (b if B0 is not None else None)
+
+
+def _tf_arrays(A, B, d: int) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator in descending powers of z for q⁻ᵈ B(q⁻¹)/A(q⁻¹)."""
+    A, B = as_poly(A, name="A"), as_poly(B, name="B")
+    if int(d) != d or d < 0:
+        raise InputError(f"delay d must be a non-negative whole number of samples, got {d!r}")
+    length = max(A.size, B.size + int(d))
+    den = np.zeros(length)
+    den[: A.size] = A
+    num = np.zeros(length)
+    num[int(d) : int(d) + B.size] = B
+    return num, den
+
+
+def to_transfer_function(A, B, d: int = 0, Ts: float = 1.0):
+    """python-control ``TransferFunction`` of q⁻ᵈ B(q⁻¹)/A(q⁻¹) with sampling period Ts (control is optional)."""
+    try:
+        import control
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("to_transfer_function needs python-control: pip install control") from exc
+    num, den = _tf_arrays(A, B, d)
+    return control.TransferFunction(num, den, float(Ts))
+
+
+def to_dlti(A, B, d: int = 0, Ts: float = 1.0):
+    """``scipy.signal.dlti`` of q⁻ᵈ B(q⁻¹)/A(q⁻¹) with sampling period Ts."""
+    from scipy import signal
+
+    num, den = _tf_arrays(A, B, d)
+    return signal.dlti(num, den, dt=float(Ts))

@@ -1,0 +1,133 @@
+"""Closed-loop simulation of a SISO plant q⁻ᵈB/A with an RS controller.
+
+Excitation at the reference:   S(q⁻¹)u(t) = R(q⁻¹)(r(t) − y(t))
+Excitation at the plant input: S(q⁻¹)u(t) = S(q⁻¹)r(t) − R(q⁻¹)y(t)
+and y(t) = q⁻ᵈ B(q⁻¹)/A(q⁻¹) u(t) + p(t), with P = A S + q⁻ᵈ B R the closed-loop characteristic polynomial.
+
+The loop is linear, so each signal is a sum of closed-loop transfer functions applied to r and p, run with
+``scipy.signal.lfilter``: no Python per-sample loop. Zero initial conditions.
+
+=====================  ===================  =================
+signal                 from r               from p
+=====================  ===================  =================
+y, reference           q⁻ᵈ B R / P          A S / P  (S_yp)
+u, reference           A R / P              −A R / P (S_up)
+y, plant input         q⁻ᵈ B S / P          A S / P
+u, plant input         A S / P              −A R / P
+=====================  ===================  =================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from .errors import InputError
+from .polynomials import as_poly, poly_add, poly_mul
+
+__all__ = ["ClosedLoopResponse", "simulate_closed_loop", "closed_loop_polynomial"]
+
+
+@dataclass(frozen=True)
+class ClosedLoopResponse:
+    """Signals of one closed-loop run: time t = k·Ts, excitation r, control u, output y and the polynomial P."""
+
+    t: np.ndarray
+    r: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    P: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k).tolist() for k in ("t", "r", "u", "y", "P")}
+
+
+def _delayed(B: np.ndarray, d: int) -> np.ndarray:
+    return np.concatenate([np.zeros(d), B])
+
+
+def closed_loop_polynomial(A, B, d: int, R, S) -> np.ndarray:
+    """P = A S + q⁻ᵈ B R (all polynomials q⁰ term first)."""
+    return poly_add(poly_mul(A, S), poly_mul(_delayed(as_poly(B, name="B"), int(d)), R))
+
+
+def simulate_closed_loop(
+    plant,
+    R,
+    S,
+    r,
+    *,
+    excitation: str = "reference",
+    p=None,
+    theta=None,
+    Ts: float | None = None,
+) -> ClosedLoopResponse:
+    """Simulate the plant in closed loop with the RS controller K = R/S.
+
+    Parameters
+    ----------
+    plant : ParametricStateSpace or tuple (A, B, d)
+        A SISO model (evaluated at ``theta``) or the polynomials A = [1, a1..], B = [b0, b1, ..] (q⁰ term first) and
+        the delay d in samples.
+    R, S : array_like
+        Controller polynomials in q⁻¹, q⁰ term first, fixed parts included.
+    r : array_like
+        Excitation: the reference (``excitation="reference"``) or the signal added at the plant input
+        (``excitation="input"``).
+    p : array_like, optional
+        Output disturbance p(t) added to y.
+    theta : dict or array, optional
+        Parameters at which a model plant is evaluated.
+    Ts : float, optional
+        Sampling period for t; taken from the model when the plant is one, 1.0 otherwise.
+
+    Returns
+    -------
+    ClosedLoopResponse
+    """
+    if hasattr(plant, "siso_polynomials"):
+        A, B = plant.siso_polynomials(theta)
+        d = plant.delay
+        Ts = plant.Ts if Ts is None else Ts
+    else:
+        try:
+            A, B, d = plant
+        except (TypeError, ValueError):
+            raise InputError("plant must be a ParametricStateSpace or a tuple (A, B, d)") from None
+    A, B = as_poly(A, name="A"), as_poly(B, name="B")
+    R, S = as_poly(R, name="R"), as_poly(S, name="S")
+    if isinstance(d, bool) or int(d) != d or d < 0:
+        raise InputError(f"delay d must be a non-negative whole number of samples, got {d!r}")
+    d = int(d)
+    if excitation not in ("reference", "input"):
+        raise InputError(f"excitation must be 'reference' or 'input', got {excitation!r}")
+    r = _signal(r, "r")
+    p = np.zeros_like(r) if p is None else _signal(p, "p")
+    if p.shape != r.shape:
+        raise InputError(f"p has {p.size} samples, r has {r.size}")
+
+    P = closed_loop_polynomial(A, B, d, R, S)
+    if abs(P[0]) < 1e-14 * max(1.0, np.abs(P).max()):
+        raise InputError("the loop is not well posed: P(q⁻¹) has a zero q⁰ coefficient (algebraic loop)")
+    qB = _delayed(B, d)
+    AS, AR = poly_mul(A, S), poly_mul(A, R)
+    if excitation == "reference":
+        y = lfilter(poly_mul(qB, R), P, r) + lfilter(AS, P, p)
+        u = lfilter(AR, P, r) - lfilter(AR, P, p)
+    else:
+        y = lfilter(poly_mul(qB, S), P, r) + lfilter(AS, P, p)
+        u = lfilter(AS, P, r) - lfilter(AR, P, p)
+    t = np.arange(r.size) * (1.0 if Ts is None else float(Ts))
+    return ClosedLoopResponse(t=t, r=r, u=u, y=y, P=P)
+
+
+def _signal(x, name: str) -> np.ndarray:
+    arr = np.array(x, dtype=float)
+    if arr.ndim != 1:
+        raise InputError(f"{name} must be a 1-D signal, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        k = int(np.argmax(~np.isfinite(arr)))
+        raise InputError(f"{name} is not finite at sample {k} ({arr[k]})")
+    return arr

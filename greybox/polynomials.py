@@ -147,7 +147,8 @@ def _tf_arrays(A, B, d: int) -> tuple[np.ndarray, np.ndarray]:
     den[: A.size] = A
     num = np.zeros(length)
     num[int(d) : int(d) + B.size] = B
-    return num, den
+    num = np.trim_zeros(num, "f")  # leading zeros are higher powers of z with zero weight
+    return (num if num.size else np.zeros(1)), den
 
 
 def to_transfer_function(A, B, d: int = 0, Ts: float = 1.0):

@@ -128,6 +128,7 @@ def model_from_dict(doc: Mapping, *, source: str = "<model>") -> ParametricState
         discretization=discretization,
         delay=delay,
         name=name,
+        source=source,
     )
 
 

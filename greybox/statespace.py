@@ -91,6 +91,7 @@ class ParametricStateSpace:
         discretization: str = "zoh",
         delay: int = 0,
         name: str = "",
+        source: str = "",
     ):
         if time not in ("discrete", "continuous"):
             raise InputError(f"time must be 'discrete' or 'continuous', got {time!r}")
@@ -105,7 +106,7 @@ class ParametricStateSpace:
         if self.symbols.numel() != len(parameters):
             raise InputError(f"{self.symbols.numel()} symbols for {len(parameters)} parameters")
         self.time, self.Ts, self.discretization = time, float(Ts), discretization
-        self.delay, self.name = int(delay), name
+        self.delay, self.name, self.source = int(delay), name, source
         keys = ("A", "B", "C", "D") if time == "discrete" else ("F", "G", "C", "D")
         unknown = set(matrices) - set(keys)
         if unknown:
@@ -223,8 +224,7 @@ class ParametricStateSpace:
         out = self._f_matrices(self.full_parameters(theta))
         mats = [np.array(m, dtype=float).reshape(m.shape) for m in out]
         for name, m in zip(("A0", "B0", "C0", "D0"), mats):
-            if not np.all(np.isfinite(m)):
-                raise ComputationError(f"{self._label}: {name} is not finite at θ = {self._theta_text(theta)}")
+            self._check_finite(name, m, theta)
         return DiscreteMatrices(*mats)
 
     def gamma(self, theta: ThetaLike = None) -> np.ndarray:
@@ -304,15 +304,34 @@ class ParametricStateSpace:
     # -- helpers ----------------------------------------------------------------------------------------------------
     @property
     def _label(self) -> str:
-        return f"model {self.name!r}" if self.name else "model"
+        return self.source or (f"model {self.name!r}" if self.name else "model")
+
+    @cached_property
+    def _f_given(self) -> ca.Function:
+        keys = ("A", "B", "C", "D") if self.time == "discrete" else ("F", "G", "C", "D")
+        return ca.Function("given", [self.symbols], [self._sx[k] for k in keys], ["p"], list(keys))
 
     def _theta_text(self, theta: ThetaLike) -> str:
         p = self.full_parameters(theta)
         return "{" + ", ".join(f"{k}={v:g}" for k, v in zip(self.parameters.names, p)) + "}"
 
     def _check_finite(self, what: str, value: np.ndarray, theta: ThetaLike) -> None:
-        if not np.all(np.isfinite(value)):
-            raise ComputationError(f"{self._label}: {what} is not finite at θ = {self._theta_text(theta)}")
+        """Raise when ``value`` has a non-finite entry.
+
+        Only on that failure path are the given matrices evaluated: a non-finite given entry (log of a negative
+        parameter, say) means θ lies outside the model's domain, an input error naming the entry; finite given
+        matrices with a non-finite result mean the computation failed (an exponential that overflows).
+        """
+        if np.all(np.isfinite(value)):
+            return
+        at = self._theta_text(theta)
+        for key, matrix in zip(self._f_given.name_out(), self._f_given(self.full_parameters(theta))):
+            numeric = np.array(matrix, dtype=float).reshape(matrix.shape)
+            bad = np.argwhere(~np.isfinite(numeric))
+            if bad.size:
+                i, j = (int(v) for v in bad[0])
+                raise InputError(f"{self._label}: [matrices] {key}[{i}][{j}] is not finite ({numeric[i, j]}) at θ = {at}")
+        raise ComputationError(f"{self._label}: {what} is not finite at θ = {at}")
 
     def __repr__(self) -> str:
         return (

@@ -142,8 +142,17 @@ def test_computation_failure_exits_1_and_leaves_outputs_alone(tmp_path):
     )
     (tmp_path / "out.json").write_text("previous")
     proc = run("model", "blowup.toml", "--json", "out.json", cwd=tmp_path)
-    assert_one_line_error(proc, 1, "not finite", "k=900")
+    assert_one_line_error(proc, 1, "blowup.toml", "A0 is not finite", "k=900")
     assert (tmp_path / "out.json").read_text() == "previous"
+
+
+def test_theta_outside_the_model_domain_exits_2(tmp_path):
+    (tmp_path / "root.toml").write_text(
+        '[model]\ntime = "continuous"\nTs = 0.1\n[parameters]\nk = 4.0\n[matrices]\nF = [["-sqrt(k)"]]\nG = [[1]]\nC = [[1]]\n'
+    )
+    assert run("model", "root.toml", cwd=tmp_path).returncode == 0
+    proc = run("model", "root.toml", "--theta", "k=-1", cwd=tmp_path)
+    assert_one_line_error(proc, 2, "root.toml", "[matrices] F[0][0] is not finite", "k=-1")
 
 
 def test_debug_shows_traceback(tmp_path):

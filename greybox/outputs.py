@@ -22,11 +22,23 @@ def _target(path: str | Path) -> Path:
     return path
 
 
+def _file_mode(path: Path) -> int:
+    """The mode a newly created file would get (0666 less the umask), or the existing target's mode."""
+    try:
+        return path.stat().st_mode & 0o777
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 def _atomic(path: Path, write) -> None:
+    mode = _file_mode(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             write(fh)
+        os.chmod(tmp, mode)  # mkstemp makes 0600 files
         os.replace(tmp, path)
     except BaseException:
         try:

@@ -90,9 +90,15 @@ class ModelReport:
         lines.append("Γ(θ):")
         for label, value in zip(m.gamma_labels, _clean(self.gamma)):
             lines.append(f"  {label:<10} = {value: .12g}")
-        lines.append(f"Γ'θ ({self.jacobian.shape[0]} × {self.jacobian.shape[1]}; columns "
-                     f"{', '.join(m.parameters.free_names) or '(no free parameters)'}):")
-        lines.append(_indent(np.array2string(_clean(self.jacobian), formatter=fmt, max_line_width=140)))
+        free = m.parameters.free_names
+        lines.append(f"Γ'θ ({self.jacobian.shape[0]} × {self.jacobian.shape[1]}):")
+        if free:
+            width = max(12, *(len(name) + 1 for name in free))
+            lines.append("  " + " " * 10 + "".join(f"{name:>{width}}" for name in free))
+            for label, row in zip(m.gamma_labels, _clean(self.jacobian)):
+                lines.append(f"  {label:<10}" + "".join(f"{v:>{width}.6g}" for v in row))
+        else:
+            lines.append("  (no free parameters)")
         lines.append("poles (z):  " + _complex_text(self.poles))
         lines.append("zeros (z):  " + ("not defined for non-square systems" if self.zeros is None else _complex_text(self.zeros)))
         lines.append("DC gain:")

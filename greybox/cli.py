@@ -63,6 +63,90 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _named_values(items: list[str] | None, option: str) -> dict[str, float]:
+    try:
+        return _theta_assignments(items)
+    except InputError as exc:
+        raise InputError(str(exc).replace("--theta", option, 1)) from None
+
+
+def _warn(messages) -> None:
+    for message in messages:
+        print(f"greybox: warning: {message}", file=sys.stderr)
+
+
+def _is_batch(inputs: list[str]) -> bool:
+    from pathlib import Path
+
+    return len(inputs) > 1 or any(any(ch in item for ch in "*?[") or Path(item).is_dir() for item in inputs)
+
+
+class _ProgressBar:
+    """A one-line progress bar on stderr (redrawn in place on a terminal, a line every 10% otherwise)."""
+
+    def __init__(self, total: int, label: str):
+        self.total, self.label, self.tty = total, label, sys.stderr.isatty()
+        self.last_decile = -1
+
+    def __call__(self, done: int, total: int, row: dict) -> None:
+        width = 30
+        filled = int(width * done / max(total, 1))
+        text = f"{self.label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}"
+        if self.tty:
+            print("\r" + text, end="\n" if done == total else "", file=sys.stderr, flush=True)
+        elif done * 10 // max(total, 1) != self.last_decile or done == total:
+            self.last_decile = done * 10 // max(total, 1)
+            print(text, file=sys.stderr, flush=True)
+
+
+def _cmd_fit_scurve(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from fitting.batch import collect_inputs, fit_files, summary_csv
+    from fitting.curvefit import fit_scurve
+    from fitting.io import read_scurve_csv
+
+    from .outputs import save_figure, write_json
+
+    free = [n.strip() for n in args.free.split(",") if n.strip()] if args.free else None
+    fix = _named_values(args.fix, "--fix")
+    options = dict(model=args.model, free=free, fix=fix or None, starts=args.starts, hessian=args.hessian)
+    if not _is_batch(args.inputs):
+        if args.plots or args.out_dir:
+            raise InputError("--plots and --out-dir are for batch mode (several files, a folder or a pattern)")
+        data = read_scurve_csv(args.inputs[0], dz_unit=args.dz_unit)
+        fit = fit_scurve(data, **options)
+        _warn(fit.warnings)
+        print(fit.text())
+        if args.json:
+            write_json(args.json, fit.to_dict())
+        if args.plot:
+            save_figure(fit.plot(), args.plot)
+        if args.sensitivity_plot:
+            from .scurve_features import plot_sensitivities
+
+            save_figure(plot_sensitivities(fit.relative_sensitivities), args.sensitivity_plot)
+        return 0
+
+    if args.json or args.plot or args.sensitivity_plot:
+        raise InputError("in batch mode use --out-dir (one JSON per file and summary.csv) and --plots, not --json/--plot")
+    if args.jobs < 1:
+        raise InputError(f"--jobs must be at least 1, got {args.jobs}")
+    paths = collect_inputs(args.inputs)
+    out_dir = Path(args.out_dir or "scurve_fits")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = fit_files(paths, out_dir=out_dir, jobs=args.jobs, dz_unit=args.dz_unit, plots=args.plots,
+                     progress=_ProgressBar(len(paths), "fitting"), **options)
+    summary_csv(rows, out_dir / "summary.csv")
+    failed = [r for r in rows if r["status"] != "ok"]
+    for row in failed:
+        print(f"greybox: error: {row['message']}", file=sys.stderr)
+    print(f"{len(rows) - len(failed)} of {len(rows)} files fitted; summary in {out_dir / 'summary.csv'}")
+    if any(r["status"] == "failed" for r in failed):
+        return 1
+    return 2 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="greybox", description="Grey-box models, closed-loop identification and digital RS control design.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
@@ -78,6 +162,31 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("--plot", metavar="OUT.png", help="write a Bode magnitude and phase plot")
     model.add_argument("--debug", action="store_true", help="show tracebacks")
     model.set_defaults(func=_cmd_model)
+
+    fit = sub.add_parser(
+        "fit-scurve",
+        help="fit the astigmatic pick-up model to measured S-curves (IPOPT with exact derivatives)",
+        description="Fit the focus-error S-curve model to a CSV file (or, in batch mode, to many files in parallel). "
+        "Start values come from the curve; no initial values are needed.",
+    )
+    fit.add_argument("inputs", nargs="+", metavar="DATA.csv", help="CSV file(s), folder(s) or glob pattern(s)")
+    fit.add_argument("--model", choices=("gaussian", "analytical"), default="gaussian",
+                     help="Gaussian beam (numerical) or uniform ellipse (closed form); default gaussian")
+    fit.add_argument("--free", metavar="P1,P2", help="comma-separated parameters to fit (replaces the default set)")
+    fit.add_argument("--fix", nargs="+", action="extend", metavar="NAME=VALUE", help="fix parameters at values")
+    fit.add_argument("--starts", type=int, default=4, help="multi-start candidates, 1 to 7 (default 4)")
+    fit.add_argument("--hessian", choices=("gauss-newton", "exact"), default="gauss-newton",
+                     help="IPOPT Hessian: Gauss–Newton JᵀJ (default) or the exact Hessian")
+    fit.add_argument("--dz-unit", choices=("m", "mm", "um", "nm"), help="unit of a column named plain 'dz'")
+    fit.add_argument("--json", metavar="OUT", help="write the fit report as JSON")
+    fit.add_argument("--plot", metavar="OUT.png", help="plot data, fit, residuals, linear gain and lock-on range")
+    fit.add_argument("--sensitivity-plot", metavar="OUT.png", help="plot the feature sensitivities")
+    fit.add_argument("--jobs", type=int, default=1, help="parallel processes in batch mode (default 1)")
+    fit.add_argument("--out-dir", metavar="DIR", help="batch mode: folder for <file>.json and summary.csv "
+                     "(default scurve_fits)")
+    fit.add_argument("--plots", action="store_true", help="batch mode: also write <file>.png")
+    fit.add_argument("--debug", action="store_true", help="show tracebacks")
+    fit.set_defaults(func=_cmd_fit_scurve)
     return parser
 
 

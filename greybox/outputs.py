@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["write_json", "save_figure"]
+__all__ = ["write_json", "write_text", "save_figure"]
 
 
 def _target(path: str | Path) -> Path:
@@ -52,6 +52,12 @@ def write_json(path: str | Path, data: dict) -> None:
     """Write ``data`` as indented JSON (strict: NaN and inf are refused), atomically."""
     path = _target(path)
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+    _atomic(path, lambda fh: fh.write(text.encode("utf-8")))
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Write UTF-8 text atomically."""
+    path = _target(path)
     _atomic(path, lambda fh: fh.write(text.encode("utf-8")))
 
 

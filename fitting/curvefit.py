@@ -39,6 +39,7 @@ __all__ = ["SCurveFit", "fit_scurve", "start_values"]
 
 HESSIANS = ("exact", "gauss-newton")
 SUBSAMPLE = 120
+COARSE_MAX_ITER = 60
 MARQUARDT = 1e-2
 
 
@@ -62,6 +63,7 @@ class SCurveFit:
     data: SCurveData
     fitted: np.ndarray
     noise_estimate: float
+    hessian: str = "gauss-newton"
     starts: list[dict] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
 
@@ -101,6 +103,7 @@ class SCurveFit:
                 "status": self.status,
                 "success": self.success,
                 "iterations": self.iterations,
+                "hessian": self.hessian,
                 "time_s": self.time_s,
                 "starts": self.starts,
             },
@@ -230,67 +233,171 @@ def start_values(data: SCurveData, kind: str, parameters: ParameterSet, count: i
     return starts
 
 
+class _Residuals:
+    """r = e_F(Δz; θ(x)) − e and J = ∂r/∂x at the last x asked for, shared by the gradient and the Hessian callbacks
+    (IPOPT asks for both at the same point, and J is the expensive part)."""
+
+    def __init__(self, model: SCurveModel, dz: np.ndarray, e: np.ndarray, scale: np.ndarray):
+        self.free = [int(i) for i in model.parameters.free_index]
+        self.scale, self.e, self.N = scale, e, dz.size
+        self.weight = 1.0 / max(dz.size * float(np.var(e)), 1e-300)
+        self._gradient = model.fast_gradient.map(dz.size, "serial")
+        self._dz = dz[None, :]
+        self._key: bytes | None = None
+        self._value: tuple[np.ndarray, np.ndarray] | None = None
+
+    def at(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = x.tobytes() + p.tobytes()
+        if key != self._key:
+            full = p.copy()
+            full[self.free] = x * self.scale
+            value, grad = self._gradient(self._dz, np.repeat(full[:, None], self.N, axis=1))
+            r = np.array(value).ravel() - self.e
+            J = np.array(grad)[self.free, :].T * self.scale[None, :]
+            self._key, self._value = key, (r, J)
+        return self._value
+
+
+class _GradF(ca.Callback):
+    def __init__(self, residuals: _Residuals, n_free: int, n_all: int):
+        ca.Callback.__init__(self)
+        self.residuals, self.n_free, self.n_all = residuals, n_free, n_all
+        self.construct("nlp_grad_f", {"enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 2
+
+    def get_name_in(self, i):
+        return ("x", "p")[i]
+
+    def get_name_out(self, i):
+        return ("f", "grad")[i]
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense((self.n_free, self.n_all)[i], 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(self.n_free, 1)
+
+    def eval(self, args):
+        r, J = self.residuals.at(np.array(args[0]).ravel(), np.array(args[1]).ravel())
+        w = self.residuals.weight
+        return [0.5 * w * float(r @ r), w * (J.T @ r)]
+
+
+class _HessGN(ca.Callback):
+    """Gauss–Newton Hessian of the Lagrangian, lam_f · w (JᵀJ + μ diag(JᵀJ)), upper triangle."""
+
+    def __init__(self, residuals: _Residuals, n_free: int, n_all: int):
+        ca.Callback.__init__(self)
+        self.residuals, self.n_free, self.n_all = residuals, n_free, n_all
+        self.construct("nlp_hess_l", {"enable_fd": False})
+
+    def get_n_in(self):
+        return 4
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ("x", "p", "lam_f", "lam_g")[i]
+
+    def get_name_out(self, i):
+        return "triu_hess_gamma_x_x"
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense((self.n_free, self.n_all, 1, 0)[i], 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.upper(self.n_free)
+
+    def eval(self, args):
+        _, J = self.residuals.at(np.array(args[0]).ravel(), np.array(args[1]).ravel())
+        H = J.T @ J
+        H += MARQUARDT * np.diag(np.diag(H))
+        H *= float(args[2]) * self.residuals.weight
+        return [ca.triu(ca.DM(H))]
+
+
 class _Problem:
     """The NLP for one data set and free set, built once and solved from several starts.
 
-    The residual r_i = e_F(Δz_i; θ) − e_i and its gradient ∂r_i/∂x are one small SX graph per point, mapped over the
-    data. IPOPT gets the objective ½w Σ r_i², its gradient w Jᵀr and the Hessian of the Lagrangian directly (the
-    Gauss–Newton w JᵀJ, or the exact w (JᵀJ + Σ r_i ∇²r_i)), so no AD runs through the map at solve time.
+    e_F and its gradient ∂e_F/∂p at one point are natively compiled (:mod:`greybox.compiled`, with the VM as the
+    fallback) and mapped over the data. IPOPT gets the objective ½w Σ r_i², its gradient w Jᵀr and the Hessian of the
+    Lagrangian directly — Gauss–Newton w JᵀJ (with Marquardt's diagonal damping; J is computed once per iterate and
+    shared), or the exact w (JᵀJ + Σ r_i ∇²r_i) — so no AD runs through the map at solve time.
     """
 
-    def __init__(self, model: SCurveModel, dz: np.ndarray, e: np.ndarray, scale: np.ndarray, hessian: str):
+    def __init__(self, model: SCurveModel, dz: np.ndarray, e: np.ndarray, scale: np.ndarray, hessian: str,
+                 max_iter: int = 100):
         params = model.parameters
-        free = params.free_index
-        n_free, n_all, N = free.size, len(params), dz.size
-        xs, ps, d, y = ca.SX.sym("x", n_free), ca.SX.sym("p", n_all), ca.SX.sym("dz"), ca.SX.sym("y")
-        entries = [ps[i] for i in range(n_all)]
-        for k, i in enumerate(free):
-            entries[int(i)] = xs[k] * float(scale[k])
-        r = model.function(d, ca.vertcat(*entries))[0] - y
-        grad_r = ca.gradient(r, xs)
-        point_r = ca.Function("r", [xs, ps, d, y], [r]).map(N, "serial")
-        point_rj = ca.Function("rj", [xs, ps, d, y], [r, grad_r]).map(N, "serial")
-
+        free = [int(i) for i in params.free_index]
+        n_free, n_all, N = len(free), len(params), dz.size
+        self.hessian = hessian
         X, P = ca.MX.sym("x", n_free), ca.MX.sym("p", n_all)
-        args = (ca.repmat(X, 1, N), ca.repmat(P, 1, N), ca.DM(dz).T, ca.DM(e).T)
-        weight = 1.0 / max(N * float(np.var(e)), 1e-300)
-        R = point_r(*args).T  # N×1
+        entries = [P[i] for i in range(n_all)]
+        for k, i in enumerate(free):
+            entries[i] = X[k] * float(scale[k])
+        full = ca.repmat(ca.vertcat(*entries), 1, N)
+        DZ, Y = ca.DM(dz).T, ca.DM(e).T
+        self.residuals = _Residuals(model, dz, e, scale)
+        weight = self.residuals.weight
+        R = (model.fast_function.map(N, "serial")(DZ, full)[0] - Y).T  # N×1
         f = 0.5 * weight * ca.sumsqr(R)
-        Rj, G = point_rj(*args)  # 1×N, n_free×N
-        J = G.T  # N×n_free
-        grad = weight * ca.mtimes(J.T, Rj.T)
-        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
-        H = ca.mtimes(J.T, J)
+        self._callbacks = [_GradF(self.residuals, n_free, n_all)]
         if hessian == "gauss-newton":
-            # Marquardt's diagonal damping: keeps the steps short along the valley of nearly collinear parameters
-            H = H + MARQUARDT * ca.diag(ca.diag(H))
-        if hessian == "exact":
+            self._callbacks.append(_HessGN(self.residuals, n_free, n_all))
+        else:
+            value, gradient = model.fast_gradient.map(N, "serial")(DZ, full)
+            J = ca.mtimes(gradient[free, :].T, ca.diag(ca.DM(scale)))
+            xs, ps, d, y = ca.SX.sym("x", n_free), ca.SX.sym("p", n_all), ca.SX.sym("dz"), ca.SX.sym("y")
+            sx_entries = [ps[i] for i in range(n_all)]
+            for k, i in enumerate(free):
+                sx_entries[i] = xs[k] * float(scale[k])
+            r = model.function(d, ca.vertcat(*sx_entries))[0] - y
             point_h = ca.Function("h", [xs, ps, d, y], [r * ca.hessian(r, xs)[0]]).map(N, "serial")
-            H = H + _sum_blocks(point_h(*args), n_free, N)
-        H = lam_f * weight * H
+            lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
+            H = ca.mtimes(J.T, J) + _sum_blocks(point_h(ca.repmat(X, 1, N), ca.repmat(P, 1, N), DZ, Y), n_free, N)
+            self._callbacks.append(ca.Function("nlp_hess_l", [X, P, lam_f, lam_g], [ca.triu(lam_f * weight * H)],
+                                               ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]))
         opts = {
             "ipopt.print_level": 0,
             "print_time": 0,
             "ipopt.sb": "yes",
+            "calc_lam_p": False,  # not needed; saves the parameter-gradient evaluations
             # the bounds are physical and far from the optimum: start the barrier small and close to x0
             "ipopt.tol": 1e-8,
-            "ipopt.acceptable_tol": 1e-6,
+            # stop at an acceptable point when the cost has stopped moving: along a nearly flat valley of
+            # collinear parameters (beam quality against detector size) the iterates otherwise wander for long
+            "ipopt.acceptable_tol": 1e-5,
+            "ipopt.acceptable_iter": 5,
+            "ipopt.acceptable_obj_change_tol": 1e-9,
             "ipopt.mu_init": 1e-5,
             "ipopt.bound_push": 1e-8,
             "ipopt.bound_frac": 1e-8,
-            "ipopt.max_iter": 300,
-            "grad_f": ca.Function("nlp_grad_f", [X, P], [f, grad], ["x", "p"], ["f", "grad"]),
-            "hess_lag": ca.Function("nlp_hess_l", [X, P, lam_f, lam_g], [ca.triu(H)], ["x", "p", "lam_f", "lam_g"],
-                                    ["triu_hess_gamma_x_x"]),
+            "ipopt.max_iter": max_iter,
+            "grad_f": self._callbacks[0],
+            "hess_lag": self._callbacks[1],
         }
         self.solver = ca.nlpsol("scurve_fit", "ipopt", {"x": X, "p": P, "f": f}, opts)
-        self.residual = ca.Function("residual", [X, P], [Rj.T, J])
+
+    def residual(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """r (N) and J = ∂r/∂x (N × d0) at x."""
+        r, J = self.residuals.at(np.asarray(x, dtype=float).ravel(), np.asarray(p, dtype=float).ravel())
+        return r.copy(), J.copy()
 
     def solve(self, x0, lbx, ubx, full):
         t0 = time.perf_counter()
         sol = self.solver(x0=x0, lbx=lbx, ubx=ubx, p=full)
         stats = self.solver.stats()
         return np.array(sol["x"]).ravel(), float(sol["f"]), stats, time.perf_counter() - t0
+
+
+def _converged(stats: dict) -> bool:
+    return bool(stats.get("success")) or stats.get("return_status") in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
 def _sum_blocks(blocks: ca.MX, n: int, N: int) -> ca.MX:
@@ -370,25 +477,34 @@ def fit_scurve(
     lbx, ubx = lb / scale, ub / scale
     sub = np.unique(np.linspace(0, data.dz.size - 1, min(SUBSAMPLE, data.dz.size)).round().astype(int))
     base_model = SCurveModel(model, params)
-    coarse = _Problem(base_model, data.dz[sub], data.e[sub], scale, hessian) if sub.size < data.dz.size else None
+    coarse = (_Problem(base_model, data.dz[sub], data.e[sub], scale, hessian, max_iter=COARSE_MAX_ITER)
+              if sub.size < data.dz.size else None)
     fine = _Problem(base_model, data.dz, data.e, scale, hessian)
     full = params.values()
 
     records = []
     best = None
-    for j, start in enumerate(candidates):
+    for start in candidates:
         x0 = np.clip(np.array([start[n] for n in free_names]) / scale, lbx, ubx)
-        problem = coarse or fine
-        x, cost, stats, elapsed = problem.solve(x0, lbx, ubx, full)
+        x, cost, stats, _ = (coarse or fine).solve(x0, lbx, ubx, full)
         records.append({"start": {n: float(start[n]) for n in free_names}, "cost": cost,
                         "status": stats["return_status"], "iterations": int(stats["iter_count"])})
-        if np.isfinite(cost) and (best is None or cost < best[1]):
-            best = (x, cost)
+        if np.isfinite(cost) and np.all(np.isfinite(x)) and (best is None or cost < best[1]):
+            best = (x, cost, stats)
     if best is None:
         raise ComputationError(f"{data.source}: IPOPT failed from every start ({records[-1]['status']})")
-    x, cost, stats, _ = fine.solve(best[0], lbx, ubx, full) if coarse is not None else (best[0], best[1], stats, 0.0)
+    x, cost, stats = fine.solve(best[0], lbx, ubx, full)[:3] if coarse is not None else best
+    iterations = int(stats["iter_count"])
+    hessian_used = hessian
+    if not _converged(stats) and hessian == "gauss-newton":
+        # Gauss–Newton converges slowly along a valley of nearly collinear parameters: finish with the exact Hessian
+        x2, cost2, stats2, _ = _Problem(base_model, data.dz, data.e, scale, "exact").solve(x, lbx, ubx, full)
+        if np.all(np.isfinite(x2)) and cost2 <= cost:
+            x, cost, stats = x2, cost2, stats2
+            iterations += int(stats2["iter_count"])
+            hessian_used = "gauss-newton, then exact"
     status = stats["return_status"]
-    success = bool(stats["success"]) or status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    success = _converged(stats)
     if not np.all(np.isfinite(x)):
         raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({status})")
     if not success:
@@ -396,8 +512,7 @@ def fit_scurve(
 
     theta = x * scale
     fitted_params = params.with_theta(np.clip(theta, lb, ub))
-    residual, jac_x = (np.array(v) for v in fine.residual(x, full))
-    residual = residual.ravel()
+    residual, jac_x = fine.residual(x, full)
     J = jac_x / scale[None, :]  # ∂r/∂θ in parameter units
     N = data.dz.size
     ssr = float(residual @ residual)
@@ -433,7 +548,8 @@ def fit_scurve(
         r2=1.0 - ssr / sst if sst > 0 else float("nan"),
         status=status,
         success=success,
-        iterations=int(stats["iter_count"]),
+        iterations=iterations,
+        hessian=hessian_used,
         time_s=time.perf_counter() - t_start,
         features=features,
         sensitivities=sens,

@@ -61,18 +61,23 @@ e_F(Δz) alone cannot tell these apart. To first order the curve depends on the 
 the spot to the detector, NA f_o Δ_a/(f_s h), on the waist ratio w0/h, and on gain, offset and Δz0; δ_L is almost a
 shift of Δz0. (f_o, f_s, g and NA enter the exact formula also through small nonlinear terms that noise hides.) The
 default free set is therefore ``astigmatism_mm``, ``detector_half_um``, ``gain``, ``offset`` and ``dz0_um`` — one
-parameter per identifiable combination — with the optics held at their nominal values; the Gaussian model also frees
-``beam_quality``, which sets how sharp the peaks are. Any parameter can be freed or fixed.
+parameter per identifiable combination — with the optics held at their nominal values, for both models. The waist
+ratio (``beam_quality``) only rounds the peaks; it is strongly correlated with the detector size and the gain
+(|ρ| ≈ 0.7–0.9 on the test curves), and on some curves the cost has a nearly flat valley towards large M² and small h
+where IPOPT crawls for hundreds of iterations, so it is fixed by default: with it
+fixed, curves made with waists from 1 µm to 8 µm still fit to within 1.11 × the noise (tested). Free it (``--free``)
+when dense, low-noise data resolve the peak shape. Any parameter can be freed or fixed.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import casadi as ca
 import numpy as np
 
+from .compiled import compiled
 from .errors import InputError
 from .parameters import Parameter, ParameterSet
 
@@ -95,7 +100,7 @@ PICKUP_PARAMETERS = (
     ("astigmatism_mm", 1.0, 0.01, 20.0, "mm", "astigmatic distance Δ_a between the focal lines", True, True),
     ("detector_half_um", 50.0, 2.0, 2000.0, "µm", "half-size h of the square quadrant detector", True, True),
     ("detector_shift_um", 0.0, -2000.0, 2000.0, "µm", "detector position δ_L from the circle of least confusion", False, False),
-    ("beam_quality", 1.0, 0.2, 20.0, "", "M² factor of the diffraction-limited waist (Gaussian model)", False, True),
+    ("beam_quality", 1.0, 0.2, 20.0, "", "M² factor of the diffraction-limited waist (Gaussian model)", False, False),
     ("gain", 1.0, -1e6, 1e6, "V", "gain from the power difference to e_F", True, True),
     ("offset", 0.0, -1e6, 1e6, "V", "electrical offset of e_F", True, True),
     ("dz0_um", 0.0, -1000.0, 1000.0, "µm", "offset Δz0 of the disc position", True, True),
@@ -199,6 +204,17 @@ def gaussian_quadrant_fraction(Wu, Wv, h):
     return (2 / (np.pi * Wu * Wv)) * (np.sqrt(np.pi) / (2 * k)) * total
 
 
+@lru_cache(maxsize=None)
+def _fast(kind: str, what: str) -> ca.Function:
+    graph = SCurveModel(kind)._graph
+    if what == "values":
+        f = ca.Function(f"scurve_{kind}", [graph.dz, graph.p], [graph.e, graph.sigma], ["dz", "p"], ["e", "sigma"])
+        return compiled(f, with_jacobian=True)
+    f = ca.Function(f"scurve_{kind}_gradient", [graph.dz, graph.p], [graph.e, ca.gradient(graph.e, graph.p)],
+                    ["dz", "p"], ["e", "e_p"])
+    return compiled(f)
+
+
 @dataclass(frozen=True)
 class _Graph:
     dz: ca.SX
@@ -258,13 +274,23 @@ class SCurveModel:
         return ca.Function(f"scurve_{self.kind}", [g.dz, g.p], [g.e, g.sigma], ["dz", "p"], ["e", "sigma"])
 
     @cached_property
+    def fast_function(self) -> ca.Function:
+        """:attr:`function`, natively compiled when a C compiler is available (:mod:`greybox.compiled`); numeric only."""
+        return _fast(self.kind, "values")
+
+    @cached_property
+    def fast_gradient(self) -> ca.Function:
+        """(dz, p) ↦ (e_F, ∂e_F/∂p) for one point, natively compiled when possible; numeric only."""
+        return _fast(self.kind, "gradient")
+
+    @cached_property
     def _mapped_cache(self) -> dict:
         return {}
 
     def mapped(self, n: int) -> ca.Function:
-        """:attr:`function` mapped over n points (cached): (dz 1×n, p 12×n) ↦ (e 1×n, Σ 1×n)."""
+        """:attr:`fast_function` mapped over n points (cached): (dz 1×n, p 12×n) ↦ (e 1×n, Σ 1×n)."""
         if n not in self._mapped_cache:
-            self._mapped_cache[n] = self.function.map(n, "serial")
+            self._mapped_cache[n] = self.fast_function.map(n, "serial")
         return self._mapped_cache[n]
 
     def full_parameters(self, values=None) -> np.ndarray:

@@ -11,7 +11,7 @@ from fitting.curvefit import fit_scurve
 from fitting.io import SCurveData
 from independent_scurve import independent_scurve, true_features
 
-TRUTH = {"astigmatism_mm": 1.15, "detector_half_um": 42.0, "gain": 0.8, "offset": 0.03, "dz0_um": 0.7, "beam_quality": 1.3}
+TRUTH = {"astigmatism_mm": 1.15, "detector_half_um": 42.0, "gain": 0.8, "offset": 0.03, "dz0_um": 0.7, "beam_quality": 1.0}
 
 
 def synthetic(kind, truth=TRUTH, noise=0.01, n=400, seed=0, span=25.0):
@@ -32,6 +32,18 @@ def test_recovers_the_generating_parameters_within_standard_errors(kind):
     assert fit.rms_residual == pytest.approx(0.01, rel=0.1)
     assert 0.99 < fit.r2 <= 1
     assert np.allclose(np.diag(fit.correlation), 1)
+
+
+def test_freeing_the_beam_quality_recovers_it():
+    truth = dict(TRUTH, beam_quality=1.6)
+    free = ["astigmatism_mm", "detector_half_um", "beam_quality", "gain", "offset", "dz0_um"]
+    fit = fit_scurve(synthetic("gaussian", truth=truth, noise=0.003), free=free)
+    assert fit.free_names == tuple(free)
+    for name in free:
+        assert abs(fit.parameters[name].value - truth[name]) < 4 * fit.std_errors[name], name
+    # the documented correlation of beam quality with detector size and gain (greybox.optics)
+    row = np.abs(fit.correlation[free.index("beam_quality")])
+    assert max(row[free.index("detector_half_um")], row[free.index("gain")]) > 0.6
 
 
 def test_standard_errors_match_the_scatter_over_noise_draws():

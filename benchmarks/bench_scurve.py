@@ -1,0 +1,106 @@
+"""S-curve fitting: IPOPT with CasADi AD against scipy.optimize.least_squares with a finite-difference Jacobian.
+
+The work: the shipped 401-point example (data/scurve_example.csv) and a 400-point synthetic Gaussian S-curve, fitted
+with the Gaussian model and its default free set (6 parameters). Both solvers get the same model, the same data, the
+same scaled variables and the same start (the first automatic start value); the time is the median over repeats to
+reach the final cost, which must agree. Ours is one IPOPT solve with the compiled residual and its AD gradient
+(Gauss–Newton Hessian). Two baselines: least_squares on the same natively compiled residual ("scipy C"), and on the
+residual run by CasADi's virtual machine, as one gets it without code generation ("scipy VM"). "full fit" is the
+complete ``fit_scurve`` call (start values, 4 starts on a subsample, refinement, standard errors, features and
+sensitivities), against the 1 s goal.
+
+Run: python benchmarks/bench_scurve.py [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from fitting.curvefit import _Problem, fit_scurve, start_values
+from fitting.io import SCurveData, read_scurve_csv
+from greybox.optics import SCurveModel, default_parameters
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def median_time(fn, repeat):
+    times, out = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), out
+
+
+def synthetic() -> SCurveData:
+    truth = {"astigmatism_mm": 1.15, "detector_half_um": 42.0, "gain": 0.8, "offset": 0.03, "dz0_um": 0.7,
+             "beam_quality": 1.3}
+    model = SCurveModel("gaussian", default_parameters("gaussian").with_values(truth))
+    dz = np.linspace(-25e-6, 25e-6, 400)
+    e = model.evaluate(dz) + 0.01 * np.random.default_rng(0).standard_normal(dz.size)
+    return SCurveData(dz=dz, e=e, sigma=None, unit="um", source="synthetic 400 points")
+
+
+def compare(data: SCurveData, repeat: int) -> tuple:
+    params = default_parameters("gaussian")
+    model = SCurveModel("gaussian", params)
+    start = start_values(data, "gaussian", params, 1)[0]
+    free = params.free_names
+    scale = np.array([max(abs(start[n]), 1e-12) if n not in ("offset", "dz0_um") else
+                      (np.ptp(data.e) if n == "offset" else 11.0 * start["astigmatism_mm"]) for n in free])
+    x0 = np.array([start[n] for n in free]) / scale
+    lb, ub = params.bounds()
+    full = params.values()
+    problem = _Problem(model, data.dz, data.e, scale, "gauss-newton")
+    t_ours, (x_ours, f_ours, stats, _) = median_time(lambda: problem.solve(x0, lb / scale, ub / scale, full), repeat)
+    weight = 1.0 / (data.dz.size * np.var(data.e))
+    free_index = params.free_index
+    N = data.dz.size
+
+    def baseline(point_function):
+        mapped = point_function.map(N, "serial")
+
+        def residual(x):
+            p = full.copy()
+            p[free_index] = x * scale
+            return np.array(mapped(data.dz[None, :], np.repeat(p[:, None], N, axis=1))[0]).ravel() - data.e
+
+        def run():
+            return least_squares(residual, x0, jac="2-point", bounds=(lb / scale, ub / scale), method="trf",
+                                 x_scale="jac", ftol=1e-12, xtol=1e-12, gtol=1e-12)
+
+        t, sol = median_time(run, max(3, repeat // 2))
+        return t, 0.5 * weight * float(sol.fun @ sol.fun), sol.nfev + sol.njev * len(free)
+
+    t_c, f_c, n_c = baseline(model.fast_function)
+    t_vm, f_vm, n_vm = baseline(model.function)
+    t_full, fit = median_time(lambda: fit_scurve(data), repeat)
+    return t_ours, f_ours, stats["iter_count"], (t_c, f_c, n_c), (t_vm, f_vm, n_vm), t_full
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=7)
+    args = parser.parse_args()
+    warnings.simplefilter("ignore")
+    print(__doc__.split("\n\n")[0])
+    header = (f"{'data':<21} {'ours s':>7} {'iter':>4} {'scipy C s':>9} {'evals':>5} {'ratio':>5} {'scipy VM s':>10} "
+              f"{'ratio':>5} {'cost ours':>11} {'cost C':>11} {'cost VM':>11} {'full fit s':>10}")
+    print(header)
+    print("-" * len(header))
+    for data in (read_scurve_csv(ROOT / "data" / "scurve_example.csv"), synthetic()):
+        t_ours, f_ours, iters, (t_c, f_c, n_c), (t_vm, f_vm, _), t_full = compare(data, args.repeat)
+        name = Path(data.source).name
+        print(f"{name:<21} {t_ours:7.3f} {iters:4d} {t_c:9.3f} {n_c:5d} {t_c / t_ours:5.1f} {t_vm:10.3f} "
+              f"{t_vm / t_ours:5.1f} {f_ours:11.6g} {f_c:11.6g} {f_vm:11.6g} {t_full:10.3f}")
+    print("ratio = scipy / ours (goal ≥ 5); evals = residual evaluations incl. finite differences; full fit goal ≤ 1 s.")
+
+
+if __name__ == "__main__":
+    main()

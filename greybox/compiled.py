@@ -1,0 +1,81 @@
+"""Native code for hot CasADi Functions: C code generation, the system C compiler, and a user cache.
+
+:func:`compiled` turns a Function into an external one loaded from a shared library built from its generated C code.
+The library is cached under the user cache directory (``$GREYBOX_CACHE_DIR``, else ``$XDG_CACHE_HOME/greybox``, else
+``~/.cache/greybox``), keyed by a hash of the code, the compiler and its flags, so each graph is compiled once per
+machine. Where no compiler works, or ``GREYBOX_NO_COMPILE=1`` is set, the Function is returned as it is and runs in
+CasADi's virtual machine: same results, slower. Concurrent processes may compile the same graph; each writes its own
+temporary file and renames it into place, so a half-written library is never loaded.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+__all__ = ["compiled", "cache_dir", "compiler", "FLAGS"]
+
+FLAGS = ("-O1", "-fPIC", "-shared")
+_loaded: dict[str, ca.Function] = {}
+_failures: dict[str, str] = {}
+
+
+def cache_dir() -> Path:
+    if os.environ.get("GREYBOX_CACHE_DIR"):
+        return Path(os.environ["GREYBOX_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "greybox"
+
+
+def compiler() -> str | None:
+    """The C compiler to use ($CC, else cc or gcc on the PATH), or None."""
+    for name in (os.environ.get("CC"), "cc", "gcc"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def compiled(function: ca.Function, *, with_jacobian: bool = False) -> ca.Function:
+    """A natively compiled equivalent of ``function`` (an SX Function), or ``function`` itself as the fallback.
+
+    With ``with_jacobian`` the library also holds ``function.jacobian()``, which CasADi finds by name, so the external
+    Function stays differentiable (first order) in larger graphs.
+    """
+    if os.environ.get("GREYBOX_NO_COMPILE", "") not in ("", "0"):
+        return function
+    cc = compiler()
+    if cc is None:
+        _failures[function.name()] = "no C compiler found"
+        return function
+    generator = ca.CodeGenerator(f"{function.name()}.c", {"with_header": False})
+    generator.add(function)
+    if with_jacobian:
+        generator.add(function.jacobian())
+    source = generator.dump()
+    key = hashlib.sha256("\0".join([source, cc, *FLAGS, ca.__version__]).encode()).hexdigest()[:20]
+    if key in _loaded:
+        return _loaded[key]
+    folder = cache_dir()
+    library = folder / f"{function.name()}_{key}.so"
+    try:
+        if not library.exists():
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=folder) as tmp:
+                src = Path(tmp) / f"{function.name()}.c"
+                src.write_text(source)
+                out = Path(tmp) / "lib.so"
+                subprocess.run([cc, *FLAGS, str(src), "-o", str(out), "-lm"], check=True, capture_output=True,
+                               timeout=300)
+                os.replace(out, library)
+        external = ca.external(function.name(), str(library))
+    except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
+        _failures[function.name()] = f"{type(exc).__name__}: {exc}"
+        return function
+    _loaded[key] = external
+    return external

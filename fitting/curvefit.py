@@ -130,11 +130,12 @@ class SCurveFit:
         if f["linear_range"] is not None:
             a, b = f["linear_range"]
             lines.append(f"    linear range (10%) [{a:.5g}, {b:.5g}] {unit} (width {b - a:.5g})")
-        lines.append("  relative sensitivities (p/F)·∂F/∂p of the features:")
+        lines.append("  relative sensitivities (p/F_ref)·∂F/∂p of the features (positions: F_ref = lock-on width):")
         names = [n for n in self.parameters.names if any((r.get(n) or 0) != 0 for r in self.relative_sensitivities.values())]
         lines.append("    " + " " * 15 + "".join(f"{n[:13]:>14}" for n in names))
         for feature, row in self.relative_sensitivities.items():
-            cells = "".join(f"{'—':>14}" if row[n] is None else f"{row[n]:14.4g}" for n in names)
+            cells = "".join(f"{'—':>14}" if row[n] is None else f"{(row[n] if abs(row[n]) > 1e-9 else 0.0):14.4g}"
+                            for n in names)
             lines.append(f"    {feature:<15}{cells}")
         return "\n".join(lines)
 

@@ -59,10 +59,10 @@ def compiled(function: ca.Function, *, with_jacobian: bool = False) -> ca.Functi
         generator.add(function.jacobian())
     source = generator.dump()
     key = hashlib.sha256("\0".join([source, cc, *FLAGS, ca.__version__]).encode()).hexdigest()[:20]
-    if key in _loaded:
-        return _loaded[key]
     folder = cache_dir()
     library = folder / f"{function.name()}_{key}.so"
+    if str(library) in _loaded and library.exists():
+        return _loaded[str(library)]
     try:
         if not library.exists():
             folder.mkdir(parents=True, exist_ok=True)
@@ -77,5 +77,5 @@ def compiled(function: ca.Function, *, with_jacobian: bool = False) -> ca.Functi
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
         _failures[function.name()] = f"{type(exc).__name__}: {exc}"
         return function
-    _loaded[key] = external
+    _loaded[str(library)] = external
     return external

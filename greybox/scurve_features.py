@@ -214,12 +214,18 @@ def feature_values(features: SCurveFeatures) -> dict[str, float | None]:
     }
 
 
+POSITIONS = ("zero_crossing", "dz_max", "dz_min")
+
+
 def relative_sensitivities(sens: dict, features: SCurveFeatures, parameters: dict[str, float]) -> dict:
-    """Elasticities (p/F)·∂F/∂p, dimensionless; None where the parameter or the feature is 0."""
+    """Relative sensitivities (p/F_ref)·∂F/∂p, dimensionless: the change of the feature, as a fraction of F_ref, per
+    relative change of the parameter. F_ref is the feature itself, except for positions (zero crossing and peaks),
+    which sit near Δz = 0 and are referred to the lock-on width instead. None where the parameter or F_ref is 0."""
     values = feature_values(features)
+    width = values["lock_on_width"]
     out = {}
     for feature, row in sens.items():
-        F = values[feature]
+        F = width if feature in POSITIONS else values[feature]
         out[feature] = {
             name: (None if not F or not parameters[name] else float(parameters[name] / F * d)) for name, d in row.items()
         }
@@ -240,12 +246,14 @@ def plot_sensitivities(relative: dict, ax=None):
     features = list(relative)
     params = [n for n in next(iter(relative.values())) if any((relative[f][n] or 0) != 0 for f in features)]
     width = 0.8 / max(1, len(params))
+    colours = matplotlib.colormaps["tab20"]
     for j, name in enumerate(params):
         heights = [relative[f][name] or 0.0 for f in features]
-        ax.bar(np.arange(len(features)) + (j - (len(params) - 1) / 2) * width, heights, width, label=name)
+        ax.bar(np.arange(len(features)) + (j - (len(params) - 1) / 2) * width, heights, width, label=name,
+               color=colours(j % 20))
     ax.set_xticks(np.arange(len(features)), features, rotation=20)
     ax.axhline(0, color="black", lw=0.8)
-    ax.set_ylabel("relative sensitivity (p/F)·∂F/∂p")
+    ax.set_ylabel("relative sensitivity (p/F_ref)·∂F/∂p\n(positions: F_ref = lock-on width)")
     ax.set_title("S-curve feature sensitivities")
     ax.legend(fontsize="small", ncol=3)
     fig.tight_layout()

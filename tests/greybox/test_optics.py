@@ -188,3 +188,43 @@ def test_bad_model_names():
         SCurveModel("ray-traced")
     with pytest.raises(InputError, match="S-curve model must be one of"):
         default_parameters("ray-traced")
+
+
+def test_lock_on_width_scales_as_the_first_order_geometry():
+    """Peak spacing ≈ Δ_a f_o² / (2 f_s²): relative sensitivities 1, 2 and −2 to Δ_a, f_o and f_s."""
+    from greybox.scurve_features import relative_sensitivities
+
+    for kind in ("analytical", "gaussian"):
+        model = SCurveModel(kind)
+        feats = scurve_features(model)
+        rel = relative_sensitivities(feature_sensitivities(model, feats), feats, model.parameters.as_dict())
+        width = rel["lock_on_width"]
+        assert width["astigmatism_mm"] == pytest.approx(1.0, abs=0.06)
+        assert width["f_objective_mm"] == pytest.approx(2.0, abs=0.06)
+        assert width["f_servo_mm"] == pytest.approx(-2.0, abs=0.06)
+        assert width["gain"] is None or abs(width["gain"]) < 1e-9
+
+
+def test_compiled_and_virtual_machine_agree(monkeypatch, tmp_path):
+    """The natively compiled S-curve (greybox.compiled) against CasADi's VM on the same graph."""
+    import greybox.optics as optics
+
+    dz = np.linspace(-20e-6, 20e-6, 57)
+    p = SCurveModel("gaussian").full_parameters()
+    monkeypatch.setenv("GREYBOX_CACHE_DIR", str(tmp_path))
+    optics._fast.cache_clear()
+    fast = optics._fast("gaussian", "gradient")
+    vm_graph = SCurveModel("gaussian")._graph
+    vm = ca.Function("vm", [vm_graph.dz, vm_graph.p], [vm_graph.e, ca.gradient(vm_graph.e, vm_graph.p)])
+    for z in dz:
+        a, b = fast(z, p), vm(z, p)
+        assert float(a[0]) == pytest.approx(float(b[0]), rel=1e-12, abs=1e-15)
+        np.testing.assert_allclose(np.array(a[1]), np.array(b[1]), rtol=1e-10, atol=1e-12)
+    from greybox.compiled import compiler
+
+    if compiler() is not None:
+        assert list(tmp_path.glob("scurve_gaussian_gradient_*.so")), "a C compiler exists but nothing was compiled"
+    monkeypatch.setenv("GREYBOX_NO_COMPILE", "1")
+    optics._fast.cache_clear()
+    assert optics._fast("gaussian", "gradient").class_name() == "SXFunction"
+    optics._fast.cache_clear()

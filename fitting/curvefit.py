@@ -40,7 +40,7 @@ __all__ = ["SCurveFit", "fit_scurve", "start_values"]
 HESSIANS = ("exact", "gauss-newton")
 SUBSAMPLE = 120
 COARSE_MAX_ITER = 60
-MARQUARDT = 1e-2
+MARQUARDT = 1e-4
 
 
 @dataclass
@@ -531,6 +531,11 @@ def fit_scurve(
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(std, std)
     corr = np.where(np.isfinite(corr), corr, 0.0)
+    for i in range(d0):
+        for j in range(i + 1, d0):
+            if abs(corr[i, j]) > 0.99:
+                warnings.append(f"{free_names[i]} and {free_names[j]} are nearly collinear on this curve "
+                                f"(correlation {corr[i, j]:+.4f}); consider fixing one of them")
     fitted = data.e + residual  # residual = prediction − data
     sst = float(np.sum((data.e - data.e.mean()) ** 2))
     fit_model = SCurveModel(model, fitted_params)

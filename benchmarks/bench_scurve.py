@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from fitting.curvefit import _Problem, fit_scurve, start_values
+from fitting.curvefit import _Problem, fit_scurve, start_values, variable_scales
 from fitting.io import SCurveData, read_scurve_csv
 from greybox.optics import SCurveModel, default_parameters
 
@@ -52,8 +52,7 @@ def compare(data: SCurveData, repeat: int) -> tuple:
     model = SCurveModel("gaussian", params)
     start = start_values(data, "gaussian", params, 1)[0]
     free = params.free_names
-    scale = np.array([max(abs(start[n]), 1e-12) if n not in ("offset", "dz0_um") else
-                      (np.ptp(data.e) if n == "offset" else 11.0 * start["astigmatism_mm"]) for n in free])
+    scale = variable_scales(free, start, data)
     x0 = np.array([start[n] for n in free]) / scale
     lb, ub = params.bounds()
     full = params.values()

@@ -2,11 +2,13 @@
 
 Problem: minimise ½ Σ_i (e_F(Δz_i; θ) − e_i)² over the free pick-up parameters θ within their bounds. The optimiser
 works on x = θ / scale, each scale taken from the start value or from the data (the offset from the signal's span, Δz0
-from the peak spacing), so every variable is O(1). IPOPT uses the exact Hessian of the Lagrangian by default, or the
-Gauss–Newton matrix JᵀJ (``hessian="gauss-newton"``), passed as ``hess_lag``.
+from the peak spacing), so every variable is O(1). The residual and its gradient are natively compiled and mapped over
+the data (:mod:`greybox.compiled`). IPOPT gets the gradient Jᵀr from CasADi AD and, by default, the Gauss–Newton
+Hessian JᵀJ with a light Marquardt damping; when that stalls it finishes with the exact Hessian of the Lagrangian
+(``hessian="exact"`` uses it throughout).
 
-Start values are found from the data: the peaks, the baseline of the tails and the zero crossing fix gain, offset and
-Δz0; the peak spacing fixes the astigmatic distance through the nominal model's own peak spacing; a multi-start over
+Start values are found from the data: the peaks and the baseline of the tails fix gain, offset and Δz0 (the midpoint
+of the peaks); the peak spacing fixes the astigmatic distance through the nominal model's own peak spacing; a multi-start over
 the detector size (and beam quality) covers the shape of the lobes. The starts run on a subsample of at most 120
 points and the best one is refined on all the data.
 
@@ -35,7 +37,7 @@ from greybox.scurve_features import (
 
 from .io import SCurveData, noise_level
 
-__all__ = ["SCurveFit", "fit_scurve", "start_values"]
+__all__ = ["SCurveFit", "fit_scurve", "start_values", "variable_scales"]
 
 HESSIANS = ("exact", "gauss-newton")
 SUBSAMPLE = 120
@@ -232,6 +234,20 @@ def start_values(data: SCurveData, kind: str, parameters: ParameterSet, count: i
         start["dz0_um"] = (centre - 0.5 * (dz_max + dz_min) * spacing / nominal_spacing) / 1e-6
         starts.append(start)
     return starts
+
+
+def variable_scales(free_names, start: dict, data: SCurveData) -> np.ndarray:
+    """Scales that make every optimisation variable O(1): |start value|, except the offset (the signal's span) and Δz0
+    (the data's peak spacing, in µm), which may start at 0."""
+    out = []
+    for name in free_names:
+        if name == "offset":
+            out.append(max(float(np.ptp(data.e)), 1e-12))
+        elif name == "dz0_um":
+            out.append(max(abs(data.dz[np.argmax(data.e)] - data.dz[np.argmin(data.e)]) / 1e-6, 1e-3))
+        else:
+            out.append(max(abs(start[name]), 1e-12))
+    return np.array(out)
 
 
 class _Residuals:
@@ -457,23 +473,8 @@ def fit_scurve(
     t_start = time.perf_counter()
 
     candidates = start_values(data, model, params, starts)
-    names = params.names
     free_names = params.free_names
-    span = float(np.ptp(data.e))
-    lock_width = abs(candidates[0]["astigmatism_mm"]) * 11e-6  # ≈ peak spacing in metres for the DVD optics
-
-    def scales_for(start: dict) -> np.ndarray:
-        out = []
-        for n in free_names:
-            if n == "offset":
-                out.append(max(span, 1e-12))
-            elif n == "dz0_um":
-                out.append(max(lock_width / 1e-6, 1e-3))
-            else:
-                out.append(max(abs(start[n]), 1e-12))
-        return np.array(out)
-
-    scale = scales_for(candidates[0])
+    scale = variable_scales(free_names, candidates[0], data)
     lb, ub = params.bounds()
     lbx, ubx = lb / scale, ub / scale
     sub = np.unique(np.linspace(0, data.dz.size - 1, min(SUBSAMPLE, data.dz.size)).round().astype(int))

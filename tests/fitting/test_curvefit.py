@@ -114,3 +114,12 @@ def test_features_of_the_fit_are_those_of_the_fitted_model():
         assert d["features"][key] is not None
     for key in ("status", "iterations", "time_s"):
         assert key in d["solver"]
+
+
+def test_short_records_fit_on_all_points_from_every_start():
+    """Below the 120-point subsample the starts run on all the data; the reported status is the best start's."""
+    data = synthetic("analytical", n=60, noise=0.005)
+    fit = fit_scurve(data, model="analytical", starts=3)
+    assert len(fit.starts) == 3
+    assert fit.success and fit.iterations == min(fit.starts, key=lambda s: s["cost"])["iterations"]
+    assert fit.rms_residual < 1.3 * 0.005

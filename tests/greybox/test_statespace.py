@@ -188,7 +188,7 @@ def test_mimo_poles_zeros_dc_gain_against_python_control():
 
 @pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")
 def test_siso_zeros_and_delay_in_frequency_response():
-    control = pytest.importorskip("control")
+    pytest.importorskip("control")
     doc = random_model_document(3, time="discrete", seed=11)
     doc["model"]["delay"] = 2
     model = model_from_dict(doc)

@@ -1,0 +1,211 @@
+"""The design chain: spec → fixed parts → P → Bezout → (Youla shaping) → (reduction) → verification.
+
+:func:`design` returns a :class:`DesignResult` with the controller R, S (q⁰ term first, fixed parts included), the
+closed-loop polynomial P, margins and template checks on a fine grid for the design plant and every check plant, and
+the Youla program's report. The design grid is log-spaced over (10⁻³·π, π] rad/sample plus the template band edges;
+verification uses 20 000 frequencies and reports the worst violation between design-grid points.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from greybox.errors import ComputationError
+
+from .bezout import solve_bezout
+from .poles import desired_polynomial
+from .sensitivity import Loop, Margins, margins
+from .spec import DesignSpec, PlantSpec
+from .templates import TemplateCheck, check_templates
+from .youla import YoulaResult, youla_shape
+
+__all__ = ["DesignResult", "PlantCheck", "design", "design_grid", "verification_grid"]
+
+
+def design_grid(spec: DesignSpec) -> np.ndarray:
+    Ts = spec.plant.Ts
+    edges = []
+    for t in spec.templates:
+        lo, hi = t.band(Ts)
+        edges += [2 * math.pi * f * Ts for f in (lo, hi) if 0 < f <= 0.5 / Ts]
+    grid = np.logspace(math.log10(1e-3 * math.pi), math.log10(math.pi), spec.grid_points)
+    return np.unique(np.concatenate([grid, edges]))
+
+
+def verification_grid(n: int = 20000) -> np.ndarray:
+    return np.unique(np.concatenate([np.logspace(math.log10(1e-5 * math.pi), math.log10(math.pi), n // 2),
+                                     np.linspace(1e-5 * math.pi, math.pi, n // 2)]))
+
+
+@dataclass(frozen=True)
+class PlantCheck:
+    name: str
+    stable: bool
+    margins: Margins
+    templates: list[TemplateCheck]
+    loop: Loop
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "stable": self.stable, "margins": self.margins.to_dict(),
+                "templates": [t.to_dict(self.loop.Ts) for t in self.templates]}
+
+
+@dataclass
+class DesignResult:
+    spec: DesignSpec
+    R: np.ndarray
+    S: np.ndarray
+    P: np.ndarray
+    nominal: PlantCheck
+    checks: list[PlantCheck]
+    youla: YoulaResult | None
+    bezout_condition: float
+    reduction: dict | None = None
+    robustness: dict | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def templates_met(self) -> bool:
+        return all(t.satisfied for t in self.nominal.templates)
+
+    def to_dict(self) -> dict:
+        m = self.nominal.margins
+        return {
+            "source": self.spec.source,
+            "Ts": self.spec.plant.Ts,
+            "R": self.R.tolist(),
+            "S": self.S.tolist(),
+            "nR": int(self.R.size - 1),
+            "nS": int(self.S.size - 1),
+            "P": self.P.tolist(),
+            "HS": self.spec.HS.tolist(),
+            "HR": self.spec.HR.tolist(),
+            "plant": {"A": self.spec.plant.A.tolist(), "B": self.spec.plant.B.tolist(), "delay": self.spec.plant.delay},
+            "stable": self.nominal.stable,
+            "margins": {"modulus": m.modulus, "delay_s": m.to_dict()["delay_s"], "phase_deg": m.to_dict()["phase_deg"],
+                        "gain_db": m.to_dict()["gain_db"], **{k: v for k, v in m.to_dict().items()
+                                                               if k not in ("modulus", "delay_s", "phase_deg", "gain_db")}},
+            "templates": [t.to_dict(self.spec.plant.Ts) for t in self.nominal.templates],
+            "checks": [c.to_dict() for c in self.checks],
+            "youla": self.youla.to_dict() if self.youla is not None else {"order": 0, "Q": [], "objective": None,
+                                                                          "t": None, "status": "not used",
+                                                                          "solve_time_s": 0.0},
+            "bezout_condition": self.bezout_condition,
+            "reduction": self.reduction,
+            "robustness": self.robustness,
+            "warnings": self.warnings,
+        }
+
+    def text(self) -> str:
+        m = self.nominal.margins
+        fmt = lambda p: "[" + ", ".join(f"{v:.8g}" for v in p) + "]"  # noqa: E731
+        lines = [f"{self.spec.source}: RS controller, nR = {self.R.size - 1}, nS = {self.S.size - 1}, "
+                 f"closed loop {'stable' if self.nominal.stable else 'UNSTABLE'}"]
+        lines.append(f"  R = {fmt(self.R)}")
+        lines.append(f"  S = {fmt(self.S)}")
+        lines.append(f"  P = {fmt(self.P)}")
+        lines.append(f"  margins: modulus {m.modulus:.4f}, delay {m.delay_s:.4g} s, phase {m.phase_deg:.2f}°, "
+                     f"gain {m.gain_db:.2f} dB")
+        if self.youla is not None:
+            y = self.youla
+            t = "" if y.t is None else f", t = {y.t:.4f}"
+            lines.append(f"  Youla: order {y.Q.size - 1}, objective {y.objective}{t}, {y.status} in {y.solve_time_s:.3f} s"
+                         f"; binding: {y.binding}")
+        for c in [self.nominal, *self.checks]:
+            lines.append(f"  {c.name}: {'stable' if c.stable else 'UNSTABLE'}, modulus {c.margins.modulus:.4f}, "
+                         f"delay {c.margins.delay_s:.4g} s")
+            for t in c.templates:
+                lines.append(f"    {'ok  ' if t.satisfied else 'FAIL'} {t.template.label}: worst {t.worst_db:+.3f} dB "
+                             f"at {t.worst_frequency_hz:.4g} Hz")
+        if self.reduction:
+            r = self.reduction
+            lines.append(f"  reduced from nS = {r['from_order']} to {r['order']}: error bound {r['error_bound']:.3g}, "
+                         f"measured {r['hinf_error']:.3g}")
+        return "\n".join(lines)
+
+    def plot(self, axes=None):
+        """|S_yp| and |S_up| (dB) with their templates, for the design plant and each check plant."""
+        import matplotlib
+
+        if axes is None:
+            matplotlib.use("Agg", force=False)
+            import matplotlib.pyplot as plt
+
+            fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 7))
+        else:
+            fig = axes[0].figure
+        Ts = self.spec.plant.Ts
+        w = verification_grid(4000)
+        f = w / (2 * math.pi * Ts)
+        for ax, function in zip(axes, ("Syp", "Sup")):
+            for k, c in enumerate([self.nominal, *self.checks]):
+                ax.semilogx(f, 20 * np.log10(np.abs(c.loop.response(function, w))), lw=1.6 if k == 0 else 1.0,
+                            ls="-" if k == 0 else "--", label=c.name)
+            for t in self.spec.templates:
+                if t.function != function:
+                    continue
+                b = t.bound(w, Ts)
+                ax.semilogx(f, 20 * np.log10(b), color="black", lw=1.0, ls=":", label=t.label)
+            ax.set_ylabel(f"|{function}| (dB)")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize="x-small")
+        axes[1].set_xlabel("frequency (Hz)")
+        axes[0].set_title(f"{self.spec.source}: nR = {self.R.size - 1}, nS = {self.S.size - 1}")
+        fig.tight_layout()
+        return fig
+
+
+def check_plant(plant: PlantSpec, R, S, templates, omega) -> PlantCheck:
+    loop = Loop(plant.A, plant.B, plant.delay, R, S, plant.Ts, plant.name)
+    return PlantCheck(plant.name, loop.is_stable(), margins(loop, omega), check_templates(loop, templates, omega), loop)
+
+
+def design(spec: DesignSpec, *, executor=None, progress=None) -> DesignResult:
+    plant = spec.plant
+    P = desired_polynomial(spec.poles, plant.Ts, plant.A, where=f"{spec.source}: [design].poles")
+    bez = solve_bezout(plant.A, plant.B, plant.delay, P, HS=spec.HS, HR=spec.HR)
+    warnings = list(spec.warnings) + bez.warnings
+    R, S = bez.R, bez.S
+    youla = None
+    grid = design_grid(spec)
+    if spec.youla_order > 0:
+        args = (plant.A, plant.B, plant.delay, bez.R_prime, bez.S_prime, spec.HR, spec.HS, P, plant.Ts)
+        if spec.robust and spec.checks:
+            from .robust_design import robust_youla
+
+            youla = robust_youla(spec, args, grid, warnings)
+        else:
+            youla = youla_shape(*args, spec.templates, order=spec.youla_order, objective=spec.objective,
+                                band_hz=spec.objective_band_hz, omega=grid)
+        R, S = youla.R, youla.S
+        if youla.t is not None and youla.t > 1 + 1e-6:
+            warnings.append(f"the templates cannot all be met with youla_order = {spec.youla_order}: slack "
+                            f"t = {youla.t:.4g} > 1; binding: {youla.binding}")
+    reduction = None
+    if spec.reduce_to is not None:
+        from .reduction import reduce_controller
+
+        red = reduce_controller(R, S, plant.Ts, spec.reduce_to, HS=spec.HS, HR=spec.HR)
+        reduction = red.to_dict()
+        R, S = red.R, red.S
+        warnings += red.warnings
+    fine = verification_grid()
+    nominal = check_plant(plant, R, S, spec.templates, fine)
+    if not nominal.stable:
+        raise ComputationError(f"{spec.source}: the designed controller does not stabilise the design plant "
+                               f"(max |pole| = {np.max(np.abs(nominal.loop.closed_loop_poles())):.4f})")
+    checks = [check_plant(p, R, S, spec.templates, fine) for p in spec.checks]
+    for t in nominal.templates:
+        if not t.satisfied and (youla is None or youla.t is None or youla.t <= 1 + 1e-6):
+            warnings.append(f"{t.template.label} is violated by {t.worst_db:.3f} dB at {t.worst_frequency_hz:.4g} Hz "
+                            "on the fine verification grid (between design-grid points)")
+    robustness = None
+    if spec.robustness is not None:
+        from .robustness import analyse
+
+        robustness = analyse(spec, R, S, executor=executor, progress=progress).to_dict()
+    return DesignResult(spec=spec, R=R, S=S, P=nominal.loop.P, nominal=nominal, checks=checks, youla=youla,
+                        bezout_condition=bez.condition, reduction=reduction, robustness=robustness, warnings=warnings)

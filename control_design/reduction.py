@@ -1,0 +1,216 @@
+"""Balanced truncation for continuous and discrete systems, with the unstable and marginal part kept exactly.
+
+The state space is split by an ordered real Schur form and a Sylvester equation into a stable part and a part with
+poles on or outside the stability boundary (integrators, internal models, unstable modes). The stable part is reduced
+by square-root balanced truncation: Gramians from the Lyapunov equations, factors from their eigendecompositions
+(robust for the semi-definite Gramians of large models), the SVD of Loᵀ Lc giving the Hankel singular values σ_i. The
+discarded σ's bound the error: ‖G − G_r‖∞ ≤ 2 Σ_{i>r} σ_i, for discrete time as for continuous time (python-control's
+``balred`` treats a discrete system as continuous and drops dt; this module does not).
+
+:func:`reduce_controller` reduces an RS controller: the fixed parts H_S and H_R are factored out and kept, the rest
+K' = R'/S' is reduced in state space and multiplied back, R = H_R R'_r, S = H_S S'_r.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.signal as ss
+
+from greybox.errors import ComputationError, InputError
+from greybox.polynomials import as_poly, poly_mul
+
+__all__ = ["ReducedModel", "balanced_truncation", "hinf_error", "ControllerReduction", "reduce_controller",
+           "hankel_singular_values"]
+
+
+@dataclass(frozen=True)
+class ReducedModel:
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    dt: float | None  # None for continuous time
+    hsv: np.ndarray  # Hankel singular values of the stable part, decreasing
+    n_unstable: int
+    order: int
+    error_bound: float
+
+    def to_dict(self) -> dict:
+        return {"order": self.order, "hsv": self.hsv.tolist(), "n_unstable": self.n_unstable,
+                "error_bound": self.error_bound, "dt": self.dt}
+
+
+def _split(A, B, C, dt, tol):
+    """Coordinates in which A = blockdiag(A_s, A_u), A_s strictly stable; returns the blocks."""
+    n = A.shape[0]
+    if dt is None:
+        stable = lambda x, y: x < -tol  # noqa: E731
+    else:
+        stable = lambda x, y: math.hypot(x, y) < 1 - tol  # noqa: E731
+    T, U, k = sla.schur(A, output="real", sort=stable)
+    if k == n:
+        return T, U.T @ B, C @ U, np.zeros((0, 0)), np.zeros((0, B.shape[1])), np.zeros((C.shape[0], 0))
+    A11, A12, A22 = T[:k, :k], T[:k, k:], T[k:, k:]
+    X = sla.solve_sylvester(A11, -A22, -A12) if k else np.zeros((0, n - k))
+    Tm = U @ np.block([[np.eye(k), X], [np.zeros((n - k, k)), np.eye(n - k)]])
+    Ti = np.block([[np.eye(k), -X], [np.zeros((n - k, k)), np.eye(n - k)]]) @ U.T
+    Bt, Ct = Ti @ B, C @ Tm
+    return A11, Bt[:k], Ct[:, :k], A22, Bt[k:], Ct[:, k:]
+
+
+def _factor(W):
+    lam, V = np.linalg.eigh(0.5 * (W + W.T))
+    return V * np.sqrt(np.clip(lam, 0, None))
+
+
+def _gramians(A, B, C, dt, *, quasi_triangular=False):
+    """Controllability and observability Gramians. A quasi-upper-triangular A (a real Schur form, as _split returns)
+    goes straight to LAPACK's trsyl, skipping the Schur decompositions inside scipy's Lyapunov solvers."""
+    if dt is None and quasi_triangular:
+        trsyl = sla.get_lapack_funcs("trsyl", (A,))
+        Wc, scale_c, info_c = trsyl(A, A, -B @ B.T, trana="N", tranb="T")
+        Wo, scale_o, info_o = trsyl(A, A, -C.T @ C, trana="T", tranb="N")
+        if info_c < 0 or info_o < 0:
+            raise ComputationError("the Lyapunov equations could not be solved (trsyl failed)")
+        return Wc / scale_c, Wo / scale_o
+    if dt is None:
+        Wc = sla.solve_continuous_lyapunov(A, -B @ B.T)
+        Wo = sla.solve_continuous_lyapunov(A.T, -C.T @ C)
+    else:
+        Wc = sla.solve_discrete_lyapunov(A, B @ B.T)
+        Wo = sla.solve_discrete_lyapunov(A.T, C.T @ C)
+    return Wc, Wo
+
+
+def hankel_singular_values(A, B, C, dt=None) -> np.ndarray:
+    """Hankel singular values of a stable system."""
+    Wc, Wo = _gramians(np.asarray(A, float), np.asarray(B, float), np.asarray(C, float), dt)
+    return np.linalg.svd(_factor(Wo).T @ _factor(Wc), compute_uv=False)
+
+
+def balanced_truncation(A, B, C, D=None, order: int = 1, *, dt: float | None = None, tol: float = 1e-9) -> ReducedModel:
+    """Reduce (A, B, C, D) to ``order`` states; ``dt`` None for continuous time, the sampling period otherwise."""
+    A, B, C = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (A, B, C))
+    n = A.shape[0]
+    if A.shape != (n, n) or B.shape[0] != n or C.shape[1] != n:
+        raise InputError(f"state-space shapes do not match: A {A.shape}, B {B.shape}, C {C.shape}")
+    D = np.zeros((C.shape[0], B.shape[1])) if D is None else np.atleast_2d(np.asarray(D, dtype=float))
+    if not all(np.all(np.isfinite(x)) for x in (A, B, C, D)):
+        raise InputError("state-space matrices must be finite")
+    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 0 <= order <= n:
+        raise InputError(f"order must be a whole number from 0 to {n}, got {order!r}")
+    As, Bs, Cs, Au, Bu, Cu = _split(A, B, C, dt, tol)
+    nu = Au.shape[0]
+    if order < nu:
+        raise InputError(f"order {order} is below the {nu} unstable or marginal states, which are kept exactly")
+    r = order - nu
+    if As.shape[0] == 0:
+        hsv = np.zeros(0)
+        Ar, Br, Cr = As, Bs, Cs
+    else:
+        Wc, Wo = _gramians(As, Bs, Cs, dt, quasi_triangular=True)
+        Lc, Lo = _factor(Wc), _factor(Wo)
+        U, sigma, Vt = np.linalg.svd(Lo.T @ Lc)
+        hsv = sigma
+        if r > 0 and sigma[r - 1] <= 1e-14 * sigma[0]:
+            raise ComputationError(f"order {order} keeps states with Hankel singular value {sigma[r - 1]:.3g} ≈ 0: "
+                                   "choose a lower order")
+        s = np.sqrt(sigma[:r])
+        T = Lc @ Vt[:r].T / s
+        Ti = (U[:, :r] / s).T @ Lo.T
+        Ar, Br, Cr = Ti @ As @ T, Ti @ Bs, Cs @ T
+    Ared = sla.block_diag(Ar, Au)
+    Bred = np.vstack([Br, Bu])
+    Cred = np.hstack([Cr, Cu])
+    bound = float(2 * np.sum(hsv[r:]))
+    return ReducedModel(Ared, Bred, Cred, D.copy(), dt, hsv, nu, order, bound)
+
+
+def _frequency_response(A, B, C, D, s: np.ndarray) -> np.ndarray:
+    """G(s_k) for complex points s (z for discrete systems), shape (len(s), p, m), via an eigendecomposition."""
+    lam, V = np.linalg.eig(A)
+    if np.linalg.cond(V) < 1e10:
+        CV, ViB = C @ V, np.linalg.solve(V, B)
+        return np.einsum("pi,ki,im->kpm", CV, 1.0 / (s[:, None] - lam[None, :]), ViB) + D[None]
+    n = A.shape[0]
+    return np.array([C @ np.linalg.solve(sk * np.eye(n) - A, B) + D for sk in s])
+
+
+def hinf_error(full, reduced, *, n: int = 2000) -> float:
+    """max_ω σ_max(G(jω) − G_r(jω)) on a grid (log-spaced for continuous time, (0, π] rad/sample for discrete)."""
+    A, B, C, D, dt = full
+    if dt is None:
+        scale = np.abs(np.linalg.eigvals(A))
+        lo, hi = max(scale.min(), 1e-8) / 100, scale.max() * 100
+        s = 1j * np.logspace(np.log10(lo), np.log10(hi), n)
+    else:
+        s = np.exp(1j * np.concatenate([np.logspace(-5, 0, n // 2) * np.pi, np.linspace(1e-5, 1, n // 2) * np.pi]))
+    diff = _frequency_response(A, B, C, D, s) - _frequency_response(reduced.A, reduced.B, reduced.C, reduced.D, s)
+    return float(np.max(np.linalg.svd(diff, compute_uv=False)[:, 0]))
+
+
+@dataclass(frozen=True)
+class ControllerReduction:
+    R: np.ndarray
+    S: np.ndarray
+    order: int
+    from_order: int
+    hsv: np.ndarray
+    error_bound: float
+    hinf_error: float
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {"order": self.order, "from_order": self.from_order, "nR": int(self.R.size - 1),
+                "nS": int(self.S.size - 1), "R": self.R.tolist(), "S": self.S.tolist(), "hsv": self.hsv.tolist(),
+                "error_bound": self.error_bound, "hinf_error": self.hinf_error}
+
+
+def divide_exact(p, f, *, name="polynomial", factor="fixed part"):
+    """p / f for polynomials in q⁻¹ when f divides p; an InputError otherwise."""
+    p, f = as_poly(p), as_poly(f)
+    if f.size == 1:
+        return p / f[0]
+    q, r = np.polydiv(p[::-1], f[::-1])  # reversed: q⁻¹ polynomials as ordinary ones in q⁻¹, highest first
+    quotient = q[::-1]
+    rebuilt = poly_mul(quotient, f)
+    n = max(rebuilt.size, p.size)
+    if np.max(np.abs(np.pad(rebuilt, (0, n - rebuilt.size)) - np.pad(p, (0, n - p.size)))) > 1e-8 * max(1, np.abs(p).max()):
+        raise InputError(f"the {factor} {f.tolist()} does not divide {name}")
+    return quotient
+
+
+def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,)) -> ControllerReduction:
+    """Reduce K = R/S to nS = ``order``, keeping H_S and H_R exactly (and any unstable root of S')."""
+    R, S, HS, HR = as_poly(R, name="R"), as_poly(S, name="S"), as_poly(HS, name="HS"), as_poly(HR, name="HR")
+    Sp = divide_exact(S, HS, name="S", factor="H_S")
+    Rp = divide_exact(R, HR, name="R", factor="H_R")
+    if abs(Sp[0]) < 1e-12:
+        raise InputError("S'(0) = 0: the controller is not causal")
+    Rp, Sp = Rp / Sp[0], Sp / Sp[0]
+    size = max(Rp.size, Sp.size)
+    num, den = np.pad(Rp, (0, size - Rp.size)), np.pad(Sp, (0, size - Sp.size))
+    from_order = size - 1
+    target = order - (HS.size - 1)
+    if target < 0:
+        raise InputError(f"order {order} is below the degree {HS.size - 1} of the fixed part H_S")
+    if target > from_order:
+        raise InputError(f"order {order} is above the controller's order {from_order + HS.size - 1}")
+    A, B, C, D = ss.tf2ss(num, den)
+    reduced = balanced_truncation(A, B, C, D, target, dt=Ts)
+    if target == 0:
+        Rr, Sr = np.array([float(reduced.D[0, 0])]), np.array([1.0])
+    else:
+        nr, dr = ss.ss2tf(reduced.A, reduced.B, reduced.C, reduced.D)
+        Rr, Sr = np.real(nr[0]), np.real(dr)
+        Rr, Sr = Rr / Sr[0], Sr / Sr[0]
+    error = hinf_error((A, B, C, D, Ts), reduced)
+    warnings = []
+    if error > reduced.error_bound * (1 + 1e-6) + 1e-12:
+        warnings.append(f"measured reduction error {error:.3g} exceeds the 2Σ bound {reduced.error_bound:.3g}")
+    return ControllerReduction(R=poly_mul(HR, Rr), S=poly_mul(HS, Sr), order=order, from_order=from_order + HS.size - 1,
+                               hsv=reduced.hsv, error_bound=reduced.error_bound, hinf_error=error, warnings=warnings)

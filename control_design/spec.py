@@ -1,0 +1,360 @@
+"""Controller-design spec files (TOML) → typed objects. Every problem is an InputError naming the file and key.
+
+::
+
+    [plant]
+    Ts = 0.05
+    delay = 2
+    A = [1, -1.5, 0.7]             # A(q^-1), a0 = 1
+    B = [1.0, 0.5]                 # b1, b2, ... of B(q^-1) = b1 q^-1 + ...
+    # or: model = "plant.toml", with optional theta = { name = value }
+
+    [[plant.check]]                # further plants: checked, and designed for when robust = true
+    name = "heavy load"
+    delay = 2
+    A = [1, -1.6, 0.8]
+    B = [0.8, 0.4]
+
+    [design]
+    HS = [1, -1]                   # fixed part of S (full polynomial); also integrator = true,
+    HR = [1, 1]                    #   internal_model = [{frequency_hz, harmonics, damping}], nyquist_opening = true,
+                                   #   notches = [{frequency_hz, damping}]
+    poles = [ { frequency_hz = 1.9, damping = 0.8 }, { z = 0.2, multiplicity = 2 } ]
+    youla_order = 10               # 0 gives pole placement alone
+    robust = false
+    objective = "slack"            # slack, min_sup, min_syp (with objective_band_hz = [f1, f2]) or min_q
+    reduce_to = 3                  # optional
+    grid_points = 400              # optional: design grid size
+
+    [margins]
+    modulus = 0.5
+    delay_s = 0.04
+
+    [[template]]
+    function = "Syp"               # Syp, Sup, Syv or Syr
+    upper_db = 0.0
+    f_min_hz = 0.0                 # optional, default 0
+    f_max_hz = 0.2                 # optional, default Nyquist
+
+    [robustness]                   # optional, needs a model-file plant
+    method = "grid"                # or "monte_carlo"
+    points = 3                     # grid points per parameter
+    samples = 100                  # Monte Carlo draws
+    seed = 0
+    [robustness.parameters]
+    w0 = { min = 250.0, max = 350.0 }                            # a range (uniform for Monte Carlo)
+    zeta = { distribution = "normal", mean = 0.1, std = 0.02 }   # or a distribution (Monte Carlo only)
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from greybox.errors import InputError
+from greybox.polynomials import poly_mul
+
+from .templates import Template, delay_template, modulus_template
+
+__all__ = ["PlantSpec", "DesignSpec", "RobustnessSpec", "load_spec", "spec_from_dict"]
+
+_TOP = {"plant", "design", "margins", "template", "robustness"}
+_PLANT = {"Ts", "delay", "A", "B", "model", "theta", "name", "check"}
+_CHECK = {"delay", "A", "B", "model", "theta", "name"}
+_DESIGN = {"HS", "HR", "integrator", "internal_model", "nyquist_opening", "notches", "poles", "youla_order", "robust",
+           "objective", "objective_band_hz", "reduce_to", "grid_points", "robust_iterations"}
+_TEMPLATE = {"function", "upper_db", "f_min_hz", "f_max_hz", "name"}
+_ROBUST = {"method", "points", "samples", "seed", "parameters"}
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """q⁻ᵈB/A with A = [1, a1, ...] and B = [b0, b1, ...] (q⁰ term first), sampled at Ts."""
+
+    name: str
+    A: np.ndarray
+    B: np.ndarray
+    delay: int
+    Ts: float
+    model: object = None  # the ParametricStateSpace when the plant came from a model file
+
+
+@dataclass(frozen=True)
+class RobustnessSpec:
+    method: str
+    points: int
+    samples: int
+    seed: int
+    parameters: dict
+
+
+@dataclass(frozen=True)
+class DesignSpec:
+    source: str
+    plant: PlantSpec
+    checks: list[PlantSpec]
+    HS: np.ndarray
+    HR: np.ndarray
+    poles: list
+    youla_order: int
+    robust: bool
+    objective: str
+    objective_band_hz: tuple[float, float] | None
+    reduce_to: int | None
+    grid_points: int
+    templates: list[Template]
+    robustness: RobustnessSpec | None = None
+    robust_iterations: int = 8
+    warnings: list[str] = field(default_factory=list)
+
+
+def load_spec(path: str | Path) -> DesignSpec:
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: file not found") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: invalid TOML: {exc}") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, expected a TOML spec") from None
+    return spec_from_dict(doc, source=str(path), base=path.parent)
+
+
+def _keys(table, allowed, where):
+    if not isinstance(table, Mapping):
+        raise InputError(f"{where} must be a table")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise InputError(f"{where} has unknown key {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
+
+
+def _number(value, where, *, positive=False, integer=False, minimum=None):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{where} must be a finite number, got {value!r}")
+    if integer and int(value) != value:
+        raise InputError(f"{where} must be a whole number, got {value!r}")
+    if positive and value <= 0:
+        raise InputError(f"{where} must be positive, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise InputError(f"{where} must be at least {minimum}, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _poly(value, where, *, monic=False):
+    if not isinstance(value, list) or not value:
+        raise InputError(f"{where} must be a non-empty list of numbers")
+    arr = np.array([_number(v, f"{where}[{i}]") for i, v in enumerate(value)])
+    if monic and abs(arr[0] - 1) > 1e-12:
+        raise InputError(f"{where} must start with 1 (a0 = 1), got {arr[0]:g}")
+    return arr
+
+
+def _plant(table, where, source, base, Ts=None) -> PlantSpec:
+    name = table.get("name", "plant" if "check" in where else where)
+    if "model" in table:
+        if "A" in table or "B" in table:
+            raise InputError(f"{source}: {where}: give either model or A and B, not both")
+        from greybox.modelfile import load_model
+
+        model_path = Path(table["model"])
+        if not model_path.is_absolute():
+            model_path = base / model_path
+        model = load_model(model_path)
+        theta = table.get("theta", {})
+        if not isinstance(theta, Mapping):
+            raise InputError(f"{source}: {where}.theta must be a table of name = value")
+        for key in theta:
+            if key not in model.parameters:
+                raise InputError(f"{source}: {where}.theta: {model_path} has no parameter {key!r}")
+        model = _with_values(model, {k: _number(v, f"{source}: {where}.theta.{k}") for k, v in theta.items()})
+        if not model.is_siso:
+            raise InputError(f"{source}: {where}: {model_path} is not SISO")
+        A, B = model.siso_polynomials()
+        delay = _number(table.get("delay", model.delay), f"{source}: {where}.delay", integer=True, minimum=0)
+        if Ts is not None and abs(model.Ts - Ts) > 1e-12 * Ts:
+            raise InputError(f"{source}: {where}: {model_path} has Ts = {model.Ts:g}, the design plant {Ts:g}")
+        return PlantSpec(str(name), A, B, delay, model.Ts, model)
+    for key in ("A", "B"):
+        if key not in table:
+            raise InputError(f"{source}: {where}: missing {key} (or give model = \"file.toml\")")
+    A = _poly(table["A"], f"{source}: {where}.A", monic=True)
+    b = _poly(table["B"], f"{source}: {where}.B")
+    if not np.any(b):
+        raise InputError(f"{source}: {where}.B is all zeros")
+    delay = _number(table.get("delay", 0), f"{source}: {where}.delay", integer=True, minimum=0)
+    if Ts is None:
+        if "Ts" not in table:
+            raise InputError(f"{source}: {where}: missing Ts (seconds)")
+        Ts = _number(table["Ts"], f"{source}: {where}.Ts", positive=True)
+    return PlantSpec(str(name), A, np.concatenate([[0.0], b]), delay, float(Ts))
+
+
+def _with_values(model, values):
+    from greybox.statespace import ParametricStateSpace
+
+    return ParametricStateSpace(parameters=model.parameters.with_values(values), symbols=model.symbols,
+                                matrices=model.symbolic_matrices(), time=model.time, Ts=model.Ts,
+                                discretization=model.discretization, delay=model.delay, name=model.name,
+                                source=model.source)
+
+
+def _resonant_pair(frequency_hz: float, damping: float, Ts: float) -> np.ndarray:
+    w = 2 * math.pi * frequency_hz * Ts
+    if not 0 < w < math.pi:
+        raise InputError(f"frequency {frequency_hz:g} Hz must lie between 0 and the Nyquist frequency {0.5 / Ts:g} Hz")
+    rho = math.exp(-damping * 2 * math.pi * frequency_hz * Ts)
+    return np.array([1.0, -2 * rho * math.cos(w), rho * rho])
+
+
+def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".")) -> DesignSpec:
+    _keys(doc, _TOP, f"{source}: top level")
+    for section in ("plant", "design"):
+        if section not in doc:
+            raise InputError(f"{source}: missing [{section}] section")
+    _keys(doc["plant"], _PLANT, f"{source}: [plant]")
+    plant = _plant(doc["plant"], "[plant]", source, base)
+    checks = []
+    raw_checks = doc["plant"].get("check", [])
+    if not isinstance(raw_checks, list):
+        raise InputError(f"{source}: [[plant.check]] must be an array of tables")
+    for i, table in enumerate(raw_checks):
+        _keys(table, _CHECK, f"{source}: [[plant.check]] {i}")
+        checks.append(_plant(table, f"[[plant.check]] {i}", source, base, Ts=plant.Ts))
+    design = doc["design"]
+    _keys(design, _DESIGN, f"{source}: [design]")
+    Ts = plant.Ts
+    HS = _poly(design.get("HS", [1.0]), f"{source}: [design].HS", monic=True)
+    HR = _poly(design.get("HR", [1.0]), f"{source}: [design].HR", monic=True)
+    if design.get("integrator", False) is True:
+        HS = poly_mul(HS, [1.0, -1.0])
+    for i, im in enumerate(design.get("internal_model", [])):
+        where = f"{source}: [design].internal_model[{i}]"
+        _keys(im, {"frequency_hz", "harmonics", "damping"}, where)
+        f0 = _number(im.get("frequency_hz"), f"{where}.frequency_hz", positive=True)
+        harmonics = _number(im.get("harmonics", 1), f"{where}.harmonics", integer=True, minimum=1)
+        damping = _number(im.get("damping", 0.0), f"{where}.damping", minimum=0)
+        for k in range(1, harmonics + 1):
+            try:
+                HS = poly_mul(HS, _resonant_pair(k * f0, damping, Ts))
+            except InputError as exc:
+                raise InputError(f"{where}: harmonic {k}: {exc}") from None
+    if design.get("nyquist_opening", False) is True:
+        HR = poly_mul(HR, [1.0, 1.0])
+    for i, notch in enumerate(design.get("notches", [])):
+        where = f"{source}: [design].notches[{i}]"
+        _keys(notch, {"frequency_hz", "damping"}, where)
+        try:
+            HR = poly_mul(HR, _resonant_pair(_number(notch.get("frequency_hz"), f"{where}.frequency_hz", positive=True),
+                                             _number(notch.get("damping", 0.0), f"{where}.damping", minimum=0), Ts))
+        except InputError as exc:
+            raise InputError(f"{where}: {exc}") from None
+    poles = design.get("poles", [])
+    if not isinstance(poles, list):
+        raise InputError(f"{source}: [design].poles must be a list of tables")
+    youla_order = _number(design.get("youla_order", 0), f"{source}: [design].youla_order", integer=True, minimum=0)
+    robust = design.get("robust", False)
+    if not isinstance(robust, bool):
+        raise InputError(f"{source}: [design].robust must be true or false")
+    objective = design.get("objective", "slack")
+    from .youla import OBJECTIVES
+
+    if objective not in OBJECTIVES:
+        raise InputError(f"{source}: [design].objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+    band = design.get("objective_band_hz")
+    if band is not None:
+        if not isinstance(band, list) or len(band) != 2:
+            raise InputError(f"{source}: [design].objective_band_hz must be [f_min, f_max]")
+        band = tuple(_number(v, f"{source}: [design].objective_band_hz") for v in band)
+    reduce_to = design.get("reduce_to")
+    if reduce_to is not None:
+        reduce_to = _number(reduce_to, f"{source}: [design].reduce_to", integer=True, minimum=1)
+    grid_points = _number(design.get("grid_points", 400), f"{source}: [design].grid_points", integer=True, minimum=20)
+    robust_iterations = _number(design.get("robust_iterations", 8), f"{source}: [design].robust_iterations",
+                                integer=True, minimum=1)
+
+    templates = []
+    margins = doc.get("margins", {})
+    _keys(margins, {"modulus", "delay_s"}, f"{source}: [margins]")
+    try:
+        if "modulus" in margins:
+            templates.append(modulus_template(_number(margins["modulus"], f"{source}: [margins].modulus")))
+        if "delay_s" in margins:
+            templates.append(delay_template(_number(margins["delay_s"], f"{source}: [margins].delay_s"), Ts))
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+    raw_templates = doc.get("template", [])
+    if not isinstance(raw_templates, list):
+        raise InputError(f"{source}: [[template]] must be an array of tables")
+    for i, t in enumerate(raw_templates):
+        where = f"{source}: [[template]] {i}"
+        _keys(t, _TEMPLATE, where)
+        for key in ("function", "upper_db"):
+            if key not in t:
+                raise InputError(f"{where}: missing {key}")
+        f_max = t.get("f_max_hz")
+        try:
+            templates.append(Template(t["function"], _number(t["upper_db"], f"{where}.upper_db"),
+                                      _number(t.get("f_min_hz", 0.0), f"{where}.f_min_hz", minimum=0),
+                                      None if f_max is None else _number(f_max, f"{where}.f_max_hz", positive=True),
+                                      name=str(t.get("name", ""))))
+        except InputError as exc:
+            raise InputError(f"{where}: {exc}") from None
+    robustness = None
+    if "robustness" in doc:
+        robustness = _robustness(doc["robustness"], source, plant)
+    return DesignSpec(source=source, plant=plant, checks=checks, HS=HS, HR=HR, poles=poles, youla_order=youla_order,
+                      robust=robust, objective=objective, objective_band_hz=band, reduce_to=reduce_to,
+                      grid_points=grid_points, templates=templates, robustness=robustness,
+                      robust_iterations=robust_iterations)
+
+
+def _robustness(table, source, plant) -> RobustnessSpec:
+    where = f"{source}: [robustness]"
+    _keys(table, _ROBUST, where)
+    if plant.model is None:
+        raise InputError(f"{where} needs the design plant as a model file ([plant] model = \"file.toml\")")
+    method = table.get("method", "grid")
+    if method not in ("grid", "monte_carlo"):
+        raise InputError(f"{where}.method must be \"grid\" or \"monte_carlo\", got {method!r}")
+    points = _number(table.get("points", 3), f"{where}.points", integer=True, minimum=2)
+    samples = _number(table.get("samples", 100), f"{where}.samples", integer=True, minimum=1)
+    seed = _number(table.get("seed", 0), f"{where}.seed", integer=True, minimum=0)
+    params = table.get("parameters", {})
+    if not isinstance(params, Mapping) or not params:
+        raise InputError(f"{where}.parameters must name at least one model parameter")
+    out = {}
+    for name, spec in params.items():
+        at = f"{where}.parameters.{name}"
+        if name not in plant.model.parameters:
+            raise InputError(f"{at}: the plant model has no parameter {name!r}")
+        if not isinstance(spec, Mapping):
+            raise InputError(f"{at} must be {{min, max}} or {{distribution, ...}}")
+        if "distribution" in spec:
+            _keys(spec, {"distribution", "mean", "std", "min", "max"}, at)
+            if spec["distribution"] == "normal":
+                out[name] = ("normal", _number(spec.get("mean"), f"{at}.mean"), _number(spec.get("std"), f"{at}.std",
+                                                                                    positive=True))
+            elif spec["distribution"] == "uniform":
+                lo, hi = _number(spec.get("min"), f"{at}.min"), _number(spec.get("max"), f"{at}.max")
+                if not lo < hi:
+                    raise InputError(f"{at}: min must be below max")
+                out[name] = ("uniform", lo, hi)
+            else:
+                raise InputError(f"{at}.distribution must be \"normal\" or \"uniform\", got {spec['distribution']!r}")
+            if method == "grid" and out[name][0] == "normal":
+                raise InputError(f"{at}: a normal distribution needs method = \"monte_carlo\"")
+        else:
+            _keys(spec, {"min", "max"}, at)
+            lo, hi = _number(spec.get("min"), f"{at}.min"), _number(spec.get("max"), f"{at}.max")
+            if not lo < hi:
+                raise InputError(f"{at}: min must be below max")
+            out[name] = ("uniform", lo, hi)
+    return RobustnessSpec(method, points, samples, seed, out)

@@ -158,6 +158,13 @@ class DesignResult:
         return fig
 
 
+def _trim(p: np.ndarray) -> np.ndarray:
+    """Drop trailing coefficients below 1e-12 of the largest (round-off of the Youla and reduction algebra)."""
+    p = np.asarray(p, dtype=float)
+    keep = np.nonzero(np.abs(p) > 1e-12 * np.abs(p).max())[0]
+    return p[: keep[-1] + 1] if keep.size else p[:1]
+
+
 def check_plant(plant: PlantSpec, R, S, templates, omega) -> PlantCheck:
     loop = Loop(plant.A, plant.B, plant.delay, R, S, plant.Ts, plant.name)
     return PlantCheck(plant.name, loop.is_stable(), margins(loop, omega), check_templates(loop, templates, omega), loop)
@@ -207,5 +214,5 @@ def design(spec: DesignSpec, *, executor=None, progress=None) -> DesignResult:
         from .robustness import analyse
 
         robustness = analyse(spec, R, S, executor=executor, progress=progress).to_dict()
-    return DesignResult(spec=spec, R=R, S=S, P=nominal.loop.P, nominal=nominal, checks=checks, youla=youla,
+    return DesignResult(spec=spec, R=_trim(R), S=_trim(S), P=_trim(nominal.loop.P), nominal=nominal, checks=checks, youla=youla,
                         bezout_condition=bez.condition, reduction=reduction, robustness=robustness, warnings=warnings)

@@ -147,6 +147,126 @@ def _cmd_fit_scurve(args: argparse.Namespace) -> int:
     return 2 if failed else 0
 
 
+def _cmd_design(args: argparse.Namespace) -> int:
+    from control_design.design import design
+    from control_design.spec import load_spec
+
+    from .outputs import save_figure, write_json
+
+    spec = load_spec(args.spec)
+    progress = _ProgressBar(1, "robustness") if spec.robustness is not None else None
+    if progress is not None:
+        progress = _RobustnessProgress()
+    result = design(spec, progress=progress)
+    _warn(result.warnings)
+    print(result.text())
+    if args.json:
+        write_json(args.json, result.to_dict())
+    if args.plot:
+        save_figure(result.plot(), args.plot)
+    return 0
+
+
+class _RobustnessProgress:
+    def __init__(self):
+        self.bar = None
+
+    def __call__(self, done: int, total: int, row=None) -> None:
+        if self.bar is None:
+            self.bar = _ProgressBar(total, "robustness")
+        self.bar(done, total, row or {})
+
+
+def _cmd_reduce(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from control_design.reduction import balanced_truncation, hinf_error, reduce_controller
+
+    from .outputs import write_json
+
+    path = Path(args.input)
+    if not path.exists():
+        raise InputError(f"{path}: file not found")
+    suffix = path.suffix.lower()
+    if suffix == ".json":
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"{path}: invalid JSON ({exc})") from None
+        for key in ("R", "S"):
+            if key not in doc:
+                raise InputError(f"{path}: missing key {key!r} (a controller JSON holds R and S)")
+        Ts = doc.get("Ts", 1.0)
+        red = reduce_controller(doc["R"], doc["S"], float(Ts), args.order, HS=doc.get("HS", [1.0]),
+                                HR=doc.get("HR", [1.0]))
+        _warn(red.warnings)
+        out = {"input": str(path), "kind": "controller", **red.to_dict(), "Ts": Ts}
+        print(f"{path}: controller reduced from nS = {red.from_order} to nS = {red.S.size - 1}, nR = {red.R.size - 1}; "
+              f"2Σ bound {red.error_bound:.4g}, measured H∞ error {red.hinf_error:.4g}")
+        print("  R = [" + ", ".join(f"{v:.8g}" for v in red.R) + "]")
+        print("  S = [" + ", ".join(f"{v:.8g}" for v in red.S) + "]")
+        if args.output:
+            raise InputError("--output .npz is for state-space inputs; a controller is written with --json")
+    elif suffix in (".mat", ".npz"):
+        A, B, C, D, dt = _load_state_space(path)
+        red = balanced_truncation(A, B, C, D, args.order, dt=dt)
+        error = hinf_error((A, B, C, red.D, dt), red)
+        out = {"input": str(path), "kind": "state space", **red.to_dict(), "hinf_error": error,
+               "from_order": int(A.shape[0])}
+        kind = "continuous" if dt is None else f"discrete (dt = {dt:g} s)"
+        print(f"{path}: {kind}, {A.shape[0]} states reduced to {red.order} ({red.n_unstable} unstable or marginal kept)")
+        print(f"  Hankel singular values: " + ", ".join(f"{v:.5g}" for v in red.hsv[: min(12, red.hsv.size)])
+              + (" ..." if red.hsv.size > 12 else ""))
+        print(f"  2Σ error bound {red.error_bound:.4g}, measured H∞ error {error:.4g}")
+        if args.output:
+            from .outputs import _atomic, _target
+
+            target = _target(args.output)
+            arrays = {"A": red.A, "B": red.B, "C": red.C, "D": red.D}
+            if dt is not None:
+                arrays["dt"] = np.array(dt)
+            _atomic(target, lambda fh: np.savez(fh, **arrays))
+    else:
+        raise InputError(f"{path}: expected a controller .json or a state-space .mat or .npz file")
+    if args.json:
+        write_json(args.json, out)
+    return 0
+
+
+def _load_state_space(path):
+    import numpy as np
+
+    try:
+        if path.suffix.lower() == ".mat":
+            from scipy.io import loadmat
+
+            raw = loadmat(path)
+        else:
+            raw = dict(np.load(path, allow_pickle=False))
+    except Exception as exc:  # noqa: BLE001 - any reader failure is bad input
+        raise InputError(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
+    mats = {}
+    for key in ("A", "B", "C", "D"):
+        if key not in raw:
+            if key == "D":
+                continue
+            raise InputError(f"{path}: missing matrix {key}")
+        value = raw[key]
+        value = value.toarray() if hasattr(value, "toarray") else np.asarray(value)
+        if not np.issubdtype(value.dtype, np.number):
+            raise InputError(f"{path}: {key} is not numeric")
+        mats[key] = np.atleast_2d(value.astype(float))
+    dt = None
+    for key in ("dt", "Ts"):
+        if key in raw:
+            value = float(np.asarray(raw[key]).ravel()[0])
+            dt = value if value > 0 else None
+    return mats["A"], mats["B"], mats["C"], mats.get("D"), dt
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="greybox", description="Grey-box models, closed-loop identification and digital RS control design.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
@@ -187,6 +307,25 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--plots", action="store_true", help="batch mode: also write <file>.png")
     fit.add_argument("--debug", action="store_true", help="show tracebacks")
     fit.set_defaults(func=_cmd_fit_scurve)
+
+    des = sub.add_parser("design", help="design a digital RS controller from a spec file (pole placement, Youla shaping)",
+                         description="Pole placement with fixed parts, sensitivity shaping by a convex Youla–Kučera "
+                         "program (clarabel), optional reduction, and verification on a fine grid.")
+    des.add_argument("spec", metavar="SPEC.toml", help="design spec")
+    des.add_argument("--json", metavar="OUT", help="write R, S, P, margins, templates, checks and the Youla report")
+    des.add_argument("--plot", metavar="OUT.png", help="plot |S_yp| and |S_up| with their templates")
+    des.add_argument("--debug", action="store_true", help="show tracebacks")
+    des.set_defaults(func=_cmd_design)
+
+    red = sub.add_parser("reduce", help="balanced truncation of a controller JSON or a state-space .mat/.npz",
+                         description="Balanced truncation (discrete or continuous), unstable and marginal parts kept.")
+    red.add_argument("input", metavar="INPUT", help="controller .json (R, S, optional HS, HR, Ts) or .mat/.npz "
+                     "(A, B, C, optional D and dt or Ts)")
+    red.add_argument("--order", type=int, required=True, help="order of the reduced model (nS for a controller)")
+    red.add_argument("--json", metavar="OUT", help="write hsv, order, error_bound and hinf_error")
+    red.add_argument("--output", metavar="OUT.npz", help="write the reduced A, B, C, D (and dt)")
+    red.add_argument("--debug", action="store_true", help="show tracebacks")
+    red.set_defaults(func=_cmd_reduce)
     return parser
 
 

@@ -1,0 +1,139 @@
+"""Multi-model design (``robust = true``): the templates for every check plant as well as the design plant.
+
+Q is parametrized around the design plant, so for a check plant i the closed loop P_i(q) = A_i S(q) + q⁻ᵈⁱ B_i R(q)
+and each sensitivity function X_i = N_i(q)/P_i(q) are ratios of affine functions of the Youla coefficients q: the
+constraint |N_i| ≤ τ b |P_i| is not convex. Iterative convex approximation (a convex–concave procedure): at the current
+q_k, |P_i(q)| ≥ ℓ_i(q) = Re(conj(P_i(q_k)) P_i(q)) / |P_i(q_k)|, exact at q_k. Each iteration solves
+
+    minimise s   subject to   |X_0(q)| ≤ s·b                                   (design plant, exact cones)
+                              |N_i(q)| ≤ b·(τ_k (ℓ_i(q) − |P_i,k|) + s |P_i,k|)   (check plants, linearised)
+
+where τ_k is the worst template level (max |X|/b over all plants and templates) reached so far. At q = q_k the check
+constraint reads |X_i(q_k)| ≤ s·b, so q_k is feasible; a step is accepted only when the true worst level τ decreases and
+every check plant stays stable, otherwise it is halved towards q_k. τ ≤ 1 means every template holds for every plant.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from greybox.errors import ComputationError
+
+from .sensitivity import Loop
+from .youla import YoulaResult, _delayed, _ev, affine_terms, controller, youla_shape
+
+__all__ = ["robust_youla", "worst_level"]
+
+
+def _check_terms(function, A, B, d, Ai, Bi, di, R0p, S0p, HR, HS, omega):
+    """(n0, n1) and (p0, p1): N_i = n0 + n1 Q and P_i = p0 + p1 Q on the grid, for check plant (Ai, Bi, di)."""
+    z = np.exp(-1j * omega)
+    a, qb, hr, hs = _ev(A, z), _ev(_delayed(B, d), z), _ev(HR, z), _ev(HS, z)
+    ai, qbi = _ev(Ai, z), _ev(_delayed(Bi, di), z)
+    r0, s0 = hr * _ev(R0p, z), hs * _ev(S0p, z)
+    r1, s1 = hr * a * hs, -hs * qb * hr  # R = r0 + r1 Q, S = s0 + s1 Q
+    p0, p1 = ai * s0 + qbi * r0, ai * s1 + qbi * r1
+    n = {"Syp": (ai * s0, ai * s1), "Sup": (-ai * r0, -ai * r1), "Syv": (qbi * s0, qbi * s1), "Syr": (qbi * r0, qbi * r1)}
+    return n[function], (p0, p1)
+
+
+def worst_level(loops, templates, omega) -> float:
+    """max over loops and templates of max_ω |X|/b."""
+    level = 0.0
+    for loop in loops:
+        for t in templates:
+            b = t.bound(omega, loop.Ts)
+            mask = np.isfinite(b)
+            if mask.any():
+                level = max(level, float(np.max(np.abs(loop.response(t.function, omega[mask])) / b[mask])))
+    return level
+
+
+def robust_youla(spec, args, grid, warnings) -> YoulaResult:
+    import cvxpy as cp
+
+    A, B, d, R0p, S0p, HR, HS, P, Ts = args
+    templates = spec.templates
+    start = youla_shape(*args, templates, order=spec.youla_order, objective="slack", omega=grid)
+    order = spec.youla_order
+    E = np.exp(-1j * np.outer(grid, np.arange(order + 1)))
+    plants = [spec.plant, *spec.checks]
+
+    def loops(Q):
+        R, S = controller(A, B, d, R0p, S0p, HR, HS, Q)
+        return [Loop(p.A, p.B, p.delay, R, S, Ts, p.name) for p in plants]
+
+    q_k = start.Q
+    current = loops(q_k)
+    if not all(lp.is_stable() for lp in current[1:]):
+        warnings.append("robust design: the nominal Youla solution destabilises a check plant; the iteration starts "
+                        "from it anyway and only accepts steps that keep every check plant stable")
+    tau = worst_level(current, templates, grid)
+    history = [tau]
+    total_time = start.solve_time_s
+    status = start.status
+    for _ in range(spec.robust_iterations):
+        q = cp.Variable(order + 1)
+        s = cp.Variable(nonneg=True)
+        constraints = []
+        for t in templates:
+            b = t.bound(grid, Ts)
+            mask = np.isfinite(b)
+            if not mask.any():
+                continue
+            c0, c1 = affine_terms(t.function, A, B, d, R0p, S0p, HR, HS, P, grid[mask])
+            M = c1[:, None] * E[mask]
+            X = cp.vstack([(M.real @ q + c0.real) / b[mask], (M.imag @ q + c0.imag) / b[mask]])
+            constraints.append(cp.norm(X, 2, axis=0) <= s)
+            for p in spec.checks:
+                (n0, n1), (p0, p1) = _check_terms(t.function, A, B, d, p.A, p.B, p.delay, R0p, S0p, HR, HS, grid[mask])
+                Pk = p0 + p1 * (E[mask] @ q_k)
+                mag = np.abs(Pk)
+                c = np.conj(Pk) / mag
+                Nq = n1[:, None] * E[mask]
+                Pq = p1[:, None] * E[mask]
+                ell = (c * p0).real + ((c[:, None] * Pq).real @ q)  # Re(conj(P_k) P(q)) / |P_k|
+                rhs = cp.multiply(b[mask], tau * (ell - mag) + cp.multiply(mag, s))
+                constraints.append(cp.norm(cp.vstack([Nq.real @ q + n0.real, Nq.imag @ q + n0.imag]), 2, axis=0)
+                                   <= rhs)
+        problem = cp.Problem(cp.Minimize(s), constraints)
+        try:
+            problem.solve(solver="CLARABEL")
+        except cp.error.SolverError as exc:
+            warnings.append(f"robust design: clarabel failed ({exc}); keeping the last accepted controller")
+            break
+        total_time += float(getattr(problem.solver_stats, "solve_time", 0.0) or 0.0)
+        if problem.status not in ("optimal", "optimal_inaccurate") or q.value is None:
+            warnings.append(f"robust design: iteration problem {problem.status}; keeping the last accepted controller")
+            break
+        step = np.asarray(q.value) - q_k
+        accepted = False
+        for _ in range(6):
+            trial = q_k + step
+            trial_loops = loops(trial)
+            level = worst_level(trial_loops, templates, grid)
+            if all(lp.is_stable() for lp in trial_loops) and level < tau - 1e-9:
+                q_k, tau, accepted = trial, level, True
+                break
+            step = step / 2
+        history.append(tau)
+        if not accepted or history[-2] - tau < 1e-4 * history[-2]:
+            break
+    R, S = controller(A, B, d, R0p, S0p, HR, HS, q_k)
+    if not all(lp.is_stable() for lp in loops(q_k)):
+        raise ComputationError("robust design: no controller found that stabilises every check plant")
+    binding = None
+    best = -math.inf
+    for lp in loops(q_k):
+        for t in templates:
+            b = t.bound(grid, Ts)
+            mask = np.isfinite(b)
+            if mask.any():
+                lvl = float(np.max(np.abs(lp.response(t.function, grid[mask])) / b[mask]))
+                if lvl > best:
+                    best, binding = lvl, f"{t.label} for {lp.name}"
+    warnings.append("robust design: worst template level per iteration " + ", ".join(f"{h:.4f}" for h in history))
+    return YoulaResult(Q=q_k, R=R, S=S, objective="slack (robust)", t=float(tau), value=float(tau), status=status,
+                       solve_time_s=total_time, binding=binding)

@@ -1,0 +1,115 @@
+"""Robustness over a set of physical parameters: a grid or seeded Monte Carlo draws of a model file's parameters.
+
+Each plant of the set is evaluated in closed loop with the controller: stability, margins and template checks. The
+report holds one row per plant, the worst case of each margin and the fraction of plants that pass (stable with every
+template met). Plants run through any ``concurrent.futures`` executor (a Dask client's ``get_executor()`` works too);
+``progress(done, total)`` is called as they finish.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from concurrent.futures import Executor, as_completed
+from dataclasses import dataclass
+
+import numpy as np
+
+from greybox.errors import InputError
+
+from .sensitivity import Loop, margins
+from .templates import check_templates
+
+__all__ = ["parameter_samples", "analyse", "RobustnessReport", "MAX_PLANTS"]
+
+MAX_PLANTS = 20000
+
+
+def parameter_samples(robustness, nominal: dict) -> list[dict]:
+    """The parameter dicts of the uncertainty set (grid: the Cartesian product; Monte Carlo: seeded draws)."""
+    names = list(robustness.parameters)
+    if robustness.method == "grid":
+        axes = [np.linspace(lo, hi, robustness.points) for _, lo, hi in robustness.parameters.values()]
+        count = robustness.points ** len(names)
+        if count > MAX_PLANTS:
+            raise InputError(f"[robustness] grid of {count} plants exceeds {MAX_PLANTS}; lower points or use Monte Carlo")
+        return [dict(nominal, **dict(zip(names, map(float, values)))) for values in itertools.product(*axes)]
+    rng = np.random.default_rng(robustness.seed)
+    draws = {}
+    for name, (kind, a, b) in robustness.parameters.items():
+        draws[name] = rng.normal(a, b, robustness.samples) if kind == "normal" else rng.uniform(a, b, robustness.samples)
+    return [dict(nominal, **{n: float(draws[n][k]) for n in names}) for k in range(robustness.samples)]
+
+
+def _evaluate(A, B, d, R, S, Ts, templates, omega) -> dict:
+    loop = Loop(A, B, d, R, S, Ts)
+    stable = loop.is_stable()
+    m = margins(loop, omega)
+    checks = check_templates(loop, templates, omega)
+    worst = max((c.worst_db for c in checks), default=-math.inf)
+    return {"stable": stable, "modulus": m.modulus, "delay_s": m.delay_s, "phase_deg": m.phase_deg,
+            "gain_db": m.gain_db, "violated": [c.template.label for c in checks if not c.satisfied],
+            "worst_template_db": worst, "passed": bool(stable and all(c.satisfied for c in checks))}
+
+
+@dataclass
+class RobustnessReport:
+    method: str
+    rows: list[dict]
+
+    def to_dict(self) -> dict:
+        n = len(self.rows)
+        passed = sum(r["passed"] for r in self.rows)
+        stable = [r for r in self.rows if r["stable"]]
+        worst = min(self.rows, key=lambda r: (r["stable"], r["modulus"]))
+        fin = lambda v: v if isinstance(v, float) and math.isfinite(v) else None  # noqa: E731
+        return {
+            "method": self.method,
+            "plants": n,
+            "fraction_passed": passed / n if n else None,
+            "fraction_stable": len(stable) / n if n else None,
+            "worst_modulus": min((r["modulus"] for r in stable), default=None),
+            "worst_delay_s": fin(min((r["delay_s"] for r in stable), default=math.nan)),
+            "worst_phase_deg": fin(min((r["phase_deg"] for r in stable), default=math.nan)),
+            "worst_gain_db": fin(min((r["gain_db"] for r in stable), default=math.nan)),
+            "worst_case": {k: (fin(v) if isinstance(v, float) else v) for k, v in worst.items()},
+            "rows": [{k: (fin(v) if isinstance(v, float) else v) for k, v in r.items()} for r in self.rows],
+        }
+
+
+def analyse(spec, R, S, *, executor: Executor | None = None, progress=None, n_freq: int = 2048) -> RobustnessReport:
+    """Evaluate the controller R/S on every plant of ``spec.robustness``."""
+    from .sensitivity import frequency_grid
+
+    rob = spec.robustness
+    model = spec.plant.model
+    nominal = model.parameters.as_dict()
+    samples = parameter_samples(rob, nominal)
+    omega = frequency_grid(n_freq)
+    jobs = []
+    for theta in samples:
+        try:
+            A, B = model.siso_polynomials(theta)
+        except Exception as exc:  # noqa: BLE001 - a plant outside the model's domain is reported, not fatal
+            jobs.append((theta, exc))
+            continue
+        jobs.append((theta, (A, B, spec.plant.delay, R, S, spec.plant.Ts, spec.templates, omega)))
+    rows: list[dict | None] = [None] * len(jobs)
+    futures = {}
+    for i, (theta, job) in enumerate(jobs):
+        if isinstance(job, Exception):
+            rows[i] = {"theta": theta, "stable": False, "modulus": 0.0, "delay_s": 0.0, "phase_deg": math.nan,
+                       "gain_db": math.nan, "violated": [f"model failed: {job}"], "worst_template_db": math.inf,
+                       "passed": False}
+        elif executor is None:
+            rows[i] = {"theta": theta, **_evaluate(*job)}
+            if progress is not None:
+                progress(sum(r is not None for r in rows), len(jobs))
+        else:
+            futures[executor.submit(_evaluate, *job)] = i
+    for done, future in enumerate(as_completed(futures), start=1):
+        i = futures[future]
+        rows[i] = {"theta": jobs[i][0], **future.result()}
+        if progress is not None:
+            progress(sum(r is not None for r in rows), len(jobs))
+    return RobustnessReport(rob.method, [r for r in rows if r is not None])

@@ -120,6 +120,13 @@ class DesignResult:
             for t in c.templates:
                 lines.append(f"    {'ok  ' if t.satisfied else 'FAIL'} {t.template.label}: worst {t.worst_db:+.3f} dB "
                              f"at {t.worst_frequency_hz:.4g} Hz")
+        if self.robustness:
+            rb = self.robustness
+            worst = rb["worst_case"]
+            theta = ", ".join(f"{k}={v:.4g}" for k, v in worst["theta"].items())
+            lines.append(f"  robustness ({rb['method']}, {rb['plants']} plants): {100 * rb['fraction_passed']:.1f}% pass, "
+                         f"{100 * rb['fraction_stable']:.1f}% stable; worst modulus margin "
+                         f"{rb['worst_modulus'] if rb['worst_modulus'] is not None else float('nan'):.4f} at {theta}")
         if self.reduction:
             r = self.reduction
             lines.append(f"  reduced from nS = {r['from_order']} to {r['order']}: error bound {r['error_bound']:.3g}, "

@@ -1,0 +1,172 @@
+"""The design chain from spec files: Youla designs meet their templates on a fine grid with P unchanged, objectives,
+infeasibility, fixed parts, reduction, multi-model design, robustness analysis and bad specs."""
+
+import copy
+import math
+import tomllib
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+from conftest import DATA
+from control_design.bezout import solve_bezout
+from control_design.design import design, verification_grid
+from control_design.poles import desired_polynomial
+from control_design.robust_design import worst_level
+from control_design.sensitivity import Loop
+from control_design.spec import load_spec, spec_from_dict
+from greybox import ComputationError, InputError
+from greybox.polynomials import poly_roots
+
+EXAMPLE = tomllib.loads((DATA / "design_example.toml").read_text())
+
+
+def spec(**changes):
+    doc = copy.deepcopy(EXAMPLE)
+    for path, value in changes.items():
+        section, key = path.split("__")
+        if value is None:
+            doc[section].pop(key, None)
+        else:
+            doc[section][key] = value
+    return spec_from_dict(doc, source="test.toml", base=DATA)
+
+
+def test_youla_design_meets_templates_and_keeps_P():
+    result = design(spec())
+    assert result.youla.status == "optimal" and result.youla.t < 1
+    assert result.templates_met
+    loop = result.nominal.loop
+    # independent check of every template on a grid 4× finer than the verification grid
+    w = verification_grid(80000)
+    for t in result.spec.templates:
+        b = t.bound(w, loop.Ts)
+        m = np.isfinite(b)
+        assert np.all(np.abs(loop.response(t.function, w[m])) <= b[m] * (1 + 1e-6)), t.label
+    # the closed-loop poles are those of P (pole placement), plus poles at the origin from the FIR Q
+    P = desired_polynomial(EXAMPLE["design"]["poles"], 0.05)
+    poles = poly_roots(result.P)
+    placed = poly_roots(P)
+    for z in placed:
+        assert np.min(np.abs(poles - z)) < 1e-7
+    extra = np.array(sorted(poles, key=lambda z: min(np.abs(placed - z))))[placed.size:]
+    assert np.all(np.abs(extra) < 1e-3)
+    # the fixed parts: integrator in S, zero at Nyquist in R
+    assert abs(np.sum(result.S)) < 1e-10
+    assert abs(np.polyval(result.R[::-1], -1.0)) < 1e-10
+
+
+def test_pole_placement_alone_is_the_bezout_solution():
+    result = design(spec(design__youla_order=0))
+    d = EXAMPLE["design"]
+    ref = solve_bezout([1, -1.5, 0.7], [0, 1.0, 0.5], 2, desired_polynomial(d["poles"], 0.05), HS=d["HS"], HR=d["HR"])
+    np.testing.assert_allclose(result.R, ref.R, atol=1e-12)
+    np.testing.assert_allclose(result.S, ref.S, atol=1e-12)
+    assert result.youla is None
+
+
+@pytest.mark.parametrize("objective", ["min_sup", "min_syp", "min_q"])
+def test_other_objectives_keep_the_templates_hard(objective):
+    s = spec(design__objective=objective, design__objective_band_hz=[2.0, 10.0])
+    result = design(s)
+    assert result.youla.t is None and result.templates_met
+
+
+def test_infeasible_templates_name_the_binding_one():
+    doc = copy.deepcopy(EXAMPLE)
+    doc["design"]["objective"] = "min_q"
+    doc["template"].append({"function": "Syp", "upper_db": -40.0, "f_min_hz": 0.0, "f_max_hz": 5.0})
+    with pytest.raises(ComputationError, match=r"binding template is \|Syp\| ≤ -40 dB"):
+        design(spec_from_dict(doc, source="t.toml"))
+    doc["design"]["objective"] = "slack"  # the slack problem is always solvable and reports t > 1
+    result = design(spec_from_dict(doc, source="t.toml"))
+    assert result.youla.t > 1 and "-40 dB" in result.youla.binding
+    assert any("cannot all be met" in w for w in result.warnings)
+
+
+def test_internal_model_rejects_a_periodic_disturbance():
+    doc = copy.deepcopy(EXAMPLE)
+    doc["design"]["internal_model"] = [{"frequency_hz": 1.0, "harmonics": 2}]
+    result = design(spec_from_dict(doc, source="t.toml"))
+    loop = result.nominal.loop
+    for f in (1.0, 2.0):
+        assert abs(loop.response("Syp", np.array([2 * math.pi * f * 0.05]))[0]) < 1e-9
+
+
+def test_reduction_in_the_spec_is_checked_in_closed_loop():
+    # unweighted balanced truncation of this 16th-order controller keeps the loop stable down to nS = 9 ...
+    result = design(spec(design__reduce_to=9))
+    assert result.S.size - 1 == 9 and result.reduction["order"] == 9
+    assert result.nominal.stable
+    assert result.reduction["hinf_error"] <= result.reduction["error_bound"] * (1 + 1e-9)
+    assert abs(np.sum(result.S)) < 1e-9  # integrator kept
+    assert result.templates_met
+    # ... and below that the closed loop is checked and the failure reported, not hidden
+    with pytest.raises(ComputationError, match="does not stabilise the design plant"):
+        design(spec(design__reduce_to=4))
+
+
+def test_robust_design_lowers_the_worst_case_over_all_plants():
+    nominal_only = design(spec())
+    robust = design(spec(design__robust=True))
+    w = verification_grid(8000)
+    level = lambda r: worst_level([r.nominal.loop, *[c.loop for c in r.checks]], r.spec.templates, w)  # noqa: E731
+    assert all(c.stable for c in robust.checks)
+    assert level(robust) <= level(nominal_only) + 1e-6
+    assert robust.youla.objective == "slack (robust)"
+
+
+def test_robustness_analysis_is_reproducible_and_parallel():
+    s = load_spec(DATA / "robust_example.toml")
+    a = design(s).robustness
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        b = design(s, executor=pool).robustness
+    assert a == b
+    assert a["plants"] == 27 and 0 <= a["fraction_passed"] <= 1
+    doc = tomllib.loads((DATA / "robust_example.toml").read_text())
+    doc["robustness"] = {"method": "monte_carlo", "samples": 12, "seed": 4,
+                         "parameters": {"zeta": {"distribution": "normal", "mean": 0.1, "std": 0.02}}}
+    mc1 = design(spec_from_dict(doc, source="r.toml", base=DATA)).robustness
+    mc2 = design(spec_from_dict(doc, source="r.toml", base=DATA)).robustness
+    assert mc1 == mc2 and mc1["plants"] == 12
+    zetas = [r["theta"]["zeta"] for r in mc1["rows"]]
+    assert len(set(zetas)) == 12
+    assert mc1["worst_modulus"] == min(r["modulus"] for r in mc1["rows"] if r["stable"])
+    # one row recomputed by hand: the plant at that θ in closed loop with the designed controller
+    result = design(spec_from_dict(doc, source="r.toml", base=DATA))
+    row = result.robustness["rows"][3]
+    A, B = s.plant.model.siso_polynomials(row["theta"])
+    loop = Loop(A, B, s.plant.delay, result.R, result.S, s.plant.Ts)
+    w = verification_grid(4000)
+    assert loop.is_stable() == row["stable"]
+    assert row["modulus"] == pytest.approx(np.min(np.abs(1 + loop.open_loop(w))), rel=1e-3)
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda d: d["design"].update(colour=1), "[design] has unknown key 'colour'"),
+        (lambda d: d["plant"].pop("A"), "[plant]: missing A"),
+        (lambda d: d["plant"].update(A=[2, 1]), "[plant].A must start with 1"),
+        (lambda d: d["plant"].update(Ts=-1), "[plant].Ts must be positive"),
+        (lambda d: d["plant"].update(delay=1.5), "[plant].delay must be a whole number"),
+        (lambda d: d["template"][0].update(function="Sxx"), "[[template]] 0: template function must be one of"),
+        (lambda d: d["template"][0].update(f_max_hz=-1.0), "[[template]] 0.f_max_hz must be positive"),
+        (lambda d: d["template"][0].pop("upper_db"), "[[template]] 0: missing upper_db"),
+        (lambda d: d["margins"].update(modulus=2.0), "[margins] modulus must be in (0, 1.5)"),
+        (lambda d: d["design"].update(poles=[{"frequency_hz": 1.0}]), "[design].poles[0]: unknown keys"),
+        (lambda d: d["design"].update(objective="fastest"), "[design].objective must be one of"),
+        (lambda d: d["design"].update(internal_model=[{"frequency_hz": 30.0}]), "must lie between 0 and the Nyquist"),
+        (lambda d: d["plant"].update(model="missing.toml"), "give either model or A and B"),
+        (lambda d: d.update(robustness={"method": "grid", "parameters": {"x": {"min": 0, "max": 1}}}),
+         "[robustness] needs the design plant as a model file"),
+    ],
+)
+def test_bad_specs_name_the_key(mutate, message):
+    doc = copy.deepcopy(EXAMPLE)
+    mutate(doc)
+    with pytest.raises(InputError) as info:
+        design(spec_from_dict(doc, source="bad.toml"))
+    assert "bad.toml" in str(info.value)
+    assert message in str(info.value)

@@ -124,7 +124,9 @@ def youla_shape(
         bound = np.concatenate(bounds)
         # scale each cone by its bound: ‖X/b‖ ≤ t (or ≤ 1), better conditioned than b spanning decades
         X = cp.vstack([(Mre @ q + c_re) / bound, (Mim @ q + c_im) / bound])
-        constraints.append(cp.norm(X, 2, axis=0) <= (t if t is not None else 1.0))
+        level = t * np.ones(bound.size) if t is not None else np.ones(bound.size)
+        # cp.SOC(level, X, axis=0): one 3-dimensional cone per grid point, with no auxiliary variables
+        constraints.append(cp.SOC(level, X, axis=0))
     if objective == "slack":
         goal = t
     elif objective == "min_q":

@@ -202,7 +202,8 @@ def design(spec: DesignSpec, *, executor=None, progress=None) -> DesignResult:
     if spec.reduce_to is not None:
         from .reduction import reduce_controller
 
-        red = reduce_controller(R, S, plant.Ts, spec.reduce_to, HS=spec.HS, HR=spec.HR)
+        red = reduce_controller(R, S, plant.Ts, spec.reduce_to, HS=spec.HS, HR=spec.HR,
+                                plant=(plant.A, plant.B, plant.delay))
         reduction = red.to_dict()
         R, S = red.R, red.S
         warnings += red.warnings

@@ -92,8 +92,28 @@ def hankel_singular_values(A, B, C, dt=None) -> np.ndarray:
     return np.linalg.svd(_factor(Wo).T @ _factor(Wc), compute_uv=False)
 
 
-def balanced_truncation(A, B, C, D=None, order: int = 1, *, dt: float | None = None, tol: float = 1e-9) -> ReducedModel:
-    """Reduce (A, B, C, D) to ``order`` states; ``dt`` None for continuous time, the sampling period otherwise."""
+def _weighted_controllability(As, Bs, weight, dt):
+    """Enns' input-weighted controllability Gramian: the (1,1) block of the Gramian of the cascade W → G."""
+    Aw, Bw, Cw, Dw = (np.atleast_2d(np.asarray(x, dtype=float)) for x in weight)
+    n, nw = As.shape[0], Aw.shape[0]
+    A_aug = np.block([[As, Bs @ Cw], [np.zeros((nw, n)), Aw]])
+    B_aug = np.vstack([Bs @ Dw, Bw])
+    if dt is None:
+        W = sla.solve_continuous_lyapunov(A_aug, -B_aug @ B_aug.T)
+    else:
+        W = sla.solve_discrete_lyapunov(A_aug, B_aug @ B_aug.T)
+    return W[:n, :n]
+
+
+def balanced_truncation(A, B, C, D=None, order: int = 1, *, dt: float | None = None, tol: float = 1e-9,
+                        input_weight=None) -> ReducedModel:
+    """Reduce (A, B, C, D) to ``order`` states; ``dt`` None for continuous time, the sampling period otherwise.
+
+    ``input_weight`` = (Aw, Bw, Cw, Dw), a stable system W: frequency-weighted truncation after Enns, which balances
+    the input-weighted controllability Gramian (the cascade W → G) against the plain observability Gramian, so the
+    error ‖(G − G_r) W‖ is what is kept small. The 2Σ bound then holds for no norm and is reported for the weighted
+    singular values only as a guide.
+    """
     A, B, C = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (A, B, C))
     n = A.shape[0]
     if A.shape != (n, n) or B.shape[0] != n or C.shape[1] != n:
@@ -113,6 +133,8 @@ def balanced_truncation(A, B, C, D=None, order: int = 1, *, dt: float | None = N
         Ar, Br, Cr = As, Bs, Cs
     else:
         Wc, Wo = _gramians(As, Bs, Cs, dt, quasi_triangular=True)
+        if input_weight is not None:
+            Wc = _weighted_controllability(As, Bs, input_weight, dt)
         Lc, Lo = _factor(Wc), _factor(Wo)
         U, sigma, Vt = np.linalg.svd(Lo.T @ Lc)
         hsv = sigma
@@ -163,11 +185,13 @@ class ControllerReduction:
     error_bound: float
     hinf_error: float
     warnings: list[str] = field(default_factory=list)
+    stability_measure: float | None = None  # max|W (K' − K'_r)| for the closed-loop weight; < 1 ⇒ stable
 
     def to_dict(self) -> dict:
         return {"order": self.order, "from_order": self.from_order, "nR": int(self.R.size - 1),
                 "nS": int(self.S.size - 1), "R": self.R.tolist(), "S": self.S.tolist(), "hsv": self.hsv.tolist(),
-                "error_bound": self.error_bound, "hinf_error": self.hinf_error}
+                "error_bound": self.error_bound, "hinf_error": self.hinf_error,
+                "weighted": self.stability_measure is not None, "stability_measure": self.stability_measure}
 
 
 def divide_exact(p, f, *, name="polynomial", factor="fixed part"):
@@ -184,8 +208,14 @@ def divide_exact(p, f, *, name="polynomial", factor="fixed part"):
     return quotient
 
 
-def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,)) -> ControllerReduction:
-    """Reduce K = R/S to nS = ``order``, keeping H_S and H_R exactly (and any unstable root of S')."""
+def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,), plant=None) -> ControllerReduction:
+    """Reduce K = R/S to nS = ``order``, keeping H_S and H_R exactly (and any unstable root of S').
+
+    With ``plant`` = (A, B, d), the truncation is weighted for closed-loop stability: K − K_r = (H_R/H_S)(K' − K'_r),
+    and the small-gain condition |K − K_r|·|S_yv| < 1 on the unit circle (S_yv = q⁻ᵈBS/P) keeps the loop stable, so K'
+    is reduced with the input weight W = q⁻ᵈ B H_R S'/P (Enns). The report then also gives
+    ``stability_measure`` = max_ω |W (K' − K'_r)|: below 1 the reduced loop is stable by the small-gain theorem.
+    """
     R, S, HS, HR = as_poly(R, name="R"), as_poly(S, name="S"), as_poly(HS, name="HS"), as_poly(HR, name="HR")
     Sp = divide_exact(S, HS, name="S", factor="H_S")
     Rp = divide_exact(R, HR, name="R", factor="H_R")
@@ -201,7 +231,16 @@ def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,)) -> C
     if target > from_order:
         raise InputError(f"order {order} is above the controller's order {from_order + HS.size - 1}")
     A, B, C, D = ss.tf2ss(num, den)
-    reduced = balanced_truncation(A, B, C, D, target, dt=Ts)
+    weight = None
+    if plant is not None:
+        Ap, Bp, d = plant
+        P = _add(poly_mul(Ap, S), poly_mul(np.concatenate([np.zeros(int(d)), as_poly(Bp)]), R))
+        Wn = poly_mul(np.concatenate([np.zeros(int(d)), as_poly(Bp)]), HR, Sp)
+        n = max(Wn.size, P.size)
+        # equal-length q⁻¹ arrays read as z-polynomials; leading zeros (the delay) do not change the polynomial in z
+        w_num = np.trim_zeros(np.pad(Wn, (0, n - Wn.size)), "f")
+        weight = ss.tf2ss(w_num, np.pad(P, (0, n - P.size)) / P[0])
+    reduced = balanced_truncation(A, B, C, D, target, dt=Ts, input_weight=weight)
     if target == 0:
         Rr, Sr = np.array([float(reduced.D[0, 0])]), np.array([1.0])
     else:
@@ -210,7 +249,22 @@ def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,)) -> C
         Rr, Sr = Rr / Sr[0], Sr / Sr[0]
     error = hinf_error((A, B, C, D, Ts), reduced)
     warnings = []
-    if error > reduced.error_bound * (1 + 1e-6) + 1e-12:
+    stability = None
+    if weight is None and error > reduced.error_bound * (1 + 1e-6) + 1e-12:
         warnings.append(f"measured reduction error {error:.3g} exceeds the 2Σ bound {reduced.error_bound:.3g}")
+    if weight is not None:
+        w = np.concatenate([np.logspace(-5, 0, 1000), np.linspace(1e-5, 1, 1000)]) * np.pi
+        zinv = np.exp(-1j * w)
+        ev = lambda p: np.polyval(np.asarray(p, float)[::-1], zinv)  # noqa: E731
+        Kp = ev(num) / ev(den)
+        Kr = ev(Rr) / ev(Sr) if target > 0 else np.full(w.shape, Rr[0])
+        Wf = ev(Wn) / ev(P)
+        stability = float(np.max(np.abs(Wf * (Kp - Kr))))
     return ControllerReduction(R=poly_mul(HR, Rr), S=poly_mul(HS, Sr), order=order, from_order=from_order + HS.size - 1,
-                               hsv=reduced.hsv, error_bound=reduced.error_bound, hinf_error=error, warnings=warnings)
+                               hsv=reduced.hsv, error_bound=reduced.error_bound, hinf_error=error, warnings=warnings,
+                               stability_measure=stability)
+
+
+def _add(p, q):
+    n = max(len(p), len(q))
+    return np.pad(np.asarray(p, float), (0, n - len(p))) + np.pad(np.asarray(q, float), (0, n - len(q)))

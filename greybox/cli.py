@@ -200,12 +200,21 @@ def _cmd_reduce(args: argparse.Namespace) -> int:
             if key not in doc:
                 raise InputError(f"{path}: missing key {key!r} (a controller JSON holds R and S)")
         Ts = doc.get("Ts", 1.0)
+        plant = doc.get("plant")
+        if plant is not None:  # as `greybox design` writes it: weight the truncation for closed-loop stability
+            try:
+                plant = (plant["A"], plant["B"], int(plant.get("delay", 0)))
+            except (KeyError, TypeError, ValueError):
+                raise InputError(f"{path}: 'plant' must hold A, B and delay") from None
         red = reduce_controller(doc["R"], doc["S"], float(Ts), args.order, HS=doc.get("HS", [1.0]),
-                                HR=doc.get("HR", [1.0]))
+                                HR=doc.get("HR", [1.0]), plant=plant)
         _warn(red.warnings)
         out = {"input": str(path), "kind": "controller", **red.to_dict(), "Ts": Ts}
         print(f"{path}: controller reduced from nS = {red.from_order} to nS = {red.S.size - 1}, nR = {red.R.size - 1}; "
               f"2Σ bound {red.error_bound:.4g}, measured H∞ error {red.hinf_error:.4g}")
+        if red.stability_measure is not None:
+            verdict = "stable by the small-gain theorem" if red.stability_measure < 1 else "check the loop"
+            print(f"  closed-loop weighted error max|W (K' − K'_r)| = {red.stability_measure:.4g} ({verdict})")
         print("  R = [" + ", ".join(f"{v:.8g}" for v in red.R) + "]")
         print("  S = [" + ", ".join(f"{v:.8g}" for v in red.S) + "]")
         if args.output:

@@ -34,14 +34,19 @@ def test_design_json_and_plot(tmp_path):
 
 def test_reduce_controller_json(tmp_path):
     assert run("design", DATA / "design_example.toml", "--json", "d.json", cwd=tmp_path).returncode == 0
-    proc = run("reduce", "d.json", "--order", "9", "--json", "r.json", cwd=tmp_path)
+    proc = run("reduce", "d.json", "--order", "3", "--json", "r.json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
+    assert "small-gain" in proc.stdout
     data = json.loads((tmp_path / "r.json").read_text())
     for key in ("hsv", "order", "error_bound", "hinf_error"):
         assert key in data
-    assert data["order"] == 9 and len(data["S"]) == 10
-    assert data["hinf_error"] <= data["error_bound"]
+    assert data["order"] == 3 and len(data["S"]) == 4
+    assert data["weighted"] and data["stability_measure"] < 1  # the design JSON carries the plant
     assert abs(sum(data["S"])) < 1e-9  # H_S = 1 − q⁻¹ kept
+    # own evaluator: the reduced controller still stabilises the plant
+    A, B = np.array([1, -1.5, 0.7]), np.array([0, 0, 0, 1.0, 0.5])  # q⁻² B
+    P = np.polyadd(np.convolve(A, data["S"])[::-1], np.convolve(B, data["R"])[::-1])[::-1]
+    assert np.max(np.abs(np.roots(P))) < 1
 
 
 def test_reduce_state_space_npz_round_trip(tmp_path):

@@ -94,17 +94,20 @@ def test_internal_model_rejects_a_periodic_disturbance():
         assert abs(loop.response("Syp", np.array([2 * math.pi * f * 0.05]))[0]) < 1e-9
 
 
-def test_reduction_in_the_spec_is_checked_in_closed_loop():
-    # unweighted balanced truncation of this 16th-order controller keeps the loop stable down to nS = 9 ...
-    result = design(spec(design__reduce_to=9))
-    assert result.S.size - 1 == 9 and result.reduction["order"] == 9
-    assert result.nominal.stable
-    assert result.reduction["hinf_error"] <= result.reduction["error_bound"] * (1 + 1e-9)
+def test_reduction_in_the_spec_is_weighted_for_closed_loop_stability():
+    """nR = nS = 3 as in the seed: the 16th-order Youla controller reduced with the weight q⁻ᵈBH_RS'/P stays
+    stabilising (small-gain measure < 1) and meets its templates; plain truncation destabilises below nS = 9."""
+    from control_design.reduction import reduce_controller
+
+    result = design(spec(design__reduce_to=3))
+    assert result.S.size - 1 == 3 and result.R.size - 1 == 3
+    assert result.nominal.stable and result.templates_met
+    assert result.reduction["weighted"] and result.reduction["stability_measure"] < 1
     assert abs(np.sum(result.S)) < 1e-9  # integrator kept
-    assert result.templates_met
-    # ... and below that the closed loop is checked and the failure reported, not hidden
-    with pytest.raises(ComputationError, match="does not stabilise the design plant"):
-        design(spec(design__reduce_to=4))
+    assert abs(np.polyval(result.R[::-1], -1.0)) < 1e-9  # opening at Nyquist kept
+    full = design(spec())
+    plain = reduce_controller(full.R, full.S, 0.05, 4, HS=full.spec.HS, HR=full.spec.HR)
+    assert not Loop([1, -1.5, 0.7], [0, 1.0, 0.5], 2, plain.R, plain.S, 0.05).is_stable()
 
 
 def test_robust_design_lowers_the_worst_case_over_all_plants():

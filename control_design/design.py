@@ -156,6 +156,8 @@ class DesignResult:
                     continue
                 b = t.bound(w, Ts)
                 ax.semilogx(f, 20 * np.log10(b), color="black", lw=1.0, ls=":", label=t.label)
+            low = min(line.get_ydata().max() for line in ax.get_lines()) - 60
+            ax.set_ylim(bottom=max(ax.get_ylim()[0], low))  # notches and zeros at Nyquist would squash the plot
             ax.set_ylabel(f"|{function}| (dB)")
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize="x-small")

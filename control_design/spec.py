@@ -158,7 +158,7 @@ def _poly(value, where, *, monic=False):
 
 
 def _plant(table, where, source, base, Ts=None) -> PlantSpec:
-    name = table.get("name", "plant" if "check" in where else where)
+    name = table.get("name", "check plant" if "check" in where else "design plant")
     if "model" in table:
         if "A" in table or "B" in table:
             raise InputError(f"{source}: {where}: give either model or A and B, not both")

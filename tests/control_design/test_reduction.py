@@ -102,6 +102,7 @@ def test_python_control_balred_treats_discrete_systems_as_continuous():
     import warnings
 
     control = pytest.importorskip("control")
+    pytest.importorskip("slycot", reason="python-control's balred needs slycot (not a project dependency)")
     rng = np.random.default_rng(1)
     A, B, C = random_stable_discrete(rng, 6)
     with warnings.catch_warnings():

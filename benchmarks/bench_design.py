@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+from _common import median_time
 
 from control_design.design import design
 from control_design.bezout import solve_bezout
@@ -32,13 +32,6 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data" / "slicot_cdplayer.mat"
 
 
-def median_time(fn, repeat):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)), out
 
 
 def bench_youla(repeat):

@@ -18,19 +18,13 @@ import time
 
 import casadi as ca
 import numpy as np
+from _common import median_time
 import scipy.signal as ss
 
 from greybox.modelfile import model_from_dict
 from greybox.testing import random_model_document
 
 
-def median_time(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
 
 
 def baseline(model):
@@ -73,14 +67,14 @@ def main() -> None:
         model = model_from_dict(doc)
         model.gamma_and_jacobian()
         build = time.perf_counter() - t0
-        t_gamma = median_time(model.gamma, args.repeat)
-        t_both = median_time(model.gamma_and_jacobian, args.repeat)
+        t_gamma, _ = median_time(model.gamma, args.repeat)
+        t_both, _ = median_time(model.gamma_and_jacobian, args.repeat)
         ref = baseline(model)
         p = model.full_parameters()
         g_ref, j_ref = ref(p)
         g, j = model.gamma_and_jacobian()
         assert np.linalg.norm(g - g_ref) / np.linalg.norm(g_ref) < 1e-8, "Γ disagrees with the baseline"
-        t_base = median_time(lambda: ref(p), max(5, args.repeat // 3))
+        t_base, _ = median_time(lambda: ref(p), max(5, args.repeat // 3))
         growth = "" if previous is None else f"{math.log(t_both / previous) / math.log(2):7.2f}"
         previous = t_both
         print(f"{n:>3} {model.d0:>3} {build * 1e3:9.1f} {t_gamma * 1e3:8.3f} {t_both * 1e3:9.3f} {t_base * 1e3:11.3f} "

@@ -15,11 +15,11 @@ Run: python benchmarks/bench_scurve.py [--repeat N]
 from __future__ import annotations
 
 import argparse
-import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+from _common import median_time
 from scipy.optimize import least_squares
 
 from fitting.curvefit import _Problem, fit_scurve, start_values, variable_scales
@@ -29,13 +29,6 @@ from greybox.optics import SCurveModel, default_parameters
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def median_time(fn, repeat):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)), out
 
 
 def synthetic() -> SCurveData:

@@ -21,7 +21,9 @@ import scipy.linalg as sla
 import scipy.signal as ss
 
 from greybox.errors import ComputationError, InputError
-from greybox.polynomials import as_poly, poly_mul
+from greybox.polynomials import as_poly, poly_add, poly_mul
+
+from .bezout import delayed
 
 __all__ = ["ReducedModel", "balanced_truncation", "hinf_error", "ControllerReduction", "reduce_controller",
            "hankel_singular_values"]
@@ -234,8 +236,8 @@ def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,), plan
     weight = None
     if plant is not None:
         Ap, Bp, d = plant
-        P = _add(poly_mul(Ap, S), poly_mul(np.concatenate([np.zeros(int(d)), as_poly(Bp)]), R))
-        Wn = poly_mul(np.concatenate([np.zeros(int(d)), as_poly(Bp)]), HR, Sp)
+        P = poly_add(poly_mul(Ap, S), poly_mul(delayed(Bp, d), R))
+        Wn = poly_mul(delayed(Bp, d), HR, Sp)
         n = max(Wn.size, P.size)
         # equal-length q⁻¹ arrays read as z-polynomials; leading zeros (the delay) do not change the polynomial in z
         w_num = np.trim_zeros(np.pad(Wn, (0, n - Wn.size)), "f")
@@ -263,8 +265,3 @@ def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,), plan
     return ControllerReduction(R=poly_mul(HR, Rr), S=poly_mul(HS, Sr), order=order, from_order=from_order + HS.size - 1,
                                hsv=reduced.hsv, error_bound=reduced.error_bound, hinf_error=error, warnings=warnings,
                                stability_measure=stability)
-
-
-def _add(p, q):
-    n = max(len(p), len(q))
-    return np.pad(np.asarray(p, float), (0, n - len(p))) + np.pad(np.asarray(q, float), (0, n - len(q)))

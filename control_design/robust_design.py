@@ -22,7 +22,9 @@ import numpy as np
 from greybox.errors import ComputationError
 
 from .sensitivity import Loop
-from .youla import YoulaResult, _delayed, _ev, affine_terms, controller, youla_shape
+from .bezout import delayed
+from .sensitivity import evaluate
+from .youla import YoulaResult, affine_terms, controller, youla_shape
 
 __all__ = ["robust_youla", "worst_level"]
 
@@ -30,9 +32,9 @@ __all__ = ["robust_youla", "worst_level"]
 def _check_terms(function, A, B, d, Ai, Bi, di, R0p, S0p, HR, HS, omega):
     """(n0, n1) and (p0, p1): N_i = n0 + n1 Q and P_i = p0 + p1 Q on the grid, for check plant (Ai, Bi, di)."""
     z = np.exp(-1j * omega)
-    a, qb, hr, hs = _ev(A, z), _ev(_delayed(B, d), z), _ev(HR, z), _ev(HS, z)
-    ai, qbi = _ev(Ai, z), _ev(_delayed(Bi, di), z)
-    r0, s0 = hr * _ev(R0p, z), hs * _ev(S0p, z)
+    a, qb, hr, hs = evaluate(A, z), evaluate(delayed(B, d), z), evaluate(HR, z), evaluate(HS, z)
+    ai, qbi = evaluate(Ai, z), evaluate(delayed(Bi, di), z)
+    r0, s0 = hr * evaluate(R0p, z), hs * evaluate(S0p, z)
     r1, s1 = hr * a * hs, -hs * qb * hr  # R = r0 + r1 Q, S = s0 + s1 Q
     p0, p1 = ai * s0 + qbi * r0, ai * s1 + qbi * r1
     n = {"Syp": (ai * s0, ai * s1), "Sup": (-ai * r0, -ai * r1), "Syv": (qbi * s0, qbi * s1), "Syr": (qbi * r0, qbi * r1)}

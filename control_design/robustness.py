@@ -107,7 +107,7 @@ def analyse(spec, R, S, *, executor: Executor | None = None, progress=None, n_fr
                 progress(sum(r is not None for r in rows), len(jobs))
         else:
             futures[executor.submit(_evaluate, *job)] = i
-    for done, future in enumerate(as_completed(futures), start=1):
+    for future in as_completed(futures):
         i = futures[future]
         rows[i] = {"theta": jobs[i][0], **future.result()}
         if progress is not None:

@@ -28,17 +28,16 @@ import numpy as np
 from greybox.errors import InputError
 from greybox.polynomials import as_poly, poly_add, poly_mul, poly_roots
 
-__all__ = ["Loop", "Margins", "margins", "sensitivity", "FUNCTIONS", "frequency_grid"]
+from .bezout import delayed
+
+__all__ = ["Loop", "Margins", "margins", "sensitivity", "FUNCTIONS", "frequency_grid", "evaluate"]
 
 FUNCTIONS = ("Syp", "Sup", "Syv", "Syr", "Syb")
 
 
-def _delayed(B, d):
-    return np.concatenate([np.zeros(int(d)), as_poly(B, name="B")])
-
-
-def _eval(p: np.ndarray, zinv: np.ndarray) -> np.ndarray:
-    """p(q⁻¹) at q⁻¹ = zinv (Horner, vectorised)."""
+def evaluate(p, zinv: np.ndarray) -> np.ndarray:
+    """p(q⁻¹) at q⁻¹ = zinv (Horner, vectorised over zinv)."""
+    p = np.asarray(p, dtype=float)
     out = np.zeros_like(zinv) + p[-1]
     for c in p[-2::-1]:
         out = out * zinv + c
@@ -65,7 +64,7 @@ class Loop:
 
     @property
     def P(self) -> np.ndarray:
-        return poly_add(poly_mul(self.A, self.S), poly_mul(_delayed(self.B, self.d), self.R))
+        return poly_add(poly_mul(self.A, self.S), poly_mul(delayed(self.B, self.d), self.R))
 
     def closed_loop_poles(self) -> np.ndarray:
         return poly_roots(self.P)
@@ -75,7 +74,7 @@ class Loop:
         return bool(poles.size == 0 or np.max(np.abs(poles)) < 1 - 1e-12)
 
     def numerators(self) -> dict[str, np.ndarray]:
-        qB = _delayed(self.B, self.d)
+        qB = delayed(self.B, self.d)
         return {
             "Syp": poly_mul(self.A, self.S),
             "Sup": -poly_mul(self.A, self.R),
@@ -90,14 +89,14 @@ class Loop:
 
     def open_loop(self, omega: np.ndarray) -> np.ndarray:
         zinv = np.exp(-1j * np.asarray(omega, dtype=float))
-        return _eval(_delayed(self.B, self.d), zinv) * _eval(self.R, zinv) / (_eval(self.A, zinv) * _eval(self.S, zinv))
+        return evaluate(delayed(self.B, self.d), zinv) * evaluate(self.R, zinv) / (evaluate(self.A, zinv) * evaluate(self.S, zinv))
 
 
 def sensitivity(loop: Loop, function: str, omega) -> np.ndarray:
     if function not in FUNCTIONS:
         raise InputError(f"sensitivity function must be one of {', '.join(FUNCTIONS)}, got {function!r}")
     zinv = np.exp(-1j * np.asarray(omega, dtype=float))
-    return _eval(loop.numerators()[function], zinv) / _eval(loop.P, zinv)
+    return evaluate(loop.numerators()[function], zinv) / evaluate(loop.P, zinv)
 
 
 def frequency_grid(n: int = 4096, *, lowest: float = 1e-4) -> np.ndarray:

@@ -22,9 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from greybox.errors import ComputationError, InputError
-from greybox.polynomials import poly_mul
+from greybox.polynomials import poly_add, poly_mul, poly_sub
 
-from .sensitivity import Loop
+from .bezout import delayed
+from .sensitivity import Loop, evaluate
 from .templates import Template
 
 __all__ = ["YoulaResult", "youla_shape", "OBJECTIVES", "affine_terms"]
@@ -50,36 +51,20 @@ class YoulaResult:
                 "binding": self.binding}
 
 
-def _delayed(B, d):
-    return np.concatenate([np.zeros(int(d)), np.asarray(B, dtype=float)])
-
-
 def controller(A, B, d, R0p, S0p, HR, HS, Q) -> tuple[np.ndarray, np.ndarray]:
     """R and S for the Youla parameter Q (all q⁰ term first)."""
     Q = np.atleast_1d(np.asarray(Q, dtype=float))
-    R = poly_mul(HR, _add(R0p, poly_mul(A, HS, Q)))
-    S = poly_mul(HS, _add(S0p, -poly_mul(_delayed(B, d), HR, Q)))
+    R = poly_mul(HR, poly_add(R0p, poly_mul(A, HS, Q)))
+    S = poly_mul(HS, poly_sub(S0p, poly_mul(delayed(B, d), HR, Q)))
     return R, S
-
-
-def _add(p, q):
-    n = max(len(p), len(q))
-    return np.pad(np.asarray(p, float), (0, n - len(p))) + np.pad(np.asarray(q, float), (0, n - len(q)))
-
-
-def _ev(p, zinv):
-    out = np.zeros_like(zinv) + p[-1]
-    for c in np.asarray(p, float)[-2::-1]:
-        out = out * zinv + c
-    return out
 
 
 def affine_terms(function: str, A, B, d, R0p, S0p, HR, HS, P, omega):
     """c0(ω), c1(ω) with X(ω) = c0 + c1·Q(e^{−jω}) for one sensitivity function."""
     z = np.exp(-1j * omega)
-    qB = _delayed(B, d)
-    a, b, hr, hs, p = (_ev(x, z) for x in (A, qB, HR, HS, P))
-    r0, s0 = _ev(R0p, z), _ev(S0p, z)
+    qB = delayed(B, d)
+    a, b, hr, hs, p = (evaluate(x, z) for x in (A, qB, HR, HS, P))
+    r0, s0 = evaluate(R0p, z), evaluate(S0p, z)
     if function == "Syp":
         return a * hs * s0 / p, -a * hs * b * hr / p
     if function == "Sup":

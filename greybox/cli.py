@@ -154,9 +154,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     from .outputs import save_figure, write_json
 
     spec = load_spec(args.spec)
-    progress = _ProgressBar(1, "robustness") if spec.robustness is not None else None
-    if progress is not None:
-        progress = _RobustnessProgress()
+    progress = _RobustnessProgress() if spec.robustness is not None else None
     result = design(spec, progress=progress)
     _warn(result.warnings)
     print(result.text())
@@ -227,7 +225,7 @@ def _cmd_reduce(args: argparse.Namespace) -> int:
                "from_order": int(A.shape[0])}
         kind = "continuous" if dt is None else f"discrete (dt = {dt:g} s)"
         print(f"{path}: {kind}, {A.shape[0]} states reduced to {red.order} ({red.n_unstable} unstable or marginal kept)")
-        print(f"  Hankel singular values: " + ", ".join(f"{v:.5g}" for v in red.hsv[: min(12, red.hsv.size)])
+        print("  Hankel singular values: " + ", ".join(f"{v:.5g}" for v in red.hsv[: min(12, red.hsv.size)])
               + (" ..." if red.hsv.size > 12 else ""))
         print(f"  2Σ error bound {red.error_bound:.4g}, measured H∞ error {error:.4g}")
         if args.output:

@@ -3,7 +3,6 @@ controllers with an integrator kept exactly."""
 
 import numpy as np
 import pytest
-import scipy.signal as ss
 
 from control_design.reduction import balanced_truncation, hinf_error, reduce_controller
 from greybox import InputError

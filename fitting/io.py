@@ -16,7 +16,8 @@ import numpy as np
 
 from greybox.errors import InputError
 
-__all__ = ["SCurveData", "read_scurve_csv", "DZ_UNITS", "MIN_POINTS"]
+__all__ = ["SCurveData", "read_scurve_csv", "DZ_UNITS", "MIN_POINTS", "ClosedLoopData", "read_closed_loop_csv",
+           "read_controller"]
 
 DZ_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "nm": 1e-9}
 MIN_POINTS = 20
@@ -168,3 +169,95 @@ def _check_s_shape(path: Path, e: np.ndarray) -> None:
         raise InputError(
             f"{path}: e_F has only a {side} lobe about its baseline {baseline:g}; an S-curve needs a positive and a negative peak"
         )
+
+
+@dataclass(frozen=True)
+class ClosedLoopData:
+    """A closed-loop record: excitation r and output y (SISO), optional u; from a CSV file."""
+
+    r: np.ndarray
+    y: np.ndarray
+    u: np.ndarray | None
+    source: str = "<data>"
+
+
+def _read_table(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(f"{path}: file not found") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, expected a CSV file") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not UTF-8 text") from None
+    rows = [(i, row) for i, row in enumerate(csv.reader(text.splitlines()), start=1) if any(c.strip() for c in row)]
+    if not rows:
+        raise InputError(f"{path}: empty file, expected a header row and data")
+    header = [c.strip() for c in rows[0][1]]
+    if all(_is_number(c) for c in header):
+        raise InputError(f"{path}: line {rows[0][0]}: expected a header row (r, y, ...), found numbers")
+    return header, rows[1:]
+
+
+def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0) -> ClosedLoopData:
+    """Columns ``r`` and ``y`` (SISO), optional ``u``, ``k``, ``t``. Every problem names the column or line."""
+    path = Path(path)
+    header, rows = _read_table(path)
+    lower = [h.lower() for h in header]
+    for name in ("r", "y"):
+        if name not in lower:
+            multi = [h for h in lower if h.startswith(name) and h[1:].isdigit()]
+            hint = " (MIMO columns r1.., y1.. are not supported yet)" if multi else ""
+            raise InputError(f"{path}: missing column {name!r}{hint}")
+    wanted = [c for c in ("r", "y", "u") if c in lower]
+    values = {c: np.empty(len(rows)) for c in wanted}
+    for j, (line, row) in enumerate(rows):
+        if len(row) != len(header):
+            raise InputError(f"{path}: line {line}: {len(row)} fields, the header has {len(header)}")
+        for c in wanted:
+            cell = row[lower.index(c)].strip()
+            try:
+                v = float(cell)
+            except ValueError:
+                raise InputError(f"{path}: line {line}, column {c!r}: {cell!r} is not a number") from None
+            if not math.isfinite(v):
+                raise InputError(f"{path}: line {line}, column {c!r}: {cell} is not finite")
+            values[c][j] = v
+    if len(rows) < max(min_samples, 2):
+        raise InputError(f"{path}: {len(rows)} samples; at least {max(min_samples, 2)} (10·d0) are needed")
+    return ClosedLoopData(values["r"], values["y"], values.get("u"), str(path))
+
+
+def read_controller(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """R and S (q⁰ term first, fixed parts included) from TOML ``[controller] R = [...], S = [...]`` or the JSON that
+    ``greybox design`` writes."""
+    import json
+    import tomllib
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: file not found") from None
+    try:
+        if path.suffix.lower() == ".json":
+            doc = json.loads(text)
+        else:
+            doc = tomllib.loads(text)
+            if "controller" not in doc:
+                raise InputError(f"{path}: missing [controller] table with R and S")
+            doc = doc["controller"]
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(f"{path}: invalid {'JSON' if path.suffix.lower() == '.json' else 'TOML'} ({exc})") from None
+    out = []
+    for key in ("R", "S"):
+        if key not in doc:
+            raise InputError(f"{path}: missing {key}")
+        value = doc[key]
+        if not isinstance(value, list) or not value or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value):
+            raise InputError(f"{path}: {key} must be a non-empty list of finite numbers")
+        out.append(np.array(value, dtype=float))
+    if out[1][0] == 0:
+        raise InputError(f"{path}: S must start with a non-zero s0")
+    return out[0], out[1]

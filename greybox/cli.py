@@ -274,6 +274,93 @@ def _load_state_space(path):
     return mats["A"], mats["B"], mats["C"], mats.get("D"), dt
 
 
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from fitting.analysis import convexity, spr_check, validate
+    from fitting.io import read_closed_loop_csv, read_controller
+    from fitting.paa import ClosedLoopIdentifier, PAASettings
+
+    from .modelfile import load_model
+    from .outputs import save_figure, write_json
+
+    if args.passes < 1:
+        raise InputError(f"--passes must be at least 1, got {args.passes}")
+    model = load_model(args.model)
+    theta0 = _named_values(args.theta0, "--theta0")
+    for name in theta0:
+        if name not in model.parameters:
+            raise InputError(f"--theta0 {name}: {args.model} has no parameter {name!r}")
+    start = model.parameters.with_values(theta0).theta() if theta0 else None
+    R, S = read_controller(args.controller)
+    data = read_closed_loop_csv(args.data, min_samples=10 * model.d0)
+    settings = PAASettings(algorithm=args.algorithm, schedule=args.schedule, f0=args.f0, lambda1=args.lambda1,
+                           lambda0=args.lambda0, alpha=args.alpha)
+    ident = ClosedLoopIdentifier(model, R, S, excitation=args.excitation, settings=settings)
+    long = data.y.size * args.passes > 200_000
+    bar = _ProgressBar(data.y.size * args.passes, "identifying") if long else None
+    result = ident.run(data.r, data.y, theta0=start, passes=args.passes, history=bool(args.plot),
+                       progress=(lambda done, total: bar(done, total, {})) if bar else None)
+    lam2 = 1.0
+    check = validate(model, result.theta, R, S, data.r, data.y, excitation=args.excitation)
+    names = model.parameters.free_names
+    theta = dict(zip(names, map(float, result.theta)))
+    n = model.n_states
+    report = {
+        "model": str(args.model),
+        "data": str(args.data),
+        "algorithm": result.algorithm,
+        "schedule": settings.schedule if settings.algorithm == "rls2" else None,
+        "samples": result.samples,
+        "passes": result.passes,
+        "theta": theta,
+        "gamma": {"a": result.gamma[:n].tolist(), "b": result.gamma[n:].tolist()},
+        "final_eps_rms": result.final_eps_rms,
+        "validation": {**check, "spr": spr_check(S, _closed_loop(model, result.theta, R, S), lam2),
+                       "convexity": convexity(model, result.theta, R, S, data.r, data.y, excitation=args.excitation)},
+        "status": "converged" if check["in_Ds"] else "outside D_s",
+    }
+    print(f"{args.data}: {result.algorithm} on {result.samples} samples × {result.passes} pass(es); "
+          f"final ε° rms {result.final_eps_rms:.4g}; status {report['status']}")
+    for name, value in theta.items():
+        print(f"  {name:<16} = {value: .8g}")
+    print("  Γ(θ̂): a = [" + ", ".join(f"{v:.6g}" for v in result.gamma[:n]) + "], b = ["
+          + ", ".join(f"{v:.6g}" for v in result.gamma[n:]) + "]")
+    unc = check["uncorrelation"]
+    print(f"  validation: max |RN(i)| = {max(abs(v) for v in unc['rn']):.4f} (threshold {unc['threshold']:.4f}: "
+          f"{'passed' if unc['passed'] else 'FAILED'})")
+    if args.json:
+        write_json(args.json, report)
+    if args.plot:
+        save_figure(_plot_identification(result, names), args.plot)
+    return 0
+
+
+def _closed_loop(model, theta, R, S):
+    from fitting.analysis import closed_loop_polynomial
+
+    return closed_loop_polynomial(model, theta, R, S)
+
+
+def _plot_identification(result, names):
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    for j, name in enumerate(names):
+        top.plot(result.theta_history[:, j], label=name)
+    top.set_ylabel("θ̂(k)")
+    top.legend(fontsize="small")
+    top.grid(alpha=0.3)
+    bottom.plot(result.eps_prior, lw=0.6)
+    bottom.set_ylabel("ε°(k)")
+    bottom.set_xlabel("sample k (all passes)")
+    bottom.grid(alpha=0.3)
+    top.set_title(f"{result.algorithm}: parameter and error evolution")
+    fig.tight_layout()
+    return fig
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="greybox", description="Grey-box models, closed-loop identification and digital RS control design.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
@@ -314,6 +401,27 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--plots", action="store_true", help="batch mode: also write <file>.png")
     fit.add_argument("--debug", action="store_true", help="show tracebacks")
     fit.set_defaults(func=_cmd_fit_scurve)
+
+    ide = sub.add_parser("identify", help="closed-loop output-error identification (RLS-2, IGM-1, IGM-2, GM-2)",
+                         description="Estimate θ of a grey-box model from closed-loop data (r, y) with a known RS "
+                         "controller; θ̂(0) is the model file's values.")
+    ide.add_argument("model", metavar="MODEL.toml")
+    ide.add_argument("data", metavar="DATA.csv", help="columns r and y (optional u, k, t)")
+    ide.add_argument("--controller", required=True, metavar="CTRL", help="TOML [controller] R, S or design JSON")
+    ide.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2"), default="rls2")
+    ide.add_argument("--excitation", choices=("reference", "input"), default="reference")
+    ide.add_argument("--theta0", nargs="+", action="extend", metavar="NAME=VALUE", help="override θ̂(0)")
+    ide.add_argument("--schedule", choices=("decreasing", "constant", "variable", "constant_trace"),
+                     default="variable", help="RLS-2 gain schedule (default variable forgetting)")
+    ide.add_argument("--lambda1", type=float, default=0.95, help="forgetting factor λ1 (initial, for variable)")
+    ide.add_argument("--lambda0", type=float, default=0.99, help="variable-forgetting rate λ0")
+    ide.add_argument("--f0", type=float, default=1000.0, help="F(0) = f0·I")
+    ide.add_argument("--alpha", type=float, default=None, help="gradient gain α (IGM/GM)")
+    ide.add_argument("--passes", type=int, default=1, help="passes over the data")
+    ide.add_argument("--json", metavar="OUT")
+    ide.add_argument("--plot", metavar="OUT.png", help="parameter and ε° evolution")
+    ide.add_argument("--debug", action="store_true", help="show tracebacks")
+    ide.set_defaults(func=_cmd_identify)
 
     des = sub.add_parser("design", help="design a digital RS controller from a spec file (pole placement, Youla shaping)",
                          description="Pole placement with fixed parts, sensitivity shaping by a convex Youla–Kučera "

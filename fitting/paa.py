@@ -176,8 +176,12 @@ class ClosedLoopIdentifier:
             too_big = ca.trace(F_new) > s.f0 / s.guard
             F_new = ca.if_else(too_big, F_plain, F_new)
             step_gamma = ca.mtimes(F_new, phi) * eps_prior
-            pinv = ca.solve(ca.mtimes(J.T, J) + s.rcond * ca.DM.eye(d0), J.T)  # (JᵀJ + δI)⁻¹Jᵀ ≈ J⁺
-            theta_new = theta + ca.mtimes(pinv, step_gamma)
+            # J⁺ with the columns scaled to unit norm first, so the tiny regularisation δ (rank deficiency → least-norm
+            # step) does not depend on the parameters' units: J⁺ ≈ D⁻¹ (JsᵀJs + δI)⁻¹ Jsᵀ, Js = J D⁻¹
+            col = ca.sqrt(ca.sum1(J * J)).T + 1e-300
+            Js = J / ca.repmat(col.T, J.shape[0], 1)
+            step_scaled = ca.solve(ca.mtimes(Js.T, Js) + s.rcond * ca.DM.eye(d0), ca.mtimes(Js.T, step_gamma))
+            theta_new = theta + step_scaled / col
             outs["F"] = ca.vec(F_new)
             lam_next = s.lambda0 * lam[0] + 1 - s.lambda0 if s.schedule == "variable" else lam[0]
         else:
@@ -332,7 +336,9 @@ def run_numpy(identifier: ClosedLoopIdentifier, r, y, *, theta0=None) -> tuple[n
             if np.trace(F_new) > s.f0 / s.guard:
                 F_new = F - np.outer(Fphi, Fphi) / (1 + phi @ Fphi)
             F = F_new
-            theta = theta + np.linalg.solve(J.T @ J + s.rcond * np.eye(d0), J.T @ (F @ phi * e0))
+            col = np.sqrt(np.sum(J * J, axis=0)) + 1e-300
+            Js = J / col
+            theta = theta + np.linalg.solve(Js.T @ Js + s.rcond * np.eye(d0), Js.T @ (F @ phi * e0)) / col
             if s.schedule == "variable":
                 lam = s.lambda0 * lam + 1 - s.lambda0
         else:

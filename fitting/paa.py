@@ -23,8 +23,8 @@ Gain schedules for RLS-2 (F(0) = f0·I, λ2 = 1): ``decreasing`` (λ1 = 1), ``co
 ``variable`` forgetting λ1(k) = λ0 λ1(k−1) + 1 − λ0, and ``constant_trace`` (λ1 chosen so that tr F stays tr F(0)).
 The guard F(k)⁻¹ > α_F F(0)⁻¹ is kept by falling back to λ1 = 1 when λmax(F) would exceed f0/α_F.
 
-Implementation: one step is a CasADi Function (state, [r, y]) → (state, [ε°, ε]); a record runs in chunks through
-``step.mapaccum``; for models whose graph expands to SX the step is compiled to native code (greybox.compiled).
+Implementation: one step is a CasADi Function (state, [r, y]) → (state, [ε°, ε, θ̂]); a record runs in chunks through
+``step.fold`` (the state carried, only the last one returned, the per-sample outputs stacked); for models whose graph expands to SX the step is compiled to native code (greybox.compiled).
 :func:`run_numpy` is the plain per-sample reference, for tests and as the benchmark baseline.
 """
 
@@ -221,7 +221,8 @@ class ClosedLoopIdentifier:
             duh = ca.vertcat(du_new, du[:-1, :])
             pieces += [ca.vec(dyh), ca.vec(duh)]
         x_next = ca.vertcat(*pieces)
-        step = ca.Function("cloe_step", [x, z], [x_next, ca.vertcat(eps_prior, eps_post)], ["x", "z"], ["x_next", "eps"])
+        step = ca.Function("cloe_step", [x, z], [x_next, ca.vertcat(eps_prior, eps_post, theta_new)], ["x", "z"],
+                           ["x_next", "out"])
         if self._expandable():
             step = compiled(step)
         self.step = step
@@ -271,19 +272,27 @@ class ClosedLoopIdentifier:
                 end = min(begin + chunk, N)
                 m = end - begin
                 if m not in runners:
-                    runners[m] = self.step.mapaccum(f"cloe_run{m}", m)
-                X, E = runners[m](x, Z[:, begin:end])
-                X, E = np.array(X), np.array(E)
-                thetas = X[lo:hi, :]
-                bad = ~np.all(np.isfinite(thetas), axis=0) | (np.linalg.norm(thetas, axis=0) > 1e6 * start_norm)
-                if bad.any():
-                    k = begin + int(np.argmax(bad)) + p * N
-                    raise ComputationError(f"{self.settings.algorithm}: θ̂ diverged at sample {k} (non-finite or "
-                                           "exploding); try a smaller gain (--alpha, --f0) or more forgetting control")
-                x = X[:, -1].copy()
-                if history:
-                    eps_hist.append(E[0])
+                    # fold: the state is carried through the chunk and only the last one is returned; the per-sample
+                    # outputs (ε°, ε, θ̂) are stacked
+                    runners[m] = self.step.fold(m)
+                x_last, O = runners[m](x, Z[:, begin:end])
+                x_last = np.array(x_last).ravel()
+                theta_last = x_last[lo:hi]
+                with np.errstate(over="ignore", invalid="ignore"):
+                    diverged = not np.all(np.isfinite(theta_last)) or np.linalg.norm(theta_last) > 1e6 * start_norm
+                if history or diverged:
+                    O = np.array(O)
+                    thetas = O[2:, :]
+                    with np.errstate(over="ignore", invalid="ignore"):
+                        bad = ~np.all(np.isfinite(thetas), axis=0) | (np.linalg.norm(thetas, axis=0) > 1e6 * start_norm)
+                    if bad.any():
+                        k = begin + int(np.argmax(bad)) + p * N
+                        raise ComputationError(f"{self.settings.algorithm}: θ̂ diverged at sample {k} (non-finite or "
+                                               "exploding); try a smaller gain (--alpha, --f0) or more forgetting control")
+                    eps_hist.append(O[0])
                     theta_hist.append(thetas.T)
+                last_chunk = O
+                x = x_last.copy()
                 done += m
                 if progress is not None:
                     progress(done, total)
@@ -299,7 +308,8 @@ class ClosedLoopIdentifier:
         distance = None
         if theta_true is not None and thist is not None:
             distance = np.linalg.norm(thist - np.asarray(theta_true, float)[None, :], axis=1)
-        last = E[0][-min(E.shape[1], max(N // 10, 1)):]
+        # final ε° rms: over the last 10 % of the record with histories, over the last chunk without
+        last = np.concatenate(eps_hist)[-max(N // 10, 1):] if history else np.array(last_chunk[0, :]).ravel()
         return PAAResult(algorithm=self.settings.algorithm, theta=theta, gamma=self.model.gamma(theta), samples=N,
                          passes=passes, eps_prior=eps, theta_history=thist, distance=distance,
                          final_eps_rms=float(np.sqrt(np.mean(last**2))))

@@ -177,3 +177,16 @@ def test_analysis_helpers():
         min(np.real(1 / np.polyval(sim.P[::-1], np.exp(-1j * np.linspace(0, np.pi, 4096))))), rel=1e-9)
     check = validate(model, theta, R, S, r, sim.y)
     assert check["uncorrelation"]["passed"] and check["in_Ds"]
+
+
+def test_seed_example_script(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    proc = subprocess.run([sys.executable, str(ROOT / "examples" / "seed_2_5.py"), "--plot", str(tmp_path / "s.png"),
+                           "--samples", "1500"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "RLS-2 converges faster: True" in proc.stdout
+    assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"

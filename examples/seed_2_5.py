@@ -1,0 +1,71 @@
+"""The seed's §2.5 experiment as one command: the test plant in closed loop with noise, RLS-2 against IGM-2, and the
+parametric distance ‖θ̂(k) − θ‖ against k (the seed's Figures 2.1 and 2.2).
+
+Plant: data/seed_plant.toml at θ = [0.6, 2.1, −0.5, −1.2], Γ = [−1.5, 0.7, 1.0, 0.5]; Landau's CLID controller;
+PRBS at the reference (7-cell register, divider 2); white output noise of 0.05; both algorithms from
+θ̂(0) = [0.3, 1.0, 0, −0.5] with their default settings.
+
+Run from the project root: python examples/seed_2_5.py [--plot seed_2_5.png]
+"""
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from fitting.paa import ClosedLoopIdentifier, PAASettings
+from greybox.modelfile import load_model
+from greybox.simulation import simulate_closed_loop
+
+ROOT = Path(__file__).resolve().parents[1]
+R = np.array([0.8659, -1.2763, 0.5204])
+S = np.array([1, -0.6283, -0.3717])
+
+
+def prbs(length, cells=7, divider=2):
+    state = [1] * cells
+    out = []
+    while len(out) < length:
+        out += [1.0 if state[-1] else -1.0] * divider
+        state = [state[6] ^ state[5]] + state[:-1]
+    return np.array(out[:length])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--plot", default="seed_2_5.png")
+    parser.add_argument("--samples", type=int, default=3000)
+    args = parser.parse_args()
+    model = load_model(ROOT / "data" / "seed_plant.toml")
+    truth = model.parameters.theta()
+    r = prbs(args.samples)
+    y = simulate_closed_loop(model, R, S, r, p=0.05 * np.random.default_rng(0).standard_normal(r.size)).y
+    start = np.array([0.3, 1.0, 0.0, -0.5])
+    results = {}
+    for algorithm in ("rls2", "igm2"):
+        ident = ClosedLoopIdentifier(model, R, S, settings=PAASettings(algorithm=algorithm))
+        results[algorithm] = ident.run(r, y, theta0=start, theta_true=truth)
+        res = results[algorithm]
+        print(f"{algorithm}: Γ(θ̂) = {np.round(res.gamma, 4)}, ‖θ̂ − θ‖ at k = 100, 1000, end: "
+              f"{res.distance[100]:.4f}, {res.distance[1000]:.4f}, {res.distance[-1]:.4f}")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for algorithm, res in results.items():
+        ax.semilogy(res.distance, label=algorithm.upper().replace("RLS2", "RLS-2").replace("IGM2", "IGM-2"))
+    ax.set_xlabel("sample k")
+    ax.set_ylabel("parametric distance ‖θ̂(k) − θ‖")
+    ax.set_title("seed §2.5: closed-loop output-error identification")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(args.plot, dpi=120)
+    print(f"wrote {args.plot}; RLS-2 converges faster: "
+          f"{bool(results['rls2'].distance[300] < results['igm2'].distance[300])}")
+
+
+if __name__ == "__main__":
+    main()

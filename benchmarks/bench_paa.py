@@ -13,7 +13,6 @@ Run: python benchmarks/bench_paa.py [--repeat N]
 from __future__ import annotations
 
 import argparse
-import time
 import tracemalloc
 from pathlib import Path
 

@@ -53,23 +53,8 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None) -> SCurveDa
         cells, NaN or inf, fewer than 20 points, a flat or one-signed curve with no S shape.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a directory, expected a CSV file") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not UTF-8 text") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    rows = [(number, row) for number, row in enumerate(csv.reader(text.splitlines()), start=1) if any(c.strip() for c in row)]
-    if not rows:
-        raise InputError(f"{path}: empty file, expected a header row and data")
-    header_line, header = rows[0]
-    names = [c.strip().lower() for c in header]
-    if all(_is_number(c) for c in header):
-        raise InputError(f"{path}: line {header_line}: expected a header row (dz_um, e_F, ...), found numbers")
+    header, data_rows = _read_table(path, example="dz_um, e_F, ...")
+    names = [c.lower() for c in header]
     index = {}
     for i, name in enumerate(names):
         if name in index:
@@ -104,8 +89,8 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None) -> SCurveDa
         hint = f" (found only {', '.join(have)})" if have else ""
         raise InputError(f"{path}: missing signal column: expected e_F, or the four columns VA, VB, VC, VD{hint}")
     wanted = [dz_name, *signal]
-    values = np.empty((len(rows) - 1, len(wanted)))
-    for r, (number, row) in enumerate(rows[1:]):
+    values = np.empty((len(data_rows), len(wanted)))
+    for r, (number, row) in enumerate(data_rows):
         if len(row) != len(header):
             raise InputError(f"{path}: line {number}: {len(row)} fields, the header has {len(header)}")
         for c, name in enumerate(wanted):
@@ -181,7 +166,8 @@ class ClosedLoopData:
     source: str = "<data>"
 
 
-def _read_table(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+def _read_table(path: Path, example: str = "r, y, ...") -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """The header (stripped) and the non-empty data rows with their line numbers."""
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
@@ -190,12 +176,14 @@ def _read_table(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
         raise InputError(f"{path}: is a directory, expected a CSV file") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not UTF-8 text") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     rows = [(i, row) for i, row in enumerate(csv.reader(text.splitlines()), start=1) if any(c.strip() for c in row)]
     if not rows:
         raise InputError(f"{path}: empty file, expected a header row and data")
     header = [c.strip() for c in rows[0][1]]
     if all(_is_number(c) for c in header):
-        raise InputError(f"{path}: line {rows[0][0]}: expected a header row (r, y, ...), found numbers")
+        raise InputError(f"{path}: line {rows[0][0]}: expected a header row ({example}), found numbers")
     return header, rows[1:]
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from greybox.polynomials import freq_response, is_stable, poly_add, poly_mul, poly_roots
 from greybox.simulation import simulate_closed_loop
 
-__all__ = ["convexity", "spr_check", "in_Ds", "validate", "closed_loop_polynomial"]
+__all__ = ["convexity", "spr_check", "in_Ds", "validate", "closed_loop_polynomial", "bias_integrand"]
 
 
 def closed_loop_polynomial(model, theta, R, S) -> np.ndarray:
@@ -95,3 +95,25 @@ def validate(model, theta, R, S, r, y, *, excitation="reference") -> dict:
             "closed_loop_poles": [[float(z.real), float(z.imag)] for z in poly_roots(P)],
             "in_Ds": bool(is_stable(P)), "eps_rms": float(np.sqrt(np.mean(eps**2))),
             "closed_loop_response": {"omega": w.tolist(), "magnitude_db": (20 * np.log10(np.abs(Syr))).tolist()}}
+
+
+def bias_integrand(A, B, d, A_hat, B_hat, R, S, omega, *, excitation: str = "reference", phi_r=1.0):
+    """The asymptotic bias distribution of CLOE (§2.4.4): |S_yp|² |S_yu − Ŝ_yu|² |Ŝ_yp|² φ_w at ω (rad/sample).
+
+    S_yu = q⁻ᵈB/A is the plant from u to y (Ŝ_yu the model's) and w the excitation seen at the plant input:
+    w = (R/S) r for excitation at the reference, w = r for excitation at the input, so φ_w = |R/S|² φ_r or φ_r.
+    This is exact, not only asymptotic: with the noise left out, the closed-loop output error is
+    ε = y − ŷ = S_yp Ŝ_yp (S_yu − Ŝ_yu) w (tested), so θ̂ minimises the integral of this integrand plus a noise term that
+    does not depend on θ̂. Returns the integrand, the weight |S_yp Ŝ_yp|² φ_w and the model error |S_yu − Ŝ_yu|.
+    """
+    w = np.asarray(omega, dtype=float)
+    qB, qB_hat = np.concatenate([np.zeros(d), B]), np.concatenate([np.zeros(d), B_hat])
+    P = poly_add(poly_mul(A, S), poly_mul(qB, R))
+    P_hat = poly_add(poly_mul(A_hat, S), poly_mul(qB_hat, R))
+    fr = lambda p: freq_response(p, w)  # noqa: E731
+    Syp, Syp_hat = fr(poly_mul(A, S)) / fr(P), fr(poly_mul(A_hat, S)) / fr(P_hat)
+    G, G_hat = fr(qB) / fr(A), fr(qB_hat) / fr(A_hat)
+    phi_w = np.abs(fr(R) / fr(S)) ** 2 * phi_r if excitation == "reference" else np.full(w.shape, float(phi_r))
+    weight = np.abs(Syp * Syp_hat) ** 2 * phi_w
+    error = np.abs(G - G_hat)
+    return {"omega": w, "integrand": weight * error**2, "weight": weight, "model_error": error}

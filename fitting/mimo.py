@@ -1,0 +1,154 @@
+"""MIMO closed-loop output-error adaptation (2.30) for multi-output grey-box models.
+
+The model has p outputs and m inputs, Γ = [a1..an, B_11, B_12, …, B_pm] (the common denominator and one numerator per
+output/input pair, greybox/statespace.py). The predictor ŷ(k+1) = Φ(k)ᵀ Γ(θ̂) runs in closed loop with a known MIMO
+controller given in state space, x_c(k+1) = A_c x_c + B_c e, û = C_c x_c + D_c e, with e = r − ŷ (excitation at the
+reference) or e = −ŷ and û += r (excitation at the plant input). Φ(k) is dim Γ × p: column i holds −ŷ_i(k) …
+−ŷ_i(k−n+1) in the a-rows and û_j(k−d) … û_j(k−d−n+1) in the rows of the block (i, j).
+
+The adaptation (2.30) with Λ1 = λ1 I and Λ2 = λ2 I:
+
+    F(k+1)⁻¹ = λ1 F(k)⁻¹ + λ2 Φ Φᵀ,   ε(k+1) = (I + Φᵀ F Φ)⁻¹ ε°(k+1)  (λ1 = λ2 = 1),
+    θ̂(k+1) = θ̂(k) + J⁺ F(k+1) Φ(k) ε°(k+1)  (= J⁺ F(k) Φ(k) ε(k+1) for λ1 = λ2 = 1),
+
+with J⁺ the scale-invariant pseudoinverse of Γ'θ used by RLS-2, and the same gain schedules (constant trace excepted).
+For p = m = 1 it is RLS-2 exactly (tested). With a strongly nonlinear Γ(θ) and a start far off, use a moderate F(0)
+(f0 ≈ 10): the first Γ-space steps scale with f0 and, mapped through J⁺, can overshoot.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from greybox.compiled import compiled
+from greybox.errors import ComputationError, InputError
+
+from .paa import PAAResult, PAASettings
+
+__all__ = ["MultivariableIdentifier"]
+
+
+class MultivariableIdentifier:
+    def __init__(self, model, controller, *, excitation: str = "reference", settings: PAASettings = PAASettings()):
+        if not model.strictly_proper:
+            raise InputError("the model must be strictly proper (D = 0) for the CLOE predictor")
+        if excitation not in ("reference", "input"):
+            raise InputError(f"--excitation must be 'reference' or 'input', got {excitation!r}")
+        Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(v, dtype=float)) for v in controller)
+        p, m = model.n_outputs, model.n_inputs
+        if Bc.shape[1] != p or Cc.shape[0] != m or Dc.shape != (m, p) or Ac.shape[0] != Bc.shape[0]:
+            raise InputError(f"controller shapes do not fit a {p}-output, {m}-input model: A {Ac.shape}, "
+                             f"B {Bc.shape}, C {Cc.shape}, D {Dc.shape}")
+        if settings.algorithm != "rls2":
+            raise InputError("the MIMO adaptation is the RLS form (2.30); use --algorithm mimo")
+        self.model, self.settings, self.excitation = model, settings, excitation
+        self.controller = (Ac, Bc, Cc, Dc)
+        self.n, self.d, self.d0, self.p, self.m = model.n_states, model.delay, model.d0, p, m
+        self.nc = Ac.shape[0]
+        self._build()
+
+    def _regressor(self, yh, uh):
+        """Φ (dim Γ × p) from ŷ history (n × p, row 0 newest) and û history ((n + d) × m)."""
+        n, d, p, m = self.n, self.d, self.p, self.m
+        cols = []
+        for i in range(p):
+            blocks = [-yh[:n, i]]
+            for ii in range(p):
+                for j in range(m):
+                    blocks.append(uh[d : d + n, j] if ii == i else ca.DM.zeros(n, 1))
+            cols.append(ca.vertcat(*blocks))
+        return ca.horzcat(*cols)
+
+    def _build(self):
+        s, n, d, d0, p, m = self.settings, self.n, self.d, self.d0, self.p, self.m
+        dim = n + p * m * n
+        Ac, Bc, Cc, Dc = (ca.DM(v) for v in self.controller)
+        expandable = self.model.time == "discrete" or self.model.discretization == "euler"
+        X = ca.SX if expandable else ca.MX
+        sizes = [("theta", d0), ("F", dim * dim), ("lam", 1), ("yh", n * p), ("uh", (n + d) * m), ("xc", self.nc)]
+        offsets, pos = {}, 0
+        for key, size in sizes:
+            offsets[key] = (pos, pos + size)
+            pos += size
+        self._offsets, self._size = offsets, pos
+        x, z = X.sym("x", pos), X.sym("z", m + p if self.excitation == "input" else p + p)
+        part = lambda key: x[offsets[key][0] : offsets[key][1]]  # noqa: E731
+        theta, lam = part("theta"), part("lam")
+        F = ca.reshape(part("F"), dim, dim)
+        yh = ca.reshape(part("yh"), n, p)
+        uh = ca.reshape(part("uh"), n + d, m)
+        xc = part("xc")
+        nr = m if self.excitation == "input" else p
+        r_next, y_next = z[:nr], z[nr:]
+        f = self.model.gamma_function(jacobian=True)
+        f = f.expand() if expandable else f
+        gamma, J = f(theta)
+        Phi = self._regressor(yh, uh)
+        eps_prior = y_next - ca.mtimes(Phi.T, gamma)
+        lam1 = {"decreasing": ca.DM(1.0), "constant": ca.DM(s.lambda1)}.get(s.schedule, lam[0])
+        if s.schedule == "constant_trace":
+            raise InputError("constant trace is implemented for SISO RLS-2 only")
+        FPhi = ca.mtimes(F, Phi)
+        F_new = (F - ca.mtimes(FPhi, ca.solve(lam1 * ca.DM.eye(p) + ca.mtimes(Phi.T, FPhi), FPhi.T))) / lam1
+        F_plain = F - ca.mtimes(FPhi, ca.solve(ca.DM.eye(p) + ca.mtimes(Phi.T, FPhi), FPhi.T))
+        F_new = ca.if_else(ca.trace(F_new) > s.f0 / s.guard, F_plain, F_new)
+        step_gamma = ca.mtimes(ca.mtimes(F_new, Phi), eps_prior)
+        col = ca.sqrt(ca.sum1(J * J)).T + 1e-300
+        Js = J / ca.repmat(col.T, J.shape[0], 1)
+        theta_new = theta + ca.solve(ca.mtimes(Js.T, Js) + s.rcond * ca.DM.eye(d0), ca.mtimes(Js.T, step_gamma)) / col
+        y_post = ca.mtimes(Phi.T, f(theta_new)[0])
+        e = (r_next - y_post) if self.excitation == "reference" else -y_post
+        u_new = ca.mtimes(Cc, xc) + ca.mtimes(Dc, e)
+        if self.excitation == "input":
+            u_new = u_new + r_next
+        xc_new = ca.mtimes(Ac, xc) + ca.mtimes(Bc, e)
+        yh_new = ca.vertcat(y_post.T, yh[:-1, :]) if n > 1 else y_post.T
+        uh_new = ca.vertcat(u_new.T, uh[:-1, :]) if n + d > 1 else u_new.T
+        lam_next = s.lambda0 * lam[0] + 1 - s.lambda0 if s.schedule == "variable" else lam[0]
+        x_next = ca.vertcat(theta_new, ca.vec(F_new), lam_next, ca.vec(yh_new), ca.vec(uh_new), xc_new)
+        step = ca.Function("mimo_step", [x, z], [x_next, ca.vertcat(eps_prior, theta_new)], ["x", "z"], ["x_next", "out"])
+        self.step = compiled(step) if expandable else step
+        self._dim = dim
+
+    def initial_state(self, theta0=None) -> np.ndarray:
+        x = np.zeros(self._size)
+        lo, hi = self._offsets["theta"]
+        x[lo:hi] = self.model.parameters.theta() if theta0 is None else np.asarray(theta0, dtype=float)
+        lo, hi = self._offsets["F"]
+        x[lo:hi] = (self.settings.f0 * np.eye(self._dim)).ravel(order="F")
+        x[self._offsets["lam"][0]] = self.settings.lambda1
+        return x
+
+    def run(self, r, y, *, theta0=None, passes: int = 1, chunk: int = 4096) -> PAAResult:
+        r, y = np.atleast_2d(np.asarray(r, dtype=float)), np.atleast_2d(np.asarray(y, dtype=float))
+        if y.shape[0] != self.p:
+            raise InputError(f"y has {y.shape[0]} rows (outputs), the model {self.p}")
+        if r.shape[1] != y.shape[1]:
+            raise InputError(f"r has {r.shape[1]} samples, y has {y.shape[1]}")
+        N = y.shape[1]
+        if N < 10 * self.d0:
+            raise InputError(f"{N} samples; at least 10·d0 = {10 * self.d0} are needed")
+        x = self.initial_state(theta0)
+        Z = np.vstack([r, y])
+        lo, hi = self._offsets["theta"]
+        runners = {}
+        eps_all = []
+        for _ in range(passes):
+            x[self._offsets["yh"][0] :] = 0.0
+            for begin in range(0, N, chunk):
+                end = min(begin + chunk, N)
+                k = end - begin
+                if k not in runners:
+                    runners[k] = self.step.fold(k)
+                x_last, O = runners[k](x, Z[:, begin:end])
+                x = np.array(x_last).ravel()
+                if not np.all(np.isfinite(x[lo:hi])):
+                    raise ComputationError(f"mimo: θ̂ diverged by sample {end}; try a smaller --f0")
+                eps_all.append(np.array(O)[: self.p])
+        eps = np.hstack(eps_all)
+        theta = x[lo:hi]
+        last = eps[:, -max(N // 10, 1):]
+        return PAAResult(algorithm="mimo", theta=theta, gamma=self.model.gamma(theta), samples=N, passes=passes,
+                         eps_prior=eps, theta_history=None, distance=None,
+                         final_eps_rms=float(np.sqrt(np.mean(last**2))))

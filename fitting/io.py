@@ -17,7 +17,7 @@ import numpy as np
 from greybox.errors import InputError
 
 __all__ = ["SCurveData", "read_scurve_csv", "DZ_UNITS", "MIN_POINTS", "ClosedLoopData", "read_closed_loop_csv",
-           "read_controller"]
+           "read_controller", "read_state_space_controller"]
 
 DZ_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "nm": 1e-9}
 MIN_POINTS = 20
@@ -188,16 +188,28 @@ def _read_table(path: Path, example: str = "r, y, ...") -> tuple[list[str], list
 
 
 def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0) -> ClosedLoopData:
-    """Columns ``r`` and ``y`` (SISO), optional ``u``, ``k``, ``t``. Every problem names the column or line."""
+    """Columns ``r`` and ``y`` (SISO) or ``r1..rm`` and ``y1..yp`` (MIMO; then r and y are m × N and p × N arrays),
+    optional ``u`` (or ``u1..``), ``k``, ``t``. Every problem names the column or line."""
     path = Path(path)
     header, rows = _read_table(path)
     lower = [h.lower() for h in header]
-    for name in ("r", "y"):
-        if name not in lower:
-            multi = [h for h in lower if h.startswith(name) and h[1:].isdigit()]
-            hint = " (MIMO columns r1.., y1.. are not supported yet)" if multi else ""
-            raise InputError(f"{path}: missing column {name!r}{hint}")
-    wanted = [c for c in ("r", "y", "u") if c in lower]
+
+    def numbered(prefix):
+        found = sorted((int(h[len(prefix):]), h) for h in lower if h.startswith(prefix) and h[len(prefix):].isdigit())
+        names = [h for _, h in found]
+        if names and [i for i, _ in found] != list(range(1, len(found) + 1)):
+            raise InputError(f"{path}: columns {', '.join(names)} must be numbered 1, 2, … without gaps")
+        return names
+
+    mimo = "r" not in lower and "y" not in lower and numbered("r") and numbered("y")
+    if mimo:
+        groups = {"r": numbered("r"), "y": numbered("y"), "u": numbered("u")}
+    else:
+        for name in ("r", "y"):
+            if name not in lower:
+                raise InputError(f"{path}: missing column {name!r} (or r1.., y1.. for a MIMO record)")
+        groups = {c: [c] for c in ("r", "y", "u") if c in lower}
+    wanted = [c for names in groups.values() for c in names]
     values = {c: np.empty(len(rows)) for c in wanted}
     for j, (line, row) in enumerate(rows):
         if len(row) != len(header):
@@ -213,7 +225,50 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0) -> ClosedLoo
             values[c][j] = v
     if len(rows) < max(min_samples, 2):
         raise InputError(f"{path}: {len(rows)} samples; at least {max(min_samples, 2)} (10·d0) are needed")
-    return ClosedLoopData(values["r"], values["y"], values.get("u"), str(path))
+    stack = lambda key: (np.vstack([values[c] for c in groups[key]]) if mimo else values[key]) if groups.get(key) else None  # noqa: E731,E501
+    return ClosedLoopData(stack("r"), stack("y"), stack("u"), str(path))
+
+
+def read_state_space_controller(path: str | Path, n_outputs: int, n_inputs: int):
+    """A controller e ↦ u in state space (A, B, C, D) from TOML ``[controller] A, B, C, D`` (rows of numbers; A, B, C
+    may be omitted for a static gain D), or from an RS controller (R, S, SISO) converted to state space."""
+    import tomllib
+
+    path = Path(path)
+    if path.suffix.lower() != ".json":
+        try:
+            doc = tomllib.loads(path.read_text(encoding="utf-8")).get("controller", {})
+        except FileNotFoundError:
+            raise InputError(f"{path}: file not found") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"{path}: invalid TOML ({exc})") from None
+        if "D" in doc:
+            mats = {}
+            for key in ("A", "B", "C", "D"):
+                raw = doc.get(key, [] if key != "D" else None)
+                try:
+                    arr = np.array(raw, dtype=float)
+                except (TypeError, ValueError):
+                    raise InputError(f"{path}: [controller] {key} must be rows of numbers") from None
+                if not np.all(np.isfinite(arr)):
+                    raise InputError(f"{path}: [controller] {key} has non-finite entries")
+                mats[key] = arr
+            nc = mats["A"].shape[0] if mats["A"].size else 0
+            A = mats["A"].reshape(nc, nc)
+            B = mats["B"].reshape(nc, n_outputs) if nc else np.zeros((0, n_outputs))
+            C = mats["C"].reshape(n_inputs, nc) if nc else np.zeros((n_inputs, 0))
+            D = np.atleast_2d(mats["D"])
+            if D.shape != (n_inputs, n_outputs):
+                raise InputError(f"{path}: [controller] D is {D.shape[0]}×{D.shape[1]}, expected "
+                                 f"{n_inputs}×{n_outputs} (inputs × outputs)")
+            return A, B, C, D
+    R, S = read_controller(path)
+    if n_outputs != 1 or n_inputs != 1:
+        raise InputError(f"{path}: an RS controller is SISO; give [controller] A, B, C, D for this MIMO model")
+    import scipy.signal as ss
+
+    n = max(R.size, S.size)
+    return ss.tf2ss(np.pad(R, (0, n - R.size)), np.pad(S, (0, n - S.size)))
 
 
 def read_controller(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

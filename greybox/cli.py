@@ -290,6 +290,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         if name not in model.parameters:
             raise InputError(f"--theta0 {name}: {args.model} has no parameter {name!r}")
     start = model.parameters.with_values(theta0).theta() if theta0 else None
+    if args.algorithm == "mimo":
+        return _identify_mimo(args, model, start)
     R, S = read_controller(args.controller)
     data = read_closed_loop_csv(args.data, min_samples=10 * model.d0)
     settings = PAASettings(algorithm=args.algorithm, schedule=args.schedule, f0=args.f0, lambda1=args.lambda1,
@@ -331,6 +333,60 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         write_json(args.json, report)
     if args.plot:
         save_figure(_plot_identification(result, names), args.plot)
+    return 0
+
+
+def _identify_mimo(args, model, start) -> int:
+    import numpy as np
+
+    from fitting.io import read_closed_loop_csv, read_state_space_controller
+    from fitting.mimo import MultivariableIdentifier
+    from fitting.paa import PAASettings
+
+    from .outputs import write_json
+
+    controller = read_state_space_controller(args.controller, model.n_outputs, model.n_inputs)
+    data = read_closed_loop_csv(args.data, min_samples=10 * model.d0)
+    r, y = np.atleast_2d(data.r), np.atleast_2d(data.y)
+    settings = PAASettings(algorithm="rls2", schedule=args.schedule, f0=args.f0, lambda1=args.lambda1,
+                           lambda0=args.lambda0)
+    result = MultivariableIdentifier(model, controller, excitation=args.excitation, settings=settings).run(
+        r, y, theta0=start, passes=args.passes)
+    A, B = model.polynomials(result.theta)
+    m = model.discrete_matrices(result.theta)
+    Ac, Bc, Cc, Dc = (np.atleast_2d(v) for v in controller)
+    n, nc, d = model.n_states, Ac.shape[0], model.delay
+    # estimated closed loop in state space, the delay as a chain of input registers: D_s check
+    nu = model.n_inputs
+    size = n + d * nu + nc
+    Acl = np.zeros((size, size))
+    Acl[:n, :n] = m.A
+    if d:
+        Acl[:n, n + (d - 1) * nu : n + d * nu] = m.B
+        for k in range(1, d):
+            Acl[n + k * nu : n + (k + 1) * nu, n + (k - 1) * nu : n + k * nu] = np.eye(nu)
+        rows = slice(n, n + nu)
+    u_of_x = -Dc @ m.C
+    if d:
+        Acl[rows, :n] = u_of_x
+        Acl[rows, n + d * nu :] = Cc
+    else:
+        Acl[:n, :n] += m.B @ u_of_x
+        Acl[:n, n:] = m.B @ Cc
+    Acl[n + d * nu :, :n] = -Bc @ m.C
+    Acl[n + d * nu :, n + d * nu :] = Ac
+    stable = bool(np.max(np.abs(np.linalg.eigvals(Acl))) < 1) if size else True
+    names = model.parameters.free_names
+    report = {"model": str(args.model), "data": str(args.data), "algorithm": "mimo", "samples": result.samples,
+              "passes": result.passes, "theta": dict(zip(names, map(float, result.theta))),
+              "gamma": {"a": A[1:].tolist(), "b": B[:, :, 1:].tolist()}, "final_eps_rms": result.final_eps_rms,
+              "validation": {"in_Ds": stable}, "status": "converged" if stable else "outside D_s"}
+    print(f"{args.data}: mimo on {result.samples} samples × {result.passes} pass(es), {model.n_outputs} outputs; "
+          f"final ε° rms {result.final_eps_rms:.4g}; status {report['status']}")
+    for name, value in report["theta"].items():
+        print(f"  {name:<16} = {value: .8g}")
+    if args.json:
+        write_json(args.json, report)
     return 0
 
 
@@ -408,7 +464,8 @@ def build_parser() -> argparse.ArgumentParser:
     ide.add_argument("model", metavar="MODEL.toml")
     ide.add_argument("data", metavar="DATA.csv", help="columns r and y (optional u, k, t)")
     ide.add_argument("--controller", required=True, metavar="CTRL", help="TOML [controller] R, S or design JSON")
-    ide.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2"), default="rls2")
+    ide.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2", "mimo"), default="rls2",
+                     help="mimo: the multivariable RLS (2.30), with a state-space controller [controller] A, B, C, D")
     ide.add_argument("--excitation", choices=("reference", "input"), default="reference")
     ide.add_argument("--theta0", nargs="+", action="extend", metavar="NAME=VALUE", help="override θ̂(0)")
     ide.add_argument("--schedule", choices=("decreasing", "constant", "variable", "constant_trace"),

@@ -71,3 +71,40 @@ def test_identify_divergence_exits_1(record):
     proc = run("identify", DATA / "seed_plant.toml", "clid.csv", "--controller", "ctrl.toml", "--algorithm", "igm1",
                "--alpha", "50", cwd=record)
     assert_one_line_error(proc, 1, "diverged at sample", "smaller gain")
+
+
+def test_identify_mimo_from_csv(tmp_path):
+    import sys
+
+    sys.path.insert(0, str(DATA.parent / "tests" / "fitting"))
+    from test_mimo import two_output_model
+
+    truth = np.array([1.2, 0.5, 1.0, 0.6])
+    m = two_output_model(truth).discrete_matrices()
+    K = np.array([[0.3, 0.2]])
+    rng = np.random.default_rng(2)
+    N = 4000
+    r1 = np.repeat(np.sign(rng.standard_normal(N // 4)), 4)
+    x, u_prev, rows = np.zeros(2), 0.0, []
+    for k in range(N):
+        yk = m.C @ x + 0.01 * rng.standard_normal(2)
+        rows.append(f"{r1[k]},0,{yk[0]:.10g},{yk[1]:.10g}")
+        u = float((K @ (np.array([r1[k], 0.0]) - yk))[0])
+        x = m.A @ x + m.B.ravel() * u_prev
+        u_prev = u
+    (tmp_path / "mimo.csv").write_text("r1,r2,y1,y2\n" + "\n".join(rows))
+    (tmp_path / "K.toml").write_text("[controller]\nD = [[0.3, 0.2]]\n")
+    doc = ("[model]\ntime = \"discrete\"\ndelay = 1\n[parameters]\na = 0.84\nc = 0.7\ng1 = 0.6\ng2 = 0.9\n"
+           "[matrices]\nA = [[\"a\", 1], [\"-c\", 0]]\nB = [[1], [0]]\nC = [[\"g1\", 0], [0, \"g2\"]]\n")
+    (tmp_path / "two.toml").write_text(doc)
+    proc = run("identify", "two.toml", "mimo.csv", "--controller", "K.toml", "--algorithm", "mimo", "--f0", "10",
+               "--schedule", "decreasing", "--passes", "2", "--json", "m.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "m.json").read_text())
+    got = np.array([data["theta"][k] for k in ("a", "c", "g1", "g2")])
+    assert np.all(np.abs(got - truth) <= 0.05 * truth), got
+    assert data["validation"]["in_Ds"] and data["status"] == "converged"
+    assert np.array(data["gamma"]["b"]).shape == (2, 1, 2)
+    (tmp_path / "bad.toml").write_text("[controller]\nD = [[0.3]]\n")
+    assert_one_line_error(run("identify", "two.toml", "mimo.csv", "--controller", "bad.toml", "--algorithm", "mimo",
+                              cwd=tmp_path), 2, "bad.toml", "D is 1×1, expected 1×2")

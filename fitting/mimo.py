@@ -30,7 +30,8 @@ __all__ = ["MultivariableIdentifier"]
 
 
 class MultivariableIdentifier:
-    def __init__(self, model, controller, *, excitation: str = "reference", settings: PAASettings = PAASettings()):
+    def __init__(self, model, controller, *, excitation: str = "reference", settings: PAASettings | None = None):
+        settings = PAASettings() if settings is None else settings
         if not model.strictly_proper:
             raise InputError("the model must be strictly proper (D = 0) for the CLOE predictor")
         if excitation not in ("reference", "input"):

@@ -93,10 +93,6 @@ class PAAResult:
     warnings: list[str] = field(default_factory=list)
 
 
-def _shift(history: ca.SX, value) -> ca.SX:
-    return ca.vertcat(value, history[:-1]) if history.shape[0] > 1 else ca.SX(value) if not isinstance(value, ca.SX) else value
-
-
 class ClosedLoopIdentifier:
     """CLOE identification of a SISO :class:`~greybox.statespace.ParametricStateSpace` in closed loop with R/S.
 
@@ -110,7 +106,8 @@ class ClosedLoopIdentifier:
     settings : PAASettings
     """
 
-    def __init__(self, model, R, S, *, excitation: str = "reference", settings: PAASettings = PAASettings()):
+    def __init__(self, model, R, S, *, excitation: str = "reference", settings: PAASettings | None = None):
+        settings = PAASettings() if settings is None else settings
         if not model.is_siso:
             raise InputError("closed-loop identification handles SISO models here (MIMO is not implemented yet)")
         if not model.strictly_proper:

@@ -3,7 +3,7 @@ loop, measured in the same run, and memory with and without histories.
 
 The work: Landau's CLID controller around the seed plant, PRBS excitation, output noise; RLS-2 with variable
 forgetting from θ̂(0) = 0. Ours: ``ClosedLoopIdentifier.run`` (one CasADi step compiled to native code, run by
-mapaccum in chunks of 4096). Baseline: ``fitting.paa.run_numpy`` on the first 20 000 samples (it is linear in N).
+fold in chunks of 8192). Baseline: ``fitting.paa.run_numpy`` on the first 20 000 samples (it is linear in N).
 Memory: the peak of Python-tracked allocations (tracemalloc) during the run, with and without θ̂/ε° histories.
 Goal: ≥ 2 M samples/s and ≥ 20 × the loop.
 

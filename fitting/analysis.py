@@ -21,7 +21,8 @@ import numpy as np
 from greybox.polynomials import freq_response, is_stable, poly_add, poly_mul, poly_roots
 from greybox.simulation import simulate_closed_loop
 
-__all__ = ["convexity", "spr_check", "in_Ds", "validate", "closed_loop_polynomial", "bias_integrand"]
+__all__ = ["convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate", "closed_loop_polynomial", "bias_integrand",
+           "closed_loop_comparison"]
 
 
 def closed_loop_polynomial(model, theta, R, S) -> np.ndarray:
@@ -93,6 +94,7 @@ def validate(model, theta, R, S, r, y, *, excitation="reference") -> dict:
     Syr = freq_response(poly_mul(np.concatenate([np.zeros(model.delay), B]), R), w) / freq_response(P, w)
     return {"uncorrelation": {"rn": rn, "threshold": threshold, "passed": bool(np.all(np.abs(rn) <= threshold))},
             "closed_loop_poles": [[float(z.real), float(z.imag)] for z in poly_roots(P)],
+            "closeness": closed_loop_comparison(model, theta, R, S, np.asarray(r, float), np.asarray(y, float)),
             "in_Ds": bool(is_stable(P)), "eps_rms": float(np.sqrt(np.mean(eps**2))),
             "closed_loop_response": {"omega": w.tolist(), "magnitude_db": (20 * np.log10(np.abs(Syr))).tolist()}}
 
@@ -117,3 +119,71 @@ def bias_integrand(A, B, d, A_hat, B_hat, R, S, omega, *, excitation: str = "ref
     weight = np.abs(Syp * Syp_hat) ** 2 * phi_w
     error = np.abs(G - G_hat)
     return {"omega": w, "integrand": weight * error**2, "weight": weight, "model_error": error}
+
+
+def spr_check_mimo(model, theta, controller, lambda2: float = 1.0, *, n_freq: int = 2048) -> dict:
+    """SPR of H'r(z⁻¹) = [I + z⁻¹(A* + B*K)]⁻¹ − (λ2/2)I (2.32, 2.36) for the MIMO predictor: with the common
+    denominator A = 1 + z⁻¹A* and the numerators q⁻ᵈB = z⁻¹B*, I + z⁻¹(A* I + B*K) = A I + q⁻ᵈ B K, so
+    H'r = (A I + q⁻ᵈ B K)⁻¹ − (λ2/2)I (for SISO with K = R/S this is S/P − λ2/2). The minimum eigenvalue of the
+    Hermitian part over a dense grid, the verdict and the worst frequency. ``controller`` = (A_c, B_c, C_c, D_c), e ↦ u.
+    """
+    A, B = model.polynomials(theta)  # A: (n+1,), B: (p, m, n+1)
+    Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(v, dtype=float)) for v in controller)
+    p, m = model.n_outputs, model.n_inputs
+    w = np.linspace(0, math.pi, n_freq)
+    worst, worst_w = math.inf, 0.0
+    for wk in w:
+        z = np.exp(1j * wk)
+        a = np.polyval(A[::-1], 1 / z)
+        Bz = np.array([[np.polyval(B[i, j][::-1], 1 / z) for j in range(m)] for i in range(p)]) * z ** (-model.delay)
+        K = Dc + (Cc @ np.linalg.solve(z * np.eye(Ac.shape[0]) - Ac, Bc) if Ac.size else 0)
+        H = np.linalg.inv(a * np.eye(p) + Bz @ K) - lambda2 / 2 * np.eye(p)
+        lam_min = float(np.min(np.linalg.eigvalsh(0.5 * (H + H.conj().T))))
+        if lam_min < worst:
+            worst, worst_w = lam_min, float(wk)
+    return {"spr": bool(worst > 0), "min_eigenvalue": worst, "worst_omega_rad_per_sample": worst_w, "lambda2": lambda2}
+
+
+def closed_loop_comparison(model, theta, R, S, r, y) -> dict:
+    """Landau's closeness check: the closed loop r → y identified directly from the data (an output-error fit of the
+    orders of q⁻ᵈBR/P, started from least squares) against the closed loop computed from the estimated model — the
+    matched pole distances and the largest gap between the two frequency responses (dB). Poles that the data barely
+    excite (near z = 0, or nearly cancelled by zeros) are poorly determined by any direct fit: read the response gap
+    first."""
+    P_hat = closed_loop_polynomial(model, theta, R, S)
+    A_hat, B_hat = model.siso_polynomials(theta)
+    num_hat = poly_mul(np.concatenate([np.zeros(model.delay), B_hat]), R)
+    na, nb = P_hat.size - 1, num_hat.size
+    N = y.size
+    k0 = max(na, nb)
+    cols = [-y[k0 - i : N - i] for i in range(1, na + 1)] + [r[k0 - i : N - i] for i in range(nb)]
+    coeffs = np.linalg.lstsq(np.column_stack(cols), y[k0:], rcond=None)[0]
+    from scipy.optimize import least_squares
+    from scipy.signal import lfilter
+
+    def residual(c):
+        den = np.concatenate([[1.0], c[:na]])
+        if np.max(np.abs(np.roots(den))) >= 1:
+            return np.full(N, 1e3)
+        return y - lfilter(c[na:], den, r)
+
+    start = coeffs if np.max(np.abs(np.roots(np.concatenate([[1.0], coeffs[:na]])))) < 1 else \
+        np.concatenate([P_hat[1:], num_hat])
+    coeffs = least_squares(residual, start, method="lm").x
+    P_direct = np.concatenate([[1.0], coeffs[:na]])
+    num_direct = coeffs[na:]
+    poles_hat, poles_direct = poly_roots(P_hat), poly_roots(P_direct)
+    remaining = list(poles_direct)
+    distances = []
+    for z in poles_hat:
+        if not remaining:
+            break
+        k = int(np.argmin([abs(z - q) for q in remaining]))
+        distances.append(float(abs(z - remaining.pop(k))))
+    w = np.logspace(-3, 0, 300) * math.pi
+    resp_hat = freq_response(num_hat, w) / freq_response(P_hat, w)
+    resp_direct = freq_response(num_direct, w) / freq_response(P_direct, w)
+    gap_db = np.abs(20 * np.log10(np.abs(resp_hat) / np.abs(resp_direct)))
+    return {"pole_distances": distances, "max_pole_distance": max(distances) if distances else 0.0,
+            "max_response_gap_db": float(np.max(gap_db)),
+            "direct_poles": [[float(z.real), float(z.imag)] for z in poles_direct]}

@@ -23,6 +23,9 @@ Gain schedules for RLS-2 (F(0) = f0·I, λ2 = 1): ``decreasing`` (λ1 = 1), ``co
 ``variable`` forgetting λ1(k) = λ0 λ1(k−1) + 1 − λ0, and ``constant_trace`` (λ1 chosen so that tr F stays tr F(0)).
 The guard F(k)⁻¹ > α_F F(0)⁻¹ is kept by falling back to λ1 = 1 when λmax(F) would exceed f0/α_F.
 
+Divergence: a non-finite or exploding θ̂ (the first bad sample is named), or an estimated closed loop outside D_s at
+three consecutive chunk ends or at the end of a pass.
+
 Implementation: one step is a CasADi Function (state, [r, y]) → (state, [ε°, ε, θ̂]); a record runs in chunks through
 ``step.fold`` (the state carried, only the last one returned, the per-sample outputs stacked); for models whose graph expands to SX the step is compiled to native code (greybox.compiled).
 :func:`run_numpy` is the plain per-sample reference, for tests and as the benchmark baseline.
@@ -43,6 +46,7 @@ from greybox.polynomials import as_poly, is_stable, poly_add, poly_mul
 __all__ = ["PAASettings", "PAAResult", "ClosedLoopIdentifier", "ALGORITHMS", "SCHEDULES", "run_numpy"]
 
 ALGORITHMS = ("rls2", "igm1", "igm2", "gm2")
+OUTSIDE_DS_CHUNKS = 3  # D_s is checked at every chunk end (8192 samples); three in a row outside is divergence
 SCHEDULES = ("decreasing", "constant", "variable", "constant_trace")
 
 
@@ -233,6 +237,20 @@ class ClosedLoopIdentifier:
         return f.expand() if self._expandable() else f
 
     # -- running ----------------------------------------------------------------------------------------------------
+    def _in_Ds(self, theta) -> bool:
+        if not hasattr(self, "_gamma_only"):
+            self._gamma_only = self.model.gamma_function()
+            self._gamma_only = self._gamma_only.expand() if self._expandable() else self._gamma_only
+        gamma = np.array(self._gamma_only(theta)).ravel()
+        if not np.all(np.isfinite(gamma)):
+            return False
+        A_hat = np.concatenate([[1.0], gamma[: self.n]])
+        B_hat = np.concatenate([np.zeros(1 + self.d), gamma[self.n :]])
+        P = np.convolve(A_hat, self.S)
+        PB = np.convolve(B_hat, self.R)
+        size = max(P.size, PB.size)
+        return is_stable(np.pad(P, (0, size - P.size)) + np.pad(PB, (0, size - PB.size)))
+
     def initial_state(self, theta0=None) -> np.ndarray:
         s = self.settings
         x = np.zeros(self._size)
@@ -245,7 +263,7 @@ class ClosedLoopIdentifier:
         return x
 
     def run(self, r, y, *, theta0=None, passes: int = 1, history: bool = True, theta_true=None,
-            chunk: int = 4096, progress=None) -> PAAResult:
+            chunk: int = 8192, progress=None) -> PAAResult:
         r = np.asarray(r, dtype=float).ravel()
         y = np.asarray(y, dtype=float).ravel()
         if r.shape != y.shape:
@@ -263,6 +281,7 @@ class ClosedLoopIdentifier:
         runners: dict[int, ca.Function] = {}
         total = passes * N
         done = 0
+        outside = 0  # consecutive chunk ends with the estimated closed loop outside D_s
         for p in range(passes):
             x[self._offsets["yh"][0] : self._offsets["rh"][1]] = 0.0  # each pass restarts the predictor loop
             for begin in range(0, N, chunk):
@@ -290,13 +309,18 @@ class ClosedLoopIdentifier:
                     theta_hist.append(thetas.T)
                 last_chunk = O
                 x = x_last.copy()
+                if not self._in_Ds(theta_last):
+                    outside += 1
+                    if outside >= OUTSIDE_DS_CHUNKS:
+                        raise ComputationError(
+                            f"{self.settings.algorithm}: the estimated closed loop has stayed outside D_s (unstable) "
+                            f"for {outside} checks up to sample {p * N + end}; try a smaller gain")
+                else:
+                    outside = 0
                 done += m
                 if progress is not None:
                     progress(done, total)
-            theta_now = x[lo:hi]
-            A_hat, B_hat = self.model.siso_polynomials(theta_now)
-            P_hat = poly_add(poly_mul(A_hat, self.S), poly_mul(np.concatenate([np.zeros(self.d), B_hat]), self.R))
-            if not is_stable(P_hat):
+            if not self._in_Ds(x[lo:hi]):
                 raise ComputationError(f"{self.settings.algorithm}: the estimated closed loop left D_s (unstable) by "
                                        f"the end of pass {p + 1} (sample {done}); try a smaller gain")
         theta = x[lo:hi]

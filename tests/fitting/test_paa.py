@@ -190,3 +190,21 @@ def test_seed_example_script(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "RLS-2 converges faster: True" in proc.stdout
     assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_mimo_spr_reduces_to_the_siso_check_and_closeness():
+    import scipy.signal as ss
+
+    from fitting.analysis import closed_loop_comparison, spr_check_mimo
+
+    model, r, sim = seed_record(N=3000, noise=0.01)
+    theta = model.parameters.theta()
+    for lam2 in (0.0, 1.0):
+        siso = spr_check(S, sim.P, lam2, n_freq=512)
+        mimo = spr_check_mimo(model, theta, ss.tf2ss(R, S), lam2, n_freq=512)
+        assert mimo["min_eigenvalue"] == pytest.approx(siso["min_real"], abs=1e-9)
+        assert mimo["worst_omega_rad_per_sample"] == pytest.approx(siso["worst_omega_rad_per_sample"], abs=1e-9)
+    close = closed_loop_comparison(model, theta, R, S, r, sim.y)
+    assert close["max_pole_distance"] < 0.01 and close["max_response_gap_db"] < 0.1
+    wrong = closed_loop_comparison(model, theta * np.array([1.0, 1.0, 1.3, 1.0]), R, S, r, sim.y)
+    assert wrong["max_response_gap_db"] > 3.0 and wrong["max_pole_distance"] > 0.1

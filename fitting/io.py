@@ -94,14 +94,7 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None) -> SCurveDa
         if len(row) != len(header):
             raise InputError(f"{path}: line {number}: {len(row)} fields, the header has {len(header)}")
         for c, name in enumerate(wanted):
-            cell = row[index[name]].strip()
-            try:
-                value = float(cell)
-            except ValueError:
-                raise InputError(f"{path}: line {number}, column {header[index[name]].strip()!r}: {cell!r} is not a number") from None
-            if not math.isfinite(value):
-                raise InputError(f"{path}: line {number}, column {header[index[name]].strip()!r}: {cell} is not finite")
-            values[r, c] = value
+            values[r, c] = _cell(path, number, header[index[name]], row[index[name]])
 
     warnings: list[str] = []
     dz = values[:, 0] * DZ_UNITS[unit]
@@ -125,6 +118,18 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None) -> SCurveDa
         raise InputError(f"{path}: {dz.size} distinct Δz points; at least {MIN_POINTS} are needed")
     _check_s_shape(path, e)
     return SCurveData(dz=dz, e=e, sigma=sigma, unit=unit, source=str(path), warnings=tuple(warnings))
+
+
+def _cell(path: Path, line: int, column: str, text: str) -> float:
+    """One finite number from a CSV cell; an InputError naming the line and column otherwise."""
+    cell = text.strip()
+    try:
+        value = float(cell)
+    except ValueError:
+        raise InputError(f"{path}: line {line}, column {column.strip()!r}: {cell!r} is not a number") from None
+    if not math.isfinite(value):
+        raise InputError(f"{path}: line {line}, column {column.strip()!r}: {cell} is not finite")
+    return value
 
 
 def _is_number(cell: str) -> bool:
@@ -215,14 +220,7 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0) -> ClosedLoo
         if len(row) != len(header):
             raise InputError(f"{path}: line {line}: {len(row)} fields, the header has {len(header)}")
         for c in wanted:
-            cell = row[lower.index(c)].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise InputError(f"{path}: line {line}, column {c!r}: {cell!r} is not a number") from None
-            if not math.isfinite(v):
-                raise InputError(f"{path}: line {line}, column {c!r}: {cell} is not finite")
-            values[c][j] = v
+            values[c][j] = _cell(path, line, c, row[lower.index(c)])
     if len(rows) < max(min_samples, 2):
         raise InputError(f"{path}: {len(rows)} samples; at least {max(min_samples, 2)} (10·d0) are needed")
     stack = lambda key: (np.vstack([values[c] for c in groups[key]]) if mimo else values[key]) if groups.get(key) else None  # noqa: E731,E501

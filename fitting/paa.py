@@ -41,7 +41,7 @@ import numpy as np
 
 from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
-from greybox.polynomials import as_poly, is_stable, poly_add, poly_mul
+from greybox.polynomials import as_poly, is_stable
 
 __all__ = ["PAASettings", "PAAResult", "ClosedLoopIdentifier", "ALGORITHMS", "SCHEDULES", "run_numpy"]
 

@@ -109,7 +109,7 @@ class MultivariableIdentifier:
         lam_next = s.lambda0 * lam[0] + 1 - s.lambda0 if s.schedule == "variable" else lam[0]
         x_next = ca.vertcat(theta_new, ca.vec(F_new), lam_next, ca.vec(yh_new), ca.vec(uh_new), xc_new)
         step = ca.Function("mimo_step", [x, z], [x_next, ca.vertcat(eps_prior, theta_new)], ["x", "z"], ["x_next", "out"])
-        self.step = compiled(step) if expandable else step
+        self.step = compiled(step, optimize="-O3") if expandable else step
         self._dim = dim
 
     def initial_state(self, theta0=None) -> np.ndarray:

@@ -225,7 +225,7 @@ class ClosedLoopIdentifier:
         step = ca.Function("cloe_step", [x, z], [x_next, ca.vertcat(eps_prior, eps_post, theta_new)], ["x", "z"],
                            ["x_next", "out"])
         if self._expandable():
-            step = compiled(step)
+            step = compiled(step, optimize="-O3")
         self.step = step
 
     def _expandable(self) -> bool:

@@ -41,11 +41,12 @@ def compiler() -> str | None:
     return None
 
 
-def compiled(function: ca.Function, *, with_jacobian: bool = False) -> ca.Function:
+def compiled(function: ca.Function, *, with_jacobian: bool = False, optimize: str = "-O1") -> ca.Function:
     """A natively compiled equivalent of ``function`` (an SX Function), or ``function`` itself as the fallback.
 
     With ``with_jacobian`` the library also holds ``function.jacobian()``, which CasADi finds by name, so the external
-    Function stays differentiable (first order) in larger graphs.
+    Function stays differentiable (first order) in larger graphs. ``optimize`` is the compiler's optimisation flag:
+    -O1 compiles large graphs in about a second; small hot loops (a PAA step) are worth -O3.
     """
     if os.environ.get("GREYBOX_NO_COMPILE", "") not in ("", "0"):
         return function
@@ -58,7 +59,8 @@ def compiled(function: ca.Function, *, with_jacobian: bool = False) -> ca.Functi
     if with_jacobian:
         generator.add(function.jacobian())
     source = generator.dump()
-    key = hashlib.sha256("\0".join([source, cc, *FLAGS, ca.__version__]).encode()).hexdigest()[:20]
+    flags = (optimize, *FLAGS[1:])
+    key = hashlib.sha256("\0".join([source, cc, *flags, ca.__version__]).encode()).hexdigest()[:20]
     folder = cache_dir()
     library = folder / f"{function.name()}_{key}.so"
     if str(library) in _loaded and library.exists():
@@ -70,7 +72,7 @@ def compiled(function: ca.Function, *, with_jacobian: bool = False) -> ca.Functi
                 src = Path(tmp) / f"{function.name()}.c"
                 src.write_text(source)
                 out = Path(tmp) / "lib.so"
-                subprocess.run([cc, *FLAGS, str(src), "-o", str(out), "-lm"], check=True, capture_output=True,
+                subprocess.run([cc, *flags, str(src), "-o", str(out), "-lm"], check=True, capture_output=True,
                                timeout=300)
                 os.replace(out, library)
         external = ca.external(function.name(), str(library))

@@ -49,7 +49,6 @@
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,6 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from greybox.errors import InputError
+from greybox.inputs import read_toml
 from greybox.polynomials import poly_mul
 
 from .templates import Template, delay_template, modulus_template
@@ -115,16 +115,7 @@ class DesignSpec:
 
 def load_spec(path: str | Path) -> DesignSpec:
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: invalid TOML: {exc}") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a directory, expected a TOML spec") from None
+    doc = read_toml(path, what="TOML design spec")
     return spec_from_dict(doc, source=str(path), base=path.parent)
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from greybox.errors import InputError
+from greybox.inputs import read_document, read_text, read_toml
 
 __all__ = ["SCurveData", "read_scurve_csv", "DZ_UNITS", "MIN_POINTS", "ClosedLoopData", "read_closed_loop_csv",
            "read_controller", "read_state_space_controller"]
@@ -173,16 +174,7 @@ class ClosedLoopData:
 
 def _read_table(path: Path, example: str = "r, y, ...") -> tuple[list[str], list[tuple[int, list[str]]]]:
     """The header (stripped) and the non-empty data rows with their line numbers."""
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a directory, expected a CSV file") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not UTF-8 text") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    text = read_text(path, what="CSV file", encoding="utf-8-sig")
     rows = [(i, row) for i, row in enumerate(csv.reader(text.splitlines()), start=1) if any(c.strip() for c in row)]
     if not rows:
         raise InputError(f"{path}: empty file, expected a header row and data")
@@ -230,16 +222,9 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0) -> ClosedLoo
 def read_state_space_controller(path: str | Path, n_outputs: int, n_inputs: int):
     """A controller e ↦ u in state space (A, B, C, D) from TOML ``[controller] A, B, C, D`` (rows of numbers; A, B, C
     may be omitted for a static gain D), or from an RS controller (R, S, SISO) converted to state space."""
-    import tomllib
-
     path = Path(path)
     if path.suffix.lower() != ".json":
-        try:
-            doc = tomllib.loads(path.read_text(encoding="utf-8")).get("controller", {})
-        except FileNotFoundError:
-            raise InputError(f"{path}: file not found") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"{path}: invalid TOML ({exc})") from None
+        doc = read_toml(path, what="controller file").get("controller", {})
         if "D" in doc:
             mats = {}
             for key in ("A", "B", "C", "D"):
@@ -272,24 +257,12 @@ def read_state_space_controller(path: str | Path, n_outputs: int, n_inputs: int)
 def read_controller(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """R and S (q⁰ term first, fixed parts included) from TOML ``[controller] R = [...], S = [...]`` or the JSON that
     ``greybox design`` writes."""
-    import json
-    import tomllib
-
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    try:
-        if path.suffix.lower() == ".json":
-            doc = json.loads(text)
-        else:
-            doc = tomllib.loads(text)
-            if "controller" not in doc:
-                raise InputError(f"{path}: missing [controller] table with R and S")
-            doc = doc["controller"]
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise InputError(f"{path}: invalid {'JSON' if path.suffix.lower() == '.json' else 'TOML'} ({exc})") from None
+    doc = read_document(path, what="controller file")
+    if path.suffix.lower() != ".json":
+        if "controller" not in doc:
+            raise InputError(f"{path}: missing [controller] table with R and S")
+        doc = doc["controller"]
     out = []
     for key in ("R", "S"):
         if key not in doc:

@@ -176,7 +176,6 @@ class _RobustnessProgress:
 
 
 def _cmd_reduce(args: argparse.Namespace) -> int:
-    import json
     from pathlib import Path
 
     import numpy as np
@@ -190,10 +189,11 @@ def _cmd_reduce(args: argparse.Namespace) -> int:
         raise InputError(f"{path}: file not found")
     suffix = path.suffix.lower()
     if suffix == ".json":
-        try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise InputError(f"{path}: invalid JSON ({exc})") from None
+        from .inputs import read_json
+
+        doc = read_json(path, what="controller JSON")
+        if not isinstance(doc, dict):
+            raise InputError(f"{path}: expected a JSON object with R and S")
         for key in ("R", "S"):
             if key not in doc:
                 raise InputError(f"{path}: missing key {key!r} (a controller JSON holds R and S)")

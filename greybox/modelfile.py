@@ -22,7 +22,6 @@ Every problem is an :class:`~greybox.errors.InputError` that names the file and 
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -31,6 +30,7 @@ import numpy as np
 
 from .errors import InputError
 from .expressions import parse_expression
+from .inputs import read_toml
 from .parameters import Parameter, ParameterSet
 from .statespace import ParametricStateSpace
 
@@ -44,22 +44,8 @@ _MATRIX_KEYS = {"discrete": ("A", "B", "C", "D"), "continuous": ("F", "G", "C", 
 
 def load_model(path: str | Path) -> ParametricStateSpace:
     """Read and validate a TOML model file."""
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a directory, expected a TOML model file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        doc = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: invalid TOML: {exc}") from None
-    return model_from_dict(doc, source=str(path))
+    doc = read_toml(path, what="TOML model file")
+    return model_from_dict(doc, source=str(Path(path)))
 
 
 def model_from_dict(doc: Mapping, *, source: str = "<model>") -> ParametricStateSpace:

@@ -93,15 +93,21 @@ def youla_shape(
     q = cp.Variable(nq)
     t = cp.Variable(nonneg=True) if objective == "slack" else None
     rows_re, rows_im, consts_re, consts_im, bounds, owners = [], [], [], [], [], []
-    for k, tpl in enumerate(templates):
-        b = tpl.bound(w, Ts)
-        mask = np.isfinite(b)
+    # templates on the same function merge into one cone per grid point with the tighter bound: for every objective
+    # |X| ≤ t·b1 and |X| ≤ t·b2 is |X| ≤ t·min(b1, b2), so the program is the same with fewer cones
+    for function in dict.fromkeys(tpl.function for tpl in templates):
+        members = [k for k, tpl in enumerate(templates) if tpl.function == function]
+        stacked = np.vstack([templates[k].bound(w, Ts) for k in members])
+        mask = np.any(np.isfinite(stacked), axis=0)
         if not mask.any():
             continue
-        c0, c1 = affine_terms(tpl.function, A, B, d, R0p, S0p, HR, HS, P, w[mask])
+        filled = np.where(np.isfinite(stacked[:, mask]), stacked[:, mask], np.inf)
+        b = filled.min(axis=0)
+        owner = np.array(members)[filled.argmin(axis=0)]
+        c0, c1 = affine_terms(function, A, B, d, R0p, S0p, HR, HS, P, w[mask])
         M = c1[:, None] * E[mask]
         rows_re.append(M.real), rows_im.append(M.imag), consts_re.append(c0.real), consts_im.append(c0.imag)
-        bounds.append(b[mask]), owners.append(np.full(mask.sum(), k))
+        bounds.append(b), owners.append(owner)
     constraints = []
     if rows_re:
         Mre, Mim = np.vstack(rows_re), np.vstack(rows_im)
@@ -140,7 +146,11 @@ def youla_shape(
     if rows_re and q.value is not None:
         ratio = np.hypot(Mre @ q.value + c_re, Mim @ q.value + c_im) / bound
         owner = np.concatenate(owners)
-        binding = templates[int(owner[int(np.argmax(ratio))])].label
+        # every template that reaches the worst level (to 1e-4 relative) binds; the tightest first
+        per_template = {int(k): float(np.max(ratio[owner == k])) for k in np.unique(owner)}
+        top = max(per_template.values())
+        tied = sorted((k for k, v in per_template.items() if v >= top * (1 - 1e-4)), key=lambda k: -per_template[k])
+        binding = "; ".join(templates[k].label for k in tied)
     if status not in ("optimal", "optimal_inaccurate"):
         hint = ""
         if objective != "slack":

@@ -77,7 +77,7 @@ def test_infeasible_templates_name_the_binding_one():
     doc = copy.deepcopy(EXAMPLE)
     doc["design"]["objective"] = "min_q"
     doc["template"].append({"function": "Syp", "upper_db": -40.0, "f_min_hz": 0.0, "f_max_hz": 5.0})
-    with pytest.raises(ComputationError, match=r"binding template is \|Syp\| ≤ -40 dB"):
+    with pytest.raises(ComputationError, match=r"binding template is .*\|Syp\| ≤ -40 dB"):  # ties are all named
         design(spec_from_dict(doc, source="t.toml"))
     doc["design"]["objective"] = "slack"  # the slack problem is always solvable and reports t > 1
     result = design(spec_from_dict(doc, source="t.toml"))

@@ -19,6 +19,18 @@ from .errors import ComputationError, InputError
 __all__ = ["main"]
 
 
+def _say(*parts) -> None:
+    """print() to stdout that survives a closed pipe (``greybox ... | head``): the rest of the output is dropped, and
+    the command still writes its files and returns its exit code."""
+    try:
+        print(*parts)
+    except BrokenPipeError:
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit 2, as for every other bad input
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
@@ -55,7 +67,7 @@ def _cmd_model(args: argparse.Namespace) -> int:
     # Validate bounds through the parameter set, so that an out-of-range value is an input error naming it.
     model.parameters.with_values(theta)
     report = describe_model(model, theta or None)
-    print(report.text())
+    _say(report.text())
     if args.json:
         write_json(args.json, report.to_dict())
     if args.plot:
@@ -117,7 +129,7 @@ def _cmd_fit_scurve(args: argparse.Namespace) -> int:
         data = read_scurve_csv(args.inputs[0], dz_unit=args.dz_unit)
         fit = fit_scurve(data, **options)
         _warn(fit.warnings)
-        print(fit.text())
+        _say(fit.text())
         if args.json:
             write_json(args.json, fit.to_dict())
         if args.plot:
@@ -141,7 +153,7 @@ def _cmd_fit_scurve(args: argparse.Namespace) -> int:
     failed = [r for r in rows if r["status"] != "ok"]
     for row in failed:
         print(f"greybox: error: {row['message']}", file=sys.stderr)
-    print(f"{len(rows) - len(failed)} of {len(rows)} files fitted; summary in {out_dir / 'summary.csv'}")
+    _say(f"{len(rows) - len(failed)} of {len(rows)} files fitted; summary in {out_dir / 'summary.csv'}")
     if any(r["status"] == "failed" for r in failed):
         return 1
     return 2 if failed else 0
@@ -157,7 +169,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     progress = _RobustnessProgress() if spec.robustness is not None else None
     result = design(spec, progress=progress)
     _warn(result.warnings)
-    print(result.text())
+    _say(result.text())
     if args.json:
         write_json(args.json, result.to_dict())
     if args.plot:
@@ -208,13 +220,13 @@ def _cmd_reduce(args: argparse.Namespace) -> int:
                                 HR=doc.get("HR", [1.0]), plant=plant)
         _warn(red.warnings)
         out = {"input": str(path), "kind": "controller", **red.to_dict(), "Ts": Ts}
-        print(f"{path}: controller reduced from nS = {red.from_order} to nS = {red.S.size - 1}, nR = {red.R.size - 1}; "
+        _say(f"{path}: controller reduced from nS = {red.from_order} to nS = {red.S.size - 1}, nR = {red.R.size - 1}; "
               f"2Σ bound {red.error_bound:.4g}, measured H∞ error {red.hinf_error:.4g}")
         if red.stability_measure is not None:
             verdict = "stable by the small-gain theorem" if red.stability_measure < 1 else "check the loop"
-            print(f"  closed-loop weighted error max|W (K' − K'_r)| = {red.stability_measure:.4g} ({verdict})")
-        print("  R = [" + ", ".join(f"{v:.8g}" for v in red.R) + "]")
-        print("  S = [" + ", ".join(f"{v:.8g}" for v in red.S) + "]")
+            _say(f"  closed-loop weighted error max|W (K' − K'_r)| = {red.stability_measure:.4g} ({verdict})")
+        _say("  R = [" + ", ".join(f"{v:.8g}" for v in red.R) + "]")
+        _say("  S = [" + ", ".join(f"{v:.8g}" for v in red.S) + "]")
         if args.output:
             raise InputError("--output .npz is for state-space inputs; a controller is written with --json")
     elif suffix in (".mat", ".npz"):
@@ -224,10 +236,10 @@ def _cmd_reduce(args: argparse.Namespace) -> int:
         out = {"input": str(path), "kind": "state space", **red.to_dict(), "hinf_error": error,
                "from_order": int(A.shape[0])}
         kind = "continuous" if dt is None else f"discrete (dt = {dt:g} s)"
-        print(f"{path}: {kind}, {A.shape[0]} states reduced to {red.order} ({red.n_unstable} unstable or marginal kept)")
-        print("  Hankel singular values: " + ", ".join(f"{v:.5g}" for v in red.hsv[: min(12, red.hsv.size)])
+        _say(f"{path}: {kind}, {A.shape[0]} states reduced to {red.order} ({red.n_unstable} unstable or marginal kept)")
+        _say("  Hankel singular values: " + ", ".join(f"{v:.5g}" for v in red.hsv[: min(12, red.hsv.size)])
               + (" ..." if red.hsv.size > 12 else ""))
-        print(f"  2Σ error bound {red.error_bound:.4g}, measured H∞ error {error:.4g}")
+        _say(f"  2Σ error bound {red.error_bound:.4g}, measured H∞ error {error:.4g}")
         if args.output:
             from .outputs import _atomic, _target
 
@@ -320,14 +332,14 @@ def _cmd_identify(args: argparse.Namespace) -> int:
                        "convexity": convexity(model, result.theta, R, S, data.r, data.y, excitation=args.excitation)},
         "status": "converged" if check["in_Ds"] else "outside D_s",
     }
-    print(f"{args.data}: {result.algorithm} on {result.samples} samples × {result.passes} pass(es); "
+    _say(f"{args.data}: {result.algorithm} on {result.samples} samples × {result.passes} pass(es); "
           f"final ε° rms {result.final_eps_rms:.4g}; status {report['status']}")
     for name, value in theta.items():
-        print(f"  {name:<16} = {value: .8g}")
-    print("  Γ(θ̂): a = [" + ", ".join(f"{v:.6g}" for v in result.gamma[:n]) + "], b = ["
+        _say(f"  {name:<16} = {value: .8g}")
+    _say("  Γ(θ̂): a = [" + ", ".join(f"{v:.6g}" for v in result.gamma[:n]) + "], b = ["
           + ", ".join(f"{v:.6g}" for v in result.gamma[n:]) + "]")
     unc = check["uncorrelation"]
-    print(f"  validation: max |RN(i)| = {max(abs(v) for v in unc['rn']):.4f} (threshold {unc['threshold']:.4f}: "
+    _say(f"  validation: max |RN(i)| = {max(abs(v) for v in unc['rn']):.4f} (threshold {unc['threshold']:.4f}: "
           f"{'passed' if unc['passed'] else 'FAILED'})")
     if args.json:
         write_json(args.json, report)
@@ -381,10 +393,10 @@ def _identify_mimo(args, model, start) -> int:
               "passes": result.passes, "theta": dict(zip(names, map(float, result.theta))),
               "gamma": {"a": A[1:].tolist(), "b": B[:, :, 1:].tolist()}, "final_eps_rms": result.final_eps_rms,
               "validation": {"in_Ds": stable}, "status": "converged" if stable else "outside D_s"}
-    print(f"{args.data}: mimo on {result.samples} samples × {result.passes} pass(es), {model.n_outputs} outputs; "
+    _say(f"{args.data}: mimo on {result.samples} samples × {result.passes} pass(es), {model.n_outputs} outputs; "
           f"final ε° rms {result.final_eps_rms:.4g}; status {report['status']}")
     for name, value in report["theta"].items():
-        print(f"  {name:<16} = {value: .8g}")
+        _say(f"  {name:<16} = {value: .8g}")
     if args.json:
         write_json(args.json, report)
     return 0
@@ -522,6 +534,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("greybox: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # argparse's --help into a closed pipe
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except Exception as exc:  # a bug: still one line unless --debug
         _report(exc, debug, prefix="internal error: ")
         return 1

@@ -173,3 +173,15 @@ def test_version_and_help(tmp_path):
     assert proc.returncode == 0 and proc.stdout.startswith("greybox ")
     proc = run("model", "--help", cwd=tmp_path)
     assert proc.returncode == 0 and "--theta" in proc.stdout
+
+
+def test_output_into_a_closed_pipe_still_writes_files(tmp_path):
+    """`greybox model ... | head -0`: the reader is gone before the first line (so the first print hits a broken
+    pipe, whatever the pipe buffer size); the JSON is still written and the exit code is 0."""
+    proc = subprocess.Popen([greybox_script(), "model", str(SEED), "--json", "o.json"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert b"Traceback" not in err and b"internal error" not in err
+    assert json.loads((tmp_path / "o.json").read_text())["gamma"]["a"] == pytest.approx([-1.5, 0.7])

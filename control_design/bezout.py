@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from greybox.errors import ComputationError, InputError
-from greybox.polynomials import as_poly, poly_mul, poly_roots
+from greybox.polynomials import as_poly, poly_add, poly_mul, poly_roots, poly_sub
 
 __all__ = ["BezoutSolution", "solve_bezout", "sylvester_matrix", "common_roots"]
 
@@ -109,15 +109,8 @@ def solve_bezout(A, B, d: int, P, *, HS=(1.0,), HR=(1.0,)) -> BezoutSolution:
     x = np.linalg.solve(M, rhs)
     S_prime, R_prime = x[:nB], x[nB:]
     S, R = poly_mul(HS, S_prime), poly_mul(HR, R_prime)
-    check = np.zeros(max(A.size + S.size, B1.size + R.size + 1))
-    lhs = _pad(poly_mul(A, S), check.size) + _pad(poly_mul(delayed(B, d), R), check.size)
-    error = np.max(np.abs(lhs - _pad(P, check.size)))
+    error = np.max(np.abs(poly_sub(poly_add(poly_mul(A, S), poly_mul(delayed(B, d), R)), P)))
     if not np.isfinite(error) or error > 1e-6 * max(1.0, np.abs(P).max()):
         raise ComputationError(f"the Bezout solution misses P by {error:.3g} (condition number {condition:.3g})")
     return BezoutSolution(R=R, S=S, R_prime=R_prime, S_prime=S_prime, P=P, condition=condition, warnings=warnings)
 
-
-def _pad(p: np.ndarray, n: int) -> np.ndarray:
-    out = np.zeros(n)
-    out[: p.size] = p
-    return out

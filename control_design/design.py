@@ -85,9 +85,7 @@ class DesignResult:
             "HR": self.spec.HR.tolist(),
             "plant": {"A": self.spec.plant.A.tolist(), "B": self.spec.plant.B.tolist(), "delay": self.spec.plant.delay},
             "stable": self.nominal.stable,
-            "margins": {"modulus": m.modulus, "delay_s": m.to_dict()["delay_s"], "phase_deg": m.to_dict()["phase_deg"],
-                        "gain_db": m.to_dict()["gain_db"], **{k: v for k, v in m.to_dict().items()
-                                                               if k not in ("modulus", "delay_s", "phase_deg", "gain_db")}},
+            "margins": m.to_dict(),
             "templates": [t.to_dict(self.spec.plant.Ts) for t in self.nominal.templates],
             "checks": [c.to_dict() for c in self.checks],
             "youla": self.youla.to_dict() if self.youla is not None else {"order": 0, "Q": [], "objective": None,

@@ -165,7 +165,8 @@ def _plant(table, where, source, base, Ts=None) -> PlantSpec:
         for key in theta:
             if key not in model.parameters:
                 raise InputError(f"{source}: {where}.theta: {model_path} has no parameter {key!r}")
-        model = _with_values(model, {k: _number(v, f"{source}: {where}.theta.{k}") for k, v in theta.items()})
+        model = model.with_parameters(
+            model.parameters.with_values({k: _number(v, f"{source}: {where}.theta.{k}") for k, v in theta.items()}))
         if not model.is_siso:
             raise InputError(f"{source}: {where}: {model_path} is not SISO")
         A, B = model.siso_polynomials()
@@ -186,15 +187,6 @@ def _plant(table, where, source, base, Ts=None) -> PlantSpec:
             raise InputError(f"{source}: {where}: missing Ts (seconds)")
         Ts = _number(table["Ts"], f"{source}: {where}.Ts", positive=True)
     return PlantSpec(str(name), A, np.concatenate([[0.0], b]), delay, float(Ts))
-
-
-def _with_values(model, values):
-    from greybox.statespace import ParametricStateSpace
-
-    return ParametricStateSpace(parameters=model.parameters.with_values(values), symbols=model.symbols,
-                                matrices=model.symbolic_matrices(), time=model.time, Ts=model.Ts,
-                                discretization=model.discretization, delay=model.delay, name=model.name,
-                                source=model.source)
 
 
 def _resonant_pair(frequency_hz: float, damping: float, Ts: float) -> np.ndarray:

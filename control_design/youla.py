@@ -25,7 +25,7 @@ from greybox.errors import ComputationError, InputError
 from greybox.polynomials import poly_add, poly_mul, poly_sub
 
 from .bezout import delayed
-from .sensitivity import Loop, evaluate
+from .sensitivity import evaluate
 from .templates import Template
 
 __all__ = ["YoulaResult", "youla_shape", "OBJECTIVES", "affine_terms"]
@@ -167,6 +167,3 @@ def youla_shape(
                        value=float(problem.value), status=status,
                        solve_time_s=float(stats_time) if stats_time is not None else elapsed, binding=binding)
 
-
-def loop_for(A, B, d, R, S, Ts, name="plant") -> Loop:
-    return Loop(A, B, d, R, S, Ts, name)

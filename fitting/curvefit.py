@@ -540,8 +540,7 @@ def fit_scurve(
     fitted = data.e + residual  # residual = prediction − data
     sst = float(np.sum((data.e - data.e.mean()) ** 2))
     fit_model = SCurveModel(model, fitted_params)
-    pad = 0.0
-    features = scurve_features(fit_model, None, (data.dz[0] - pad, data.dz[-1] + pad))
+    features = scurve_features(fit_model, None, (data.dz[0], data.dz[-1]))
     if features.zero_crossing is None:
         warnings.append("the fitted e_F does not cross zero between its peaks (offset larger than a peak)")
     sens = feature_sensitivities(fit_model, features)

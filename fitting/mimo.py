@@ -24,7 +24,7 @@ import numpy as np
 from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
 
-from .paa import PAAResult, PAASettings
+from .paa import PAAResult, PAASettings, pinv_step
 
 __all__ = ["MultivariableIdentifier"]
 
@@ -95,9 +95,7 @@ class MultivariableIdentifier:
         F_plain = F - ca.mtimes(FPhi, ca.solve(ca.DM.eye(p) + ca.mtimes(Phi.T, FPhi), FPhi.T))
         F_new = ca.if_else(ca.trace(F_new) > s.f0 / s.guard, F_plain, F_new)
         step_gamma = ca.mtimes(ca.mtimes(F_new, Phi), eps_prior)
-        col = ca.sqrt(ca.sum1(J * J)).T + 1e-300
-        Js = J / ca.repmat(col.T, J.shape[0], 1)
-        theta_new = theta + ca.solve(ca.mtimes(Js.T, Js) + s.rcond * ca.DM.eye(d0), ca.mtimes(Js.T, step_gamma)) / col
+        theta_new = theta + pinv_step(J, step_gamma, s.rcond)
         y_post = ca.mtimes(Phi.T, f(theta_new)[0])
         e = (r_next - y_post) if self.excitation == "reference" else -y_post
         u_new = ca.mtimes(Cc, xc) + ca.mtimes(Dc, e)

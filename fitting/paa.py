@@ -97,6 +97,15 @@ class PAAResult:
     warnings: list[str] = field(default_factory=list)
 
 
+def pinv_step(J, step_gamma, rcond: float):
+    """J⁺ · step_gamma in CasADi, with J's columns scaled to unit norm first so that the tiny regularisation δ
+    (rank deficiency → least-norm step) does not depend on the parameters' units: J⁺ ≈ D⁻¹ (JsᵀJs + δI)⁻¹ Jsᵀ,
+    Js = J D⁻¹."""
+    col = ca.sqrt(ca.sum1(J * J)).T + 1e-300
+    Js = J / ca.repmat(col.T, J.shape[0], 1)
+    return ca.solve(ca.mtimes(Js.T, Js) + rcond * ca.DM.eye(J.shape[1]), ca.mtimes(Js.T, step_gamma)) / col
+
+
 class ClosedLoopIdentifier:
     """CLOE identification of a SISO :class:`~greybox.statespace.ParametricStateSpace` in closed loop with R/S.
 
@@ -177,12 +186,7 @@ class ClosedLoopIdentifier:
             too_big = ca.trace(F_new) > s.f0 / s.guard
             F_new = ca.if_else(too_big, F_plain, F_new)
             step_gamma = ca.mtimes(F_new, phi) * eps_prior
-            # J⁺ with the columns scaled to unit norm first, so the tiny regularisation δ (rank deficiency → least-norm
-            # step) does not depend on the parameters' units: J⁺ ≈ D⁻¹ (JsᵀJs + δI)⁻¹ Jsᵀ, Js = J D⁻¹
-            col = ca.sqrt(ca.sum1(J * J)).T + 1e-300
-            Js = J / ca.repmat(col.T, J.shape[0], 1)
-            step_scaled = ca.solve(ca.mtimes(Js.T, Js) + s.rcond * ca.DM.eye(d0), ca.mtimes(Js.T, step_gamma))
-            theta_new = theta + step_scaled / col
+            theta_new = theta + pinv_step(J, step_gamma, s.rcond)
             outs["F"] = ca.vec(F_new)
             lam_next = s.lambda0 * lam[0] + 1 - s.lambda0 if s.schedule == "variable" else lam[0]
         else:

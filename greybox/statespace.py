@@ -199,6 +199,14 @@ class ParametricStateSpace:
         gamma = self._gamma_mx
         return ca.Function("gamma_jacobian", [self._p], [gamma, ca.jacobian(gamma, self._p)], ["p"], ["gamma", "dgamma_dp"])
 
+    def with_parameters(self, parameters: ParameterSet) -> "ParametricStateSpace":
+        """The same model with other parameter values, bounds or free set (the symbols and matrices are shared)."""
+        if parameters.names != self.parameters.names:
+            raise InputError(f"parameters {list(parameters.names)} do not match the model's {list(self.parameters.names)}")
+        return ParametricStateSpace(parameters=parameters, symbols=self.symbols, matrices=self._sx, time=self.time,
+                                    Ts=self.Ts, discretization=self.discretization, delay=self.delay, name=self.name,
+                                    source=self.source)
+
     def gamma_function(self, *, jacobian: bool = False) -> ca.Function:
         """CasADi Function θ ↦ Γ(θ) (and Γ'θ when ``jacobian``), the fixed parameters held at their current values.
 

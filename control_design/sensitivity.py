@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -62,7 +63,7 @@ class Loop:
         if self.Ts <= 0 or not math.isfinite(self.Ts):
             raise InputError(f"Ts must be positive, got {self.Ts!r}")
 
-    @property
+    @cached_property
     def P(self) -> np.ndarray:
         return poly_add(poly_mul(self.A, self.S), poly_mul(delayed(self.B, self.d), self.R))
 
@@ -73,7 +74,8 @@ class Loop:
         poles = self.closed_loop_poles()
         return bool(poles.size == 0 or np.max(np.abs(poles)) < 1 - 1e-12)
 
-    def numerators(self) -> dict[str, np.ndarray]:
+    @cached_property
+    def _numerators(self) -> dict[str, np.ndarray]:
         qB = delayed(self.B, self.d)
         return {
             "Syp": poly_mul(self.A, self.S),
@@ -96,7 +98,7 @@ def sensitivity(loop: Loop, function: str, omega) -> np.ndarray:
     if function not in FUNCTIONS:
         raise InputError(f"sensitivity function must be one of {', '.join(FUNCTIONS)}, got {function!r}")
     zinv = np.exp(-1j * np.asarray(omega, dtype=float))
-    return evaluate(loop.numerators()[function], zinv) / evaluate(loop.P, zinv)
+    return evaluate(loop._numerators[function], zinv) / evaluate(loop.P, zinv)
 
 
 def frequency_grid(n: int = 4096, *, lowest: float = 1e-4) -> np.ndarray:

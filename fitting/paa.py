@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -241,10 +242,12 @@ class ClosedLoopIdentifier:
         return f.expand() if self._expandable() else f
 
     # -- running ----------------------------------------------------------------------------------------------------
+    @cached_property
+    def _gamma_only(self) -> ca.Function:
+        f = self.model.gamma_function()
+        return f.expand() if self._expandable() else f
+
     def _in_Ds(self, theta) -> bool:
-        if not hasattr(self, "_gamma_only"):
-            self._gamma_only = self.model.gamma_function()
-            self._gamma_only = self._gamma_only.expand() if self._expandable() else self._gamma_only
         gamma = np.array(self._gamma_only(theta)).ravel()
         if not np.all(np.isfinite(gamma)):
             return False

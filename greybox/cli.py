@@ -429,6 +429,226 @@ def _plot_identification(result, names):
     return fig
 
 
+def _focus_setup(config_path, controller_path=None, *, procedure: str = "psd"):
+    """Config → (config, loop, S-curve source text, standard design, designed RSDesign or None, designed controller).
+    K_RS3 is designed unless a controller file replaces it or the procedure runs the standard controller."""
+    from pathlib import Path
+
+    from control_design.focus import designed_controller, standard_controller
+    from fitting.io import read_controller
+
+    from .actuator import load_actuator
+    from .focus_config import load_focus_config
+    from .focus_loop import FocusLoop, RSController
+    from .optics import SCurveModel, default_parameters
+
+    cfg = load_focus_config(config_path)
+    lp, sc = cfg["loop"], cfg["scurve"]
+    actuator = load_actuator(cfg.actuator_path, Ts=cfg.Ts, delay=lp["computation_delay"],
+                             theta=lp["actuator_theta"] or None)
+    if cfg.scurve_csv is not None:
+        from fitting.curvefit import fit_scurve
+        from fitting.io import read_scurve_csv
+
+        fit = fit_scurve(read_scurve_csv(cfg.scurve_csv, dz_unit=sc["dz_unit"]), model=sc["model"])
+        _warn(fit.warnings)
+        scurve = SCurveModel(fit.kind, fit.parameters)
+        source = f"fitted to {cfg.scurve_csv} ({fit.kind}, rms residual {fit.rms_residual:.3g} V, IPOPT {fit.status})"
+    else:
+        names = set(default_parameters(sc["model"]).names)
+        for key in sc["parameters"]:
+            if key not in names:
+                raise InputError(f"{cfg.source}: [scurve] parameters: unknown S-curve parameter {key!r}")
+        scurve = SCurveModel(sc["model"], default_parameters(sc["model"]).with_values(sc["parameters"]))
+        source = f"given parameters ({sc['model']})"
+    loop = FocusLoop(actuator, scurve, lp["dac_limit_V"])
+    A, B, d = loop.design_plant()
+    standard = standard_controller(A, B, d, loop.Ts, **cfg["standard"])
+    rs_design, chosen = None, None
+    if controller_path is not None:
+        R, S = read_controller(controller_path)
+        chosen = RSController(Path(controller_path).stem, R, S, loop.Ts, f"from {controller_path}")
+    elif procedure not in ("startup", "jump") or cfg[procedure]["controller"] == "designed":
+        rs_design = designed_controller(A, B, d, loop.Ts, standard.controller, **cfg["designed"])
+        _warn(rs_design.warnings)
+        chosen = rs_design.controller
+    return cfg, loop, source, standard, rs_design, chosen
+
+
+def _focus_main(cfg, section, standard, chosen, from_file: bool):
+    return chosen if from_file or cfg[section]["controller"] == "designed" else standard.controller
+
+
+def _run_startup(cfg, loop, standard, main, **overrides):
+    from .focus_procedures import run_startup
+
+    s = cfg["startup"]
+    disc = cfg.disc(f_rot_hz=s["f_rot_hz"], deviation_um=s["deviation_um"], present=overrides.pop("present", s["disc_present"]))
+    sequence = cfg.sequence()
+    if "ramp_rate_V_per_s" in overrides:
+        from dataclasses import replace
+
+        sequence = replace(sequence, ramp_rate_V_per_s=overrides.pop("ramp_rate_V_per_s"))
+    target = overrides.pop("linear_loop", loop)
+    return run_startup(target, main=main, capture=standard.capture, disc=disc, sequence=sequence,
+                       duration_s=s["duration_s"], focus_offset_um=s["focus_offset_um"],
+                       lock_tolerance_um=s["lock_tolerance_um"], seed=cfg["disc"]["seed"])
+
+
+def _run_jump(cfg, loop, standard, main):
+    from .focus_procedures import run_jump
+
+    j = cfg["jump"]
+    disc = cfg.disc(f_rot_hz=j["f_rot_hz"], deviation_um=j["deviation_um"], layers=2)
+    return run_jump(loop, main=main, capture=standard.capture, disc=disc, sequence=cfg.sequence(),
+                    distance_um=j["distance_um"], kick_V=j["kick_V"], jump_at_s=j["jump_at_s"],
+                    duration_s=j["duration_s"], fade_s=j["fade_s"], lock_tolerance_um=j["lock_tolerance_um"],
+                    seed=cfg["disc"]["seed"])
+
+
+def _run_psd(cfg, loop, standard, chosen, progress=None):
+    from control_design.focus_study import compare_psd, robustness_over_actuator
+
+    p = cfg["psd"]
+    controllers = [standard.controller, chosen]
+    comparison = compare_psd(loop, controllers, [cfg.disc(f_rot_hz=f) for f in p["f_rot_hz"]],
+                             duration_s=p["duration_s"], settle_s=p["settle_s"], fade_s=p["fade_s"],
+                             segment_target=p["segment_samples"], seed=cfg["disc"]["seed"],
+                             depth_of_focus_um=cfg["accuracy"]["depth_of_focus_um"], progress=progress)
+    rob = cfg["robustness"]
+    robustness = robustness_over_actuator(loop, controllers, {k: rob[k] for k in ("f0_hz", "zeta", "sens_mm_per_V")},
+                                          points=rob["points"])
+    return comparison, robustness
+
+
+def _psd_text(comparison, robustness) -> str:
+    lines = []
+    data = comparison.to_dict()
+    for c in data["controllers"]:
+        m = c["margins"]
+        lines.append(f"{c['name']} (order {c['order']}): modulus margin {m['modulus']:.3f}, phase margin "
+                     f"{m['phase_deg']:.1f}°, gain margin {m['gain_db']:.1f} dB, crossover "
+                     f"{', '.join(f'{f:.0f}' for f in m['gain_crossovers_hz'])} Hz")
+        for case in c["cases"]:
+            cells = "  ".join(f"{h['f_hz']:g} Hz {h['psd_db']:.1f} dB" for h in case["harmonics"])
+            lines.append(f"  f_rot {case['f_rot_hz']:g} Hz: rms {case['rms_error_um']:.4f} µm, max "
+                         f"{case['max_abs_error_um']:.4f} µm; PSD {cells}")
+    for r in robustness["controllers"]:
+        lines.append(f"{r['name']} over {robustness['n_plants']} actuator plants: "
+                     f"{'all stable' if r['all_stable'] else 'UNSTABLE at ' + str(len(r['unstable_points'])) + ' points'}, "
+                     f"min modulus margin {r['min_modulus']:.3f}, min phase margin {r['min_phase_deg']:.1f}°")
+    return "\n".join(lines)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .outputs import save_figure, write_json
+
+    cfg, loop, source, standard, rs_design, chosen = _focus_setup(args.config, args.controller,
+                                                                   procedure=args.procedure)
+    _say(f"S-curve {source}; slope {loop.slope_V_per_um:.4g} V/µm at {loop.zero_crossing_um:+.3f} µm; "
+         f"fs = {1 / loop.Ts:g} Hz, computation delay {loop.delay} sample(s)")
+    if args.procedure in ("startup", "jump"):
+        main = _focus_main(cfg, args.procedure, standard, chosen, args.controller is not None)
+        result = (_run_startup if args.procedure == "startup" else _run_jump)(cfg, loop, standard, main)
+        _say(result.text())
+        report = {"procedure": args.procedure, "config": str(args.config), **result.to_dict()}
+        if args.json:
+            write_json(args.json, report)
+        if args.plot:
+            save_figure(result.plot(), args.plot)
+        return 0
+    comparison, robustness = _run_psd(cfg, loop, standard, chosen, progress=_Dots("simulating"))
+    _say(_psd_text(comparison, robustness))
+    report = {"procedure": "psd", "config": str(args.config), **comparison.to_dict(), "robustness": robustness,
+              "standard": standard.to_dict(), "designed": rs_design.to_dict() if rs_design else None}
+    if args.json:
+        write_json(args.json, report)
+    if args.plot:
+        save_figure(_psd_figure(loop, comparison, cfg["psd"]["f_rot_hz"]), args.plot)
+    return 0
+
+
+class _Dots:
+    def __init__(self, label: str):
+        self.label, self.count = label, 0
+
+    def __call__(self, *_):
+        self.count += 1
+        if sys.stderr.isatty():
+            print(f"\r{self.label} {self.count}", end="", file=sys.stderr, flush=True)
+
+
+def _psd_figure(loop, comparison, f_rots):
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from control_design.focus_study import plot_psd, plot_syp
+
+    fig, axes = plt.subplots(1 + len(f_rots), 1, figsize=(8, 4 * (1 + len(f_rots))))
+    plot_syp(loop, comparison.controllers, f_rot=f_rots, ax=axes[0])
+    for ax, f in zip(axes[1:], f_rots):
+        plot_psd(comparison, f, ax=ax)
+    fig.tight_layout()
+    return fig
+
+
+def _cmd_case_study(args: argparse.Namespace) -> int:
+    import json
+    import time
+    from pathlib import Path
+
+    from control_design.focus_study import case_study_markdown, plot_psd, plot_syp
+
+    from .outputs import save_figure, write_json, write_text
+
+    t0 = time.perf_counter()
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg, loop, source, standard, rs_design, chosen = _focus_setup(args.config, args.controller)
+    main = _focus_main(cfg, "startup", standard, chosen, args.controller is not None)
+    startup = _run_startup(cfg, loop, standard, main)
+    no_disc = _run_startup(cfg, loop, standard, main, present=False)
+    fast_rate = 6 * cfg["startup"]["ramp_rate_V_per_s"]
+    fast = _run_startup(cfg, loop, standard, main, ramp_rate_V_per_s=fast_rate)
+    fast_linear = _run_startup(cfg, loop, standard, main, ramp_rate_V_per_s=fast_rate,
+                               linear_loop=loop.linearised())
+    jump = _run_jump(cfg, loop, standard, _focus_main(cfg, "jump", standard, chosen, args.controller is not None))
+    comparison, robustness = _run_psd(cfg, loop, standard, chosen, progress=_Dots("simulating"))
+    f_rots = cfg["psd"]["f_rot_hz"]
+    figures = {"fig_3_4_startup.png": startup.plot(), "fig_3_4_startup_fast_ramp.png": fast.plot(),
+               "fig_4_2_syp.png": plot_syp(loop, comparison.controllers, f_rot=f_rots),
+               "fig_jump.png": jump.plot()}
+    for k, f in enumerate(f_rots):
+        figures[f"fig_4_{3 + k}_psd_{f:g}hz.png"] = plot_psd(comparison, f)
+    for name, fig in figures.items():
+        save_figure(fig, out / name)
+    elapsed = time.perf_counter() - t0
+    data = {"config": str(args.config), "scurve": source, "slope_V_per_um": loop.slope_V_per_um,
+            "zero_crossing_um": loop.zero_crossing_um, "fs_hz": 1 / loop.Ts, "computation_delay": loop.delay,
+            "actuator": loop.actuator.parameters.as_dict(), "standard": standard.to_dict(),
+            "designed": rs_design.to_dict() if rs_design else None, "startup": startup.to_dict(),
+            "startup_no_disc": no_disc.to_dict(), "startup_fast_ramp": fast.to_dict(),
+            "startup_fast_ramp_linear_scurve": fast_linear.to_dict(), "jump": jump.to_dict(),
+            "psd": comparison.to_dict(), "robustness": robustness, "figures": sorted(figures),
+            "elapsed_s": elapsed}
+    write_json(out / "case_study.json", data)
+    report = Path(args.report) if args.report else out / "dvd_case_study.md"
+    write_text(report, case_study_markdown(json.loads(json.dumps(data)), figure_dir=_relative(out, report.parent)))
+    _say(_psd_text(comparison, robustness))
+    _say(startup.text())
+    _say(jump.text())
+    _say(f"case study written to {out} and {report} in {elapsed:.1f} s")
+    return 0
+
+
+def _relative(target, start) -> str:
+    import os
+
+    return os.path.relpath(target, start)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="greybox", description="Grey-box models, closed-loop identification and digital RS control design.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
@@ -510,6 +730,29 @@ def build_parser() -> argparse.ArgumentParser:
     red.add_argument("--output", metavar="OUT.npz", help="write the reduced A, B, C, D (and dt)")
     red.add_argument("--debug", action="store_true", help="show tracebacks")
     red.set_defaults(func=_cmd_reduce)
+
+    sim = sub.add_parser("simulate", help="DVD focus loop: start-up, focus jump, or e_F PSD of K_RS3 against K_act",
+                         description="Simulate the DVD focus loop (actuator sampled exactly, nonlinear S-curve, RS "
+                         "controller, DAC, computation delay) from a configuration file such as data/dvd_focus.toml.")
+    sim.add_argument("procedure", choices=("startup", "jump", "psd"))
+    sim.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration")
+    sim.add_argument("--controller", metavar="CTRL.json", help="use this RS controller (R, S) instead of the designed "
+                     "K_RS3 (TOML [controller] or the JSON of greybox design)")
+    sim.add_argument("--json", metavar="OUT", help="write the results as JSON")
+    sim.add_argument("--plot", metavar="OUT.png", help="FE trace (startup, jump) or |S_yp| and PSD plots (psd)")
+    sim.add_argument("--debug", action="store_true", help="show tracebacks")
+    sim.set_defaults(func=_cmd_simulate)
+
+    case = sub.add_parser("case-study", help="the DVD focus-loop case study: figures, JSON and a Markdown report",
+                          description="Run the whole DVD focus case study (start-up, failure modes, focus jump, PSD "
+                          "comparison, robustness) and write the analogues of the seed's Figs. 3.4, 4.2, 4.3 and 4.4.")
+    case.add_argument("study", choices=("dvd",))
+    case.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration (data/dvd_focus.toml)")
+    case.add_argument("--out-dir", default="dvd_case_study", metavar="DIR", help="folder for figures and JSON")
+    case.add_argument("--report", metavar="REPORT.md", help="where to write the Markdown report (default DIR/dvd_case_study.md)")
+    case.add_argument("--controller", metavar="CTRL.json", help="use this RS controller instead of the designed K_RS3")
+    case.add_argument("--debug", action="store_true", help="show tracebacks")
+    case.set_defaults(func=_cmd_case_study)
     return parser
 
 

@@ -1,0 +1,315 @@
+"""The DVD focus-loop case study: K_RS3 against K_act on |S_yp|, margins, e_F PSD and actuator uncertainty.
+
+- |S_yp| of both loops (seed Fig. 4.2), and the margins of :func:`control_design.sensitivity.margins`.
+- The e_F PSD (Welch, Hann, 50 % overlap) of the nonlinear simulated loop with the worst-case disc at each rotation
+  frequency (Figs. 4.3, 4.4), read at f_rot and its harmonics 2–4. Segments hold a whole number of revolutions, so the
+  harmonics fall on bins. The linear prediction k_s·a_h·|S_yp(f_h)| of each harmonic's amplitude is reported beside it
+  (a cross-check: the two agree while the loop stays in the S-curve's linear range).
+- Robustness: both controllers on a grid over the actuator's uncertainty box (f0 ±20 %, ζ ±50 %, sensitivity ±30 % by
+  default, three points per parameter): stability and margins at every point.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from greybox.actuator import uncertainty_set
+from greybox.disc import Disc
+from greybox.errors import ComputationError
+from greybox.focus_loop import LOCKED, FocusLoop, RSController, psd_at, segment_length, smooth_start, welch_psd
+
+from .focus import loop_margins
+from .sensitivity import Loop
+
+__all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "plot_syp", "plot_psd",
+           "syp_db"]
+
+HARMONICS = 4  # f_rot and its first three harmonics
+
+
+def syp_db(loop: FocusLoop, controller: RSController, f_hz) -> np.ndarray:
+    A, B, d = loop.design_plant()
+    w = 2 * math.pi * np.asarray(f_hz, float) * loop.Ts
+    return 20 * np.log10(np.abs(Loop(A, B, d, controller.R, controller.S, loop.Ts).response("Syp", w)))
+
+
+@dataclass
+class PSDCase:
+    f_rot_hz: float
+    controller: str
+    rms_error_um: float
+    max_abs_error_um: float
+    harmonics: list
+    stayed_locked: bool
+    f: np.ndarray = field(repr=False, default=None)
+    psd: np.ndarray = field(repr=False, default=None)
+
+    def to_dict(self) -> dict:
+        return {"f_rot_hz": self.f_rot_hz, "rms_error_um": self.rms_error_um, "max_abs_error_um": self.max_abs_error_um,
+                "stayed_locked": self.stayed_locked, "harmonics": self.harmonics}
+
+
+@dataclass
+class ControllerComparison:
+    controllers: list          # RSController
+    margins: dict              # name → Margins
+    cases: dict                # name → [PSDCase]
+    depth_of_focus_um: float
+    segment_samples: dict      # f_rot → samples per Welch segment
+
+    def to_dict(self) -> dict:
+        out = []
+        for c in self.controllers:
+            cases = self.cases[c.name]
+            harmonics = [dict(h, f_rot_hz=case.f_rot_hz) for case in cases for h in case.harmonics]
+            out.append({"name": c.name, "order": c.order, "R": c.R.tolist(), "S": c.S.tolist(),
+                        "description": c.description, "margins": self.margins[c.name].to_dict(),
+                        "rms_error_um": max(case.rms_error_um for case in cases),
+                        "max_abs_error_um": max(case.max_abs_error_um for case in cases),
+                        "within_depth_of_focus": all(case.max_abs_error_um <= self.depth_of_focus_um for case in cases),
+                        "harmonics": harmonics, "cases": [case.to_dict() for case in cases]})
+        return {"controllers": out, "depth_of_focus_um": self.depth_of_focus_um,
+                "welch_segment_samples": {str(k): v for k, v in self.segment_samples.items()}}
+
+
+def _one_case(loop: FocusLoop, controller: RSController, disc: Disc, *, duration_s, settle_s, fade_s, segment, seed):
+    n = int(round(duration_s / loop.Ts))
+    t = np.arange(n) * loop.Ts
+    zd = disc.vertical_deviation(t) * smooth_start(t, fade_s)
+    run = loop.simulate(zd, main=controller, disc=disc, start="locked", noise=disc.noise(n, seed=seed))
+    k0 = int(round(settle_s / loop.Ts))
+    if n - k0 < segment:
+        raise ComputationError(f"[psd] duration_s − settle_s holds {n - k0} samples, fewer than one Welch segment "
+                               f"({segment}); lengthen duration_s")
+    e = run.e[k0:]
+    f, psd = welch_psd(e, loop.Ts, segment)
+    defocus = run.defocus_um[k0:]
+    amplitudes = disc.harmonic_amplitudes_um()
+    enbw = 1.5 * (f[1] - f[0])  # Hann window
+    harmonics = []
+    for h in range(1, HARMONICS + 1):
+        fh = h * disc.f_rot_hz
+        a = amplitudes[h - 1] if h <= amplitudes.size else 0.0
+        predicted = loop.slope_V_per_um * a * 10 ** (syp_db(loop, controller, [fh])[0] / 20)
+        entry = {"harmonic": h, "f_hz": fh, "psd_db": 10 * math.log10(psd_at(f, psd, fh)),
+                 "disc_amplitude_um": float(a)}
+        entry["linear_prediction_db"] = 10 * math.log10(predicted**2 / 2 / enbw) if predicted > 0 else None
+        harmonics.append(entry)
+    return PSDCase(disc.f_rot_hz, controller.name, float(np.sqrt(np.mean(defocus**2))), float(np.max(np.abs(defocus))),
+                   harmonics, bool(np.all(run.mode == LOCKED)), f, psd)
+
+
+def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Disc], *, duration_s: float = 1.0,
+                settle_s: float = 0.1, fade_s: float = 0.05, segment_target: int = 32768, seed: int = 0,
+                depth_of_focus_um: float = 0.2, progress=None) -> ControllerComparison:
+    """Simulate every controller with every disc (same noise for all controllers) and read the e_F PSD."""
+    A, B, d = loop.design_plant()
+    cases, segs = {c.name: [] for c in controllers}, {}
+    mg = {c.name: loop_margins(A, B, d, c.R, c.S, loop.Ts) for c in controllers}
+    for disc in discs:
+        segs[disc.f_rot_hz] = segment = segment_length(1.0 / loop.Ts, disc.f_rot_hz, segment_target)
+        for c in controllers:
+            cases[c.name].append(_one_case(loop, c, disc, duration_s=duration_s, settle_s=settle_s, fade_s=fade_s,
+                                           segment=segment, seed=seed))
+            if progress:
+                progress()
+    return ControllerComparison(list(controllers), mg, cases, depth_of_focus_um, segs)
+
+
+def robustness_over_actuator(loop: FocusLoop, controllers: list[RSController], relative: dict, *,
+                             points: int = 3) -> dict:
+    """Stability and margins of each controller at every point of the actuator's uncertainty grid."""
+    thetas = uncertainty_set(loop.actuator, relative, points=points)
+    per = {c.name: [] for c in controllers}
+    for theta in thetas:
+        A, B, d = loop.design_plant(theta)
+        for c in controllers:
+            m = loop_margins(A, B, d, c.R, c.S, loop.Ts)
+            per[c.name].append({"theta": theta, "stable": m.stable, "modulus": m.modulus, "phase_deg": m.phase_deg,
+                                "gain_db": m.gain_db, "delay_s": m.delay_s})
+    out = {"ranges": {k: [-v, v] for k, v in relative.items()}, "points_per_parameter": points,
+           "n_plants": len(thetas), "controllers": []}
+    for c in controllers:
+        rows = per[c.name]
+        worst = min(rows, key=lambda r: r["modulus"])
+        fin = lambda v: v if math.isfinite(v) else None  # noqa: E731
+        out["controllers"].append({
+            "name": c.name, "all_stable": all(r["stable"] for r in rows),
+            "unstable_points": [r["theta"] for r in rows if not r["stable"]],
+            "min_modulus": worst["modulus"], "worst_modulus_theta": worst["theta"],
+            "min_phase_deg": fin(min(r["phase_deg"] for r in rows)),
+            "min_gain_db": fin(min(r["gain_db"] for r in rows)),
+            "min_delay_s": fin(min(r["delay_s"] for r in rows)),
+            "points": [{**r, "phase_deg": fin(r["phase_deg"]), "gain_db": fin(r["gain_db"]), "delay_s": fin(r["delay_s"])}
+                       for r in rows]})
+    return out
+
+
+def _figure(ax, size=(8, 4.5)):
+    import matplotlib
+
+    if ax is None:
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=size)
+        return fig, ax
+    return ax.figure, ax
+
+
+def plot_syp(loop: FocusLoop, controllers: list[RSController], *, f_rot=(15.0, 33.0), ax=None):
+    """|S_yp| of each loop against frequency (the analogue of seed Fig. 4.2), the rotation harmonics marked."""
+    fig, ax = _figure(ax)
+    f = np.logspace(0, math.log10(0.5 / loop.Ts), 3000)
+    for c in controllers:
+        ax.semilogx(f, syp_db(loop, c, f), label=f"{c.name} (order {c.order})")
+    for fr in f_rot:
+        for h in range(1, HARMONICS + 1):
+            ax.axvline(h * fr, color="grey", lw=0.5, ls=":")
+    ax.axhline(6.02, color="red", lw=0.7, ls="--", label="modulus margin 0.5 (+6 dB)")
+    ax.set_xlabel("f (Hz)")
+    ax.set_ylabel("|S_yp| (dB)")
+    ax.set_title("Output sensitivity of the focus loop")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax=None, f_max: float = 2000.0):
+    """e_F PSD of each controller at one rotation frequency (the analogue of seed Figs. 4.3 and 4.4)."""
+    fig, ax = _figure(ax)
+    for c in comparison.controllers:
+        case = next(x for x in comparison.cases[c.name] if x.f_rot_hz == f_rot)
+        sel = (case.f > 0) & (case.f <= f_max)
+        ax.semilogx(case.f[sel], 10 * np.log10(case.psd[sel]), lw=0.8, label=f"{c.name}: rms {case.rms_error_um:.3f} µm")
+        for h in case.harmonics:
+            ax.plot(h["f_hz"], h["psd_db"], "o", ms=3, color=ax.lines[-1].get_color())
+    ax.set_xlabel("f (Hz)")
+    ax.set_ylabel("PSD of e_F (dB re V²/Hz)")
+    ax.set_title(f"Focus error with the worst-case disc at f_rot = {f_rot:g} Hz")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _fmt(v, spec=".3f", none="—"):
+    return none if v is None else format(v, spec)
+
+
+def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
+    """The short report of the case study (``docs/dvd_case_study.md``), written from the numbers in ``data``."""
+    rs = data["designed"]
+    psd = data["psd"]
+    ctrls = {c["name"]: c for c in psd["controllers"]}
+    names = list(ctrls)
+    a, b = names[0], names[-1]
+    act = data["actuator"]
+    fig = lambda name: f"{figure_dir}/{name}".replace("./", "")  # noqa: E731
+    lines = [
+        "# DVD focus loop: designed K_RS3 against the standard K_act",
+        "",
+        f"Generated by `greybox case-study dvd {data['config']}` in {data['elapsed_s']:.0f} s. Every number below is read "
+        "from that run (`case_study.json` holds them all).",
+        "",
+        "## Set-up",
+        "",
+        f"- **Actuator** (`data/dvd_focus_actuator.toml`): f0 = {act['f0_hz']:g} Hz, ζ = {act['zeta']:g}, "
+        f"{act['sens_mm_per_V']:g} mm/V, coil R = {act['R_ohm']:g} Ω, L = {act['L_uH']:g} µH (electrical pole "
+        f"{act['R_ohm'] / (2 * math.pi * act['L_uH'] * 1e-6) / 1e3:.0f} kHz). Mid-range of the typical DVD values "
+        "(40–60 Hz, 0.05–0.2, 0.5–1.5 mm/V): a design that works here has room both ways in the uncertainty set.",
+        f"- **Sampling** fs = {data['fs_hz'] / 1e3:g} kHz (twice the CD audio rate, usual in drive DSPs), with "
+        f"{data['computation_delay']} sample of computation delay and a ZOH DAC. At a 2 kHz crossover the ZOH and the "
+        f"delay cost 1.5·360°·f_c/fs = {1.5 * 360 * 2000 / data['fs_hz']:.1f}° of phase; at 50 kHz they would cost 22°, "
+        "at 20 kHz 54°, which a 40° phase margin cannot afford.",
+        f"- **S-curve** {data['scurve']}; slope {data['slope_V_per_um']:.4f} V/µm at the zero crossing "
+        f"({data['zero_crossing_um']:+.3f} µm). The simulated loop uses the nonlinear model, not its slope.",
+        "- **Disc**: worst case z_d,max = 0.5 mm at f_rot = 15 and 33 Hz, harmonics 2–4 at 10 %, 5 %, 2.5 % of the "
+        "fundamental (an assumption: run-out is dominated by the once-per-revolution warp), white FE noise.",
+        f"- **Focus accuracy**: ±{psd['depth_of_focus_um']:g} µm, the requirement of the issue. For reference, the "
+        "optical (Rayleigh) depth of focus of a DVD pick-up is ±λ/(2 NA²) = ±0.65/(2·0.6²) = ±0.90 µm; drives keep the "
+        "residual focus error to a fraction of it. (I recall ±0.23 µm as the DVD-ROM standard's limit for the axial "
+        "tracking error, ECMA-267, but could not check the clause offline.)",
+        "",
+        "## Controllers",
+        "",
+        f"- **K_act** (standard): {ctrls[a]['description']}.",
+        f"- **{b}** (designed): {ctrls[b]['description']}.",
+    ]
+    if rs:
+        lines.append(f"  Youla program {rs['solve_time_s']:.2f} s per solve (clarabel), {rs['iterations']} "
+                     f"iteration(s) on the Youla modulus margin; full order {rs['full_order']}; weighted-reduction "
+                     f"stability measure {_fmt(rs['stability_measure'])} (< 1 guarantees closed-loop stability).")
+    lines += ["", "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    rows = [("order (nR = nS)", lambda c: str(c["order"])),
+            ("modulus margin", lambda c: f"{c['margins']['modulus']:.3f}"),
+            ("phase margin", lambda c: f"{c['margins']['phase_deg']:.1f}°"),
+            ("gain margin", lambda c: f"{c['margins']['gain_db']:.1f} dB"),
+            ("delay margin", lambda c: f"{c['margins']['delay_s'] * 1e6:.1f} µs"),
+            ("crossover", lambda c: ", ".join(f"{f:.0f}" for f in c["margins"]["gain_crossovers_hz"]) + " Hz")]
+    for label, cell in rows:
+        lines.append(f"| {label} | " + " | ".join(cell(ctrls[n]) for n in names) + " |")
+    lines += ["", f"![|S_yp|]({fig('fig_4_2_syp.png')})", "", "## e_F PSD with the worst-case disc (Figs. 4.3, 4.4)", "",
+              "| f_rot | harmonic | f (Hz) | " + " | ".join(f"{n} (dB)" for n in names) + f" | {b} − {a} (dB) | "
+              "linear prediction " + " / ".join(names) + " (dB) |",
+              "|---|---|---|" + "---|" * (len(names) + 2)]
+    all_lower = True
+    for ca_, cb_ in zip(ctrls[a]["cases"], ctrls[b]["cases"]):
+        for ha, hb in zip(ca_["harmonics"], cb_["harmonics"]):
+            diff = hb["psd_db"] - ha["psd_db"]
+            all_lower &= diff < 0
+            lines.append(f"| {ca_['f_rot_hz']:g} Hz | {ha['harmonic']} | {ha['f_hz']:g} | {ha['psd_db']:.1f} | "
+                         f"{hb['psd_db']:.1f} | {diff:+.1f} | {_fmt(ha['linear_prediction_db'], '.1f')} / "
+                         f"{_fmt(hb['linear_prediction_db'], '.1f')} |")
+    lines += ["", "| f_rot | " + " | ".join(f"{n} rms / max (µm)" for n in names) + " |", "|---|" + "---|" * len(names)]
+    for k, case in enumerate(ctrls[a]["cases"]):
+        cells = [f"{ctrls[n]['cases'][k]['rms_error_um']:.4f} / {ctrls[n]['cases'][k]['max_abs_error_um']:.4f}"
+                 for n in names]
+        lines.append(f"| {case['f_rot_hz']:g} Hz | " + " | ".join(cells) + " |")
+    for k, case in enumerate(ctrls[a]["cases"]):
+        name = "fig_4_%d_psd_%shz.png" % (3 + k, format(case["f_rot_hz"], "g"))
+        lines.append(f"\n![PSD at {case['f_rot_hz']:g} Hz]({fig(name)})")
+    rob = data["robustness"]
+    lines += ["", "## Robustness over the actuator's uncertainty", "",
+              f"{rob['n_plants']} plants: a grid of {rob['points_per_parameter']} values per parameter over "
+              + ", ".join(f"{k} ±{v[1] * 100:g} %" for k, v in rob["ranges"].items()) + ".", "",
+              "| | all stable | min modulus margin | min phase margin | min gain margin | worst modulus at |",
+              "|---|---|---|---|---|---|"]
+    for r in rob["controllers"]:
+        theta = ", ".join(f"{k} = {v:.3g}" for k, v in r["worst_modulus_theta"].items())
+        lines.append(f"| {r['name']} | {'yes' if r['all_stable'] else 'NO'} | {r['min_modulus']:.3f} | "
+                     f"{_fmt(r['min_phase_deg'], '.1f')}° | {_fmt(r['min_gain_db'], '.1f')} dB | {theta} |")
+    su, nd, fr, fl, jp = (data[k] for k in ("startup", "startup_no_disc", "startup_fast_ramp",
+                                             "startup_fast_ramp_linear_scurve", "jump"))
+    lines += ["", "## Start-up (Fig. 3.4) and focus jump", "",
+              f"- Nominal start-up ({su['controller']}, ramp {su['settings']['ramp_rate_V_per_s']:g} V/s): "
+              + (f"locked {su['lock_time_s'] * 1e3:.2f} ms after the ramp started, residual rms {su['residual_rms_um']:.4f} µm, max "
+                 f"{su['max_abs_error_um']:.4f} µm." if su["locked"] else f"NOT locked: {su['failure']}"),
+              f"- No disc: {'locked (wrong!)' if nd['locked'] else 'no lock'} — {nd['failure']}",
+              f"- Ramp {fr['settings']['ramp_rate_V_per_s']:g} V/s (6 times faster): {'locked' if fr['locked'] else 'no lock'} — "
+              f"{fr['failure']}",
+              f"- The same fast ramp with the S-curve replaced by its slope (a linear gain): "
+              f"{'locked' if fl['locked'] else 'no lock'}. The linear model cannot lose focus, so it cannot reproduce "
+              "the overshoot: the nonlinearity decides the start-up.",
+              f"- Focus jump of {jp['distance_um']:g} µm (kick {jp['kick_V']:g} V for {jp['kick_s'] * 1e3:.3f} ms, brake "
+              f"{jp['brake_s'] * 1e3:.3f} ms): " + (f"re-locked (settled within ±1 µm of layer 1) {jp['jump_time_s'] * 1e3:.2f} ms "
+                                                    "after the jump command." if jp["relocked"] else f"NOT re-locked: {jp['failure']}"),
+              "", f"![start-up]({fig('fig_3_4_startup.png')})", "", f"![fast ramp]({fig('fig_3_4_startup_fast_ramp.png')})",
+              "", f"![jump]({fig('fig_jump.png')})", "", "## Acceptance", ""]
+    b_rob = next(r for r in rob["controllers"] if r["name"] == b)
+    checks = [
+        (f"{b} has a lower e_F PSD than {a} at f_rot and harmonics 2–4, for every f_rot", all_lower),
+        (f"{b} modulus margin ≥ 0.5 ({ctrls[b]['margins']['modulus']:.3f})", ctrls[b]["margins"]["modulus"] >= 0.5),
+        (f"{b} stable over the whole uncertainty set", b_rob["all_stable"]),
+        ("start-up locks on the nominal system", su["locked"]),
+        ("no lock without a disc", not nd["locked"]),
+        ("the linear-gain S-curve locks where the nonlinear one overshoots", fl["locked"] and bool(fr["attempts"]) and
+         any(x["outcome"] != "held" for x in fr["attempts"])),
+        (f"the case study runs in under 2 minutes ({data['elapsed_s']:.0f} s)", data["elapsed_s"] < 120),
+    ]
+    lines += [f"- [{'x' if ok else ' '}] {text}" for text, ok in checks]
+    return "\n".join(lines) + "\n"

@@ -209,7 +209,7 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
     names = list(ctrls)
     a, b = names[0], names[-1]
     act = data["actuator"]
-    fig = lambda name: f"{figure_dir}/{name}".replace("./", "")  # noqa: E731
+    fig = lambda name: name if figure_dir in ("", ".") else f"{figure_dir}/{name}"  # noqa: E731
     lines = [
         "# DVD focus loop: designed K_RS3 against the standard K_act",
         "",

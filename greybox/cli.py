@@ -605,7 +605,12 @@ def _cmd_case_study(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     out = Path(args.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    report = Path(args.report) if args.report else out / "dvd_case_study.md"
+    for folder in (out, report.parent):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"{folder}: cannot create the output folder ({exc.strerror})") from None
     cfg, loop, source, standard, rs_design, chosen = _focus_setup(args.config, args.controller)
     main = _focus_main(cfg, "startup", standard, chosen, args.controller is not None)
     startup = _run_startup(cfg, loop, standard, main)
@@ -634,7 +639,6 @@ def _cmd_case_study(args: argparse.Namespace) -> int:
             "psd": comparison.to_dict(), "robustness": robustness, "figures": sorted(figures),
             "elapsed_s": elapsed}
     write_json(out / "case_study.json", data)
-    report = Path(args.report) if args.report else out / "dvd_case_study.md"
     write_text(report, case_study_markdown(json.loads(json.dumps(data)), figure_dir=_relative(out, report.parent)))
     _say(_psd_text(comparison, robustness))
     _say(startup.text())

@@ -169,7 +169,7 @@ def designed_controller(A, B, d: int, Ts: float, standard: RSController, *, band
     omega = design_grid_hz(Ts, band_hz)
     target = modulus_margin + 0.06
     warnings = list(bez.warnings)
-    for iteration in range(1, max_iterations + 1):
+    for iteration in range(1, max_iterations + 1):  # noqa: B007 (reported after the loop)
         templates = [modulus_template(target), Template("Sup", sup_max_db, name=f"|S_up| ≤ {sup_max_db:g} dB")]
         youla = youla_shape(A, B, d, bez.R_prime, bez.S_prime, HR, HS, P, Ts, templates, order=youla_order,
                             objective="min_syp", band_hz=tuple(band_hz), omega=omega)

@@ -38,7 +38,6 @@ baseline of ``benchmarks/bench_focus.py`` and a check in the tests.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -152,7 +151,7 @@ def _layouts(nx: int, nd: int, nc: int):
 
 
 @lru_cache(maxsize=None)
-def _step(kind: str, nx: int, nd: int, nc: int) -> ca.Function:
+def _step(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
     state, const = _layouts(nx, nd, nc)
     xs, w, ps = ca.SX.sym("x", state.size), ca.SX.sym("w", 3), ca.SX.sym("p", const.size)
     X, P = state.views(xs), const.views(ps)
@@ -165,7 +164,7 @@ def _step(kind: str, nx: int, nd: int, nc: int) -> ca.Function:
     else:
         scurve = SCurveModel(kind).function
     e, sigma = P["offset"], 0
-    for layer in range(2):
+    for layer in range(layers):  # a single-layer disc skips the second S-curve (half the work per sample)
         el, sl = scurve((zd + P["layer_dz"][layer] - z) * 1e-6, P["scurve"])
         e, sigma = e + P["rho"][layer] * el, sigma + P["rho"][layer] * sl
     e_meas = e + noise
@@ -212,13 +211,14 @@ def _step(kind: str, nx: int, nd: int, nc: int) -> ca.Function:
     nxt = ca.vertcat(x_next, ubuf, e_all[:-1], ca.vertcat(uc_applied, X["uh"])[:-1], new_mode,
                      ca.if_else(new_mode == mode, timer + 1, 0), ramp_next, direction, ubase)
     y = ca.vertcat(e_meas, sigma, z, u, new_mode)
-    return ca.Function(f"focus_step_{kind}_{nx}_{nd}_{nc}", [xs, w, ps], [nxt, y], ["x", "w", "p"], ["x_next", "y"])
+    name = f"{kind}_{nx}_{nd}_{nc}_{layers}"
+    return ca.Function(f"focus_step_{name}", [xs, w, ps], [nxt, y], ["x", "w", "p"], ["x_next", "y"])
 
 
 @lru_cache(maxsize=None)
-def _chunk_runner(kind: str, nx: int, nd: int, nc: int) -> ca.Function:
-    step = _step(kind, nx, nd, nc)
-    return compiled(step.mapaccum(f"focus_run_{kind}_{nx}_{nd}_{nc}", CHUNK), optimize="-O2")
+def _chunk_runner(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
+    step = _step(kind, nx, nd, nc, layers)
+    return compiled(step.mapaccum(f"focus_run_{kind}_{nx}_{nd}_{nc}_{layers}", CHUNK), optimize="-O2")
 
 
 @dataclass(frozen=True)
@@ -402,7 +402,8 @@ class FocusLoop:
             raise InputError(f"start must be 'locked' or 'search', got {start!r}")
         W = np.vstack([zd + focus_offset_um, noise, commands])
         A0 = self.matrices()[0]
-        args = ("linear" if self.linear else self.scurve.kind, A0.shape[0], self.delay, nc)
+        layers = 2 if disc.layer_reflectivities()[1] != 0 else 1
+        args = ("linear" if self.linear else self.scurve.kind, A0.shape[0], self.delay, nc, layers)
         Y = run_python_loop(_step(*args), x0, W, p) if python_loop else _run_chunks(_chunk_runner(*args), x0, W, p)
         if not np.all(np.isfinite(Y)):
             raise ComputationError("the focus-loop simulation diverged (non-finite signals)")

@@ -250,6 +250,9 @@ def plot_trace(result: SimulationResult, axes=None, *, title: str = "", referenc
     if reference_um:
         axes[1].axhline(reference_um, color="grey", ls=":", lw=0.8)
     axes[1].set_ylabel("z_d − z (µm, clipped)")
+    twin = axes[1].twinx()
+    twin.plot(t_ms, result.u, lw=0.6, color="tab:green", alpha=0.7)
+    twin.set_ylabel("u (V)", color="tab:green")
     axes[2].step(t_ms, result.mode, where="post", lw=0.8)
     axes[2].set_yticks(range(len(MODES)), MODES, fontsize=7)
     axes[2].set_xlabel("t (ms)")

@@ -44,6 +44,7 @@ def python_control_loop(loop, c: RSController):
     return control.tf(np.pad(num, (0, n - num.size)), np.pad(den, (0, n - den.size)), loop.Ts)
 
 
+@pytest.mark.filterwarnings("ignore:stability_margins:UserWarning")  # python-control picks its 'frd' method here
 def test_standard_controller_has_the_requested_crossover_and_phase_margin(loop, designs):
     standard, _ = designs
     gm, pm, sm, wpc, wgc, wms = control.stability_margins(python_control_loop(loop, standard.controller))

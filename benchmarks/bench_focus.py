@@ -1,0 +1,86 @@
+"""DVD focus loop: samples per second of the compiled loop step (mapaccum over chunks, native code) against the same
+step called once per sample from Python and against CasADi's virtual machine, measured in the same run.
+
+The work: one second of the locked focus loop at fs = 88.2 kHz (88 200 samples) with K_act, the worst-case disc at
+33 Hz, FE noise and the Gaussian S-curve (60-node quadrature) evaluated every sample (the PSD run of the case study).
+Ours: ``FocusLoop.simulate`` (chunks of 4096 samples, compiled). Baselines: ``run_python_loop`` (the step called per
+sample; on the first 10 000 samples, it is linear in N) and the uncompiled mapaccum in CasADi's VM.
+Also: the wall time of a full ``greybox case-study dvd`` (goal: under 2 minutes).
+
+Run: python benchmarks/bench_focus.py [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from _common import median_time
+
+from control_design.focus import standard_controller
+from greybox import focus_loop as fl
+from greybox.actuator import load_actuator
+from greybox.disc import Disc
+from greybox.optics import SCurveModel
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--no-case-study", action="store_true")
+    args = parser.parse_args()
+    print(__doc__.split("\n\n")[0])
+    loop = fl.FocusLoop(load_actuator(ROOT / "data" / "dvd_focus_actuator.toml"), SCurveModel("gaussian"))
+    A, B, d = loop.design_plant()
+    kact = standard_controller(A, B, d, loop.Ts).controller
+    disc = Disc(f_rot_hz=33.0)
+    n = 88200
+    t = np.arange(n) * loop.Ts
+    zd = disc.vertical_deviation(t) * fl.smooth_start(t, 0.05)
+    noise = disc.noise(n)
+    loop.simulate(zd[:100], main=kact, disc=disc)  # compile (or load from the cache) outside the timing
+    ours, run = median_time(lambda: loop.simulate(zd, main=kact, disc=disc, noise=noise), args.repeat)
+
+    m = 10000
+    py, ref = median_time(lambda: loop.simulate(zd[:m], main=kact, disc=disc, noise=noise[:m], python_loop=True), 1)
+    assert np.allclose(ref.e, run.e[:m], rtol=1e-10, atol=1e-12)
+    py_full = py * n / m
+
+    key = (loop.scurve.kind, loop.matrices()[0].shape[0], loop.delay, max(kact.R.size, kact.S.size, 2), 1)
+    compiled_runner = fl._chunk_runner(key[0], *key[1:])
+    vm = fl._step(*key).mapaccum("focus_run_vm", fl.CHUNK)
+    fl._chunk_runner.cache_clear()
+    original = fl._chunk_runner
+    fl._chunk_runner = lambda *a: vm  # noqa: E731
+    try:
+        vm_time, vm_run = median_time(lambda: loop.simulate(zd, main=kact, disc=disc, noise=noise), 1)
+    finally:
+        fl._chunk_runner = original
+    assert np.allclose(vm_run.e, run.e, rtol=1e-10, atol=1e-12)
+    del compiled_runner
+
+    print(f"\n{'work':<44}{'median s':>10}{'Msamples/s':>12}{'ratio':>8}")
+    print(f"{'compiled mapaccum, 88 200 samples (ours)':<44}{ours:>10.3f}{n / ours / 1e6:>12.3f}{1.0:>8.1f}")
+    print(f"{'same step per sample from Python (scaled)':<44}{py_full:>10.3f}{n / py_full / 1e6:>12.3f}"
+          f"{py_full / ours:>8.1f}")
+    print(f"{'uncompiled mapaccum (CasADi VM)':<44}{vm_time:>10.3f}{n / vm_time / 1e6:>12.3f}{vm_time / ours:>8.1f}")
+    print(f"real time: one second of loop in {ours:.3f} s ({1 / ours:.1f}× faster than real time)")
+
+    if not args.no_case_study:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            script = Path(sys.executable).parent / "greybox"
+            subprocess.run([str(script), "case-study", "dvd", str(ROOT / "data" / "dvd_focus.toml"), "--out-dir", tmp],
+                           check=True, capture_output=True)
+            print(f"full case study (greybox case-study dvd): {time.perf_counter() - t0:.1f} s (goal < 120 s)")
+
+
+if __name__ == "__main__":
+    main()

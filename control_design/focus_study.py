@@ -109,13 +109,15 @@ def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Di
     A, B, d = loop.design_plant()
     cases, segs = {c.name: [] for c in controllers}, {}
     mg = {c.name: loop_margins(A, B, d, c.R, c.S, loop.Ts) for c in controllers}
+    done, total = 0, len(discs) * len(controllers)
     for disc in discs:
         segs[disc.f_rot_hz] = segment = segment_length(1.0 / loop.Ts, disc.f_rot_hz, segment_target)
         for c in controllers:
             cases[c.name].append(_one_case(loop, c, disc, duration_s=duration_s, settle_s=settle_s, fade_s=fade_s,
                                            segment=segment, seed=seed))
+            done += 1
             if progress:
-                progress()
+                progress(done, total, None)
     return ControllerComparison(list(controllers), mg, cases, depth_of_focus_um, segs)
 
 

@@ -178,12 +178,14 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 
 class _RobustnessProgress:
-    def __init__(self):
-        self.bar = None
+    """A progress bar whose total is known at the first call."""
+
+    def __init__(self, label: str = "robustness"):
+        self.bar, self.label = None, label
 
     def __call__(self, done: int, total: int, row=None) -> None:
         if self.bar is None:
-            self.bar = _ProgressBar(total, "robustness")
+            self.bar = _ProgressBar(total, self.label)
         self.bar(done, total, row or {})
 
 
@@ -467,6 +469,13 @@ def _focus_setup(config_path, controller_path=None, *, procedure: str = "psd"):
     rs_design, chosen = None, None
     if controller_path is not None:
         R, S = read_controller(controller_path)
+        if Path(controller_path).suffix.lower() == ".json":
+            from .inputs import read_json
+
+            Ts = read_json(controller_path, what="controller file").get("Ts")
+            if isinstance(Ts, (int, float)) and not isinstance(Ts, bool) and abs(Ts - loop.Ts) > 1e-9 * loop.Ts:
+                raise InputError(f"{controller_path}: Ts = {Ts:g} s, but the focus loop samples at {loop.Ts:g} s "
+                                 f"(fs = {1 / loop.Ts:g} Hz)")
         chosen = RSController(Path(controller_path).stem, R, S, loop.Ts, f"from {controller_path}")
     elif procedure not in ("startup", "jump") or cfg[procedure]["controller"] == "designed":
         rs_design = designed_controller(A, B, d, loop.Ts, standard.controller, **cfg["designed"])
@@ -557,7 +566,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         if args.plot:
             save_figure(result.plot(), args.plot)
         return 0
-    comparison, robustness = _run_psd(cfg, loop, standard, chosen, progress=_Dots("simulating"))
+    comparison, robustness = _run_psd(cfg, loop, standard, chosen, progress=_RobustnessProgress("simulating"))
     _say(_psd_text(comparison, robustness))
     report = {"procedure": "psd", "config": str(args.config), **comparison.to_dict(), "robustness": robustness,
               "standard": standard.to_dict(), "designed": rs_design.to_dict() if rs_design else None}
@@ -566,16 +575,6 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.plot:
         save_figure(_psd_figure(loop, comparison, cfg["psd"]["f_rot_hz"]), args.plot)
     return 0
-
-
-class _Dots:
-    def __init__(self, label: str):
-        self.label, self.count = label, 0
-
-    def __call__(self, *_):
-        self.count += 1
-        if sys.stderr.isatty():
-            print(f"\r{self.label} {self.count}", end="", file=sys.stderr, flush=True)
 
 
 def _psd_figure(loop, comparison, f_rots):
@@ -620,7 +619,7 @@ def _cmd_case_study(args: argparse.Namespace) -> int:
     fast_linear = _run_startup(cfg, loop, standard, main, ramp_rate_V_per_s=fast_rate,
                                linear_loop=loop.linearised())
     jump = _run_jump(cfg, loop, standard, _focus_main(cfg, "jump", standard, chosen, args.controller is not None))
-    comparison, robustness = _run_psd(cfg, loop, standard, chosen, progress=_Dots("simulating"))
+    comparison, robustness = _run_psd(cfg, loop, standard, chosen, progress=_RobustnessProgress("simulating"))
     f_rots = cfg["psd"]["f_rot_hz"]
     figures = {"fig_3_4_startup.png": startup.plot(), "fig_3_4_startup_fast_ramp.png": fast.plot(),
                "fig_4_2_syp.png": plot_syp(loop, comparison.controllers, f_rot=f_rots),

@@ -38,7 +38,7 @@ baseline of ``benchmarks/bench_focus.py`` and a check in the tests.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
@@ -243,9 +243,6 @@ class SimulationResult:
         """z_d − z relative to the lock point (the zero crossing of layer 0), in µm."""
         return self.zd - self.z - self.zero_crossing_um
 
-    def mode_names(self) -> list[str]:
-        return [MODES[int(m)] for m in self.mode]
-
     def first(self, mode: int, after: int = 0) -> int | None:
         hits = np.nonzero(self.mode[after:] == mode)[0]
         return int(hits[0]) + after if hits.size else None
@@ -269,7 +266,6 @@ class FocusLoop:
     actuator: ParametricStateSpace
     scurve: SCurveModel
     u_limit_V: float = 2.0
-    theta: dict = field(default_factory=dict)
     linear: bool = False  # replace the S-curve by its tangent at the zero crossing (and Σ by its in-focus value)
 
     def __post_init__(self):
@@ -310,13 +306,9 @@ class FocusLoop:
     def sigma_in_focus(self) -> float:
         return self._sigma_focus
 
-    def with_theta(self, theta: dict) -> "FocusLoop":
-        model = self.actuator.with_parameters(self.actuator.parameters.with_values(theta))
-        return FocusLoop(model, self.scurve, self.u_limit_V, dict(theta), self.linear)
-
     def linearised(self) -> "FocusLoop":
         """The same loop with the S-curve replaced by a linear gain (its slope at the zero crossing)."""
-        return FocusLoop(self.actuator, self.scurve, self.u_limit_V, dict(self.theta), True)
+        return FocusLoop(self.actuator, self.scurve, self.u_limit_V, True)
 
     def matrices(self):
         m = self.actuator.discrete_matrices()

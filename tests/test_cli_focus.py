@@ -119,3 +119,9 @@ def test_case_study_writes_figures_json_and_report(tmp_path):
     report = (tmp_path / "docs" / "report.md").read_text()
     assert "- [ ]" not in report and report.count("- [x]") == 7
     assert "](../out/fig_4_2_syp.png)" in report
+
+
+def test_a_controller_file_at_another_sampling_rate_is_refused(tmp_path):
+    (tmp_path / "c.json").write_text(json.dumps({"R": [1.0, -0.5], "S": [1.0, -1.0], "Ts": 1e-3}))
+    assert_one_line_error(run("simulate", "startup", CONFIG, "--controller", "c.json", cwd=tmp_path), 2, "c.json",
+                          "Ts = 0.001")

@@ -21,7 +21,9 @@ K_RS3 (designed)
        rotation band (f_rot to its 4th harmonic, both disc speeds) subject to the modulus margin and |S_up| ≤ bound.
     4. Balanced reduction to nR = nS = 3, weighted for closed-loop stability
        (:func:`control_design.reduction.reduce_controller`). When the reduced loop's modulus margin falls below the
-       requirement, the Youla margin is raised by 0.02 and steps 3–4 repeat (at most 8 times).
+       requirement, or the reduced controller is unstable (or below ``robust_modulus_margin``) on one of the check
+       plants (the actuator's uncertainty set), the Youla margin is raised by 0.03 and steps 3–4 repeat (at most 10
+       times).
 """
 
 from __future__ import annotations
@@ -81,6 +83,7 @@ class RSDesign:
     stability_measure: float | None
     hsv: list
     iterations: int
+    checked_plants: int = 0
     warnings: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
@@ -89,6 +92,7 @@ class RSDesign:
                 "youla_order": self.youla_order, "youla_modulus_margin": self.youla_modulus,
                 "solve_time_s": self.solve_time_s, "stability_measure": self.stability_measure,
                 "hankel_singular_values": [float(v) for v in self.hsv], "iterations": self.iterations,
+                "checked_plants": self.checked_plants,
                 "warnings": list(self.warnings)}
 
 
@@ -160,8 +164,14 @@ def design_grid_hz(Ts: float, band_hz, n: int = 700) -> np.ndarray:
 
 def designed_controller(A, B, d: int, Ts: float, standard: RSController, *, band_hz=(12.0, 140.0),
                         modulus_margin: float = 0.5, sup_max_db: float = 36.0, youla_order: int = 60,
-                        order: int = 3, fast_pole: float = 0.3, max_iterations: int = 8) -> RSDesign:
-    """K_RS3: Youla shaping around the standard loop's poles, then weighted balanced reduction to ``order``."""
+                        order: int = 3, fast_pole: float = 0.3, max_iterations: int = 10, check_plants=(),
+                        robust_modulus_margin: float = 0.0, margin_step: float = 0.03) -> RSDesign:
+    """K_RS3: Youla shaping around the standard loop's poles, then weighted balanced reduction to ``order``.
+
+    ``check_plants`` are further (A, B, d) — the actuator's uncertainty set — on which the reduced controller must be
+    stable with a modulus margin of at least ``robust_modulus_margin`` (0: stability only); if not, the Youla margin is
+    raised like for the nominal requirement (by ``margin_step`` per iteration).
+    """
     HS, HR = np.array([1.0, -1.0]), np.array([1.0, 1.0])
     P_act = Loop(A, B, d, standard.R, standard.S, Ts).P
     P = poly_mul(P_act, [1.0, -fast_pole])
@@ -176,18 +186,25 @@ def designed_controller(A, B, d: int, Ts: float, standard: RSController, *, band
         red = reduce_controller(youla.R, youla.S, Ts, order, HS=HS, HR=HR, plant=(A, B, d))
         m = loop_margins(A, B, d, red.R, red.S, Ts)
         if m.stable and m.modulus >= modulus_margin:
-            break
-        target += 0.02
+            worst = min((loop_margins(*plant, red.R, red.S, Ts) for plant in check_plants),
+                        key=lambda x: (x.stable, x.modulus), default=None)
+            if worst is None or (worst.stable and worst.modulus >= robust_modulus_margin):
+                break
+        target += margin_step
     else:
-        raise ComputationError(f"the reduced controller misses the modulus margin {modulus_margin:g} (got "
-                               f"{m.modulus:.3f}, stable = {m.stable}) after {max_iterations} Youla iterations")
+        raise ComputationError(f"the reduced controller misses the modulus margin {modulus_margin:g} (nominal "
+                               f"{m.modulus:.3f}, stable = {m.stable}) or stability/robust margin "
+                               f"{robust_modulus_margin:g} on the {len(check_plants)} check plants after "
+                               f"{max_iterations} Youla iterations")
     full_margins = loop_margins(A, B, d, youla.R, youla.S, Ts)
     return RSDesign(
         controller=RSController(f"K_RS{order}", red.R, red.S, Ts,
                                 f"Youla (order {youla_order}, modulus ≥ {target:.2f}, |S_up| ≤ {sup_max_db:g} dB, "
                                 f"min max|S_yp| on {band_hz[0]:g}–{band_hz[1]:g} Hz), balanced reduction to "
-                                f"nR = nS = {order}"),
+                                f"nR = nS = {order}" + (f"; stable with modulus margin ≥ {robust_modulus_margin:g} on "
+                                                        f"{len(check_plants)} check plants" if check_plants else "")),
         full=RSController("K_RS_full", youla.R, youla.S, Ts), margins=m, full_margins=full_margins,
         youla_order=youla_order, youla_modulus=target, solve_time_s=youla.solve_time_s,
         stability_measure=red.stability_measure, hsv=list(red.hsv), iterations=iteration,
+        checked_plants=len(check_plants),
         warnings=warnings + list(red.warnings))

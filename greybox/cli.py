@@ -478,7 +478,13 @@ def _focus_setup(config_path, controller_path=None, *, procedure: str = "psd"):
                                  f"(fs = {1 / loop.Ts:g} Hz)")
         chosen = RSController(Path(controller_path).stem, R, S, loop.Ts, f"from {controller_path}")
     elif procedure not in ("startup", "jump") or cfg[procedure]["controller"] == "designed":
-        rs_design = designed_controller(A, B, d, loop.Ts, standard.controller, **cfg["designed"])
+        from .actuator import uncertainty_set
+
+        rob = cfg["robustness"]
+        thetas = uncertainty_set(actuator, {k: rob[k] for k in ("f0_hz", "zeta", "sens_mm_per_V")},
+                                 points=rob["points"])
+        rs_design = designed_controller(A, B, d, loop.Ts, standard.controller,
+                                        check_plants=[loop.design_plant(t) for t in thetas[1:]], **cfg["designed"])
         _warn(rs_design.warnings)
         chosen = rs_design.controller
     return cfg, loop, source, standard, rs_design, chosen

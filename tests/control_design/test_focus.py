@@ -120,3 +120,21 @@ def test_simulated_psd_matches_the_linear_prediction_and_favours_k_rs3(loop, des
         assert hb["psd_db"] < ha["psd_db"] - 10, (ha, hb)
     assert b["rms_error_um"] < a["rms_error_um"]
     assert b["margins"]["modulus"] >= 0.5
+
+
+def test_robust_design_meets_its_margin_over_the_uncertainty_set(loop, designs):
+    from greybox.actuator import uncertainty_set
+
+    standard, nominal = designs
+    box = {"f0_hz": 0.2, "zeta": 0.5, "sens_mm_per_V": 0.3}
+    plants = [loop.design_plant(t) for t in uncertainty_set(loop.actuator, box)[1:]]
+    A, B, d = loop.design_plant()
+    robust = designed_controller(A, B, d, loop.Ts, standard.controller, check_plants=plants, robust_modulus_margin=0.29)
+    rob = robustness_over_actuator(loop, [robust.controller], box)["controllers"][0]
+    assert rob["all_stable"] and rob["min_modulus"] >= 0.29
+    assert robust.margins.modulus >= 0.5 and robust.checked_plants == 26
+    # robustness costs rejection, but it still beats K_act at every harmonic
+    gain = syp_db(loop, standard.controller, HARMONIC_FREQUENCIES) - syp_db(loop, robust.controller, HARMONIC_FREQUENCIES)
+    nominal_gain = syp_db(loop, standard.controller, HARMONIC_FREQUENCIES) - syp_db(loop, nominal.controller,
+                                                                                  HARMONIC_FREQUENCIES)
+    assert np.all(gain > 5.0) and np.all(gain < nominal_gain)

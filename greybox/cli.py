@@ -494,18 +494,18 @@ def _focus_main(cfg, section, standard, chosen, from_file: bool):
     return chosen if from_file or cfg[section]["controller"] == "designed" else standard.controller
 
 
-def _run_startup(cfg, loop, standard, main, **overrides):
+def _run_startup(cfg, loop, standard, main, *, present=None, ramp_rate_V_per_s=None):
+    from dataclasses import replace
+
     from .focus_procedures import run_startup
 
     s = cfg["startup"]
-    disc = cfg.disc(f_rot_hz=s["f_rot_hz"], deviation_um=s["deviation_um"], present=overrides.pop("present", s["disc_present"]))
+    disc = cfg.disc(f_rot_hz=s["f_rot_hz"], deviation_um=s["deviation_um"],
+                    present=s["disc_present"] if present is None else present)
     sequence = cfg.sequence()
-    if "ramp_rate_V_per_s" in overrides:
-        from dataclasses import replace
-
-        sequence = replace(sequence, ramp_rate_V_per_s=overrides.pop("ramp_rate_V_per_s"))
-    target = overrides.pop("linear_loop", loop)
-    return run_startup(target, main=main, capture=standard.capture, disc=disc, sequence=sequence,
+    if ramp_rate_V_per_s is not None:
+        sequence = replace(sequence, ramp_rate_V_per_s=ramp_rate_V_per_s)
+    return run_startup(loop, main=main, capture=standard.capture, disc=disc, sequence=sequence,
                        duration_s=s["duration_s"], focus_offset_um=s["focus_offset_um"],
                        lock_tolerance_um=s["lock_tolerance_um"], seed=cfg["disc"]["seed"])
 
@@ -622,8 +622,7 @@ def _cmd_case_study(args: argparse.Namespace) -> int:
     no_disc = _run_startup(cfg, loop, standard, main, present=False)
     fast_rate = 6 * cfg["startup"]["ramp_rate_V_per_s"]
     fast = _run_startup(cfg, loop, standard, main, ramp_rate_V_per_s=fast_rate)
-    fast_linear = _run_startup(cfg, loop, standard, main, ramp_rate_V_per_s=fast_rate,
-                               linear_loop=loop.linearised())
+    fast_linear = _run_startup(cfg, loop.linearised(), standard, main, ramp_rate_V_per_s=fast_rate)
     jump = _run_jump(cfg, loop, standard, _focus_main(cfg, "jump", standard, chosen, args.controller is not None))
     comparison, robustness = _run_psd(cfg, loop, standard, chosen, progress=_RobustnessProgress("simulating"))
     f_rots = cfg["psd"]["f_rot_hz"]

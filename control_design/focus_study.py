@@ -18,7 +18,7 @@ import numpy as np
 
 from greybox.actuator import uncertainty_set
 from greybox.disc import Disc
-from greybox.errors import ComputationError
+from greybox.errors import InputError
 from greybox.focus_loop import LOCKED, FocusLoop, RSController, psd_at, segment_length, smooth_start, welch_psd
 
 from .focus import loop_margins
@@ -82,7 +82,7 @@ def _one_case(loop: FocusLoop, controller: RSController, disc: Disc, *, duration
     run = loop.simulate(zd, main=controller, disc=disc, start="locked", noise=disc.noise(n, seed=seed))
     k0 = int(round(settle_s / loop.Ts))
     if n - k0 < segment:
-        raise ComputationError(f"[psd] duration_s − settle_s holds {n - k0} samples, fewer than one Welch segment "
+        raise InputError(f"[psd] duration_s − settle_s holds {n - k0} samples, fewer than one Welch segment "
                                f"({segment}); lengthen duration_s")
     e = run.e[k0:]
     f, psd = welch_psd(e, loop.Ts, segment)
@@ -229,7 +229,10 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
         f"delay cost 1.5·360°·f_c/fs = {1.5 * 360 * 2000 / data['fs_hz']:.1f}° of phase; at 50 kHz they would cost 22°, "
         "at 20 kHz 54°, which a 40° phase margin cannot afford.",
         f"- **S-curve** {data['scurve']}; slope {data['slope_V_per_um']:.4f} V/µm at the zero crossing "
-        f"({data['zero_crossing_um']:+.3f} µm). The simulated loop uses the nonlinear model, not its slope.",
+        f"({data['zero_crossing_um']:+.3f} µm). The simulated loop uses the nonlinear model, not its slope. The loop "
+        "locks where e_F = 0, so the S-curve's electrical offset leaves a static defocus of "
+        f"{abs(data['zero_crossing_um']):.3f} µm; drives null it by focus-offset calibration, and the residual errors "
+        "below are measured from the lock point.",
         "- **Disc**: worst case z_d,max = 0.5 mm at f_rot = 15 and 33 Hz, harmonics 2–4 at 10 %, 5 %, 2.5 % of the "
         "fundamental (an assumption: run-out is dominated by the once-per-revolution warp), white FE noise.",
         f"- **Focus accuracy**: ±{psd['depth_of_focus_um']:g} µm, the requirement of the issue. For reference, the "

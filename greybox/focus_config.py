@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .disc import Disc
 from .errors import InputError
-from .focus_loop import Sequence
+from .focus_loop import Sequence, segment_length
 from .inputs import read_toml
 
 __all__ = ["FocusConfig", "load_focus_config", "focus_config_from_dict", "SCHEMA"]
@@ -170,6 +170,13 @@ def focus_config_from_dict(doc: Mapping, *, source: str = "<focus config>", base
     for section, key, ok, text in checks:
         if not ok(sections[section][key]):
             raise InputError(f"{source}: [{section}] {key} = {sections[section][key]!r} {text}")
-    if sections["psd"]["settle_s"] >= sections["psd"]["duration_s"]:
+    psd = sections["psd"]
+    if psd["settle_s"] >= psd["duration_s"]:
         raise InputError(f"{source}: [psd] settle_s must be shorter than duration_s")
+    window = int(round((psd["duration_s"] - psd["settle_s"]) * loop["fs_hz"]))
+    for f in psd["f_rot_hz"]:
+        segment = segment_length(loop["fs_hz"], f, psd["segment_samples"])
+        if window < segment:
+            raise InputError(f"{source}: [psd] duration_s − settle_s gives {window} samples, fewer than one Welch "
+                             f"segment at f_rot = {f:g} Hz ({segment}); lengthen duration_s or shorten segment_samples")
     return FocusConfig(source=source, base=base, sections=sections)

@@ -163,8 +163,14 @@ def run_startup(loop: FocusLoop, *, main: RSController, capture: RSController, d
     if locked:
         rms, worst = _residual(result, max(k, n - window))
     elif sigma_max < result.sigma_threshold:
+        gain = loop.dc_gain_um_per_V()
+        reach = sorted((sequence.ramp_low_V * gain, sequence.ramp_high_V * gain))
+        where = focus_offset_um - loop.zero_crossing_um
+        outside = not reach[0] - 20 <= where <= reach[1] + 20  # 20 µm: about where Σ falls off
         failure = (f"no S-curve: the sum signal never reached the threshold {result.sigma_threshold:.3g} "
-                   f"(max Σ = {sigma_max:.3g}); no disc in the drive, or no reflection")
+                   f"(max Σ = {sigma_max:.3g}); " + (
+                       f"the focus ({where:.0f} µm) lies outside the ramp's reach ({reach[0]:.0f} to {reach[1]:.0f} "
+                       "µm of lens travel)" if outside and disc.present else "no disc in the drive, or no reflection"))
     elif not attempts:
         failure = "the S-curve was seen but the loop never closed (no FE peak followed by a zero crossing)"
     elif all(a["outcome"] != "held" for a in attempts):

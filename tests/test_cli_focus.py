@@ -85,6 +85,7 @@ def test_simulate_psd_json_keys_and_a_controller_file(tmp_path):
     ("designed", {"band_hz": [200.0, 100.0]}, "[designed] band_hz"),
     ("loop", {"actuator": "missing.toml"}, "missing.toml: file not found"),
     ("scurve", {"parameters": {"gain": 1.0}}, "exactly one of csv"),
+    ("psd", {"duration_s": 0.2}, "fewer than one Welch segment"),
 ])
 def test_bad_configuration_is_one_line_exit_2(tmp_path, section, values, fragment):
     cfg = config(tmp_path, **{section: values})

@@ -229,3 +229,9 @@ def test_loop_polarity_follows_the_scurve_sign(loop, standard):
     res = run_startup(flipped, main=standard.controller, capture=standard.capture, disc=Disc(deviation_um=0.0),
                       sequence=Sequence(), duration_s=0.03, focus_offset_um=100.0, residual_window_s=0.01)
     assert res.locked
+
+
+def test_a_focus_beyond_the_ramp_is_reported_as_such(loop, standard):
+    res = run_startup(loop, main=standard.controller, capture=standard.capture, disc=Disc(deviation_um=0.0),
+                      sequence=Sequence(ramp_high_V=0.2), duration_s=0.03, focus_offset_um=400.0)
+    assert not res.locked and "outside the ramp's reach" in res.failure

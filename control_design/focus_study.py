@@ -94,7 +94,7 @@ def _one_case(loop: FocusLoop, controller: RSController, disc: Disc, *, duration
         fh = h * disc.f_rot_hz
         a = amplitudes[h - 1] if h <= amplitudes.size else 0.0
         predicted = loop.slope_V_per_um * a * 10 ** (syp_db(loop, controller, [fh])[0] / 20)
-        entry = {"harmonic": h, "f_hz": fh, "psd_db": 10 * math.log10(psd_at(f, psd, fh)),
+        entry = {"harmonic": h, "f_hz": fh, "psd_db": 10 * math.log10(max(psd_at(f, psd, fh), 1e-300)),
                  "disc_amplitude_um": float(a)}
         entry["linear_prediction_db"] = 10 * math.log10(predicted**2 / 2 / enbw) if predicted > 0 else None
         harmonics.append(entry)

@@ -48,7 +48,8 @@ class Disc:
     harmonics : tuple of float
         Relative amplitudes c_h of harmonics h = 1, 2, ... (c_1 is the fundamental).
     phases_deg : tuple of float, optional
-        Phases φ_h; by default the fixed, uneven set 0°, 40°, 110°, 200°, ... so that the harmonics do not line up.
+        Phases φ_h; by default the fixed, uneven set 20°·(h − 1)·h: 0°, 40°, 120°, 240° for h = 1..4, so that the
+        harmonics do not line up.
     eccentricity_um : float
         Radial run-out amplitude (for the radial loop).
     layers : int

@@ -234,14 +234,16 @@ def run_jump(loop: FocusLoop, *, main: RSController, capture: RSController, disc
 
 
 def plot_trace(result: SimulationResult, axes=None, *, title: str = "", reference_um: float = 0.0):
-    """The FE trace of a run (the analogue of seed Fig. 3.4): e_F and Σ, the defocus, and the sequencer's mode."""
+    """The FE trace of a run (the analogue of seed Fig. 3.4): e_F and Σ, the defocus with u, the sequencer's mode,
+    and a zoom of e_F and Σ over ±1.5 ms around the first closing of the loop (the S-curve as the lens passes focus).
+    ``axes``: four axes to draw into, or None for a new figure."""
     import matplotlib
 
     if axes is None:
         matplotlib.use("Agg", force=False)
         import matplotlib.pyplot as plt
 
-        fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
+        fig, axes = plt.subplots(4, 1, figsize=(8, 10), gridspec_kw={"height_ratios": [1.2, 1, 0.8, 1.2]})
     else:
         fig = axes[0].figure
     t_ms = result.t * 1e3
@@ -262,6 +264,22 @@ def plot_trace(result: SimulationResult, axes=None, *, title: str = "", referenc
     axes[2].step(t_ms, result.mode, where="post", lw=0.8)
     axes[2].set_yticks(range(len(MODES)), MODES, fontsize=7)
     axes[2].set_xlabel("t (ms)")
+    for ax in axes[1:3]:
+        ax.sharex(axes[0])
+    closes = np.nonzero((result.mode[1:] == CAPTURE) & (result.mode[:-1] != CAPTURE))[0]
+    zoom = axes[3]
+    if closes.size:
+        k = int(closes[0]) + 1
+        half = int(round(1.5e-3 / result.Ts))
+        sl = slice(max(k - half, 0), min(k + half, t_ms.size))
+        zoom.plot(t_ms[sl], result.e[sl], lw=0.9, label="e_F (V)")
+        zoom.plot(t_ms[sl], result.sigma[sl], lw=0.9, label="Σ")
+        zoom.axvline(t_ms[k], color="red", lw=0.8, ls="--", label="loop closed")
+        zoom.set_title("zoom on the first closing", fontsize=9)
+        zoom.legend(loc="upper left", fontsize=8)
+    else:
+        zoom.text(0.5, 0.5, "the loop never closed", ha="center", va="center", transform=zoom.transAxes)
+    zoom.set_xlabel("t (ms)")
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.tight_layout()

@@ -40,7 +40,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                 "sigma_fraction": (0.3, "frac"), "peak_fraction": (0.5, "frac"), "duration_s": (0.08, "pos"),
                 "lock_tolerance_um": (1.0, "pos"), "disc_present": (True, "bool")},
     "jump": {"controller": ("designed", "choice:designed|standard"), "f_rot_hz": (15.0, "nonneg"),
-             "deviation_um": (500.0, "nonneg"), "distance_um": (55.0, "pos"), "kick_V": (1.0, "pos"),
+             "deviation_um": (500.0, "nonneg"), "distance_um": (55.0, "num"), "kick_V": (1.0, "pos"),
              "jump_at_s": (0.03, "pos"), "duration_s": (0.05, "pos"), "fade_s": (0.02, "nonneg"),
              "lock_tolerance_um": (1.0, "pos")},
     "psd": {"f_rot_hz": ([15.0, 33.0], "list"), "duration_s": (1.0, "pos"), "settle_s": (0.1, "nonneg"),
@@ -164,6 +164,7 @@ def focus_config_from_dict(doc: Mapping, *, source: str = "<focus config>", base
         ("startup", "ramp_V", lambda r: r[0] < r[1], "must be [low, high] with low < high"),
         ("psd", "f_rot_hz", lambda fs: all(0 < f < 0.05 * loop["fs_hz"] for f in fs), "must be positive and well below fs"),
         ("psd", "segment_samples", lambda v: v >= 256, "must be at least 256"),
+        ("jump", "distance_um", lambda v: v != 0, "must be non-zero (> 0: layer 0 → 1, < 0: layer 1 → 0)"),
         ("robustness", "points", lambda v: v >= 2, "must be at least 2"),
         ("standard", "phase_margin_deg", lambda v: v < 80, "must be below 80°"),
     ]

@@ -361,13 +361,14 @@ class FocusLoop:
     def simulate(self, zd_um: np.ndarray, *, main: RSController, capture: RSController | None = None,
                  sequence: Sequence | None = None, disc: Disc | None = None, start: str = "locked",
                  noise: np.ndarray | None = None, commands: np.ndarray | None = None, focus_offset_um: float = 0.0,
-                 python_loop: bool = False) -> SimulationResult:
+                 lock_layer: int = 0, python_loop: bool = False) -> SimulationResult:
         """Run the loop over the disc deviation ``zd_um`` (one value per sample).
 
         ``start = "locked"`` starts closed with the main controller, lens at rest in focus; ``"search"`` starts the
         start-up sequence at the ramp's low end (lens at rest there). ``focus_offset_um`` is the disc surface's
         position relative to the focus of the lens at rest at 0 V (a start-up sets it to where the ramp finds it).
-        ``commands`` holds 1 at the samples where a focus jump starts. ``python_loop`` runs the reference loop.
+        ``commands`` holds 1 at the samples where a focus jump starts; ``lock_layer`` is the layer a locked start is
+        locked on (0, or 1 on a dual-layer disc). ``python_loop`` runs the reference loop.
         """
         seq = sequence or Sequence()
         disc = disc or Disc(deviation_um=0.0)
@@ -385,8 +386,11 @@ class FocusLoop:
             raise InputError(f"noise and commands must have {n} samples like the disc deviation")
         nc = max(main.R.size, main.S.size, capture.R.size, capture.S.size, 2)
         p = self._constants(capture, main, seq, disc, nc)
+        if lock_layer not in (0, 1) or (lock_layer == 1 and disc.layer_reflectivities()[1] == 0):
+            raise InputError(f"lock_layer must be 0, or 1 on a dual-layer disc; got {lock_layer!r}")
         if start == "locked":
-            u0 = (focus_offset_um + float(zd[0]) - self.zero_crossing_um) / self.dc_gain_um_per_V()
+            layer_dz = disc.layer_offsets_um()[lock_layer]
+            u0 = (focus_offset_um + layer_dz + float(zd[0]) - self.zero_crossing_um) / self.dc_gain_um_per_V()
             x0 = self._initial_state(nc, mode=LOCKED, u0=u0, ramp=u0)
         elif start == "search":
             x0 = self._initial_state(nc, mode=SEARCH, u0=seq.ramp_low_V, ramp=seq.ramp_low_V)

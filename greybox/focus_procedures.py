@@ -115,16 +115,20 @@ class JumpResult:
     failure: str | None
     signals: SimulationResult
     controller: str
+    from_layer: int = 0
+    to_layer: int = 1
 
     def to_dict(self) -> dict:
         Ts = self.signals.Ts
         return {"relocked": self.relocked, "jump_time_s": self.jump_time_s, "distance_um": self.distance_um,
+                "from_layer": self.from_layer, "to_layer": self.to_layer,
                 "kick_V": self.kick_V, "kick_s": self.kick_samples * Ts, "brake_s": self.brake_samples * Ts,
                 "predicted_miss_um": self.predicted_miss_um, "residual_rms_um": self.residual_rms_um,
                 "max_abs_error_um": self.max_abs_error_um, "failure": self.failure, "controller": self.controller}
 
     def text(self) -> str:
-        head = f"focus jump of {self.distance_um:g} µm with {self.controller}: " + ("RELOCKED" if self.relocked else "NOT RELOCKED")
+        head = (f"focus jump of {self.distance_um:+g} µm (layer {self.from_layer} → {self.to_layer}) with "
+                f"{self.controller}: " + ("RELOCKED" if self.relocked else "NOT RELOCKED"))
         lines = [head, f"  kick {self.kick_V:+g} V for {self.kick_samples * self.signals.Ts * 1e3:.3f} ms, brake for "
                        f"{self.brake_samples * self.signals.Ts * 1e3:.3f} ms"]
         if self.relocked:
@@ -135,7 +139,7 @@ class JumpResult:
 
     def plot(self, axes=None):
         return plot_trace(self.signals, axes=axes, title=f"Focus jump, {self.controller}",
-                          reference_um=-self.distance_um)
+                          reference_um=-abs(self.distance_um))  # layer 1's lock point; layer 0's is 0
 
 
 def _residual(result: SimulationResult, start: int, reference_um: float = 0.0) -> tuple[float, float]:
@@ -195,28 +199,31 @@ def run_jump(loop: FocusLoop, *, main: RSController, capture: RSController, disc
              distance_um: float = 55.0, kick_V: float = 1.0, jump_at_s: float = 0.03, duration_s: float = 0.05,
              fade_s: float = 0.02, lock_tolerance_um: float = 1.0, residual_window_s: float = 0.01,
              seed: int = 0) -> JumpResult:
-    """From lock on layer 0, jump ``distance_um`` (to layer 1 of a dual-layer disc) and judge the re-lock.
+    """Jump between the layers of a dual-layer disc and judge the re-lock: ``distance_um`` > 0 from layer 0 to layer 1
+    (away from the lens rest position), < 0 from layer 1 back to layer 0. ``kick_V`` is the pulse's magnitude; its
+    sign follows the direction.
 
     The run starts locked with the disc's deviation eased in over ``fade_s`` (so the loop is in its steady tracking
     state when the jump command comes at ``jump_at_s``)."""
-    if disc.layers != 2 or abs(disc.layer_spacing_um - distance_um) > 0.5 * disc.layer_spacing_um:
+    if disc.layers != 2 or abs(disc.layer_spacing_um - abs(distance_um)) > 0.5 * disc.layer_spacing_um:
         raise InputError(f"a focus jump of {distance_um:g} µm needs a dual-layer disc with about that layer spacing "
                          f"(disc has {disc.layers} layer(s), spacing {disc.layer_spacing_um:g} µm)")
     n = int(round(duration_s / loop.Ts))
     k_jump = int(round(jump_at_s / loop.Ts))
     if not 0 < k_jump < n:
         raise InputError(f"jump_at_s = {jump_at_s!r} must lie inside the run (duration_s = {duration_s!r})")
+    kick_V = abs(kick_V) * np.sign(distance_um) * np.sign(loop.dc_gain_um_per_V())
     nk, nb, miss = kick_brake_samples(loop, distance_um, kick_V)
+    from_layer, to_layer = (0, 1) if distance_um > 0 else (1, 0)
     seq = replace(sequence, kick_V=kick_V, kick_samples=nk, coast_samples=0, brake_samples=nb)
     t = np.arange(n) * loop.Ts
     commands = np.zeros(n)
     commands[k_jump] = 1.0
     zd = disc.vertical_deviation(t) * smooth_start(t, fade_s)
     result = loop.simulate(zd, main=main, capture=capture, sequence=seq, disc=disc, start="locked",
-                           noise=disc.noise(n, seed=seed), commands=commands)
-    # layer 1 is distance_um further away: locked on it, z_d + distance − z = zero crossing, so the defocus
-    # relative to layer 0's lock point is −distance_um
-    target = -distance_um
+                           noise=disc.noise(n, seed=seed), commands=commands, lock_layer=from_layer)
+    # locked on layer l, z_d + Δ_l − z = zero crossing: the defocus relative to layer 0's lock point is −Δ_l
+    target = -disc.layer_offsets_um()[to_layer]
     k = settled_from(result, target, lock_tolerance_um, after=k_jump + nk + nb)
     window = max(1, int(round(residual_window_s / loop.Ts)))
     relocked = k is not None and n - k >= window // 4
@@ -225,12 +232,12 @@ def run_jump(loop: FocusLoop, *, main: RSController, capture: RSController, disc
         rms, worst = _residual(result, max(k, n - window), target)
     else:
         final = MODES[int(result.mode[-1])]
-        failure = (f"did not re-lock on layer 1 (final mode {final}, final defocus from layer 1 "
+        failure = (f"did not re-lock on layer {to_layer} (final mode {final}, final defocus from layer {to_layer} "
                    f"{result.defocus_um[-1] - target:+.2f} µm)")
     return JumpResult(relocked=relocked, jump_time_s=float(t[k] - t[k_jump]) if relocked else None, kick_samples=nk,
                       brake_samples=nb, kick_V=kick_V, distance_um=distance_um, predicted_miss_um=miss,
                       residual_rms_um=rms, max_abs_error_um=worst, failure=failure, signals=result,
-                      controller=main.name)
+                      controller=main.name, from_layer=from_layer, to_layer=to_layer)
 
 
 def plot_trace(result: SimulationResult, axes=None, *, title: str = "", reference_um: float = 0.0):

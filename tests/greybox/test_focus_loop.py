@@ -235,3 +235,14 @@ def test_a_focus_beyond_the_ramp_is_reported_as_such(loop, standard):
     res = run_startup(loop, main=standard.controller, capture=standard.capture, disc=Disc(deviation_um=0.0),
                       sequence=Sequence(ramp_high_V=0.2), duration_s=0.03, focus_offset_um=400.0)
     assert not res.locked and "outside the ramp's reach" in res.failure
+
+
+def test_focus_jump_back_from_layer_one_to_layer_zero(loop, standard):
+    disc = Disc(f_rot_hz=15.0, deviation_um=100.0, layers=2)
+    res = run_jump(loop, main=standard.controller, capture=standard.capture, disc=disc, sequence=Sequence(),
+                   distance_um=-55.0, kick_V=1.0, jump_at_s=0.01, duration_s=0.025, fade_s=0.005)
+    assert res.from_layer == 1 and res.to_layer == 0 and res.kick_V < 0
+    assert np.all(np.abs(res.signals.defocus_um[: int(0.009 / loop.Ts)] + 55.0) < 1.0)  # started on layer 1
+    assert res.relocked and np.all(np.abs(res.signals.defocus_um[-200:]) < 1.0)      # ends on layer 0
+    with pytest.raises(InputError, match="lock_layer"):
+        loop.simulate(np.zeros(10), main=standard.controller, lock_layer=1)  # single-layer disc

@@ -148,7 +148,7 @@ def standard_controller(A, B, d: int, Ts: float, *, crossover_hz: float = 2000.0
     if not m.stable:
         raise ComputationError("the standard controller does not stabilise the loop")
     text = (f"3rd-order PID-type lead-lag: f_c = {crossover_hz:g} Hz, phase margin {phase_margin_deg:g}°, lead ratio "
-            f"{alpha:.3g}, PI zero {info['f_i_hz']:.4g} Hz, roll-off {info['f_f_hz']:.4g} Hz")
+            f"{alpha:.3g}, PI zero {info['f_i_hz']:.0f} Hz, roll-off {info['f_f_hz']:.0f} Hz")
     return StandardDesign(RSController("K_act", R, S, Ts, text), RSController("K_capture", Rc, Sc, Ts,
                           "K_act without its PI term (start-up capture)"), crossover_hz, phase_margin_deg, alpha, K,
                           info, m)

@@ -222,8 +222,11 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
         "",
         f"- **Actuator** (`data/dvd_focus_actuator.toml`): f0 = {act['f0_hz']:g} Hz, ζ = {act['zeta']:g}, "
         f"{act['sens_mm_per_V']:g} mm/V, coil R = {act['R_ohm']:g} Ω, L = {act['L_uH']:g} µH (electrical pole "
-        f"{act['R_ohm'] / (2 * math.pi * act['L_uH'] * 1e-6) / 1e3:.0f} kHz). Mid-range of the typical DVD values "
-        "(40–60 Hz, 0.05–0.2, 0.5–1.5 mm/V): a design that works here has room both ways in the uncertainty set.",
+        f"{act['R_ohm'] / (2 * math.pi * act['L_uH'] * 1e-6) / 1e3:.0f} kHz)."
+        + (" Mid-range of the typical DVD values (40–60 Hz, 0.05–0.2, 0.5–1.5 mm/V), so the uncertainty box around "
+           "it spans most of the typical range." if 40 <= act["f0_hz"] <= 60 and 0.05 <= act["zeta"] <= 0.2
+           and 0.5 <= act["sens_mm_per_V"] <= 1.5 else " (Outside the typical DVD ranges 40–60 Hz, 0.05–0.2, "
+                                                     "0.5–1.5 mm/V.)"),
         f"- **Sampling** fs = {data['fs_hz'] / 1e3:g} kHz (twice the CD audio rate, usual in drive DSPs), with "
         f"{data['computation_delay']} sample of computation delay and a ZOH DAC. At a 2 kHz crossover the ZOH and the "
         f"delay cost 1.5·360°·f_c/fs = {1.5 * 360 * 2000 / data['fs_hz']:.1f}° of phase; at 50 kHz they would cost 22°, "

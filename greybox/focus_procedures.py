@@ -78,10 +78,12 @@ class StartupResult:
     signals: SimulationResult
     controller: str
     settings: dict = field(default_factory=dict)
+    note: str | None = None  # e.g. locked, but only after overshoots
 
     def to_dict(self) -> dict:
         return {"locked": self.locked, "lock_time_s": self.lock_time_s, "residual_rms_um": self.residual_rms_um,
-                "max_abs_error_um": self.max_abs_error_um, "failure": self.failure, "attempts": self.attempts,
+                "max_abs_error_um": self.max_abs_error_um, "failure": self.failure, "note": self.note,
+                "attempts": self.attempts,
                 "sigma_max": self.sigma_max, "sigma_threshold": self.signals.sigma_threshold,
                 "controller": self.controller, "settings": self.settings}
 
@@ -90,8 +92,9 @@ class StartupResult:
         if self.locked:
             lines.append(f"  lock time {self.lock_time_s * 1e3:.2f} ms; residual rms {self.residual_rms_um:.4f} µm, "
                          f"max |error| {self.max_abs_error_um:.4f} µm")
-        if self.failure:
-            lines.append(f"  {self.failure}")
+        for text in (self.failure, self.note):
+            if text:
+                lines.append(f"  {text}")
         for a in self.attempts:
             lines.append(f"  closed at {a['closed_at_s'] * 1e3:.2f} ms at {a['speed_mm_per_s']:+.1f} mm/s: "
                          f"{a['outcome']} (max excursion {a['max_excursion_um']:.2f} µm)")
@@ -185,14 +188,14 @@ def run_startup(loop: FocusLoop, *, main: RSController, capture: RSController, d
     else:
         failure = f"the loop closed but did not settle within ±{lock_tolerance_um:g} µm by the end of the run"
     overshoots = sum(a["outcome"] != "held" for a in attempts)
-    if locked and overshoots:
-        failure = f"locked after {overshoots} overshoot(s): the ramp is too fast for a first-sweep lock"
+    note = (f"locked after {overshoots} overshoot(s): the ramp is too fast for a first-sweep lock"
+            if locked and overshoots else None)
     settings = {"ramp_rate_V_per_s": sequence.ramp_rate_V_per_s, "ramp_V": [sequence.ramp_low_V, sequence.ramp_high_V],
                 "integrator_delay_s": sequence.integrator_delay_s, "focus_offset_um": focus_offset_um,
                 "lock_tolerance_um": lock_tolerance_um, "duration_s": duration_s, "disc_present": disc.present}
     return StartupResult(locked=locked, lock_time_s=float(t[k]) if locked else None, residual_rms_um=rms,
                          max_abs_error_um=worst, attempts=attempts, failure=failure, sigma_max=sigma_max,
-                         signals=result, controller=main.name, settings=settings)
+                         signals=result, controller=main.name, settings=settings, note=note)
 
 
 def run_jump(loop: FocusLoop, *, main: RSController, capture: RSController, disc: Disc, sequence: Sequence,

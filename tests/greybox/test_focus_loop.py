@@ -246,3 +246,12 @@ def test_focus_jump_back_from_layer_one_to_layer_zero(loop, standard):
     assert res.relocked and np.all(np.abs(res.signals.defocus_um[-200:]) < 1.0)      # ends on layer 0
     with pytest.raises(InputError, match="lock_layer"):
         loop.simulate(np.zeros(10), main=standard.controller, lock_layer=1)  # single-layer disc
+
+
+def test_a_lock_after_overshoots_says_so(loop, standard):
+    """At 100 V/s the first sweeps overshoot and a later one holds: locked, with the overshoots reported."""
+    res = run_startup(loop, main=standard.controller, capture=standard.capture, disc=Disc(f_rot_hz=5, deviation_um=100),
+                      sequence=Sequence(ramp_rate_V_per_s=100.0), duration_s=0.08, focus_offset_um=300.0)
+    outcomes = [a["outcome"] for a in res.attempts]
+    assert res.locked and res.failure is None and outcomes[-1] == "held"
+    assert any(o.startswith("lost") for o in outcomes) and res.note.startswith("locked after")

@@ -24,8 +24,8 @@ from greybox.focus_loop import LOCKED, FocusLoop, RSController, psd_at, segment_
 from .focus import loop_margins
 from .sensitivity import Loop
 
-__all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "plot_syp", "plot_psd",
-           "syp_db"]
+__all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "plot_syp", "plot_sup",
+           "plot_psd", "syp_db", "case_study_markdown"]
 
 HARMONICS = 4  # f_rot and its first three harmonics
 
@@ -181,6 +181,26 @@ def plot_syp(loop: FocusLoop, controllers: list[RSController], *, f_rot=(15.0, 3
     return fig
 
 
+def plot_sup(loop: FocusLoop, controllers: list[RSController], *, bound_db: float | None = None, ax=None):
+    """|S_up| (noise to the actuator voltage) of each loop, with the design bound."""
+    fig, ax = _figure(ax)
+    A, B, d = loop.design_plant()
+    f = np.logspace(0, math.log10(0.5 / loop.Ts), 3000)
+    w = 2 * math.pi * f * loop.Ts
+    for c in controllers:
+        ax.semilogx(f, 20 * np.log10(np.abs(Loop(A, B, d, c.R, c.S, loop.Ts).response("Sup", w))), label=c.name)
+    if bound_db is not None:
+        ax.axhline(bound_db, color="red", lw=0.7, ls="--", label=f"design bound {bound_db:g} dB")
+    ax.set_xlabel("f (Hz)")
+    ax.set_ylabel("|S_up| (dB)")
+    ax.set_ylim(bottom=-80)  # both have a zero at Nyquist (H_R = 1 + q⁻¹; Tustin), which would squash the axis
+    ax.set_title("Input sensitivity: e_F noise to the DAC voltage")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
 def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax=None, f_max: float = 2000.0):
     """e_F PSD of each controller at one rotation frequency (the analogue of seed Figs. 4.3 and 4.4)."""
     fig, ax = _figure(ax)
@@ -261,7 +281,7 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
             ("crossover", lambda c: ", ".join(f"{f:.0f}" for f in c["margins"]["gain_crossovers_hz"]) + " Hz")]
     for label, cell in rows:
         lines.append(f"| {label} | " + " | ".join(cell(ctrls[n]) for n in names) + " |")
-    lines += ["", f"![|S_yp|]({fig('fig_4_2_syp.png')})", "", "## e_F PSD with the worst-case disc (Figs. 4.3, 4.4)", "",
+    lines += ["", f"![|S_yp|]({fig('fig_4_2_syp.png')})", "", f"![|S_up|]({fig('fig_sup.png')})", "", "## e_F PSD with the worst-case disc (Figs. 4.3, 4.4)", "",
               "| f_rot | harmonic | f (Hz) | " + " | ".join(f"{n} (dB)" for n in names) + f" | {b} − {a} (dB) | "
               "linear prediction " + " / ".join(names) + " (dB) |",
               "|---|---|---|" + "---|" * (len(names) + 2)]

@@ -604,7 +604,7 @@ def _cmd_case_study(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
-    from control_design.focus_study import case_study_markdown, plot_psd, plot_syp
+    from control_design.focus_study import case_study_markdown, plot_psd, plot_sup, plot_syp
 
     from .outputs import save_figure, write_json, write_text
 
@@ -628,6 +628,8 @@ def _cmd_case_study(args: argparse.Namespace) -> int:
     f_rots = cfg["psd"]["f_rot_hz"]
     figures = {"fig_3_4_startup.png": startup.plot(), "fig_3_4_startup_fast_ramp.png": fast.plot(),
                "fig_4_2_syp.png": plot_syp(loop, comparison.controllers, f_rot=f_rots),
+               "fig_sup.png": plot_sup(loop, comparison.controllers,
+                                       bound_db=None if args.controller else cfg["designed"]["sup_max_db"]),
                "fig_jump.png": jump.plot()}
     for k, f in enumerate(f_rots):
         figures[f"fig_4_{3 + k}_psd_{f:g}hz.png"] = plot_psd(comparison, f)

@@ -109,8 +109,8 @@ def test_case_study_writes_figures_json_and_report(tmp_path):
     proc = run("case-study", "dvd", CONFIG, "--out-dir", "out", "--report", "docs/report.md", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "out"
-    for name in ("fig_3_4_startup.png", "fig_4_2_syp.png", "fig_4_3_psd_15hz.png", "fig_4_4_psd_33hz.png",
-                 "fig_jump.png", "case_study.json"):
+    for name in ("fig_3_4_startup.png", "fig_4_2_syp.png", "fig_sup.png", "fig_4_3_psd_15hz.png",
+                 "fig_4_4_psd_33hz.png", "fig_jump.png", "case_study.json"):
         assert (out / name).exists(), name
     data = json.loads((out / "case_study.json").read_text())
     assert data["elapsed_s"] < 120

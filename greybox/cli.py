@@ -480,9 +480,7 @@ def _focus_setup(config_path, controller_path=None, *, procedure: str = "psd"):
     elif procedure not in ("startup", "jump") or cfg[procedure]["controller"] == "designed":
         from .actuator import uncertainty_set
 
-        rob = cfg["robustness"]
-        thetas = uncertainty_set(actuator, {k: rob[k] for k in ("f0_hz", "zeta", "sens_mm_per_V")},
-                                 points=rob["points"])
+        thetas = uncertainty_set(actuator, cfg.uncertainty_box, points=cfg["robustness"]["points"])
         rs_design = designed_controller(A, B, d, loop.Ts, standard.controller,
                                         check_plants=[loop.design_plant(t) for t in thetas[1:]], **cfg["designed"])
         _warn(rs_design.warnings)
@@ -530,9 +528,7 @@ def _run_psd(cfg, loop, standard, chosen, progress=None):
                              duration_s=p["duration_s"], settle_s=p["settle_s"], fade_s=p["fade_s"],
                              segment_target=p["segment_samples"], seed=cfg["disc"]["seed"],
                              depth_of_focus_um=cfg["accuracy"]["depth_of_focus_um"], progress=progress)
-    rob = cfg["robustness"]
-    robustness = robustness_over_actuator(loop, controllers, {k: rob[k] for k in ("f0_hz", "zeta", "sens_mm_per_V")},
-                                          points=rob["points"])
+    robustness = robustness_over_actuator(loop, controllers, cfg.uncertainty_box, points=cfg["robustness"]["points"])
     return comparison, robustness
 
 

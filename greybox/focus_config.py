@@ -72,6 +72,11 @@ class FocusConfig:
     def Ts(self) -> float:
         return 1.0 / self["loop"]["fs_hz"]
 
+    @property
+    def uncertainty_box(self) -> dict[str, float]:
+        """Relative half-ranges of the actuator's uncertainty, by parameter name ([robustness])."""
+        return {k: v for k, v in self["robustness"].items() if k != "points"}
+
     def disc(self, *, f_rot_hz: float, deviation_um: float | None = None, layers: int = 1, present: bool = True) -> Disc:
         d = self["disc"]
         return Disc(f_rot_hz=f_rot_hz, deviation_um=d["deviation_um"] if deviation_um is None else deviation_um,

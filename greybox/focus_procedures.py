@@ -31,7 +31,7 @@ from .errors import InputError
 from .focus_loop import (CAPTURE, LOCKED, MODES, SEARCH, FocusLoop, RSController, Sequence, SimulationResult,
                          kick_brake_samples, smooth_start)
 
-__all__ = ["StartupResult", "JumpResult", "run_startup", "run_jump", "settled_from", "plot_trace"]
+__all__ = ["StartupResult", "JumpResult", "run_startup", "run_jump", "settled_from", "closings", "plot_trace"]
 
 
 def settled_from(result: SimulationResult, reference_um: float, tolerance_um: float, *, after: int = 0) -> int | None:
@@ -46,12 +46,17 @@ def settled_from(result: SimulationResult, reference_um: float, tolerance_um: fl
     return int(bad[-1]) + 1 if bad.size else 0
 
 
-def _attempts(result: SimulationResult, reference_um: float = 0.0) -> list[dict]:
+def closings(mode: np.ndarray) -> np.ndarray:
+    """Samples at which the loop closes (the sequencer enters capture from an open-loop mode)."""
+    return np.nonzero((mode[1:] == CAPTURE) & (mode[:-1] != CAPTURE) & (mode[:-1] != LOCKED))[0] + 1
+
+
+def _attempts(result: SimulationResult) -> list[dict]:
     """Every closing of the loop, with the relative lens speed at closing and what became of it."""
     mode = result.mode
-    closes = np.nonzero((mode[1:] == CAPTURE) & (mode[:-1] != CAPTURE) & (mode[:-1] != LOCKED))[0] + 1
+    closes = closings(mode)
     out = []
-    defocus = result.defocus_um - reference_um
+    defocus = result.defocus_um
     for i, k in enumerate(closes):
         end = closes[i + 1] if i + 1 < len(closes) else mode.size
         lost = np.nonzero(mode[k:end] == SEARCH)[0]
@@ -276,10 +281,10 @@ def plot_trace(result: SimulationResult, axes=None, *, title: str = "", referenc
     axes[2].set_xlabel("t (ms)")
     for ax in axes[1:3]:
         ax.sharex(axes[0])
-    closes = np.nonzero((result.mode[1:] == CAPTURE) & (result.mode[:-1] != CAPTURE))[0]
+    closes = closings(result.mode)
     zoom = axes[3]
     if closes.size:
-        k = int(closes[0]) + 1
+        k = int(closes[0])
         half = int(round(1.5e-3 / result.Ts))
         sl = slice(max(k - half, 0), min(k + half, t_ms.size))
         zoom.plot(t_ms[sl], result.e[sl], lw=0.9, label="e_F (V)")

@@ -88,13 +88,14 @@ def _one_case(loop: FocusLoop, controller: RSController, disc: Disc, *, duration
     f, psd = welch_psd(e, loop.Ts, segment)
     defocus = run.defocus_um[k0:]
     amplitudes = disc.harmonic_amplitudes_um()
-    enbw = 1.5 * (f[1] - f[0])  # Hann window
+    enbw = 1.5 * (f[1] - f[0])  # Hann
+    frequencies = disc.f_rot_hz * np.arange(1, HARMONICS + 1)
+    gains = 10 ** (syp_db(loop, controller, frequencies) / 20)
     harmonics = []
-    for h in range(1, HARMONICS + 1):
-        fh = h * disc.f_rot_hz
+    for h, (fh, g) in enumerate(zip(frequencies, gains), start=1):
         a = amplitudes[h - 1] if h <= amplitudes.size else 0.0
-        predicted = loop.slope_V_per_um * a * 10 ** (syp_db(loop, controller, [fh])[0] / 20)
-        entry = {"harmonic": h, "f_hz": fh, "psd_db": 10 * math.log10(max(psd_at(f, psd, fh), 1e-300)),
+        predicted = loop.slope_V_per_um * a * g
+        entry = {"harmonic": h, "f_hz": float(fh), "psd_db": 10 * math.log10(max(psd_at(f, psd, fh), 1e-300)),
                  "disc_amplitude_um": float(a)}
         entry["linear_prediction_db"] = 10 * math.log10(predicted**2 / 2 / enbw) if predicted > 0 else None
         harmonics.append(entry)

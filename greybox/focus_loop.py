@@ -39,7 +39,7 @@ baseline of ``benchmarks/bench_focus.py`` and a check in the tests.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import casadi as ca
 import numpy as np
@@ -233,7 +233,6 @@ class SimulationResult:
     u: np.ndarray
     mode: np.ndarray
     Ts: float
-    slope: float              # S-curve slope at the zero crossing (V/µm), with the loop's polarity
     zero_crossing_um: float   # defocus at which the loop locks (e_F = 0)
     sigma_threshold: float
     controller: str = ""
@@ -310,9 +309,14 @@ class FocusLoop:
         """The same loop with the S-curve replaced by a linear gain (its slope at the zero crossing)."""
         return FocusLoop(self.actuator, self.scurve, self.u_limit_V, True)
 
-    def matrices(self):
+    @cached_property
+    def _sampled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self.actuator.discrete_matrices()
         return np.asarray(m.A), np.asarray(m.B).ravel(), np.asarray(m.C).ravel()
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A0, B0 (1-D), C0 (1-D) of the actuator sampled at Ts (evaluated once per loop)."""
+        return self._sampled
 
     def design_plant(self, theta: dict | None = None) -> tuple[np.ndarray, np.ndarray, int]:
         """(A, B, d) of the loop q⁻ᵈ k_s B/A from u to −e_F (B with the q⁰ term first, b0 = 0), at actuator θ."""
@@ -320,7 +324,8 @@ class FocusLoop:
         return np.asarray(A, float), np.asarray(B, float) * self.slope_V_per_um, self.delay
 
     def dc_gain_um_per_V(self) -> float:
-        return float(np.asarray(self.actuator.dc_gain()).ravel()[0])
+        A0, B0, C0 = self.matrices()
+        return float(C0 @ np.linalg.solve(np.eye(A0.shape[0]) - A0, B0))
 
     def peak_level(self, fraction: float) -> float:
         """The e_F level (loop polarity) that marks the first peak of the up-sweep."""
@@ -405,8 +410,7 @@ class FocusLoop:
             raise ComputationError("the focus-loop simulation diverged (non-finite signals)")
         t = np.arange(n) * self.Ts
         return SimulationResult(t=t, e=Y[0], sigma=Y[1], z=Y[2], zd=zd + focus_offset_um, u=Y[3],
-                                mode=Y[4].astype(int), Ts=self.Ts, slope=self.slope_V_per_um,
-                                zero_crossing_um=self.zero_crossing_um,
+                                mode=Y[4].astype(int), Ts=self.Ts, zero_crossing_um=self.zero_crossing_um,
                                 sigma_threshold=seq.sigma_fraction * self._sigma_focus, controller=main.name)
 
 

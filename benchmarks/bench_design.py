@@ -21,12 +21,12 @@ import numpy as np
 from _common import median_time
 
 from control_design.design import design
-from control_design.bezout import solve_bezout
 from control_design.poles import desired_polynomial
 from control_design.reduction import balanced_truncation
-from control_design.sensitivity import Loop, frequency_grid, margins
+from control_design.sensitivity import Loop, margins
 from control_design.spec import load_spec
-from control_design.youla import youla_shape
+from control_design.youla import CentralSolution, youla_shape
+from greybox.rs import frequency_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data" / "slicot_cdplayer.mat"
@@ -38,12 +38,12 @@ def bench_youla(repeat):
     spec = load_spec(ROOT / "data" / "design_example.toml")
     p = spec.plant
     P = desired_polynomial(spec.poles, p.Ts, p.A)
-    bez = solve_bezout(p.A, p.B, p.delay, P, HS=spec.HS, HR=spec.HR)
-    omega = np.logspace(math.log10(1e-3 * math.pi), math.log10(math.pi), 2000)
-    args = (p.A, p.B, p.delay, bez.R_prime, bez.S_prime, spec.HR, spec.HS, P, p.Ts, spec.templates)
+    central, _ = CentralSolution.solve(p.A, p.B, p.delay, P, HS=spec.HS, HR=spec.HR, Ts=p.Ts)
+    omega = frequency_grid(2000, lowest=1e-3, spacing="log")
     rows = []
     for solver in ("CLARABEL", "SCS"):
-        t, res = median_time(lambda: youla_shape(*args, order=20, omega=omega, solver=solver), repeat)
+        t, res = median_time(lambda: youla_shape(central, spec.templates, order=20, omega=omega, solver=solver),
+                             repeat)
         rows.append((solver, t, res.solve_time_s, res.t, res.status))
     return rows
 

@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 from _common import median_time
 
-from control_design.focus import standard_controller
-from greybox import focus_loop as fl
-from greybox.actuator import load_actuator
-from greybox.disc import Disc
-from greybox.optics import SCurveModel
+from greybox.dvd.controllers import standard_controller
+from greybox.dvd import focus_loop as fl
+from greybox.dvd.actuator import load_actuator
+from greybox.dvd.disc import Disc
+from greybox.dvd.optics import SCurveModel
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from greybox.errors import ComputationError, InputError
-from greybox.polynomials import as_poly, poly_add, poly_mul, poly_roots, poly_sub
+from greybox.polynomials import as_poly, poly_mul, poly_roots, poly_sub
+from greybox.rs import closed_loop_polynomial, delayed
 
 __all__ = ["BezoutSolution", "solve_bezout", "sylvester_matrix", "common_roots"]
 
@@ -32,11 +33,6 @@ class BezoutSolution:
     P: np.ndarray
     condition: float
     warnings: list[str] = field(default_factory=list)
-
-
-def delayed(B, d: int) -> np.ndarray:
-    """q⁻ᵈ B as one coefficient array (d leading zeros)."""
-    return np.concatenate([np.zeros(int(d)), as_poly(B, name="B")])
 
 
 def sylvester_matrix(A1: np.ndarray, B1: np.ndarray) -> np.ndarray:
@@ -109,7 +105,7 @@ def solve_bezout(A, B, d: int, P, *, HS=(1.0,), HR=(1.0,)) -> BezoutSolution:
     x = np.linalg.solve(M, rhs)
     S_prime, R_prime = x[:nB], x[nB:]
     S, R = poly_mul(HS, S_prime), poly_mul(HR, R_prime)
-    error = np.max(np.abs(poly_sub(poly_add(poly_mul(A, S), poly_mul(delayed(B, d), R)), P)))
+    error = np.max(np.abs(poly_sub(closed_loop_polynomial(A, B, d, R, S), P)))
     if not np.isfinite(error) or error > 1e-6 * max(1.0, np.abs(P).max()):
         raise ComputationError(f"the Bezout solution misses P by {error:.3g} (condition number {condition:.3g})")
     return BezoutSolution(R=R, S=S, R_prime=R_prime, S_prime=S_prime, P=P, condition=condition, warnings=warnings)

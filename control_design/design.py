@@ -14,30 +14,50 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from greybox.errors import ComputationError
+from greybox.rs import frequency_grid
 
-from .bezout import solve_bezout
 from .poles import desired_polynomial
 from .sensitivity import Loop, Margins, margins
 from .spec import DesignSpec, PlantSpec
 from .templates import TemplateCheck, check_templates
-from .youla import YoulaResult, youla_shape
+from .youla import CentralSolution, YoulaResult, youla_shape
 
 __all__ = ["DesignResult", "PlantCheck", "design", "design_grid", "verification_grid"]
 
 
 def design_grid(spec: DesignSpec) -> np.ndarray:
+    """The design grid of a spec: ``grid_points`` log-spaced frequencies on [10⁻³·π, π] rad/sample plus every
+    template's band edges.
+
+    Parameters
+    ----------
+    spec : DesignSpec
+        The design spec.
+
+    Returns
+    -------
+    numpy.ndarray
+        ω in rad/sample, sorted and unique.
+    """
     Ts = spec.plant.Ts
-    edges = []
-    for t in spec.templates:
-        lo, hi = t.band(Ts)
-        edges += [2 * math.pi * f * Ts for f in (lo, hi) if 0 < f <= 0.5 / Ts]
-    grid = np.logspace(math.log10(1e-3 * math.pi), math.log10(math.pi), spec.grid_points)
-    return np.unique(np.concatenate([grid, edges]))
+    edges = [2 * math.pi * f * Ts for t in spec.templates for f in t.band(Ts)]
+    return frequency_grid(spec.grid_points, lowest=1e-3, spacing="log", extra=edges)
 
 
 def verification_grid(n: int = 20000) -> np.ndarray:
-    return np.unique(np.concatenate([np.logspace(math.log10(1e-5 * math.pi), math.log10(math.pi), n // 2),
-                                     np.linspace(1e-5 * math.pi, math.pi, n // 2)]))
+    """The fine verification grid: n frequencies on [10⁻⁵·π, π] rad/sample, half log-spaced, half linear.
+
+    Parameters
+    ----------
+    n : int
+        Number of points before merging.
+
+    Returns
+    -------
+    numpy.ndarray
+        ω in rad/sample, sorted and unique.
+    """
+    return frequency_grid(n, lowest=1e-5)
 
 
 @dataclass(frozen=True)
@@ -180,19 +200,20 @@ def check_plant(plant: PlantSpec, R, S, templates, omega) -> PlantCheck:
 def design(spec: DesignSpec, *, executor=None, progress=None) -> DesignResult:
     plant = spec.plant
     P = desired_polynomial(spec.poles, plant.Ts, plant.A, where=f"{spec.source}: [design].poles")
-    bez = solve_bezout(plant.A, plant.B, plant.delay, P, HS=spec.HS, HR=spec.HR)
+    central, bez = CentralSolution.solve(plant.A, plant.B, plant.delay, P, HS=spec.HS, HR=spec.HR, Ts=plant.Ts)
     warnings = list(spec.warnings) + bez.warnings
     R, S = bez.R, bez.S
     youla = None
     grid = design_grid(spec)
     if spec.youla_order > 0:
-        args = (plant.A, plant.B, plant.delay, bez.R_prime, bez.S_prime, spec.HR, spec.HS, P, plant.Ts)
         if spec.robust and spec.checks:
             from .robust_design import robust_youla
 
-            youla = robust_youla(spec, args, grid, warnings)
+            youla, notes = robust_youla(central, spec.templates, [plant, *spec.checks], order=spec.youla_order,
+                                        omega=grid, iterations=spec.robust_iterations)
+            warnings += notes
         else:
-            youla = youla_shape(*args, spec.templates, order=spec.youla_order, objective=spec.objective,
+            youla = youla_shape(central, spec.templates, order=spec.youla_order, objective=spec.objective,
                                 band_hz=spec.objective_band_hz, omega=grid)
         R, S = youla.R, youla.S
         if youla.t is not None and youla.t > 1 + 1e-6:

@@ -15,18 +15,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import scipy.linalg as sla
 import scipy.signal as ss
 
 from greybox.errors import ComputationError, InputError
-from greybox.polynomials import as_poly, poly_add, poly_mul
-
-from .bezout import delayed
+from greybox.polynomials import as_poly, freq_response, poly_mul
+from greybox.rs import closed_loop_polynomial, delayed, frequency_grid
 
 __all__ = ["ReducedModel", "balanced_truncation", "hinf_error", "ControllerReduction", "reduce_controller",
-           "hankel_singular_values"]
+           "hankel_singular_values", "ReductionReport", "reduce_file"]
 
 
 @dataclass(frozen=True)
@@ -172,7 +172,7 @@ def hinf_error(full, reduced, *, n: int = 2000) -> float:
         lo, hi = max(scale.min(), 1e-8) / 100, scale.max() * 100
         s = 1j * np.logspace(np.log10(lo), np.log10(hi), n)
     else:
-        s = np.exp(1j * np.concatenate([np.logspace(-5, 0, n // 2) * np.pi, np.linspace(1e-5, 1, n // 2) * np.pi]))
+        s = np.exp(1j * frequency_grid(n, lowest=1e-5))
     diff = _frequency_response(A, B, C, D, s) - _frequency_response(reduced.A, reduced.B, reduced.C, reduced.D, s)
     return float(np.max(np.linalg.svd(diff, compute_uv=False)[:, 0]))
 
@@ -236,7 +236,7 @@ def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,), plan
     weight = None
     if plant is not None:
         Ap, Bp, d = plant
-        P = poly_add(poly_mul(Ap, S), poly_mul(delayed(Bp, d), R))
+        P = closed_loop_polynomial(Ap, Bp, d, R, S)
         Wn = poly_mul(delayed(Bp, d), HR, Sp)
         n = max(Wn.size, P.size)
         # equal-length q⁻¹ arrays read as z-polynomials; leading zeros (the delay) do not change the polynomial in z
@@ -255,9 +255,8 @@ def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,), plan
     if weight is None and error > reduced.error_bound * (1 + 1e-6) + 1e-12:
         warnings.append(f"measured reduction error {error:.3g} exceeds the 2Σ bound {reduced.error_bound:.3g}")
     if weight is not None:
-        w = np.concatenate([np.logspace(-5, 0, 1000), np.linspace(1e-5, 1, 1000)]) * np.pi
-        zinv = np.exp(-1j * w)
-        ev = lambda p: np.polyval(np.asarray(p, float)[::-1], zinv)  # noqa: E731
+        w = frequency_grid(2000, lowest=1e-5)
+        ev = lambda p: freq_response(p, w)  # noqa: E731
         Kp = ev(num) / ev(den)
         Kr = ev(Rr) / ev(Sr) if target > 0 else np.full(w.shape, Rr[0])
         Wf = ev(Wn) / ev(P)
@@ -265,3 +264,129 @@ def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,), plan
     return ControllerReduction(R=poly_mul(HR, Rr), S=poly_mul(HS, Sr), order=order, from_order=from_order + HS.size - 1,
                                hsv=reduced.hsv, error_bound=reduced.error_bound, hinf_error=error, warnings=warnings,
                                stability_measure=stability)
+
+
+@dataclass
+class ReductionReport:
+    """The reduction of one input file: a controller JSON or a state-space ``.mat``/``.npz``.
+
+    Attributes
+    ----------
+    source : str
+        The input file.
+    kind : {"controller", "state space"}
+        What was reduced.
+    controller : ControllerReduction or None
+        For a controller input.
+    model : ReducedModel or None
+        For a state-space input.
+    hinf_error : float
+        The measured H∞ error.
+    from_order : int
+        The input's order.
+    Ts : float or None
+        Sampling period (None for a continuous system).
+    """
+
+    source: str
+    kind: str
+    controller: ControllerReduction | None
+    model: ReducedModel | None
+    hinf_error: float
+    from_order: int
+    Ts: float | None
+
+    @property
+    def warnings(self) -> list[str]:
+        """Warnings of the controller reduction."""
+        return list(self.controller.warnings) if self.controller is not None else []
+
+    def to_dict(self) -> dict:
+        """The JSON of ``greybox reduce``."""
+        if self.controller is not None:
+            return {"input": self.source, "kind": self.kind, **self.controller.to_dict(), "Ts": self.Ts}
+        return {"input": self.source, "kind": self.kind, **self.model.to_dict(), "hinf_error": self.hinf_error,
+                "from_order": self.from_order}
+
+    def arrays(self) -> dict:
+        """The reduced A, B, C, D (and dt) of a state-space input, for an ``.npz`` file."""
+        if self.model is None:
+            raise InputError(f"{self.source}: a controller is written as JSON (R, S), not as state-space arrays")
+        m = self.model
+        out = {"A": m.A, "B": m.B, "C": m.C, "D": m.D}
+        if m.dt is not None:
+            out["dt"] = np.array(m.dt)
+        return out
+
+    def text(self) -> str:
+        """Orders, the 2Σ bound, the measured error and the reduced R, S or the Hankel singular values."""
+        if self.controller is not None:
+            red = self.controller
+            lines = [f"{self.source}: controller reduced from nS = {red.from_order} to nS = {red.S.size - 1}, "
+                     f"nR = {red.R.size - 1}; 2Σ bound {red.error_bound:.4g}, measured H∞ error {red.hinf_error:.4g}"]
+            if red.stability_measure is not None:
+                verdict = "stable by the small-gain theorem" if red.stability_measure < 1 else "check the loop"
+                lines.append(f"  closed-loop weighted error max|W (K' − K'_r)| = {red.stability_measure:.4g} "
+                             f"({verdict})")
+            lines.append("  R = [" + ", ".join(f"{v:.8g}" for v in red.R) + "]")
+            lines.append("  S = [" + ", ".join(f"{v:.8g}" for v in red.S) + "]")
+            return "\n".join(lines)
+        m = self.model
+        kind = "continuous" if m.dt is None else f"discrete (dt = {m.dt:g} s)"
+        hsv = ", ".join(f"{v:.5g}" for v in m.hsv[: min(12, m.hsv.size)]) + (" ..." if m.hsv.size > 12 else "")
+        return "\n".join([f"{self.source}: {kind}, {self.from_order} states reduced to {m.order} ({m.n_unstable} "
+                          "unstable or marginal kept)", f"  Hankel singular values: {hsv}",
+                          f"  2Σ error bound {m.error_bound:.4g}, measured H∞ error {self.hinf_error:.4g}"])
+
+
+def reduce_file(path: str | Path, order: int) -> ReductionReport:
+    """Balanced truncation of a controller JSON (R, S, optional HS, HR, Ts and plant, as ``greybox design`` writes)
+    or of a state-space ``.mat``/``.npz`` (A, B, C, optional D, dt or Ts).
+
+    Parameters
+    ----------
+    path : str or Path
+        The input file.
+    order : int
+        nS of the reduced controller, or the number of states of the reduced system.
+
+    Returns
+    -------
+    ReductionReport
+
+    Raises
+    ------
+    InputError
+        When the file is not a valid controller or state-space file, or the order is out of range.
+    ComputationError
+        When the truncation fails.
+    """
+    from greybox.inputs import read_json, read_state_space
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: file not found")
+    suffix = path.suffix.lower()
+    if suffix == ".json":
+        doc = read_json(path, what="controller JSON")
+        if not isinstance(doc, dict):
+            raise InputError(f"{path}: expected a JSON object with R and S")
+        for key in ("R", "S"):
+            if key not in doc:
+                raise InputError(f"{path}: missing key {key!r} (a controller JSON holds R and S)")
+        Ts = doc.get("Ts", 1.0)
+        plant = doc.get("plant")
+        if plant is not None:  # as `greybox design` writes it: weight the truncation for closed-loop stability
+            try:
+                plant = (plant["A"], plant["B"], int(plant.get("delay", 0)))
+            except (KeyError, TypeError, ValueError):
+                raise InputError(f"{path}: 'plant' must hold A, B and delay") from None
+        red = reduce_controller(doc["R"], doc["S"], float(Ts), order, HS=doc.get("HS", [1.0]),
+                                HR=doc.get("HR", [1.0]), plant=plant)
+        return ReductionReport(str(path), "controller", red, None, red.hinf_error, red.from_order, Ts)
+    if suffix in (".mat", ".npz"):
+        A, B, C, D, dt = read_state_space(path)
+        red = balanced_truncation(A, B, C, D, order, dt=dt)
+        error = hinf_error((A, B, C, red.D, dt), red)
+        return ReductionReport(str(path), "state space", None, red, error, int(A.shape[0]), dt)
+    raise InputError(f"{path}: expected a controller .json or a state-space .mat or .npz file")

@@ -20,29 +20,45 @@ import math
 import numpy as np
 
 from greybox.errors import ComputationError
+from greybox.polynomials import freq_response
+from greybox.rs import delayed
 
 from .sensitivity import Loop
-from .bezout import delayed
-from .sensitivity import evaluate
-from .youla import YoulaResult, affine_terms, controller, youla_shape
+from .templates import Template
+from .youla import CentralSolution, YoulaResult, youla_shape
 
 __all__ = ["robust_youla", "worst_level"]
 
 
-def _check_terms(function, A, B, d, Ai, Bi, di, R0p, S0p, HR, HS, omega):
+def _check_terms(function, central: CentralSolution, Ai, Bi, di, omega):
     """(n0, n1) and (p0, p1): N_i = n0 + n1 Q and P_i = p0 + p1 Q on the grid, for check plant (Ai, Bi, di)."""
-    z = np.exp(-1j * omega)
-    a, qb, hr, hs = evaluate(A, z), evaluate(delayed(B, d), z), evaluate(HR, z), evaluate(HS, z)
-    ai, qbi = evaluate(Ai, z), evaluate(delayed(Bi, di), z)
-    r0, s0 = hr * evaluate(R0p, z), hs * evaluate(S0p, z)
+    c = central
+    a, qb, hr, hs = (freq_response(x, omega) for x in (c.A, delayed(c.B, c.d), c.HR, c.HS))
+    ai, qbi = freq_response(Ai, omega), freq_response(delayed(Bi, di), omega)
+    r0, s0 = hr * freq_response(c.R0p, omega), hs * freq_response(c.S0p, omega)
     r1, s1 = hr * a * hs, -hs * qb * hr  # R = r0 + r1 Q, S = s0 + s1 Q
     p0, p1 = ai * s0 + qbi * r0, ai * s1 + qbi * r1
     n = {"Syp": (ai * s0, ai * s1), "Sup": (-ai * r0, -ai * r1), "Syv": (qbi * s0, qbi * s1), "Syr": (qbi * r0, qbi * r1)}
     return n[function], (p0, p1)
 
 
-def worst_level(loops, templates, omega) -> float:
-    """max over loops and templates of max_ω |X|/b."""
+def worst_level(loops: list[Loop], templates: list[Template], omega: np.ndarray) -> float:
+    """The worst template level: max over loops and templates of max_ω |X(e^{jω})| / b(ω).
+
+    Parameters
+    ----------
+    loops : list of Loop
+        The plants in closed loop with one controller.
+    templates : list of Template
+        The bounds.
+    omega : numpy.ndarray
+        Frequencies in rad/sample.
+
+    Returns
+    -------
+    float
+        ≤ 1 when every template holds for every loop on ``omega``.
+    """
     level = 0.0
     for loop in loops:
         for t in templates:
@@ -53,18 +69,48 @@ def worst_level(loops, templates, omega) -> float:
     return level
 
 
-def robust_youla(spec, args, grid, warnings) -> YoulaResult:
+def robust_youla(central: CentralSolution, templates: list[Template], plants: list, *, order: int,
+                 omega: np.ndarray, iterations: int = 8) -> tuple[YoulaResult, list[str]]:
+    """The templates for every plant at once, by the iterative convex approximation of the module docstring.
+
+    Parameters
+    ----------
+    central : CentralSolution
+        The central solution for the design plant (``plants[0]``).
+    templates : list of Template
+        The bounds, for every plant.
+    plants : list
+        The design plant first, then the check plants; each has ``A``, ``B``, ``delay`` and ``name`` (a
+        :class:`~control_design.spec.PlantSpec`).
+    order : int
+        Order of the FIR Youla parameter Q.
+    omega : numpy.ndarray
+        Design frequencies in rad/sample.
+    iterations : int
+        At most this many convex approximations after the nominal solution.
+
+    Returns
+    -------
+    result : YoulaResult
+        The last accepted Q; ``t`` is the worst template level over all plants.
+    warnings : list of str
+        The level at each iteration, and why the iteration stopped when it stopped early.
+
+    Raises
+    ------
+    ComputationError
+        When no controller found stabilises every plant.
+    """
     import cvxpy as cp
 
-    A, B, d, R0p, S0p, HR, HS, P, Ts = args
-    templates = spec.templates
-    start = youla_shape(*args, templates, order=spec.youla_order, objective="slack", omega=grid)
-    order = spec.youla_order
+    warnings: list[str] = []
+    grid, Ts = omega, central.Ts
+    checks = plants[1:]
+    start = youla_shape(central, templates, order=order, objective="slack", omega=grid)
     E = np.exp(-1j * np.outer(grid, np.arange(order + 1)))
-    plants = [spec.plant, *spec.checks]
 
     def loops(Q):
-        R, S = controller(A, B, d, R0p, S0p, HR, HS, Q)
+        R, S = central.controller(Q)
         return [Loop(p.A, p.B, p.delay, R, S, Ts, p.name) for p in plants]
 
     q_k = start.Q
@@ -76,7 +122,7 @@ def robust_youla(spec, args, grid, warnings) -> YoulaResult:
     history = [tau]
     total_time = start.solve_time_s
     status = start.status
-    for _ in range(spec.robust_iterations):
+    for _ in range(iterations):
         q = cp.Variable(order + 1)
         s = cp.Variable(nonneg=True)
         constraints = []
@@ -85,12 +131,12 @@ def robust_youla(spec, args, grid, warnings) -> YoulaResult:
             mask = np.isfinite(b)
             if not mask.any():
                 continue
-            c0, c1 = affine_terms(t.function, A, B, d, R0p, S0p, HR, HS, P, grid[mask])
+            c0, c1 = central.affine_terms(t.function, grid[mask])
             M = c1[:, None] * E[mask]
             X = cp.vstack([(M.real @ q + c0.real) / b[mask], (M.imag @ q + c0.imag) / b[mask]])
             constraints.append(cp.norm(X, 2, axis=0) <= s)
-            for p in spec.checks:
-                (n0, n1), (p0, p1) = _check_terms(t.function, A, B, d, p.A, p.B, p.delay, R0p, S0p, HR, HS, grid[mask])
+            for p in checks:
+                (n0, n1), (p0, p1) = _check_terms(t.function, central, p.A, p.B, p.delay, grid[mask])
                 Pk = p0 + p1 * (E[mask] @ q_k)
                 mag = np.abs(Pk)
                 c = np.conj(Pk) / mag
@@ -123,7 +169,7 @@ def robust_youla(spec, args, grid, warnings) -> YoulaResult:
         history.append(tau)
         if not accepted or history[-2] - tau < 1e-4 * history[-2]:
             break
-    R, S = controller(A, B, d, R0p, S0p, HR, HS, q_k)
+    R, S = central.controller(q_k)
     if not all(lp.is_stable() for lp in loops(q_k)):
         raise ComputationError("robust design: no controller found that stabilises every check plant")
     binding = None
@@ -138,4 +184,4 @@ def robust_youla(spec, args, grid, warnings) -> YoulaResult:
                     best, binding = lvl, f"{t.label} for {lp.name}"
     warnings.append("robust design: worst template level per iteration " + ", ".join(f"{h:.4f}" for h in history))
     return YoulaResult(Q=q_k, R=R, S=S, objective="slack (robust)", t=float(tau), value=float(tau), status=status,
-                       solve_time_s=total_time, binding=binding)
+                       solve_time_s=total_time, binding=binding), warnings

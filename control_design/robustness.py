@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from greybox.errors import InputError
+from greybox.rs import frequency_grid
 
 from .sensitivity import Loop, margins
 from .templates import check_templates
@@ -79,8 +80,6 @@ class RobustnessReport:
 
 def analyse(spec, R, S, *, executor: Executor | None = None, progress=None, n_freq: int = 2048) -> RobustnessReport:
     """Evaluate the controller R/S on every plant of ``spec.robustness``."""
-    from .sensitivity import frequency_grid
-
     rob = spec.robustness
     model = spec.plant.model
     nominal = model.parameters.as_dict()

@@ -27,22 +27,12 @@ from functools import cached_property
 import numpy as np
 
 from greybox.errors import InputError
-from greybox.polynomials import as_poly, poly_add, poly_mul, poly_roots
+from greybox.polynomials import as_poly, freq_response, is_stable, poly_mul, poly_roots
+from greybox.rs import closed_loop_polynomial, delayed, frequency_grid
 
-from .bezout import delayed
-
-__all__ = ["Loop", "Margins", "margins", "sensitivity", "FUNCTIONS", "frequency_grid", "evaluate"]
+__all__ = ["Loop", "Margins", "margins", "sensitivity", "FUNCTIONS"]
 
 FUNCTIONS = ("Syp", "Sup", "Syv", "Syr", "Syb")
-
-
-def evaluate(p, zinv: np.ndarray) -> np.ndarray:
-    """p(q⁻¹) at q⁻¹ = zinv (Horner, vectorised over zinv)."""
-    p = np.asarray(p, dtype=float)
-    out = np.zeros_like(zinv) + p[-1]
-    for c in p[-2::-1]:
-        out = out * zinv + c
-    return out
 
 
 @dataclass(frozen=True)
@@ -65,14 +55,16 @@ class Loop:
 
     @cached_property
     def P(self) -> np.ndarray:
-        return poly_add(poly_mul(self.A, self.S), poly_mul(delayed(self.B, self.d), self.R))
+        """P = A S + q⁻ᵈ B R (:func:`greybox.rs.closed_loop_polynomial`)."""
+        return closed_loop_polynomial(self.A, self.B, self.d, self.R, self.S)
 
     def closed_loop_poles(self) -> np.ndarray:
+        """Roots in z of P."""
         return poly_roots(self.P)
 
     def is_stable(self) -> bool:
-        poles = self.closed_loop_poles()
-        return bool(poles.size == 0 or np.max(np.abs(poles)) < 1 - 1e-12)
+        """Every root of P inside the unit circle (:func:`greybox.polynomials.is_stable`)."""
+        return is_stable(self.P)
 
     @cached_property
     def _numerators(self) -> dict[str, np.ndarray]:
@@ -90,21 +82,17 @@ class Loop:
         return sensitivity(self, function, omega)
 
     def open_loop(self, omega: np.ndarray) -> np.ndarray:
-        zinv = np.exp(-1j * np.asarray(omega, dtype=float))
-        return evaluate(delayed(self.B, self.d), zinv) * evaluate(self.R, zinv) / (evaluate(self.A, zinv) * evaluate(self.S, zinv))
+        """L = q⁻ᵈ B R / (A S) at ω (rad/sample)."""
+        w = np.asarray(omega, dtype=float)
+        return (freq_response(delayed(self.B, self.d), w) * freq_response(self.R, w)
+                / (freq_response(self.A, w) * freq_response(self.S, w)))
 
 
 def sensitivity(loop: Loop, function: str, omega) -> np.ndarray:
     if function not in FUNCTIONS:
         raise InputError(f"sensitivity function must be one of {', '.join(FUNCTIONS)}, got {function!r}")
-    zinv = np.exp(-1j * np.asarray(omega, dtype=float))
-    return evaluate(loop._numerators[function], zinv) / evaluate(loop.P, zinv)
-
-
-def frequency_grid(n: int = 4096, *, lowest: float = 1e-4) -> np.ndarray:
-    """ω in rad/sample: log-spaced from lowest·π to π, plus a linear grid, merged and sorted."""
-    return np.unique(np.concatenate([np.logspace(np.log10(lowest * np.pi), np.log10(np.pi), n // 2),
-                                     np.linspace(lowest * np.pi, np.pi, n - n // 2)]))
+    w = np.asarray(omega, dtype=float)
+    return freq_response(loop._numerators[function], w) / freq_response(loop.P, w)
 
 
 @dataclass(frozen=True)

@@ -22,19 +22,40 @@ from dataclasses import dataclass
 import numpy as np
 
 from greybox.errors import ComputationError, InputError
-from greybox.polynomials import poly_add, poly_mul, poly_sub
+from greybox.polynomials import as_poly, freq_response, poly_add, poly_mul, poly_sub
+from greybox.rs import delayed
 
-from .bezout import delayed
-from .sensitivity import evaluate
+from .bezout import BezoutSolution, solve_bezout
 from .templates import Template
 
-__all__ = ["YoulaResult", "youla_shape", "OBJECTIVES", "affine_terms"]
+__all__ = ["CentralSolution", "YoulaResult", "youla_shape", "OBJECTIVES"]
 
 OBJECTIVES = ("slack", "min_sup", "min_syp", "min_q")
 
 
 @dataclass(frozen=True)
 class YoulaResult:
+    """The solution of a Youla program: Q, the controller R, S, the objective, its value and the solver's report.
+
+    Attributes
+    ----------
+    Q : numpy.ndarray
+        FIR coefficients q0 … q_nQ.
+    R, S : numpy.ndarray
+        The controller, fixed parts included.
+    objective : str
+        The objective that was minimised.
+    t : float or None
+        The template scale of ``slack`` (t ≤ 1: all met).
+    value : float
+        The objective's optimal value.
+    status : str
+        cvxpy's status.
+    solve_time_s : float
+        The solver's time.
+    binding : str or None
+        The template(s) at the worst level.
+    """
     Q: np.ndarray
     R: np.ndarray
     S: np.ndarray
@@ -51,36 +72,128 @@ class YoulaResult:
                 "binding": self.binding}
 
 
-def controller(A, B, d, R0p, S0p, HR, HS, Q) -> tuple[np.ndarray, np.ndarray]:
-    """R and S for the Youla parameter Q (all q⁰ term first)."""
-    Q = np.atleast_1d(np.asarray(Q, dtype=float))
-    R = poly_mul(HR, poly_add(R0p, poly_mul(A, HS, Q)))
-    S = poly_mul(HS, poly_sub(S0p, poly_mul(delayed(B, d), HR, Q)))
-    return R, S
+@dataclass(frozen=True)
+class CentralSolution:
+    """The central controller R'0, S'0 of the Bezout equation with everything the Youla–Kučera parametrization needs.
 
+    R = H_R (R'0 + A H_S Q) and S = H_S (S'0 − q⁻ᵈ B H_R Q) give A S + q⁻ᵈ B R = P for every Q.
 
-def affine_terms(function: str, A, B, d, R0p, S0p, HR, HS, P, omega):
-    """c0(ω), c1(ω) with X(ω) = c0 + c1·Q(e^{−jω}) for one sensitivity function."""
-    z = np.exp(-1j * omega)
-    qB = delayed(B, d)
-    a, b, hr, hs, p = (evaluate(x, z) for x in (A, qB, HR, HS, P))
-    r0, s0 = evaluate(R0p, z), evaluate(S0p, z)
-    if function == "Syp":
-        return a * hs * s0 / p, -a * hs * b * hr / p
-    if function == "Sup":
-        return -a * hr * r0 / p, -a * hr * a * hs / p
-    if function == "Syv":
-        return b * hs * s0 / p, -b * hs * b * hr / p
-    if function == "Syr":
-        return b * hr * r0 / p, b * hr * a * hs / p
-    raise InputError(f"unknown sensitivity function {function!r}")
+    Parameters
+    ----------
+    A, B : numpy.ndarray
+        Plant polynomials in q⁻¹, q⁰ term first (A monic, B with its b0).
+    d : int
+        Plant delay in samples.
+    R0p, S0p : numpy.ndarray
+        R'0 and S'0, the minimal-degree Bezout solution without the fixed parts.
+    HR, HS : numpy.ndarray
+        Fixed parts H_R and H_S.
+    P : numpy.ndarray
+        The closed-loop polynomial, which does not change with Q.
+    Ts : float
+        Sampling period in seconds.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    d: int
+    R0p: np.ndarray
+    S0p: np.ndarray
+    HR: np.ndarray
+    HS: np.ndarray
+    P: np.ndarray
+    Ts: float
+
+    @classmethod
+    def solve(cls, A, B, d: int, P, *, HS=(1.0,), HR=(1.0,), Ts: float = 1.0) -> tuple["CentralSolution", BezoutSolution]:
+        """Solve A S' H_S + q⁻ᵈ B R' H_R = P (:func:`~control_design.bezout.solve_bezout`) and wrap the result.
+
+        Parameters
+        ----------
+        A, B : array_like
+            Plant polynomials, q⁰ term first.
+        d : int
+            Plant delay in samples.
+        P : array_like
+            Desired closed-loop polynomial, P[0] = 1.
+        HS, HR : array_like
+            Fixed parts of S and R.
+        Ts : float
+            Sampling period in seconds.
+
+        Returns
+        -------
+        central : CentralSolution
+        bezout : BezoutSolution
+            The Bezout solution itself (condition number and warnings).
+
+        Raises
+        ------
+        InputError
+            As :func:`~control_design.bezout.solve_bezout`.
+        """
+        bez = solve_bezout(A, B, d, P, HS=HS, HR=HR)
+        central = cls(as_poly(A, name="A"), as_poly(B, name="B"), int(d), bez.R_prime, bez.S_prime,
+                      as_poly(HR, name="HR"), as_poly(HS, name="HS"), bez.P, float(Ts))
+        return central, bez
+
+    def controller(self, Q) -> tuple[np.ndarray, np.ndarray]:
+        """R and S for the Youla parameter Q (all q⁰ term first, fixed parts included)."""
+        Q = np.atleast_1d(np.asarray(Q, dtype=float))
+        R = poly_mul(self.HR, poly_add(self.R0p, poly_mul(self.A, self.HS, Q)))
+        S = poly_mul(self.HS, poly_sub(self.S0p, poly_mul(delayed(self.B, self.d), self.HR, Q)))
+        return R, S
+
+    def affine_terms(self, function: str, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """c0(ω), c1(ω) with X(ω) = c0 + c1·Q(e^{−jω}) for one sensitivity function X at ω (rad/sample)."""
+        a, b, hr, hs, p, r0, s0 = (freq_response(x, omega) for x in
+                                   (self.A, delayed(self.B, self.d), self.HR, self.HS, self.P, self.R0p, self.S0p))
+        if function == "Syp":
+            return a * hs * s0 / p, -a * hs * b * hr / p
+        if function == "Sup":
+            return -a * hr * r0 / p, -a * hr * a * hs / p
+        if function == "Syv":
+            return b * hs * s0 / p, -b * hs * b * hr / p
+        if function == "Syr":
+            return b * hr * r0 / p, b * hr * a * hs / p
+        raise InputError(f"unknown sensitivity function {function!r}")
 
 
 def youla_shape(
-    A, B, d: int, R0p, S0p, HR, HS, P, Ts: float, templates: list[Template], *, order: int, objective: str = "slack",
-    band_hz: tuple[float, float] | None = None, omega: np.ndarray | None = None, solver: str = "CLARABEL",
+    central: CentralSolution, templates: list[Template], *, order: int, omega: np.ndarray, objective: str = "slack",
+    band_hz: tuple[float, float] | None = None, solver: str = "CLARABEL",
 ) -> YoulaResult:
-    """Solve the shaping program for an FIR Q of order ``order`` (order + 1 coefficients)."""
+    """Solve the shaping program for an FIR Q of order ``order`` (order + 1 coefficients).
+
+    Parameters
+    ----------
+    central : CentralSolution
+        The plant, fixed parts, P and the central controller.
+    templates : list of Template
+        Bounds on the sensitivity functions, enforced on ``omega``.
+    order : int
+        Order nQ of Q.
+    omega : numpy.ndarray
+        Design frequencies in rad/sample.
+    objective : {"slack", "min_sup", "min_syp", "min_q"}
+        See the module docstring.
+    band_hz : (float, float), optional
+        The band of ``min_sup`` and ``min_syp``, in Hz.
+    solver : str
+        A cvxpy conic solver (clarabel by default; SCS in the benchmark).
+
+    Returns
+    -------
+    YoulaResult
+        Q, R, S, the objective's value, the solver's status and time, and the binding template.
+
+    Raises
+    ------
+    InputError
+        When the objective is unknown or its band is missing or empty.
+    ComputationError
+        When the program is infeasible or the solver fails; the message names the binding template.
+    """
     import cvxpy as cp
 
     if objective not in OBJECTIVES:
@@ -97,14 +210,14 @@ def youla_shape(
     # |X| ≤ t·b1 and |X| ≤ t·b2 is |X| ≤ t·min(b1, b2), so the program is the same with fewer cones
     for function in dict.fromkeys(tpl.function for tpl in templates):
         members = [k for k, tpl in enumerate(templates) if tpl.function == function]
-        stacked = np.vstack([templates[k].bound(w, Ts) for k in members])
+        stacked = np.vstack([templates[k].bound(w, central.Ts) for k in members])
         mask = np.any(np.isfinite(stacked), axis=0)
         if not mask.any():
             continue
         filled = np.where(np.isfinite(stacked[:, mask]), stacked[:, mask], np.inf)
         b = filled.min(axis=0)
         owner = np.array(members)[filled.argmin(axis=0)]
-        c0, c1 = affine_terms(function, A, B, d, R0p, S0p, HR, HS, P, w[mask])
+        c0, c1 = central.affine_terms(function, w[mask])
         M = c1[:, None] * E[mask]
         rows_re.append(M.real), rows_im.append(M.imag), consts_re.append(c0.real), consts_im.append(c0.imag)
         bounds.append(b), owners.append(owner)
@@ -124,11 +237,11 @@ def youla_shape(
         goal = cp.norm(q, 2)
     else:
         lo, hi = band_hz
-        f = w / (2 * math.pi * Ts)
+        f = w / (2 * math.pi * central.Ts)
         sel = (f >= lo) & (f <= hi)
         if not sel.any():
             raise InputError(f"[design] objective_band_hz {band_hz} holds no grid frequency")
-        c0, c1 = affine_terms("Sup" if objective == "min_sup" else "Syp", A, B, d, R0p, S0p, HR, HS, P, w[sel])
+        c0, c1 = central.affine_terms("Sup" if objective == "min_sup" else "Syp", w[sel])
         M = c1[:, None] * E[sel]
         s = cp.Variable()
         constraints.append(cp.norm(cp.vstack([M.real @ q + c0.real, M.imag @ q + c0.imag]), 2, axis=0) <= s)
@@ -155,14 +268,13 @@ def youla_shape(
         hint = ""
         if objective != "slack":
             try:  # which template stops it: the slack problem always has a solution
-                probe = youla_shape(A, B, d, R0p, S0p, HR, HS, P, Ts, templates, order=order, objective="slack",
-                                    omega=w, solver=solver)
+                probe = youla_shape(central, templates, order=order, objective="slack", omega=w, solver=solver)
                 hint = f"; the binding template is {probe.binding} (slack t = {probe.t:.3g})"
             except ComputationError:
                 pass
         raise ComputationError(f"Youla program is {status}{hint}")
     Q = np.asarray(q.value, dtype=float)
-    R, S = controller(A, B, d, R0p, S0p, HR, HS, Q)
+    R, S = central.controller(Q)
     return YoulaResult(Q=Q, R=R, S=S, objective=objective, t=None if t is None else float(t.value),
                        value=float(problem.value), status=status,
                        solve_time_s=float(stats_time) if stats_time is not None else elapsed, binding=binding)

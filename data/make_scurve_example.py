@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from greybox.optics import SCurveModel, default_parameters
+from greybox.dvd.optics import SCurveModel, default_parameters
 
 TRUTH = {
     "astigmatism_mm": 1.1,

@@ -18,20 +18,52 @@ import math
 import casadi as ca
 import numpy as np
 
-from greybox.polynomials import freq_response, is_stable, poly_add, poly_mul, poly_roots
+from greybox.polynomials import freq_response, is_stable, poly_mul, poly_roots
+from greybox.rs import closed_loop_polynomial, delayed
 from greybox.simulation import simulate_closed_loop
 
-__all__ = ["convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate", "closed_loop_polynomial", "bias_integrand",
-           "closed_loop_comparison"]
+__all__ = ["convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate", "estimated_closed_loop",
+           "bias_integrand", "closed_loop_comparison"]
 
 
-def closed_loop_polynomial(model, theta, R, S) -> np.ndarray:
+def estimated_closed_loop(model, theta, R, S) -> np.ndarray:
+    """P̂ = Â S + q⁻ᵈ B̂ R of the model at θ̂ in closed loop with R/S (:func:`greybox.rs.closed_loop_polynomial`).
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        A SISO model.
+    theta : array_like or dict
+        The estimate θ̂.
+    R, S : array_like
+        The controller, q⁰ term first.
+
+    Returns
+    -------
+    numpy.ndarray
+        P̂, q⁰ term first.
+    """
     A, B = model.siso_polynomials(theta)
-    return poly_add(poly_mul(A, S), poly_mul(np.concatenate([np.zeros(model.delay), B]), R))
+    return closed_loop_polynomial(A, B, model.delay, R, S)
 
 
 def in_Ds(model, theta, R, S) -> bool:
-    return is_stable(closed_loop_polynomial(model, theta, R, S))
+    """θ̂ ∈ D_s: the estimated model in closed loop with R/S is stable.
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        A SISO model.
+    theta : array_like or dict
+        The estimate θ̂.
+    R, S : array_like
+        The controller, q⁰ term first.
+
+    Returns
+    -------
+    bool
+    """
+    return is_stable(estimated_closed_loop(model, theta, R, S))
 
 
 def _criterion(model, theta, R, S, r, y, excitation):
@@ -88,10 +120,10 @@ def validate(model, theta, R, S, r, y, *, excitation="reference") -> dict:
     threshold = 2.17 / math.sqrt(N)
     norm = math.sqrt(np.sum(eps**2) * np.sum(sim.y**2)) or 1.0
     rn = [float(np.sum(eps[i:] * sim.y[:-i]) / norm) for i in range(1, lags + 1)]
-    P = closed_loop_polynomial(model, theta, R, S)
+    P = estimated_closed_loop(model, theta, R, S)
     A, B = model.siso_polynomials(theta)
     w = np.logspace(-3, 0, 200) * math.pi
-    Syr = freq_response(poly_mul(np.concatenate([np.zeros(model.delay), B]), R), w) / freq_response(P, w)
+    Syr = freq_response(poly_mul(delayed(B, model.delay), R), w) / freq_response(P, w)
     return {"uncorrelation": {"rn": rn, "threshold": threshold, "passed": bool(np.all(np.abs(rn) <= threshold))},
             "closed_loop_poles": [[float(z.real), float(z.imag)] for z in poly_roots(P)],
             "closeness": closed_loop_comparison(model, theta, R, S, np.asarray(r, float), np.asarray(y, float)),
@@ -109,9 +141,8 @@ def bias_integrand(A, B, d, A_hat, B_hat, R, S, omega, *, excitation: str = "ref
     does not depend on θ̂. Returns the integrand, the weight |S_yp Ŝ_yp|² φ_w and the model error |S_yu − Ŝ_yu|.
     """
     w = np.asarray(omega, dtype=float)
-    qB, qB_hat = np.concatenate([np.zeros(d), B]), np.concatenate([np.zeros(d), B_hat])
-    P = poly_add(poly_mul(A, S), poly_mul(qB, R))
-    P_hat = poly_add(poly_mul(A_hat, S), poly_mul(qB_hat, R))
+    qB, qB_hat = delayed(B, d), delayed(B_hat, d)
+    P, P_hat = closed_loop_polynomial(A, B, d, R, S), closed_loop_polynomial(A_hat, B_hat, d, R, S)
     fr = lambda p: freq_response(p, w)  # noqa: E731
     Syp, Syp_hat = fr(poly_mul(A, S)) / fr(P), fr(poly_mul(A_hat, S)) / fr(P_hat)
     G, G_hat = fr(qB) / fr(A), fr(qB_hat) / fr(A_hat)
@@ -150,9 +181,9 @@ def closed_loop_comparison(model, theta, R, S, r, y) -> dict:
     matched pole distances and the largest gap between the two frequency responses (dB). Poles that the data barely
     excite (near z = 0, or nearly cancelled by zeros) are poorly determined by any direct fit: read the response gap
     first."""
-    P_hat = closed_loop_polynomial(model, theta, R, S)
+    P_hat = estimated_closed_loop(model, theta, R, S)
     A_hat, B_hat = model.siso_polynomials(theta)
-    num_hat = poly_mul(np.concatenate([np.zeros(model.delay), B_hat]), R)
+    num_hat = poly_mul(delayed(B_hat, model.delay), R)
     na, nb = P_hat.size - 1, num_hat.size
     N = y.size
     k0 = max(na, nb)

@@ -23,26 +23,111 @@ import numpy as np
 
 from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
+from greybox.polynomials import STABILITY_TOLERANCE
 
 from .paa import PAAResult, PAASettings, pinv_step
 
-__all__ = ["MultivariableIdentifier"]
+__all__ = ["MultivariableIdentifier", "closed_loop_matrix", "in_Ds_mimo"]
+
+
+def closed_loop_matrix(model, theta, controller) -> np.ndarray:
+    """The state matrix of the estimated closed loop: the model at θ̂, its input delay as a chain of registers, and
+    the state-space controller e ↦ u (e = −y in the loop's homogeneous part).
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        The model (p outputs, m inputs).
+    theta : array_like or dict
+        The estimate θ̂.
+    controller : tuple of array_like
+        (A_c, B_c, C_c, D_c) of the controller e ↦ u.
+
+    Returns
+    -------
+    numpy.ndarray
+        The (n + d·m + n_c)-square closed-loop state matrix.
+    """
+    m = model.discrete_matrices(theta)
+    Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(v, dtype=float)) for v in controller)
+    n, nc, d, nu = model.n_states, Ac.shape[0] if Ac.size else 0, model.delay, model.n_inputs
+    size = n + d * nu + nc
+    Acl = np.zeros((size, size))
+    Acl[:n, :n] = m.A
+    u_of_x = -Dc @ m.C
+    if d:
+        Acl[:n, n + (d - 1) * nu : n + d * nu] = m.B
+        for k in range(1, d):
+            Acl[n + k * nu : n + (k + 1) * nu, n + (k - 1) * nu : n + k * nu] = np.eye(nu)
+        Acl[n : n + nu, :n] = u_of_x
+        if nc:
+            Acl[n : n + nu, n + d * nu :] = Cc
+    else:
+        Acl[:n, :n] += m.B @ u_of_x
+        if nc:
+            Acl[:n, n:] = m.B @ Cc
+    if nc:
+        Acl[n + d * nu :, :n] = -Bc @ m.C
+        Acl[n + d * nu :, n + d * nu :] = Ac
+    return Acl
+
+
+def in_Ds_mimo(model, theta, controller) -> bool:
+    """θ̂ ∈ D_s for a MIMO loop: every eigenvalue of :func:`closed_loop_matrix` inside the unit circle.
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        The model.
+    theta : array_like or dict
+        The estimate θ̂.
+    controller : tuple of array_like
+        (A_c, B_c, C_c, D_c).
+
+    Returns
+    -------
+    bool
+    """
+    Acl = closed_loop_matrix(model, theta, controller)
+    if not Acl.size:
+        return True
+    return bool(np.all(np.isfinite(Acl)) and np.max(np.abs(np.linalg.eigvals(Acl))) < 1 - STABILITY_TOLERANCE)
 
 
 class MultivariableIdentifier:
+    """MIMO closed-loop output-error identification (2.30) with a state-space controller; RLS-2 for one output.
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        A strictly proper model with p outputs and m inputs.
+    controller : tuple of array_like
+        (A_c, B_c, C_c, D_c) of the controller e ↦ u (m × p).
+    excitation : {"reference", "input"}
+        Where the excitation r enters.
+    settings : PAASettings, optional
+        RLS-2 gains and schedule (constant trace excepted).
+
+    Raises
+    ------
+    InputError
+        When the model has a feedthrough, the controller's shapes do not fit, or the settings are not RLS-2.
+    """
+
     def __init__(self, model, controller, *, excitation: str = "reference", settings: PAASettings | None = None):
         settings = PAASettings() if settings is None else settings
         if not model.strictly_proper:
             raise InputError("the model must be strictly proper (D = 0) for the CLOE predictor")
         if excitation not in ("reference", "input"):
-            raise InputError(f"--excitation must be 'reference' or 'input', got {excitation!r}")
+            raise InputError(f"excitation must be 'reference' or 'input', got {excitation!r}")
         Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(v, dtype=float)) for v in controller)
         p, m = model.n_outputs, model.n_inputs
         if Bc.shape[1] != p or Cc.shape[0] != m or Dc.shape != (m, p) or Ac.shape[0] != Bc.shape[0]:
             raise InputError(f"controller shapes do not fit a {p}-output, {m}-input model: A {Ac.shape}, "
                              f"B {Bc.shape}, C {Cc.shape}, D {Dc.shape}")
         if settings.algorithm != "rls2":
-            raise InputError("the MIMO adaptation is the RLS form (2.30); use --algorithm mimo")
+            raise InputError(f"the MIMO adaptation is the RLS form (2.30): algorithm must be 'rls2', got "
+                             f"{settings.algorithm!r}")
         self.model, self.settings, self.excitation = model, settings, excitation
         self.controller = (Ac, Bc, Cc, Dc)
         self.n, self.d, self.d0, self.p, self.m = model.n_states, model.delay, model.d0, p, m
@@ -143,7 +228,7 @@ class MultivariableIdentifier:
                 x_last, O = runners[k](x, Z[:, begin:end])
                 x = np.array(x_last).ravel()
                 if not np.all(np.isfinite(x[lo:hi])):
-                    raise ComputationError(f"mimo: θ̂ diverged by sample {end}; try a smaller --f0")
+                    raise ComputationError(f"mimo: θ̂ diverged by sample {end}; try a smaller f0")
                 eps_all.append(np.array(O)[: self.p])
         eps = np.hstack(eps_all)
         theta = x[lo:hi]

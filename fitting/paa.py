@@ -6,18 +6,18 @@ controller. The predictor runs Γ(θ̂) in the same loop, driven by the same exc
     φ(k) = [−ŷ(k) … −ŷ(k−n+1), û(k−d) … û(k−n+1−d)]ᵀ,   S û = T r − R ŷ  (T = R at the reference, T = S at the input)
     ŷ°(k+1) = Γᵀ(θ̂(k)) φ(k),  ε°(k+1) = y(k+1) − ŷ°(k+1),  ŷ(k+1) = Γᵀ(θ̂(k+1)) φ(k),  ε(k+1) = y(k+1) − ŷ(k+1).
 
-Algorithms (J = Γ'θ(θ̂(k)), 2n × d0):
+Adaptation laws (J = Γ'θ(θ̂(k)), 2n × d0), each a strategy object behind one interface (:class:`AdaptationLaw`):
 
-- RLS-2 (2.29): F(k+1)⁻¹ = λ1(k) F(k)⁻¹ + λ2(k) φφᵀ and θ̂(k+1) = θ̂(k) + J⁺ F(k+1) φ(k) ε°(k+1), with J⁺ the
+- :class:`RLS2` (2.29): F(k+1)⁻¹ = λ1(k) F(k)⁻¹ + λ2(k) φφᵀ and θ̂(k+1) = θ̂(k) + J⁺ F(k+1) φ(k) ε°(k+1), with J⁺ the
   pseudoinverse (a left inverse when d0 < 2n, the least-norm step when J is rank-deficient).
-- IGM-1: θ̂(k+1) = θ̂(k) + α1 Jᵀφ(k) ε°(k+1), the gradient of ε°² that ignores how φ depends on θ̂.
-- IGM-2: θ̂(k+1) = θ̂(k) + α2 Jᵀφ(k) ε°(k+1) / (1 + α2 ‖Jᵀφ(k)‖²), its a posteriori (normalised) form.
-- GM-2 (2.26): θ̂(k+1) = θ̂(k) + α (Jᵀφ(k) + (∂φ(k)ᵀ/∂θ̂) Γ) ε°(k+1), with ∂φ/∂θ̂ the sensitivity of the predictor's
+- :class:`IGM1`: θ̂(k+1) = θ̂(k) + α Jᵀφ(k) ε°(k+1), the gradient of ε°² that ignores how φ depends on θ̂.
+- :class:`IGM2`: θ̂(k+1) = θ̂(k) + α Jᵀφ(k) ε°(k+1) / (1 + α ‖Jᵀφ(k)‖²), its a posteriori (normalised) form.
+- :class:`GM2` (2.26): θ̂(k+1) = θ̂(k) + α (Jᵀφ(k) + (∂φ(k)ᵀ/∂θ̂) Γ) ε°(k+1), with ∂φ/∂θ̂ the sensitivity of the predictor's
   regressor, propagated through the predictor's own closed-loop recursion by CasADi forward AD, and the same
   normalisation as IGM-2.
 
-The IGM forms are the standard (normalised) integral-gradient adaptation laws; the issue names the seed's (2.27) and
-(2.28) without their text here, so treat them as this module's definitions.
+The IGM and GM forms are the normalised integral-gradient laws this module has always used; the seed's (2.26)–(2.28)
+differ in their normalisation and gains (see the identification issue), which is a change of these classes alone.
 
 Gain schedules for RLS-2 (F(0) = f0·I, λ2 = 1): ``decreasing`` (λ1 = 1), ``constant`` forgetting (λ1 < 1),
 ``variable`` forgetting λ1(k) = λ0 λ1(k−1) + 1 − λ0, and ``constant_trace`` (λ1 chosen so that tr F stays tr F(0)).
@@ -27,8 +27,9 @@ Divergence: a non-finite or exploding θ̂ (the first bad sample is named), or a
 three consecutive chunk ends or at the end of a pass.
 
 Implementation: one step is a CasADi Function (state, [r, y]) → (state, [ε°, ε, θ̂]); a record runs in chunks through
-``step.fold`` (the state carried, only the last one returned, the per-sample outputs stacked); for models whose graph expands to SX the step is compiled to native code (greybox.compiled).
-:func:`run_numpy` is the plain per-sample reference, for tests and as the benchmark baseline.
+``step.fold`` (the state carried, only the last one returned, the per-sample outputs stacked); for models whose graph
+expands to SX the step is compiled to native code (greybox.compiled). :func:`run_numpy` is the plain per-sample
+reference, written independently of the strategy objects, for tests and as the benchmark baseline.
 """
 
 from __future__ import annotations
@@ -43,48 +44,359 @@ import numpy as np
 from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
 from greybox.polynomials import as_poly, is_stable
+from greybox.rs import closed_loop_polynomial
 
-__all__ = ["PAASettings", "PAAResult", "ClosedLoopIdentifier", "ALGORITHMS", "SCHEDULES", "run_numpy"]
+__all__ = ["AdaptationLaw", "RLS2", "IGM1", "IGM2", "GM2", "PAASettings", "PAAResult", "ClosedLoopIdentifier",
+           "ALGORITHMS", "SCHEDULES", "run_numpy", "pinv_step"]
 
-ALGORITHMS = ("rls2", "igm1", "igm2", "gm2")
 OUTSIDE_DS_CHUNKS = 3  # D_s is checked at every chunk end (8192 samples); three in a row outside is divergence
 SCHEDULES = ("decreasing", "constant", "variable", "constant_trace")
 
 
+def _positive(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value > 0 and math.isfinite(value)):
+        raise InputError(f"{name} must be a positive number, got {value!r}")
+    return float(value)
+
+
+def _unit_interval(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
+        raise InputError(f"{name} must be in (0, 1], got {value!r}")
+    return float(value)
+
+
+def pinv_step(J, step_gamma, rcond: float):
+    """J⁺ · step_gamma in CasADi, J's columns scaled to unit norm first.
+
+    The tiny regularisation δ (rank deficiency → least-norm step) then does not depend on the parameters' units:
+    J⁺ ≈ D⁻¹ (JsᵀJs + δI)⁻¹ Jsᵀ, Js = J D⁻¹.
+
+    Parameters
+    ----------
+    J : casadi.SX or casadi.MX
+        Γ'θ, dim Γ × d0.
+    step_gamma : casadi.SX or casadi.MX
+        The step in Γ, dim Γ × 1.
+    rcond : float
+        The regularisation δ.
+
+    Returns
+    -------
+    casadi.SX or casadi.MX
+        The step in θ̂, d0 × 1.
+    """
+    col = ca.sqrt(ca.sum1(J * J)).T + 1e-300
+    Js = J / ca.repmat(col.T, J.shape[0], 1)
+    return ca.solve(ca.mtimes(Js.T, Js) + rcond * ca.DM.eye(J.shape[1]), ca.mtimes(Js.T, step_gamma)) / col
+
+
+@dataclass(frozen=True)
+class StepContext:
+    """The symbolic quantities of one predictor step that an adaptation law reads (see the module docstring)."""
+
+    theta: object  # θ̂(k)
+    gamma: object  # Γ(θ̂(k))
+    J: object  # Γ'θ(θ̂(k))
+    phi: object  # φ(k)
+    eps_prior: object  # ε°(k+1)
+    lam: object  # the schedule's scalar state λ1(k)
+    blocks: dict  # the law's own state blocks, by name
+    n: int
+    d: int
+    d0: int
+    ny: int
+    nu: int
+    R: np.ndarray
+    S: np.ndarray
+
+
+class AdaptationLaw:
+    """One parameter-adaptation law of the CLOE predictor: its state blocks, its update and its initial state.
+
+    Subclasses set ``name`` and override :meth:`blocks`, :meth:`update` and, when they carry state,
+    :meth:`initial_blocks`.
+    """
+
+    name = ""
+
+    def blocks(self, n: int, d0: int, ny: int, nu: int) -> dict[str, int]:
+        """Sizes of the law's own state blocks (none by default)."""
+        return {}
+
+    def initial_blocks(self, n: int, d0: int, ny: int, nu: int) -> dict[str, np.ndarray]:
+        """Initial values of the law's state blocks (zeros by default)."""
+        return {}
+
+    def initial_lambda(self) -> float:
+        """λ1(0), the schedule's scalar state (unused by the gradient laws)."""
+        return 1.0
+
+    @property
+    def lambda2_max(self) -> float:
+        """max_k λ2(k), the level of the SPR condition S/P − λ2/2 (2.32): λ2 = 1 in every schedule here (λ2 = λ1 ≤ 1
+        for constant trace); the gradient laws are checked at the same level."""
+        return 1.0
+
+    def update(self, c: StepContext) -> tuple[object, object, dict]:
+        """θ̂(k+1), λ1(k+1) and the law's next state blocks, symbolically."""
+        raise NotImplementedError
+
+    def to_dict(self) -> dict:
+        """The law's name and gains, for reports."""
+        return {"algorithm": self.name}
+
+
+@dataclass(frozen=True)
+class RLS2(AdaptationLaw):
+    """RLS-2 (2.29) with gain schedule ``schedule`` (one of :data:`SCHEDULES`), F(0) = f0·I.
+
+    Parameters
+    ----------
+    schedule : str
+        ``decreasing``, ``constant``, ``variable`` or ``constant_trace``.
+    f0 : float
+        F(0) = f0·I.
+    lambda1 : float
+        λ1 (constant forgetting) or λ1(0) (variable forgetting), in (0, 1].
+    lambda0 : float
+        The variable-forgetting rate λ0, in (0, 1].
+    guard : float
+        α_F of the guard F(k)⁻¹ > α_F F(0)⁻¹.
+    rcond : float
+        Regularisation of J⁺.
+
+    Raises
+    ------
+    InputError
+        When a gain is out of range or the schedule is unknown.
+    """
+
+    schedule: str = "variable"
+    f0: float = 1000.0
+    lambda1: float = 0.95
+    lambda0: float = 0.99
+    guard: float = 1e-6
+    rcond: float = 1e-8
+    name = "rls2"
+
+    def __post_init__(self) -> None:
+        if self.schedule not in SCHEDULES:
+            raise InputError(f"schedule must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
+        _positive("f0", self.f0)
+        _unit_interval("lambda1", self.lambda1)
+        _unit_interval("lambda0", self.lambda0)
+
+    def blocks(self, n: int, d0: int, ny: int, nu: int) -> dict[str, int]:
+        return {"F": (2 * n) ** 2}
+
+    def initial_blocks(self, n: int, d0: int, ny: int, nu: int) -> dict[str, np.ndarray]:
+        return {"F": (self.f0 * np.eye(2 * n)).ravel(order="F")}
+
+    def initial_lambda(self) -> float:
+        return self.lambda1
+
+    def update(self, c: StepContext) -> tuple[object, object, dict]:
+        n, phi = c.n, c.phi
+        F = ca.reshape(c.blocks["F"], 2 * n, 2 * n)
+        Fphi = ca.mtimes(F, phi)
+        denom_unit = 1 + ca.dot(phi, Fphi)
+        if self.schedule == "constant_trace":
+            # tr F(k+1) = (1/λ1)(tr F − ‖Fφ‖²/(1 + φᵀFφ)) = tr F(0) for λ2 = λ1 (α = 1)
+            lam1 = (ca.trace(F) - ca.sumsqr(Fphi) / denom_unit) / (self.f0 * 2 * n)
+            lam2 = lam1
+        else:
+            lam1 = {"decreasing": ca.DM(1.0), "constant": ca.DM(self.lambda1)}.get(self.schedule, c.lam)
+            lam2 = ca.DM(1.0)
+        F_new = (F - ca.mtimes(Fphi, Fphi.T) / (lam1 / lam2 + ca.dot(phi, Fphi))) / lam1
+        # guard F(k)⁻¹ > α_F F(0)⁻¹: where λmax would pass f0/α_F, stop forgetting (λ1 = 1)
+        F_plain = F - ca.mtimes(Fphi, Fphi.T) / denom_unit
+        F_new = ca.if_else(ca.trace(F_new) > self.f0 / self.guard, F_plain, F_new)
+        theta_new = c.theta + pinv_step(c.J, ca.mtimes(F_new, phi) * c.eps_prior, self.rcond)
+        lam_next = self.lambda0 * c.lam + 1 - self.lambda0 if self.schedule == "variable" else c.lam
+        return theta_new, lam_next, {"F": ca.vec(F_new)}
+
+    def to_dict(self) -> dict:
+        return {"algorithm": self.name, "schedule": self.schedule, "f0": self.f0, "lambda1": self.lambda1,
+                "lambda0": self.lambda0}
+
+
+@dataclass(frozen=True)
+class IGM1(AdaptationLaw):
+    """IGM-1: θ̂(k+1) = θ̂(k) + α Jᵀφ(k) ε°(k+1) (not normalised: it needs α‖Jᵀφ‖² < 2).
+
+    Parameters
+    ----------
+    alpha : float
+        The gain α > 0.
+
+    Raises
+    ------
+    InputError
+        When α is not positive.
+    """
+
+    alpha: float = 0.01
+    name = "igm1"
+
+    def __post_init__(self) -> None:
+        _positive("alpha", self.alpha)
+
+    def _gain(self, g) -> object:
+        return self.alpha
+
+    def _direction(self, c: StepContext) -> object:
+        return ca.mtimes(c.J.T, c.phi)
+
+    def update(self, c: StepContext) -> tuple[object, object, dict]:
+        g = self._direction(c)
+        return c.theta + self._gain(g) * g * c.eps_prior, c.lam, self._next_blocks(c)
+
+    def _next_blocks(self, c: StepContext) -> dict:
+        return {}
+
+    def to_dict(self) -> dict:
+        return {"algorithm": self.name, "alpha": self.alpha}
+
+
+@dataclass(frozen=True)
+class IGM2(IGM1):
+    """IGM-2: θ̂(k+1) = θ̂(k) + α Jᵀφ(k) ε°(k+1) / (1 + α ‖Jᵀφ(k)‖²), the normalised form of IGM-1.
+
+    Parameters
+    ----------
+    alpha : float
+        The gain α > 0.
+
+    Raises
+    ------
+    InputError
+        When α is not positive.
+    """
+
+    alpha: float = 0.5
+    name = "igm2"
+
+    def _gain(self, g) -> object:
+        return self.alpha / (1 + self.alpha * ca.sumsqr(g))
+
+
+@dataclass(frozen=True)
+class GM2(IGM2):
+    """GM-2 (2.26): the full gradient Jᵀφ + (∂φᵀ/∂θ̂) Γ, with the predictor's sensitivities ∂ŷ/∂θ̂ and ∂û/∂θ̂
+    propagated through its closed loop; normalised as IGM-2.
+
+    Parameters
+    ----------
+    alpha : float
+        The gain α > 0.
+
+    Raises
+    ------
+    InputError
+        When α is not positive.
+    """
+
+    alpha: float = 0.5
+    name = "gm2"
+
+    def blocks(self, n: int, d0: int, ny: int, nu: int) -> dict[str, int]:
+        return {"dy": ny * d0, "du": nu * d0}
+
+    def _sensitivities(self, c: StepContext):
+        dy = ca.reshape(c.blocks["dy"], c.ny, c.d0)
+        du = ca.reshape(c.blocks["du"], c.nu, c.d0)
+        return dy, du, ca.vertcat(-dy[:c.n, :], du[c.d:c.d + c.n, :])  # ∂φ/∂θ̂, 2n × d0
+
+    def _direction(self, c: StepContext) -> object:
+        return ca.mtimes(c.J.T, c.phi) + ca.mtimes(self._sensitivities(c)[2].T, c.gamma)
+
+    def _next_blocks(self, c: StepContext) -> dict:
+        # forward AD of the predictor's own recursion at fixed θ: ŷ(k+1) = Γ(θ)ᵀφ(k), û from the controller
+        dy, du, dphi = self._sensitivities(c)
+        dy_post = ca.jacobian(ca.dot(c.gamma, c.phi), c.theta) + ca.mtimes(c.gamma.T, dphi)  # 1 × d0
+        dyh = ca.vertcat(dy_post, dy[:-1, :])
+        du_new = -(sum(c.R[i] * dyh[i, :] for i in range(c.R.size))
+                   + sum(c.S[i] * du[i - 1, :] for i in range(1, c.S.size))) / c.S[0]
+        duh = ca.vertcat(du_new, du[:-1, :])
+        return {"dy": ca.vec(dyh), "du": ca.vec(duh)}
+
+
+ALGORITHMS = {"rls2": RLS2, "igm1": IGM1, "igm2": IGM2, "gm2": GM2}
+
+
 @dataclass(frozen=True)
 class PAASettings:
-    """Documented, stable defaults: RLS-2 with variable forgetting (λ1(0) = 0.95, λ0 = 0.99), f0 = 1000, α_F = 1e-6;
-    IGM-2 and GM-2 with α = 0.5 (normalised, so stable for any α > 0); IGM-1 with α = 0.01 (not normalised: it needs
-    α‖Jᵀφ‖² < 2, which 0.01 keeps for signals of order one)."""
+    """Algorithm name and gains in one value, as a command line or a config file gives them; :meth:`law` builds the
+    strategy object.
+
+    Documented, stable defaults: RLS-2 with variable forgetting (λ1(0) = 0.95, λ0 = 0.99), f0 = 1000, α_F = 1e-6;
+    IGM-2 and GM-2 with α = 0.5 (normalised); IGM-1 with α = 0.01 (not normalised: it needs α‖Jᵀφ‖² < 2, which 0.01
+    keeps for signals of order one).
+
+    Parameters
+    ----------
+    algorithm : str
+        One of :data:`ALGORITHMS`.
+    schedule, f0, lambda1, lambda0, guard, rcond : see :class:`RLS2`.
+    alpha : float, optional
+        The gradient gain; None for the algorithm's default.
+
+    Raises
+    ------
+    InputError
+        When the algorithm is unknown or a gain is out of range; the message names the setting.
+    """
 
     algorithm: str = "rls2"
     schedule: str = "variable"
     f0: float = 1000.0
     lambda1: float = 0.95
     lambda0: float = 0.99
-    alpha: float | None = None  # None: 0.01 for igm1, 0.5 for igm2 and gm2
+    alpha: float | None = None
     guard: float = 1e-6
     rcond: float = 1e-8
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
-            raise InputError(f"--algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
-        if self.schedule not in SCHEDULES:
-            raise InputError(f"gain schedule must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
-        if not (self.f0 > 0 and math.isfinite(self.f0)):
-            raise InputError(f"--f0 must be positive, got {self.f0!r}")
-        if not 0 < self.lambda1 <= 1:
-            raise InputError(f"--lambda1 must be in (0, 1], got {self.lambda1!r}")
-        if not 0 < self.lambda0 <= 1:
-            raise InputError(f"--lambda0 must be in (0, 1], got {self.lambda0!r}")
-        if self.alpha is None:
-            object.__setattr__(self, "alpha", 0.01 if self.algorithm == "igm1" else 0.5)
-        if not (self.alpha > 0 and math.isfinite(self.alpha)):
-            raise InputError(f"--alpha must be positive, got {self.alpha!r}")
+            raise InputError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
+        RLS2(schedule=self.schedule, f0=self.f0, lambda1=self.lambda1, lambda0=self.lambda0)  # validates the gains
+        if self.alpha is not None:
+            _positive("alpha", self.alpha)
+        self.law()
+
+    def law(self) -> AdaptationLaw:
+        """The adaptation law these settings describe."""
+        if self.algorithm == "rls2":
+            return RLS2(schedule=self.schedule, f0=self.f0, lambda1=self.lambda1, lambda0=self.lambda0,
+                        guard=self.guard, rcond=self.rcond)
+        cls = ALGORITHMS[self.algorithm]
+        return cls() if self.alpha is None else cls(alpha=self.alpha)
 
 
 @dataclass
 class PAAResult:
+    """The outcome of a recursive identification run.
+
+    Attributes
+    ----------
+    algorithm : str
+        The adaptation law's name.
+    theta : numpy.ndarray
+        The final θ̂.
+    gamma : numpy.ndarray
+        Γ(θ̂).
+    samples, passes : int
+        Record length and passes over it.
+    eps_prior : numpy.ndarray or None
+        ε°(k) over all passes (with ``history=True``).
+    theta_history : numpy.ndarray or None
+        θ̂(k), one row per sample (with ``history=True``).
+    distance : numpy.ndarray or None
+        ‖θ̂(k) − θ‖ when the true θ was given.
+    final_eps_rms : float
+        rms of ε° over the last 10 % of the record (the last chunk without histories).
+    """
+
     algorithm: str
     theta: np.ndarray
     gamma: np.ndarray
@@ -98,15 +410,6 @@ class PAAResult:
     warnings: list[str] = field(default_factory=list)
 
 
-def pinv_step(J, step_gamma, rcond: float):
-    """J⁺ · step_gamma in CasADi, with J's columns scaled to unit norm first so that the tiny regularisation δ
-    (rank deficiency → least-norm step) does not depend on the parameters' units: J⁺ ≈ D⁻¹ (JsᵀJs + δI)⁻¹ Jsᵀ,
-    Js = J D⁻¹."""
-    col = ca.sqrt(ca.sum1(J * J)).T + 1e-300
-    Js = J / ca.repmat(col.T, J.shape[0], 1)
-    return ca.solve(ca.mtimes(Js.T, Js) + rcond * ca.DM.eye(J.shape[1]), ca.mtimes(Js.T, step_gamma)) / col
-
-
 class ClosedLoopIdentifier:
     """CLOE identification of a SISO :class:`~greybox.statespace.ParametricStateSpace` in closed loop with R/S.
 
@@ -117,18 +420,30 @@ class ClosedLoopIdentifier:
     R, S : array_like
         The controller, q⁰ term first, fixed parts included.
     excitation : {"reference", "input"}
-    settings : PAASettings
+        Where the excitation r enters.
+    settings : PAASettings or AdaptationLaw, optional
+        The adaptation law (RLS-2 with variable forgetting by default).
+
+    Raises
+    ------
+    InputError
+        When the model is not SISO or not strictly proper, has no free parameter, s0 = 0, or the excitation is
+        unknown.
     """
 
-    def __init__(self, model, R, S, *, excitation: str = "reference", settings: PAASettings | None = None):
-        settings = PAASettings() if settings is None else settings
+    def __init__(self, model, R, S, *, excitation: str = "reference",
+                 settings: PAASettings | AdaptationLaw | None = None):
+        law = settings.law() if isinstance(settings, PAASettings) else (settings or RLS2())
+        if not isinstance(law, AdaptationLaw):
+            raise InputError(f"settings must be PAASettings or an AdaptationLaw, got {type(settings).__name__}")
         if not model.is_siso:
-            raise InputError("closed-loop identification handles SISO models here (MIMO is not implemented yet)")
+            raise InputError("ClosedLoopIdentifier handles SISO models; use fitting.mimo.MultivariableIdentifier "
+                             "for several outputs")
         if not model.strictly_proper:
             raise InputError("the model must be strictly proper (D = 0) for the CLOE predictor")
         if excitation not in ("reference", "input"):
-            raise InputError(f"--excitation must be 'reference' or 'input', got {excitation!r}")
-        self.model, self.settings, self.excitation = model, settings, excitation
+            raise InputError(f"excitation must be 'reference' or 'input', got {excitation!r}")
+        self.model, self.law, self.excitation = model, law, excitation
         self.R, self.S = as_poly(R, name="R"), as_poly(S, name="S")
         if abs(self.S[0]) < 1e-12:
             raise InputError("S(0) must not be 0")
@@ -141,67 +456,38 @@ class ClosedLoopIdentifier:
         self.nr = max(self.T.size - 1, 1)  # r(k) … r(k−nr+1)
         self._build()
 
+    @property
+    def algorithm(self) -> str:
+        """The adaptation law's name."""
+        return self.law.name
+
     # -- the symbolic step ------------------------------------------------------------------------------------------
-    def _layout(self):
-        n2 = 2 * self.n
-        sizes = {"theta": self.d0, "F": n2 * n2 if self.settings.algorithm == "rls2" else 0,
-                 "lam": 1, "yh": self.ny, "uh": self.nu, "rh": self.nr,
-                 "dy": self.ny * self.d0 if self.settings.algorithm == "gm2" else 0,
-                 "du": self.nu * self.d0 if self.settings.algorithm == "gm2" else 0}
+    def _layout(self) -> tuple[dict[str, tuple[int, int]], int]:
+        sizes = {"theta": self.d0, "lam": 1, "yh": self.ny, "uh": self.nu, "rh": self.nr,
+                 **self.law.blocks(self.n, self.d0, self.ny, self.nu)}
         offsets, pos = {}, 0
         for key, size in sizes.items():
             offsets[key] = (pos, pos + size)
             pos += size
         return offsets, pos
 
-    def _build(self):
-        s, n, d, d0 = self.settings, self.n, self.d, self.d0
+    def _build(self) -> None:
+        n, d = self.n, self.d
         offsets, size = self._layout()
         self._offsets, self._size = offsets, size
-        x = ca.SX.sym("x", size) if self._expandable() else ca.MX.sym("x", size)
-        z = (ca.SX if self._expandable() else ca.MX).sym("z", 2)
+        X = ca.SX if self._expandable() else ca.MX
+        x, z = X.sym("x", size), X.sym("z", 2)
         part = lambda key: x[offsets[key][0] : offsets[key][1]]  # noqa: E731
         theta, lam, yh, uh, rh = part("theta"), part("lam"), part("yh"), part("uh"), part("rh")
         r_next, y_next = z[0], z[1]
-        gamma_fn = self._gamma_fn
-        gamma, J = gamma_fn(theta)
+        gamma, J = self._gamma_fn(theta)
         phi = ca.vertcat(-yh[:n], uh[d : d + n])
-        y_prior = ca.dot(gamma, phi)
-        eps_prior = y_next - y_prior
-        outs = {}
-        if s.algorithm == "rls2":
-            F = ca.reshape(part("F"), 2 * n, 2 * n)
-            Fphi = ca.mtimes(F, phi)
-            denom_unit = 1 + ca.dot(phi, Fphi)
-            if s.schedule == "constant_trace":
-                trace_target = s.f0 * 2 * n
-                # tr F(k+1) = (1/λ1)(tr F − ‖Fφ‖²/(1 + φᵀFφ)) = tr F(0) for λ2 = λ1 (α = 1)
-                lam1 = (ca.trace(F) - ca.sumsqr(Fphi) / denom_unit) / trace_target
-                lam2 = lam1
-            else:
-                lam1 = {"decreasing": ca.DM(1.0), "constant": ca.DM(s.lambda1)}.get(s.schedule, lam[0])
-                lam2 = ca.DM(1.0)
-            F_new = (F - ca.mtimes(Fphi, Fphi.T) / (lam1 / lam2 + ca.dot(phi, Fphi))) / lam1
-            # guard F(k)⁻¹ > α_F F(0)⁻¹: where λmax would pass f0/α_F, stop forgetting (λ1 = 1)
-            F_plain = F - ca.mtimes(Fphi, Fphi.T) / (1 + ca.dot(phi, Fphi))
-            too_big = ca.trace(F_new) > s.f0 / s.guard
-            F_new = ca.if_else(too_big, F_plain, F_new)
-            step_gamma = ca.mtimes(F_new, phi) * eps_prior
-            theta_new = theta + pinv_step(J, step_gamma, s.rcond)
-            outs["F"] = ca.vec(F_new)
-            lam_next = s.lambda0 * lam[0] + 1 - s.lambda0 if s.schedule == "variable" else lam[0]
-        else:
-            g = ca.mtimes(J.T, phi)
-            if s.algorithm == "gm2":
-                dy = ca.reshape(part("dy"), self.ny, d0)
-                du = ca.reshape(part("du"), self.nu, d0)
-                dphi = ca.vertcat(-dy[:n, :], du[d : d + n, :])  # ∂φ/∂θ̂, 2n × d0
-                g = g + ca.mtimes(dphi.T, gamma)
-            gain = s.alpha if s.algorithm == "igm1" else s.alpha / (1 + s.alpha * ca.sumsqr(g))
-            theta_new = theta + gain * g * eps_prior
-            lam_next = lam[0]
-        gamma_new = gamma_fn(theta_new)[0]
-        y_post = ca.dot(gamma_new, phi)
+        eps_prior = y_next - ca.dot(gamma, phi)
+        own = {key: part(key) for key in self.law.blocks(self.n, self.d0, self.ny, self.nu)}
+        context = StepContext(theta=theta, gamma=gamma, J=J, phi=phi, eps_prior=eps_prior, lam=lam[0], blocks=own,
+                              n=n, d=d, d0=self.d0, ny=self.ny, nu=self.nu, R=self.R, S=self.S)
+        theta_new, lam_next, own_next = self.law.update(context)
+        y_post = ca.dot(self._gamma_fn(theta_new)[0], phi)
         eps_post = y_next - y_post
         # predictor's controller: S û = T r − R ŷ
         yh_new = ca.vertcat(y_post, yh[:-1])
@@ -211,27 +497,10 @@ class ClosedLoopIdentifier:
                  - sum(self.R[i] * yh_new[i] for i in range(self.R.size))
                  - sum(self.S[i] * uh[i - 1] for i in range(1, self.S.size))) / self.S[0]
         uh_new = ca.vertcat(u_new, uh[:-1])
-        pieces = [theta_new]
-        if s.algorithm == "rls2":
-            pieces.append(outs["F"])
-        pieces += [lam_next, yh_new, uh_new, rh_new]
-        if s.algorithm == "gm2":
-            # forward AD of the predictor's own recursion at fixed θ: ŷ(k+1) = Γ(θ)ᵀφ(k), û from the controller
-            dy = ca.reshape(part("dy"), self.ny, d0)
-            du = ca.reshape(part("du"), self.nu, d0)
-            dphi = ca.vertcat(-dy[:n, :], du[d : d + n, :])
-            dy_post = ca.jacobian(ca.dot(gamma, phi), theta) + ca.mtimes(gamma.T, dphi)  # 1 × d0
-            dyh = ca.vertcat(dy_post, dy[:-1, :])
-            du_new = -(sum(self.R[i] * dyh[i, :] for i in range(self.R.size))
-                       + sum(self.S[i] * du[i - 1, :] for i in range(1, self.S.size))) / self.S[0]
-            duh = ca.vertcat(du_new, du[:-1, :])
-            pieces += [ca.vec(dyh), ca.vec(duh)]
-        x_next = ca.vertcat(*pieces)
+        x_next = ca.vertcat(theta_new, lam_next, yh_new, uh_new, rh_new, *(own_next[key] for key in own))
         step = ca.Function("cloe_step", [x, z], [x_next, ca.vertcat(eps_prior, eps_post, theta_new)], ["x", "z"],
                            ["x_next", "out"])
-        if self._expandable():
-            step = compiled(step, optimize="-O3")
-        self.step = step
+        self.step = compiled(step, optimize="-O3") if self._expandable() else step
 
     def _expandable(self) -> bool:
         return self.model.time == "discrete" or self.model.discretization == "euler"
@@ -252,25 +521,53 @@ class ClosedLoopIdentifier:
         if not np.all(np.isfinite(gamma)):
             return False
         A_hat = np.concatenate([[1.0], gamma[: self.n]])
-        B_hat = np.concatenate([np.zeros(1 + self.d), gamma[self.n :]])
-        P = np.convolve(A_hat, self.S)
-        PB = np.convolve(B_hat, self.R)
-        size = max(P.size, PB.size)
-        return is_stable(np.pad(P, (0, size - P.size)) + np.pad(PB, (0, size - PB.size)))
+        B_hat = np.concatenate([[0.0], gamma[self.n :]])
+        return is_stable(closed_loop_polynomial(A_hat, B_hat, self.d, self.R, self.S))
 
     def initial_state(self, theta0=None) -> np.ndarray:
-        s = self.settings
+        """The step's state at k = 0: θ̂(0) (the model's values by default), λ1(0), empty histories, the law's own
+        initial blocks."""
         x = np.zeros(self._size)
         lo, hi = self._offsets["theta"]
         x[lo:hi] = self.model.parameters.theta() if theta0 is None else np.asarray(theta0, dtype=float)
-        if s.algorithm == "rls2":
-            lo, hi = self._offsets["F"]
-            x[lo:hi] = (s.f0 * np.eye(2 * self.n)).ravel(order="F")
-        x[self._offsets["lam"][0]] = s.lambda1
+        for key, value in self.law.initial_blocks(self.n, self.d0, self.ny, self.nu).items():
+            lo, hi = self._offsets[key]
+            x[lo:hi] = value
+        x[self._offsets["lam"][0]] = self.law.initial_lambda()
         return x
 
     def run(self, r, y, *, theta0=None, passes: int = 1, history: bool = True, theta_true=None,
             chunk: int = 8192, progress=None) -> PAAResult:
+        """Run the adaptation over the record (r, y), ``passes`` times.
+
+        Parameters
+        ----------
+        r, y : array_like
+            Excitation and measured output, equal lengths, at least 10·d0 samples.
+        theta0 : array_like, optional
+            θ̂(0); the model's parameter values by default.
+        passes : int
+            Passes over the record (θ̂ and the law's state carry over; the predictor loop restarts).
+        history : bool
+            Keep ε°(k) and θ̂(k) for every sample.
+        theta_true : array_like, optional
+            The true θ, for the parametric distance ‖θ̂(k) − θ‖.
+        chunk : int
+            Samples per call of the compiled fold.
+        progress : callable, optional
+            ``progress(done, total)`` after every chunk.
+
+        Returns
+        -------
+        PAAResult
+
+        Raises
+        ------
+        InputError
+            When r and y differ in length, are too short or not finite.
+        ComputationError
+            When θ̂ diverges (the sample is named) or the estimated loop stays outside D_s.
+        """
         r = np.asarray(r, dtype=float).ravel()
         y = np.asarray(y, dtype=float).ravel()
         if r.shape != y.shape:
@@ -310,8 +607,8 @@ class ClosedLoopIdentifier:
                         bad = ~np.all(np.isfinite(thetas), axis=0) | (np.linalg.norm(thetas, axis=0) > 1e6 * start_norm)
                     if bad.any():
                         k = begin + int(np.argmax(bad)) + p * N
-                        raise ComputationError(f"{self.settings.algorithm}: θ̂ diverged at sample {k} (non-finite or "
-                                               "exploding); try a smaller gain (--alpha, --f0) or more forgetting control")
+                        raise ComputationError(f"{self.algorithm}: θ̂ diverged at sample {k} (non-finite or "
+                                               "exploding); try a smaller gain (alpha, f0) or more forgetting control")
                     eps_hist.append(O[0])
                     theta_hist.append(thetas.T)
                 last_chunk = O
@@ -320,7 +617,7 @@ class ClosedLoopIdentifier:
                     outside += 1
                     if outside >= OUTSIDE_DS_CHUNKS:
                         raise ComputationError(
-                            f"{self.settings.algorithm}: the estimated closed loop has stayed outside D_s (unstable) "
+                            f"{self.algorithm}: the estimated closed loop has stayed outside D_s (unstable) "
                             f"for {outside} checks up to sample {p * N + end}; try a smaller gain")
                 else:
                     outside = 0
@@ -328,7 +625,7 @@ class ClosedLoopIdentifier:
                 if progress is not None:
                     progress(done, total)
             if not self._in_Ds(x[lo:hi]):
-                raise ComputationError(f"{self.settings.algorithm}: the estimated closed loop left D_s (unstable) by "
+                raise ComputationError(f"{self.algorithm}: the estimated closed loop left D_s (unstable) by "
                                        f"the end of pass {p + 1} (sample {done}); try a smaller gain")
         theta = x[lo:hi]
         eps = np.concatenate(eps_hist) if history else None
@@ -338,23 +635,45 @@ class ClosedLoopIdentifier:
             distance = np.linalg.norm(thist - np.asarray(theta_true, float)[None, :], axis=1)
         # final ε° rms: over the last 10 % of the record with histories, over the last chunk without
         last = np.concatenate(eps_hist)[-max(N // 10, 1):] if history else np.array(last_chunk[0, :]).ravel()
-        return PAAResult(algorithm=self.settings.algorithm, theta=theta, gamma=self.model.gamma(theta), samples=N,
+        return PAAResult(algorithm=self.algorithm, theta=theta, gamma=self.model.gamma(theta), samples=N,
                          passes=passes, eps_prior=eps, theta_history=thist, distance=distance,
                          final_eps_rms=float(np.sqrt(np.mean(last**2))))
 
 
 def run_numpy(identifier: ClosedLoopIdentifier, r, y, *, theta0=None) -> tuple[np.ndarray, np.ndarray]:
     """Plain per-sample numpy loop of RLS-2, IGM-1 and IGM-2 (Γ and Γ'θ from the model's CasADi Function, called
-    per sample): the reference for tests and the benchmark baseline. Returns the θ̂ history and ε°."""
+    per sample): the reference for tests and the benchmark baseline.
+
+    Parameters
+    ----------
+    identifier : ClosedLoopIdentifier
+        The model, controller and law to reproduce.
+    r, y : array_like
+        The record.
+    theta0 : array_like, optional
+        θ̂(0).
+
+    Returns
+    -------
+    thetas : numpy.ndarray
+        θ̂(k), one row per sample.
+    eps : numpy.ndarray
+        ε°(k).
+
+    Raises
+    ------
+    InputError
+        For GM-2, which it does not cover.
+    """
     ident = identifier
-    s = ident.settings
-    if s.algorithm == "gm2":
+    s = ident.law
+    if s.name not in ("rls2", "igm1", "igm2"):
         raise InputError("run_numpy covers rls2, igm1 and igm2")
     f = ident.model.gamma_function(jacobian=True)
     n, d, d0 = ident.n, ident.d, ident.d0
     theta = ident.model.parameters.theta() if theta0 is None else np.asarray(theta0, dtype=float).copy()
-    F = s.f0 * np.eye(2 * n)
-    lam = s.lambda1
+    F = s.f0 * np.eye(2 * n) if s.name == "rls2" else None
+    lam = s.initial_lambda()
     yh, uh, rh = np.zeros(ident.ny), np.zeros(ident.nu), np.zeros(ident.nr)
     thetas, eps = np.empty((len(r), d0)), np.empty(len(r))
     for k in range(len(r)):
@@ -362,7 +681,7 @@ def run_numpy(identifier: ClosedLoopIdentifier, r, y, *, theta0=None) -> tuple[n
         g = g.ravel()
         phi = np.concatenate([-yh[:n], uh[d : d + n]])
         e0 = y[k] - g @ phi
-        if s.algorithm == "rls2":
+        if s.name == "rls2":
             Fphi = F @ phi
             if s.schedule == "constant_trace":
                 lam1 = (np.trace(F) - Fphi @ Fphi / (1 + phi @ Fphi)) / (s.f0 * 2 * n)
@@ -381,7 +700,7 @@ def run_numpy(identifier: ClosedLoopIdentifier, r, y, *, theta0=None) -> tuple[n
                 lam = s.lambda0 * lam + 1 - s.lambda0
         else:
             grad = J.T @ phi
-            gain = s.alpha if s.algorithm == "igm1" else s.alpha / (1 + s.alpha * grad @ grad)
+            gain = s.alpha if s.name == "igm1" else s.alpha / (1 + s.alpha * grad @ grad)
             theta = theta + gain * grad * e0
         g_new = np.array(f(theta)[0]).ravel()
         y_post = g_new @ phi

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import csv
 import json
+import math
 import tomllib
 from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["read_text", "read_toml", "read_json", "read_document"]
+__all__ = ["read_text", "read_toml", "read_json", "read_document", "read_csv_table", "csv_number", "read_state_space"]
 
 
 def read_text(path: str | Path, *, what: str = "file", encoding: str = "utf-8") -> str:
@@ -45,3 +47,128 @@ def read_json(path: str | Path, *, what: str = "JSON file"):
 def read_document(path: str | Path, *, what: str = "file"):
     """JSON for a .json file, TOML otherwise."""
     return read_json(path, what=what) if Path(path).suffix.lower() == ".json" else read_toml(path, what=what)
+
+
+def read_csv_table(path: str | Path, *, example: str = "r, y, ...") -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """The header (stripped) and the non-empty data rows, with their line numbers, of a CSV file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file (UTF-8, an optional byte-order mark).
+    example : str
+        The header the caller expects, for the message when the first row holds numbers.
+
+    Returns
+    -------
+    header : list of str
+    rows : list of (int, list of str)
+        (line number, cells) of every non-empty data row.
+
+    Raises
+    ------
+    InputError
+        When the file cannot be read, is empty, or its first row is not a header.
+    """
+    path = Path(path)
+    text = read_text(path, what="CSV file", encoding="utf-8-sig")
+    rows = [(i, row) for i, row in enumerate(csv.reader(text.splitlines()), start=1) if any(c.strip() for c in row)]
+    if not rows:
+        raise InputError(f"{path}: empty file, expected a header row and data")
+    header = [c.strip() for c in rows[0][1]]
+    if all(_is_number(c) for c in header):
+        raise InputError(f"{path}: line {rows[0][0]}: expected a header row ({example}), found numbers")
+    return header, rows[1:]
+
+
+def csv_number(path: str | Path, line: int, column: str, text: str) -> float:
+    """One finite number from a CSV cell.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file, for the message.
+    line : int
+        The cell's line number (1-based).
+    column : str
+        The column's header name.
+    text : str
+        The cell.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    InputError
+        Naming the file, line and column, when the cell is not a finite number.
+    """
+    cell = text.strip()
+    try:
+        value = float(cell)
+    except ValueError:
+        raise InputError(f"{path}: line {line}, column {column.strip()!r}: {cell!r} is not a number") from None
+    if not math.isfinite(value):
+        raise InputError(f"{path}: line {line}, column {column.strip()!r}: {cell} is not finite")
+    return value
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def read_state_space(path: str | Path) -> tuple:
+    """A, B, C, optional D and the sampling period of a state-space ``.mat`` or ``.npz`` file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file; it holds matrices ``A``, ``B``, ``C``, optionally ``D``, and ``dt`` or ``Ts`` (absent or 0 for
+        continuous time).
+
+    Returns
+    -------
+    A, B, C : numpy.ndarray
+    D : numpy.ndarray or None
+    dt : float or None
+        None for continuous time.
+
+    Raises
+    ------
+    InputError
+        When the file cannot be read, a matrix is missing or not numeric.
+    """
+    import numpy as np
+
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".mat":
+            from scipy.io import loadmat
+
+            raw = loadmat(path)
+        else:
+            raw = dict(np.load(path, allow_pickle=False))
+    except Exception as exc:  # noqa: BLE001 - any reader failure is bad input
+        raise InputError(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
+    mats = {}
+    for key in ("A", "B", "C", "D"):
+        if key not in raw:
+            if key == "D":
+                continue
+            raise InputError(f"{path}: missing matrix {key}")
+        value = raw[key]
+        value = value.toarray() if hasattr(value, "toarray") else np.asarray(value)
+        if not np.issubdtype(value.dtype, np.number):
+            raise InputError(f"{path}: {key} is not numeric")
+        mats[key] = np.atleast_2d(value.astype(float))
+    dt = None
+    for key in ("dt", "Ts"):
+        if key in raw:
+            value = float(np.asarray(raw[key]).ravel()[0])
+            dt = value if value > 0 else None
+    return mats["A"], mats["B"], mats["C"], mats.get("D"), dt

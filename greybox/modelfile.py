@@ -33,8 +33,9 @@ from .expressions import parse_expression
 from .inputs import read_toml
 from .parameters import Parameter, ParameterSet
 from .statespace import ParametricStateSpace
+from .validate import check_keys, is_real
 
-__all__ = ["load_model", "model_from_dict"]
+__all__ = ["load_model", "model_from_dict", "model_to_toml"]
 
 _TOP_KEYS = {"model", "parameters", "matrices"}
 _MODEL_KEYS = {"name", "description", "time", "Ts", "discretization", "delay"}
@@ -50,14 +51,14 @@ def load_model(path: str | Path) -> ParametricStateSpace:
 
 def model_from_dict(doc: Mapping, *, source: str = "<model>") -> ParametricStateSpace:
     """Build a model from the parsed TOML document ``doc``; ``source`` names it in messages."""
-    _check_keys(doc, _TOP_KEYS, source, "top level")
+    check_keys(doc, _TOP_KEYS, f"{source}: top level")
     for section in ("model", "matrices"):
         if section not in doc:
             raise InputError(f"{source}: missing [{section}] section")
         if not isinstance(doc[section], Mapping):
             raise InputError(f"{source}: '{section}' must be a table")
     meta = doc["model"]
-    _check_keys(meta, _MODEL_KEYS, source, "[model]")
+    check_keys(meta, _MODEL_KEYS, f"{source}: [model]")
 
     time = meta.get("time", "discrete")
     if time not in _MATRIX_KEYS:
@@ -65,7 +66,7 @@ def model_from_dict(doc: Mapping, *, source: str = "<model>") -> ParametricState
     if time == "continuous" and "Ts" not in meta:
         raise InputError(f"{source}: [model] Ts is required when time = \"continuous\"")
     Ts = meta.get("Ts", 1.0)
-    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) or Ts <= 0:
+    if not is_real(Ts) or Ts <= 0:
         raise InputError(f"{source}: [model] Ts must be a positive number of seconds, got {Ts!r}")
     discretization = meta.get("discretization", "zoh")
     if discretization not in ("zoh", "euler"):
@@ -118,14 +119,6 @@ def model_from_dict(doc: Mapping, *, source: str = "<model>") -> ParametricState
     )
 
 
-def _check_keys(table: Mapping, allowed: set[str], source: str, where: str) -> None:
-    if not isinstance(table, Mapping):
-        raise InputError(f"{source}: {where} must be a table")
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise InputError(f"{source}: {where} has unknown key {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
-
-
 def _parameters(table: Mapping, source: str) -> ParameterSet:
     if not isinstance(table, Mapping):
         raise InputError(f"{source}: 'parameters' must be a table")
@@ -133,7 +126,7 @@ def _parameters(table: Mapping, source: str) -> ParameterSet:
     for name, spec in table.items():
         where = f"{source}: [parameters] {name}"
         if isinstance(spec, Mapping):
-            _check_keys(spec, _PARAM_KEYS, source, f"[parameters] {name}")
+            check_keys(spec, _PARAM_KEYS, f"{source}: [parameters] {name}")
             if "value" not in spec:
                 raise InputError(f"{where}: missing 'value'")
             kwargs = dict(spec)
@@ -193,3 +186,43 @@ def _check_nominal_finite(sx: Mapping[str, ca.SX], symbols: Mapping[str, ca.SX],
             raise InputError(
                 f"{source}: [matrices] {key}[{i}][{j}] is not finite ({numeric[i, j]}) at the nominal parameter values"
             )
+
+
+def _value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+def model_to_toml(doc: dict) -> str:
+    """TOML text of a model document (tables of scalars, lists and inline tables; enough for model files).
+
+    Parameters
+    ----------
+    doc : dict
+        Sections ``model``, ``parameters``, ``matrices`` as :func:`model_from_dict` takes them.
+
+    Returns
+    -------
+    str
+        TOML that :func:`load_model` reads back to the same document.
+
+    Raises
+    ------
+    TypeError
+        When a value has no TOML form here (only bools, numbers, strings, lists and tables).
+    """
+    lines = []
+    for section, table in doc.items():
+        lines.append(f"[{section}]")
+        lines += [f"{key} = {_value(value)}" for key, value in table.items()]
+        lines.append("")
+    return "\n".join(lines)

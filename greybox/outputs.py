@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["write_json", "write_text", "save_figure"]
+__all__ = ["write_json", "write_text", "save_figure", "write_npz"]
 
 
 def _target(path: str | Path) -> Path:
@@ -66,3 +66,24 @@ def save_figure(fig, path: str | Path, *, dpi: int = 120) -> None:
     path = _target(path)
     fmt = path.suffix.lstrip(".").lower() or "png"
     _atomic(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi))
+
+
+def write_npz(path: str | Path, arrays: dict) -> None:
+    """Write numpy arrays as an uncompressed ``.npz`` archive, atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        The target file.
+    arrays : dict
+        Name → array.
+
+    Raises
+    ------
+    InputError
+        When the target's folder does not exist or the target is a directory.
+    """
+    import numpy as np
+
+    path = _target(path)
+    _atomic(path, lambda fh: np.savez(fh, **arrays))

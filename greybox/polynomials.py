@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from .validate import as_poly
 
 __all__ = [
     "as_poly",
@@ -23,22 +23,9 @@ __all__ = [
     "freq_response",
     "poly_roots",
     "is_stable",
+    "STABILITY_TOLERANCE",
     "faddeev_leverrier",
-    "to_transfer_function",
-    "to_dlti",
 ]
-
-
-def as_poly(p, *, name: str = "polynomial") -> np.ndarray:
-    """Validate and copy a coefficient array (q⁰ term first)."""
-    arr = np.array(p, dtype=float).reshape(-1) if np.ndim(p) <= 1 else None
-    if arr is None:
-        raise InputError(f"{name}: expected a 1-D coefficient array, got shape {np.shape(p)}")
-    if arr.size == 0:
-        raise InputError(f"{name}: empty coefficient array")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: coefficients must be finite, got {arr.tolist()}")
-    return arr
 
 
 def poly_mul(*polys) -> np.ndarray:
@@ -87,10 +74,26 @@ def poly_roots(p) -> np.ndarray:
     return np.roots(p).astype(complex)
 
 
+STABILITY_TOLERANCE = 1e-12
+
+
 def is_stable(p, *, radius: float = 1.0) -> bool:
-    """True when every root of p(z⁻¹) lies strictly inside the circle |z| < radius."""
+    """True when every root of p(z⁻¹) lies inside the circle |z| < radius − 1e-12: the project's one stability test
+    (of A, of P = A S + q⁻ᵈ B R, of the estimated closed loop in D_s).
+
+    Parameters
+    ----------
+    p : array_like
+        Polynomial in q⁻¹, q⁰ term first.
+    radius : float
+        Radius of the stability circle (1 for the unit circle).
+
+    Returns
+    -------
+    bool
+    """
     roots = poly_roots(p)
-    return bool(np.all(np.abs(roots) < radius))
+    return bool(roots.size == 0 or np.max(np.abs(roots)) < radius - STABILITY_TOLERANCE)
 
 
 def faddeev_leverrier(A0, B0=None, C0=None):
@@ -135,35 +138,3 @@ def faddeev_leverrier(A0, B0=None, C0=None):
         a.append(c)
         M = AM + c * eye
     return a, (b if B0 is not None else None)
-
-
-def _tf_arrays(A, B, d: int) -> tuple[np.ndarray, np.ndarray]:
-    """Numerator and denominator in descending powers of z for q⁻ᵈ B(q⁻¹)/A(q⁻¹)."""
-    A, B = as_poly(A, name="A"), as_poly(B, name="B")
-    if int(d) != d or d < 0:
-        raise InputError(f"delay d must be a non-negative whole number of samples, got {d!r}")
-    length = max(A.size, B.size + int(d))
-    den = np.zeros(length)
-    den[: A.size] = A
-    num = np.zeros(length)
-    num[int(d) : int(d) + B.size] = B
-    num = np.trim_zeros(num, "f")  # leading zeros are higher powers of z with zero weight
-    return (num if num.size else np.zeros(1)), den
-
-
-def to_transfer_function(A, B, d: int = 0, Ts: float = 1.0):
-    """python-control ``TransferFunction`` of q⁻ᵈ B(q⁻¹)/A(q⁻¹) with sampling period Ts (control is optional)."""
-    try:
-        import control
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("to_transfer_function needs python-control: pip install control") from exc
-    num, den = _tf_arrays(A, B, d)
-    return control.TransferFunction(num, den, float(Ts))
-
-
-def to_dlti(A, B, d: int = 0, Ts: float = 1.0):
-    """``scipy.signal.dlti`` of q⁻ᵈ B(q⁻¹)/A(q⁻¹) with sampling period Ts."""
-    from scipy import signal
-
-    num, den = _tf_arrays(A, B, d)
-    return signal.dlti(num, den, dt=float(Ts))

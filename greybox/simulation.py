@@ -25,9 +25,11 @@ import numpy as np
 from scipy.signal import lfilter
 
 from .errors import InputError
-from .polynomials import as_poly, poly_add, poly_mul
+from .polynomials import as_poly, poly_mul
+from .rs import closed_loop_polynomial, delayed
+from .validate import finite_array
 
-__all__ = ["ClosedLoopResponse", "simulate_closed_loop", "closed_loop_polynomial"]
+__all__ = ["ClosedLoopResponse", "simulate_closed_loop"]
 
 
 @dataclass(frozen=True)
@@ -42,15 +44,6 @@ class ClosedLoopResponse:
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k).tolist() for k in ("t", "r", "u", "y", "P")}
-
-
-def _delayed(B: np.ndarray, d: int) -> np.ndarray:
-    return np.concatenate([np.zeros(d), B])
-
-
-def closed_loop_polynomial(A, B, d: int, R, S) -> np.ndarray:
-    """P = A S + q⁻ᵈ B R (all polynomials q⁰ term first)."""
-    return poly_add(poly_mul(A, S), poly_mul(_delayed(as_poly(B, name="B"), int(d)), R))
 
 
 def simulate_closed_loop(
@@ -98,20 +91,18 @@ def simulate_closed_loop(
             raise InputError("plant must be a ParametricStateSpace or a tuple (A, B, d)") from None
     A, B = as_poly(A, name="A"), as_poly(B, name="B")
     R, S = as_poly(R, name="R"), as_poly(S, name="S")
-    if isinstance(d, bool) or int(d) != d or d < 0:
-        raise InputError(f"delay d must be a non-negative whole number of samples, got {d!r}")
-    d = int(d)
     if excitation not in ("reference", "input"):
         raise InputError(f"excitation must be 'reference' or 'input', got {excitation!r}")
-    r = _signal(r, "r")
-    p = np.zeros_like(r) if p is None else _signal(p, "p")
+    r = finite_array(r, "r", ndim=1, index="sample")
+    p = np.zeros_like(r) if p is None else finite_array(p, "p", ndim=1, index="sample")
     if p.shape != r.shape:
         raise InputError(f"p has {p.size} samples, r has {r.size}")
 
     P = closed_loop_polynomial(A, B, d, R, S)
+    d = int(d)
     if abs(P[0]) < 1e-14 * max(1.0, np.abs(P).max()):
         raise InputError("the loop is not well posed: P(q⁻¹) has a zero q⁰ coefficient (algebraic loop)")
-    qB = _delayed(B, d)
+    qB = delayed(B, d)
     AS, AR = poly_mul(A, S), poly_mul(A, R)
     if excitation == "reference":
         y = lfilter(poly_mul(qB, R), P, r) + lfilter(AS, P, p)
@@ -121,13 +112,3 @@ def simulate_closed_loop(
         u = lfilter(AS, P, r) - lfilter(AR, P, p)
     t = np.arange(r.size) * (1.0 if Ts is None else float(Ts))
     return ClosedLoopResponse(t=t, r=r, u=u, y=y, P=P)
-
-
-def _signal(x, name: str) -> np.ndarray:
-    arr = np.array(x, dtype=float)
-    if arr.ndim != 1:
-        raise InputError(f"{name} must be a 1-D signal, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        k = int(np.argmax(~np.isfinite(arr)))
-        raise InputError(f"{name} is not finite at sample {k} ({arr[k]})")
-    return arr

@@ -10,7 +10,11 @@ import math
 
 import numpy as np
 
+from .modelfile import model_to_toml
+
 __all__ = ["random_model_document", "to_toml"]
+
+to_toml = model_to_toml  # the model-file writer, under the name the tests have always used
 
 
 def random_model_document(
@@ -83,27 +87,3 @@ def random_model_document(
     if time == "continuous":
         doc["model"]["discretization"] = "zoh"
     return doc
-
-
-def _value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(float(v)) if isinstance(v, float) else str(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} as TOML")
-
-
-def to_toml(doc: dict) -> str:
-    """TOML text of a model document (tables of scalars, lists and inline tables; enough for model files)."""
-    lines = []
-    for section, table in doc.items():
-        lines.append(f"[{section}]")
-        lines += [f"{key} = {_value(value)}" for key, value in table.items()]
-        lines.append("")
-    return "\n".join(lines)

@@ -1,38 +1,118 @@
-"""The design card's layering: greybox imports no other package of ours; fitting and control_design import greybox only;
-the CLI module is the composition root."""
+"""The design card's four layers, checked on every import statement by AST, with no exemption:
+
+0. core: modules directly in greybox/ import only other core modules;
+1. methods: fitting/ and control_design/ import the core and themselves (not each other) and name no DVD;
+2. application: greybox/dvd/ imports the core, the methods and itself, never the CLI;
+3. CLI: greybox/cli/ may import everything.
+
+Model files are parsed, never evaluated: no eval, exec or compile anywhere in the library.
+"""
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OURS = {"greybox", "fitting", "control_design"}
-ALLOWED = {"greybox": {"greybox"}, "fitting": {"greybox", "fitting"}, "control_design": {"greybox", "control_design"}}
+PACKAGES = ("greybox", "fitting", "control_design")
 
 
-def imported_packages(path: Path) -> set[str]:
+def layer(module: str) -> str:
+    """core, fitting, control_design, application or cli for a dotted module name of ours."""
+    parts = module.split(".")
+    if parts[0] in ("fitting", "control_design"):
+        return parts[0]
+    if len(parts) > 1 and parts[1] == "dvd":
+        return "application"
+    if len(parts) > 1 and parts[1] == "cli":
+        return "cli"
+    return "core"
+
+
+ALLOWED = {
+    "core": {"core"},
+    "fitting": {"core", "fitting"},
+    "control_design": {"core", "control_design"},
+    "application": {"core", "fitting", "control_design", "application"},
+    "cli": {"core", "fitting", "control_design", "application", "cli"},
+}
+
+
+def module_name(path: Path, root: Path = ROOT) -> str:
+    rel = path.relative_to(root).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def imported_modules(path: Path, root: Path = ROOT) -> set[str]:
+    """Every module of ours that ``path`` imports, relative imports resolved; ``from pkg import name`` counts as
+    pkg.name (a submodule or a name defined in pkg, which is in pkg's layer either way)."""
     tree = ast.parse(path.read_text(), filename=str(path))
-    names = set()
+    here = module_name(path, root)
+    package = here if path.name == "__init__.py" else here.rpartition(".")[0]
+    found = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            names |= {alias.name.split(".")[0] for alias in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names.add(node.module.split(".")[0])
-    return names & OURS
+            found |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                prefix = ".".join(base + ([node.module] if node.module else []))
+            else:
+                prefix = node.module or ""
+            found |= {f"{prefix}.{alias.name}" for alias in node.names}
+            found.add(prefix)
+    return {m for m in found if m.split(".")[0] in PACKAGES}
 
 
-@pytest.mark.parametrize("package", sorted(OURS))
-def test_imports_follow_the_layers(package):
+def library_files():
+    return sorted(p for package in PACKAGES for p in (ROOT / package).rglob("*.py"))
+
+
+def test_every_layer_has_its_folder():
+    assert (ROOT / "greybox" / "dvd" / "__init__.py").is_file()
+    assert (ROOT / "greybox" / "cli" / "__init__.py").is_file()
+    assert not (ROOT / "greybox" / "cli.py").exists()
+
+
+@pytest.mark.parametrize("path", library_files(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_imports_follow_the_layers(path):
+    own = layer(module_name(path))
+    wrong = sorted(m for m in imported_modules(path) if layer(m) not in ALLOWED[own])
+    assert not wrong, f"{path.relative_to(ROOT)} ({own}) imports {wrong}"
+
+
+def test_the_checker_sees_violations(tmp_path):
+    # the checker itself: a core module importing the application, relatively, is caught
+    assert layer("greybox.dvd.optics") == "application" and layer("greybox.rs") == "core"
+    assert layer("greybox") == "core" and layer("greybox.cli.common") == "cli"
+    (tmp_path / "greybox").mkdir()
+    bad = tmp_path / "greybox" / "probe.py"
+    bad.write_text("from .dvd import optics\nfrom fitting.paa import RLS2\nfrom . import rs\n")
+    assert {m for m in imported_modules(bad, tmp_path) if layer(m) != "core"} == {
+        "greybox.dvd", "greybox.dvd.optics", "fitting.paa", "fitting.paa.RLS2"}
+
+
+@pytest.mark.parametrize("package", ["fitting", "control_design"])
+def test_methods_name_no_application(package):
+    words = re.compile(r"dvd|focus|s-?curve|pick-?up|optical", re.IGNORECASE)
     for path in sorted((ROOT / package).rglob("*.py")):
-        if path == ROOT / "greybox" / "cli.py":
-            continue
-        wrong = imported_packages(path) - ALLOWED[package]
-        assert not wrong, f"{path.relative_to(ROOT)} imports {sorted(wrong)}"
+        hits = [line for line in path.read_text().splitlines() if words.search(line)]
+        assert not hits, f"{path.relative_to(ROOT)} names the application: {hits[0].strip()}"
 
 
 def test_model_files_are_never_evaluated():
-    for path in sorted((ROOT / "greybox").rglob("*.py")):
+    for path in library_files():
         tree = ast.parse(path.read_text())
         calls = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
         assert not calls & {"eval", "exec", "compile"}, path
+
+
+def test_cli_modules_are_short():
+    for path in sorted((ROOT / "greybox" / "cli").glob("*.py")):
+        lines = len(path.read_text().splitlines())
+        assert lines <= 300, f"{path.relative_to(ROOT)} has {lines} lines"

@@ -151,7 +151,7 @@ def test_divergence_names_the_sample_and_errors():
         ClosedLoopIdentifier(model, R, S, settings=PAASettings(algorithm="igm1", alpha=50.0)).run(r, sim.y)
     with pytest.raises(InputError, match="at least 10·d0"):
         ClosedLoopIdentifier(model, R, S).run(r[:30], sim.y[:30])
-    with pytest.raises(InputError, match="--algorithm"):
+    with pytest.raises(InputError, match="algorithm must be one of"):
         PAASettings(algorithm="newton")
 
 

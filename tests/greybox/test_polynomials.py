@@ -7,6 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from greybox import InputError
+from greybox.interop import polynomials_to_dlti, polynomials_to_tf
 from greybox.polynomials import (
     faddeev_leverrier,
     freq_response,
@@ -16,8 +17,6 @@ from greybox.polynomials import (
     poly_mul,
     poly_roots,
     poly_sub,
-    to_dlti,
-    to_transfer_function,
 )
 
 coeffs = st.lists(st.floats(-5, 5, allow_nan=False), min_size=1, max_size=6)
@@ -61,8 +60,8 @@ def test_invalid_polynomials():
 def test_conversion_to_python_control_and_scipy():
     control = pytest.importorskip("control")
     A, B, d, Ts = [1, -1.5, 0.7], [0, 1.0, 0.5], 2, 0.01
-    tf = to_transfer_function(A, B, d, Ts)
-    sys = to_dlti(A, B, d, Ts)
+    tf = polynomials_to_tf(A, B, d, Ts)
+    sys = polynomials_to_dlti(A, B, d, Ts)
     # reference: the impulse response of q⁻ᵈB/A by direct recursion
     N = 30
     impulse = np.zeros(N)

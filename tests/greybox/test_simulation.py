@@ -6,7 +6,8 @@ import pytest
 from conftest import DATA
 from greybox import InputError
 from greybox.modelfile import load_model
-from greybox.simulation import closed_loop_polynomial, simulate_closed_loop
+from greybox.rs import closed_loop_polynomial
+from greybox.simulation import simulate_closed_loop
 
 # Landau's CLID demo plant and controller (see the identification issue)
 A = np.array([1, -1.5, 0.7])
@@ -61,7 +62,7 @@ def test_feedthrough_plant_is_handled():
 
 def test_against_python_control_feedback():
     control = pytest.importorskip("control")
-    from greybox.polynomials import to_transfer_function
+    from greybox.interop import polynomials_to_tf as to_transfer_function
 
     d, Ts = 1, 0.01
     G = to_transfer_function(A, B, d, Ts)

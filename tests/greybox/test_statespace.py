@@ -193,7 +193,7 @@ def test_siso_zeros_and_delay_in_frequency_response():
     doc["model"]["delay"] = 2
     model = model_from_dict(doc)
     A, B = model.siso_polynomials()
-    from greybox.polynomials import to_transfer_function
+    from greybox.interop import polynomials_to_tf as to_transfer_function
 
     tf = to_transfer_function(A, B, model.delay, model.Ts)
     ss_zeros = ss.ss2zpk(*[model.discrete_matrices().__dict__[k] for k in "ABCD"])[0]

@@ -1,0 +1,48 @@
+"""The console script ``greybox``: one module per subcommand, each parsing its options, calling the library, printing
+and writing files. No numerics here: library results are dataclasses with ``to_dict()``, ``text()`` and ``plot()``.
+
+Subcommands import what they need when they run, so ``greybox --help`` stays fast.
+
+Exit codes: 0 success; 2 bad input (one line on stderr, no traceback); 1 the computation failed; 130 interrupted.
+``--debug`` adds the traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from . import design, fit_scurve, focus, identify, model, reduce
+from .common import Parser, run
+
+__all__ = ["main", "build_parser"]
+
+SUBCOMMANDS = (model, fit_scurve, identify, design, reduce, focus)
+
+
+def build_parser() -> Parser:
+    """The argument parser of ``greybox`` with every subcommand."""
+    from greybox import __version__
+
+    parser = Parser(prog="greybox", description="Grey-box models, closed-loop identification and digital RS control "
+                    "design.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    sub.required = True
+    for module in SUBCOMMANDS:
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``greybox`` with ``argv`` (``sys.argv[1:]`` by default) and return the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+
+    def command() -> int:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+
+    return run(command, "--debug" in argv)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,145 @@
+"""What every subcommand shares: the parser class, the --json/--plot/--debug options, printing, warnings, progress
+bars, NAME=VALUE options and the exit codes (0 success, 2 bad input, 1 the computation failed, 130 interrupted)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+import sys
+import traceback
+from collections.abc import Iterable, Mapping
+
+from greybox.errors import ComputationError, InputError
+
+__all__ = ["Parser", "say", "warn", "ProgressBar", "LazyProgress", "add_outputs", "named_values", "flag_errors",
+           "run"]
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit code 2, as for every other bad input."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def say(*parts) -> None:
+    """print() to stdout that survives a closed pipe (``greybox ... | head``): the rest of the output is dropped, and
+    the command still writes its files and returns its exit code."""
+    try:
+        print(*parts)
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+
+
+def warn(messages: Iterable[str]) -> None:
+    """One ``greybox: warning:`` line on stderr per message."""
+    for message in messages:
+        print(f"greybox: warning: {message}", file=sys.stderr)
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr (redrawn in place on a terminal, a line every 10 % otherwise)."""
+
+    def __init__(self, total: int, label: str):
+        self.total, self.label, self.tty = total, label, sys.stderr.isatty()
+        self.last_decile = -1
+
+    def __call__(self, done: int, total: int, row=None) -> None:
+        width = 30
+        filled = int(width * done / max(total, 1))
+        text = f"{self.label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}"
+        if self.tty:
+            print("\r" + text, end="\n" if done == total else "", file=sys.stderr, flush=True)
+        elif done * 10 // max(total, 1) != self.last_decile or done == total:
+            self.last_decile = done * 10 // max(total, 1)
+            print(text, file=sys.stderr, flush=True)
+
+
+class LazyProgress:
+    """A progress bar whose total is known at the first call."""
+
+    def __init__(self, label: str = "robustness"):
+        self.bar, self.label = None, label
+
+    def __call__(self, done: int, total: int, row=None) -> None:
+        if self.bar is None:
+            self.bar = ProgressBar(total, self.label)
+        self.bar(done, total, row)
+
+
+def add_outputs(parser: argparse.ArgumentParser, *, json_help: str = "write the results as JSON",
+                plot_help: str | None = None) -> None:
+    """The options every subcommand has: --json OUT, --plot OUT.png (when ``plot_help`` is given) and --debug."""
+    parser.add_argument("--json", metavar="OUT", help=json_help)
+    if plot_help is not None:
+        parser.add_argument("--plot", metavar="OUT.png", help=plot_help)
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+
+
+def named_values(items: list[str] | None, option: str) -> dict[str, float]:
+    """NAME=VALUE options (``--theta``, ``--fix``, ``--theta0``) as a dict of finite floats."""
+    out: dict[str, float] = {}
+    for item in items or []:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise InputError(f"{option} {item!r}: expected name=value")
+        try:
+            value = float(text)
+        except ValueError:
+            raise InputError(f"{option} {item!r}: {text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise InputError(f"{option} {item!r}: value must be finite")
+        out[name] = value
+    return out
+
+
+class flag_errors:
+    """Context manager: in an InputError's message, every setting name of ``flags`` (a whole word) becomes the
+    option's flag (library messages name keys and values; the command line adds flag names)."""
+
+    def __init__(self, flags: Mapping[str, str]):
+        self.flags = flags
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if isinstance(exc, InputError):
+            message = str(exc)
+            for key, option in self.flags.items():
+                message = re.sub(rf"(?<![\w-]){re.escape(key)}(?![\w-])", option, message)
+            if message != str(exc):
+                raise InputError(message) from None
+        return False
+
+
+def run(command, debug: bool) -> int:
+    """Call ``command()`` and turn its outcome into an exit code, with one line on stderr for a failure."""
+    try:
+        return int(command())
+    except InputError as exc:
+        _report(exc, debug)
+        return 2
+    except ComputationError as exc:
+        _report(exc, debug)
+        return 1
+    except KeyboardInterrupt:
+        print("greybox: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # argparse's --help into a closed pipe
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except Exception as exc:  # a bug: still one line unless --debug
+        _report(exc, debug, prefix="internal error: ")
+        return 1
+
+
+def _report(exc: BaseException, debug: bool, prefix: str = "") -> None:
+    if debug:
+        traceback.print_exc()
+    message = " ".join(str(exc).split()) or type(exc).__name__
+    print(f"greybox: error: {prefix}{message}", file=sys.stderr)

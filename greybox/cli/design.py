@@ -1,0 +1,37 @@
+"""``greybox design SPEC.toml``: a digital RS controller from a spec file (pole placement, Youla shaping)."""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import LazyProgress, add_outputs, say, warn
+
+__all__ = ["register"]
+
+
+def register(sub) -> None:
+    """Add the ``design`` subcommand."""
+    p = sub.add_parser("design", help="design a digital RS controller from a spec file (pole placement, Youla shaping)",
+                       description="Pole placement with fixed parts, sensitivity shaping by a convex Youla–Kučera "
+                       "program (clarabel), optional reduction, and verification on a fine grid.")
+    p.add_argument("spec", metavar="SPEC.toml", help="design spec")
+    add_outputs(p, json_help="write R, S, P, margins, templates, checks and the Youla report",
+                plot_help="plot |S_yp| and |S_up| with their templates")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Design, print, write JSON and the plot."""
+    from control_design.design import design
+    from control_design.spec import load_spec
+    from greybox.outputs import save_figure, write_json
+
+    spec = load_spec(args.spec)
+    result = design(spec, progress=LazyProgress() if spec.robustness is not None else None)
+    warn(result.warnings)
+    say(result.text())
+    if args.json:
+        write_json(args.json, result.to_dict())
+    if args.plot:
+        save_figure(result.plot(), args.plot)
+    return 0

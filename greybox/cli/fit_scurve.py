@@ -1,0 +1,92 @@
+"""``greybox fit-scurve DATA.csv ...``: fit the astigmatic pick-up model to measured S-curves (one file, or a batch)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .common import ProgressBar, add_outputs, flag_errors, named_values, say, warn
+
+__all__ = ["register"]
+
+FLAGS = {"starts": "--starts", "dz_unit": "--dz-unit", "hessian": "--hessian", "jobs": "--jobs"}
+
+
+def register(sub) -> None:
+    """Add the ``fit-scurve`` subcommand."""
+    p = sub.add_parser("fit-scurve",
+                       help="fit the astigmatic pick-up model to measured S-curves (IPOPT with exact derivatives)",
+                       description="Fit the focus-error S-curve model to a CSV file (or, in batch mode, to many files "
+                       "in parallel). Start values come from the curve; no initial values are needed.")
+    p.add_argument("inputs", nargs="+", metavar="DATA.csv", help="CSV file(s), folder(s) or glob pattern(s)")
+    p.add_argument("--model", choices=("gaussian", "analytical"), default="gaussian",
+                   help="Gaussian beam (numerical) or uniform ellipse (closed form); default gaussian")
+    p.add_argument("--free", metavar="P1,P2", help="comma-separated parameters to fit (replaces the default set)")
+    p.add_argument("--fix", nargs="+", action="extend", metavar="NAME=VALUE", help="fix parameters at values")
+    p.add_argument("--starts", type=int, default=4, help="multi-start candidates, 1 to 7 (default 4)")
+    p.add_argument("--hessian", choices=("gauss-newton", "exact"), default="gauss-newton",
+                   help="IPOPT Hessian: Gauss–Newton JᵀJ (default) or the exact Hessian")
+    p.add_argument("--dz-unit", choices=("m", "mm", "um", "nm"), help="unit of a column named plain 'dz'")
+    add_outputs(p, json_help="write the fit report as JSON",
+                plot_help="plot data, fit, residuals, linear gain and lock-on range")
+    p.add_argument("--sensitivity-plot", metavar="OUT.png", help="plot the feature sensitivities")
+    p.add_argument("--jobs", type=int, default=1, help="parallel processes in batch mode (default 1)")
+    p.add_argument("--out-dir", metavar="DIR", help="batch mode: folder for <file>.json and summary.csv "
+                   "(default scurve_fits)")
+    p.add_argument("--plots", action="store_true", help="batch mode: also write <file>.png")
+    p.set_defaults(func=run)
+
+
+def _is_batch(inputs: list[str]) -> bool:
+    return len(inputs) > 1 or any(any(ch in item for ch in "*?[") or Path(item).is_dir() for item in inputs)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fit one file (text, --json, --plot) or a batch (<file>.json per input and summary.csv)."""
+    with flag_errors(FLAGS):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from greybox.dvd.batch import collect_inputs, fit_files, summary_csv
+    from greybox.dvd.scurve_features import plot_sensitivities
+    from greybox.dvd.scurve_fit import fit_scurve
+    from greybox.dvd.scurve_io import read_scurve_csv
+    from greybox.errors import InputError
+    from greybox.outputs import save_figure, write_json
+
+    free = [n.strip() for n in args.free.split(",") if n.strip()] if args.free else None
+    fix = named_values(args.fix, "--fix")
+    options = dict(model=args.model, free=free, fix=fix or None, starts=args.starts, hessian=args.hessian)
+    if not _is_batch(args.inputs):
+        if args.plots or args.out_dir:
+            raise InputError("--plots and --out-dir are for batch mode (several files, a folder or a pattern)")
+        fit = fit_scurve(read_scurve_csv(args.inputs[0], dz_unit=args.dz_unit), **options)
+        warn(fit.warnings)
+        say(fit.text())
+        if args.json:
+            write_json(args.json, fit.to_dict())
+        if args.plot:
+            save_figure(fit.plot(), args.plot)
+        if args.sensitivity_plot:
+            save_figure(plot_sensitivities(fit.relative_sensitivities), args.sensitivity_plot)
+        return 0
+
+    if args.json or args.plot or args.sensitivity_plot:
+        raise InputError("in batch mode use --out-dir (one JSON per file and summary.csv) and --plots, not --json/--plot")
+    if args.jobs < 1:
+        raise InputError(f"--jobs must be at least 1, got {args.jobs}")
+    paths = collect_inputs(args.inputs)
+    out_dir = Path(args.out_dir or "scurve_fits")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = fit_files(paths, out_dir=out_dir, jobs=args.jobs, dz_unit=args.dz_unit, plots=args.plots,
+                     progress=ProgressBar(len(paths), "fitting"), **options)
+    summary_csv(rows, out_dir / "summary.csv")
+    failed = [r for r in rows if r["status"] != "ok"]
+    for row in failed:
+        print(f"greybox: error: {row['message']}", file=sys.stderr)
+    say(f"{len(rows) - len(failed)} of {len(rows)} files fitted; summary in {out_dir / 'summary.csv'}")
+    if any(r["status"] == "failed" for r in failed):
+        return 1
+    return 2 if failed else 0

@@ -1,0 +1,86 @@
+"""``greybox identify MODEL.toml DATA.csv --controller CTRL``: closed-loop output-error identification."""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import ProgressBar, add_outputs, flag_errors, named_values, say
+
+__all__ = ["register"]
+
+FLAGS = {"algorithm": "--algorithm", "schedule": "--schedule", "f0": "--f0", "lambda1": "--lambda1",
+         "lambda0": "--lambda0", "alpha": "--alpha", "excitation": "--excitation"}
+
+
+def register(sub) -> None:
+    """Add the ``identify`` subcommand."""
+    p = sub.add_parser("identify", help="closed-loop output-error identification (RLS-2, IGM-1, IGM-2, GM-2)",
+                       description="Estimate θ of a grey-box model from closed-loop data (r, y) with a known RS "
+                       "controller; θ̂(0) is the model file's values.")
+    p.add_argument("model", metavar="MODEL.toml")
+    p.add_argument("data", metavar="DATA.csv", help="columns r and y (optional u, k, t)")
+    p.add_argument("--controller", required=True, metavar="CTRL", help="TOML [controller] R, S or design JSON")
+    p.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2", "mimo"), default="rls2",
+                   help="mimo: the multivariable RLS (2.30), with a state-space controller [controller] A, B, C, D")
+    p.add_argument("--excitation", choices=("reference", "input"), default="reference")
+    p.add_argument("--theta0", nargs="+", action="extend", metavar="NAME=VALUE", help="override θ̂(0)")
+    p.add_argument("--schedule", choices=("decreasing", "constant", "variable", "constant_trace"),
+                   default="variable", help="RLS-2 gain schedule (default variable forgetting)")
+    p.add_argument("--lambda1", type=float, default=0.95, help="forgetting factor λ1 (initial, for variable)")
+    p.add_argument("--lambda0", type=float, default=0.99, help="variable-forgetting rate λ0")
+    p.add_argument("--f0", type=float, default=1000.0, help="F(0) = f0·I")
+    p.add_argument("--alpha", type=float, default=None, help="gradient gain α (IGM/GM)")
+    p.add_argument("--passes", type=int, default=1, help="passes over the data")
+    add_outputs(p, json_help="write θ̂, Γ(θ̂), the validation and the status as JSON",
+                plot_help="parameter and ε° evolution")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Identify, print the estimate and its validation, write JSON and the plot."""
+    with flag_errors(FLAGS):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from fitting.identify import identify, identify_mimo
+    from fitting.io import read_closed_loop_csv, read_state_space_controller
+    from fitting.paa import PAASettings
+    from greybox.errors import InputError
+    from greybox.modelfile import load_model
+    from greybox.outputs import save_figure, write_json
+    from greybox.rs import read_controller
+
+    if args.passes < 1:
+        raise InputError(f"--passes must be at least 1, got {args.passes}")
+    model = load_model(args.model)
+    theta0 = named_values(args.theta0, "--theta0")
+    for name in theta0:
+        if name not in model.parameters:
+            raise InputError(f"--theta0 {name}: {args.model} has no parameter {name!r}")
+    start = model.parameters.with_values(theta0).theta() if theta0 else None
+    data = read_closed_loop_csv(args.data, min_samples=10 * model.d0)
+    common = dict(excitation=args.excitation, theta0=start, passes=args.passes, model_source=str(args.model),
+                  data_source=str(args.data))
+    if args.algorithm == "mimo":
+        controller = read_state_space_controller(args.controller, model.n_outputs, model.n_inputs)
+        settings = PAASettings(algorithm="rls2", schedule=args.schedule, f0=args.f0, lambda1=args.lambda1,
+                               lambda0=args.lambda0)
+        report = identify_mimo(model, controller, np.atleast_2d(data.r), np.atleast_2d(data.y), settings=settings,
+                               **common)
+    else:
+        R, S = read_controller(args.controller)
+        settings = PAASettings(algorithm=args.algorithm, schedule=args.schedule, f0=args.f0, lambda1=args.lambda1,
+                               lambda0=args.lambda0, alpha=args.alpha)
+        total = data.y.size * args.passes
+        bar = ProgressBar(total, "identifying") if total > 200_000 else None
+        report = identify(model, R, S, data.r, data.y, settings=settings, history=bool(args.plot), progress=bar,
+                          **common)
+    say(report.text())
+    if args.json:
+        write_json(args.json, report.to_dict())
+    if args.plot and args.algorithm != "mimo":
+        save_figure(report.plot(), args.plot)
+    return 0

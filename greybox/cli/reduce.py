@@ -1,0 +1,39 @@
+"""``greybox reduce INPUT --order r``: balanced truncation of a controller JSON or a state-space .mat/.npz."""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import add_outputs, say, warn
+
+__all__ = ["register"]
+
+
+def register(sub) -> None:
+    """Add the ``reduce`` subcommand."""
+    p = sub.add_parser("reduce", help="balanced truncation of a controller JSON or a state-space .mat/.npz",
+                       description="Balanced truncation (discrete or continuous), unstable and marginal parts kept.")
+    p.add_argument("input", metavar="INPUT", help="controller .json (R, S, optional HS, HR, Ts) or .mat/.npz "
+                   "(A, B, C, optional D and dt or Ts)")
+    p.add_argument("--order", type=int, required=True, help="order of the reduced model (nS for a controller)")
+    add_outputs(p, json_help="write hsv, order, error_bound and hinf_error")
+    p.add_argument("--output", metavar="OUT.npz", help="write the reduced A, B, C, D (and dt)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Reduce, print, write JSON and the reduced arrays."""
+    from control_design.reduction import reduce_file
+    from greybox.errors import InputError
+    from greybox.outputs import write_json, write_npz
+
+    report = reduce_file(args.input, args.order)
+    warn(report.warnings)
+    say(report.text())
+    if args.output:
+        if report.kind == "controller":
+            raise InputError("--output .npz is for state-space inputs; a controller is written with --json")
+        write_npz(args.output, report.arrays())
+    if args.json:
+        write_json(args.json, report.to_dict())
+    return 0

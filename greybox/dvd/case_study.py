@@ -1,0 +1,337 @@
+"""The DVD focus loop from a configuration file: set-up, the three procedures, and the whole case study.
+
+:func:`setup_focus` reads a focus configuration (``data/dvd_focus.toml``), builds the loop (the actuator sampled at fs,
+the S-curve fitted to a CSV file or given by parameters), designs K_act and, unless a controller file replaces it or
+the procedure runs the standard controller, K_RS3 against the actuator's uncertainty set. The result is a
+:class:`FocusSetup` whose methods run the start-up, the focus jump and the PSD comparison with the configured
+settings. :func:`run_case_study` runs all of them plus the failure modes and returns a :class:`CaseStudy` with its
+figures, JSON and Markdown report.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from greybox.errors import InputError
+from greybox.rs import RSController, load_controller
+
+from .actuator import load_actuator, uncertainty_set
+from .config import FocusConfig, load_focus_config
+from .controllers import RSDesign, StandardDesign, designed_controller, standard_controller
+from .focus_loop import FocusLoop
+from .optics import SCurveModel, default_parameters
+from .procedures import JumpResult, StartupResult, run_jump, run_startup
+from .report import case_study_markdown
+from .study import ControllerComparison, compare_psd, plot_psd, plot_sup, plot_syp, robustness_over_actuator
+
+__all__ = ["FocusSetup", "PSDStudy", "CaseStudy", "setup_focus", "run_case_study", "PROCEDURES"]
+
+PROCEDURES = ("startup", "jump", "psd")
+
+
+@dataclass
+class FocusSetup:
+    """A configured focus loop with its controllers.
+
+    Attributes
+    ----------
+    config : FocusConfig
+        The parsed configuration.
+    loop : FocusLoop
+        Actuator, S-curve, DAC and computation delay.
+    scurve_source : str
+        Where the S-curve came from (the fit's file, residual and IPOPT status, or "given parameters").
+    standard : StandardDesign
+        K_act and its capture controller.
+    designed : RSDesign or None
+        K_RS3 when it was designed here.
+    chosen : RSController or None
+        The controller compared with K_act: K_RS3, or the one read from a controller file.
+    from_file : bool
+        ``chosen`` came from a controller file.
+    warnings : list of str
+        From the S-curve fit and the designs.
+    """
+
+    config: FocusConfig
+    loop: FocusLoop
+    scurve_source: str
+    standard: StandardDesign
+    designed: RSDesign | None
+    chosen: RSController | None
+    from_file: bool = False
+    warnings: list[str] = field(default_factory=list)
+
+    def main_controller(self, procedure: str) -> RSController:
+        """The controller that runs ``procedure`` ("startup" or "jump"): the file's or K_RS3 when the configuration
+        says ``controller = "designed"``, K_act otherwise."""
+        if self.from_file or self.config[procedure]["controller"] == "designed":
+            return self.chosen
+        return self.standard.controller
+
+    def describe(self) -> str:
+        """One line: the S-curve, its slope and zero crossing, fs and the computation delay."""
+        loop = self.loop
+        return (f"S-curve {self.scurve_source}; slope {loop.slope_V_per_um:.4g} V/µm at {loop.zero_crossing_um:+.3f} "
+                f"µm; fs = {1 / loop.Ts:g} Hz, computation delay {loop.delay} sample(s)")
+
+    def startup(self, *, loop: FocusLoop | None = None, present: bool | None = None,
+                ramp_rate_V_per_s: float | None = None) -> StartupResult:
+        """The configured start-up; ``present``, ``ramp_rate_V_per_s`` and ``loop`` override the configuration (the
+        failure modes of the case study)."""
+        cfg, s = self.config, self.config["startup"]
+        disc = cfg.disc(f_rot_hz=s["f_rot_hz"], deviation_um=s["deviation_um"],
+                        present=s["disc_present"] if present is None else present)
+        sequence = cfg.sequence()
+        if ramp_rate_V_per_s is not None:
+            sequence = replace(sequence, ramp_rate_V_per_s=ramp_rate_V_per_s)
+        return run_startup(self.loop if loop is None else loop, main=self.main_controller("startup"),
+                           capture=self.standard.capture, disc=disc, sequence=sequence, duration_s=s["duration_s"],
+                           focus_offset_um=s["focus_offset_um"], lock_tolerance_um=s["lock_tolerance_um"],
+                           seed=cfg["disc"]["seed"])
+
+    def jump(self) -> JumpResult:
+        """The configured focus jump on a dual-layer disc."""
+        cfg, j = self.config, self.config["jump"]
+        disc = cfg.disc(f_rot_hz=j["f_rot_hz"], deviation_um=j["deviation_um"], layers=2)
+        return run_jump(self.loop, main=self.main_controller("jump"), capture=self.standard.capture, disc=disc,
+                        sequence=cfg.sequence(), distance_um=j["distance_um"], kick_V=j["kick_V"],
+                        jump_at_s=j["jump_at_s"], duration_s=j["duration_s"], fade_s=j["fade_s"],
+                        lock_tolerance_um=j["lock_tolerance_um"], seed=cfg["disc"]["seed"])
+
+    def psd(self, progress=None) -> PSDStudy:
+        """K_act against the chosen controller: e_F PSD with the worst-case disc at every f_rot, and robustness over
+        the actuator's uncertainty box."""
+        cfg, p = self.config, self.config["psd"]
+        controllers = [self.standard.controller, self.chosen]
+        comparison = compare_psd(self.loop, controllers, [cfg.disc(f_rot_hz=f) for f in p["f_rot_hz"]],
+                                 duration_s=p["duration_s"], settle_s=p["settle_s"], fade_s=p["fade_s"],
+                                 segment_target=p["segment_samples"], seed=cfg["disc"]["seed"],
+                                 depth_of_focus_um=cfg["accuracy"]["depth_of_focus_um"], progress=progress)
+        robustness = robustness_over_actuator(self.loop, controllers, cfg.uncertainty_box,
+                                              points=cfg["robustness"]["points"])
+        return PSDStudy(self, comparison, robustness)
+
+
+@dataclass
+class PSDStudy:
+    """The PSD comparison and the robustness table of one :class:`FocusSetup`."""
+
+    setup: FocusSetup
+    comparison: ControllerComparison
+    robustness: dict
+
+    def to_dict(self) -> dict:
+        """Controllers (margins, rms error, harmonics), robustness, and both designs."""
+        designed = self.setup.designed
+        return {**self.comparison.to_dict(), "robustness": self.robustness, "standard": self.setup.standard.to_dict(),
+                "designed": designed.to_dict() if designed else None}
+
+    def text(self) -> str:
+        """Margins, PSD at the harmonics and robustness, one line per controller and case."""
+        lines = []
+        for c in self.comparison.to_dict()["controllers"]:
+            m = c["margins"]
+            lines.append(f"{c['name']} (order {c['order']}): modulus margin {m['modulus']:.3f}, phase margin "
+                         f"{m['phase_deg']:.1f}°, gain margin {m['gain_db']:.1f} dB, crossover "
+                         f"{', '.join(f'{f:.0f}' for f in m['gain_crossovers_hz'])} Hz")
+            for case in c["cases"]:
+                cells = "  ".join(f"{h['f_hz']:g} Hz {h['psd_db']:.1f} dB" for h in case["harmonics"])
+                lines.append(f"  f_rot {case['f_rot_hz']:g} Hz: rms {case['rms_error_um']:.4f} µm, max "
+                             f"{case['max_abs_error_um']:.4f} µm; PSD {cells}")
+        rob = self.robustness
+        for r in rob["controllers"]:
+            verdict = "all stable" if r["all_stable"] else f"UNSTABLE at {len(r['unstable_points'])} points"
+            lines.append(f"{r['name']} over {rob['n_plants']} actuator plants: {verdict}, min modulus margin "
+                         f"{r['min_modulus']:.3f}, min phase margin {r['min_phase_deg']:.1f}°")
+        return "\n".join(lines)
+
+    def plot(self):
+        """|S_yp| of both loops above the e_F PSD at each rotation frequency."""
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        f_rots = self.setup.config["psd"]["f_rot_hz"]
+        fig, axes = plt.subplots(1 + len(f_rots), 1, figsize=(8, 4 * (1 + len(f_rots))))
+        plot_syp(self.setup.loop, self.comparison.controllers, f_rot=f_rots, ax=axes[0])
+        for ax, f in zip(axes[1:], f_rots):
+            plot_psd(self.comparison, f, ax=ax)
+        fig.tight_layout()
+        return fig
+
+
+def setup_focus(config_path: str | Path, controller_path: str | Path | None = None, *,
+                procedure: str = "psd") -> FocusSetup:
+    """Read a focus configuration and build the loop and its controllers.
+
+    K_RS3 is designed unless a controller file replaces it or ``procedure`` runs the standard controller
+    (``[startup]`` / ``[jump]`` ``controller = "standard"``).
+
+    Parameters
+    ----------
+    config_path : str or Path
+        The focus configuration (TOML; ``data/dvd_focus.toml`` documents every key).
+    controller_path : str or Path, optional
+        An RS controller file (TOML ``[controller] R, S`` or design JSON) to use instead of K_RS3; a file at another
+        Ts is refused.
+    procedure : {"startup", "jump", "psd"}
+        What will be run.
+
+    Returns
+    -------
+    FocusSetup
+
+    Raises
+    ------
+    InputError
+        When the configuration, the actuator model, the S-curve data or the controller file is not valid.
+    ComputationError
+        When the S-curve fit or a controller design fails.
+    """
+    if procedure not in PROCEDURES:
+        raise InputError(f"procedure must be one of {', '.join(PROCEDURES)}, got {procedure!r}")
+    cfg = load_focus_config(config_path)
+    lp, sc = cfg["loop"], cfg["scurve"]
+    actuator = load_actuator(cfg.actuator_path, Ts=cfg.Ts, delay=lp["computation_delay"],
+                             theta=lp["actuator_theta"] or None)
+    warnings: list[str] = []
+    if cfg.scurve_csv is not None:
+        from .scurve_fit import fit_scurve
+        from .scurve_io import read_scurve_csv
+
+        fit = fit_scurve(read_scurve_csv(cfg.scurve_csv, dz_unit=sc["dz_unit"]), model=sc["model"])
+        warnings += fit.warnings
+        scurve = SCurveModel(fit.kind, fit.parameters)
+        source = f"fitted to {cfg.scurve_csv} ({fit.kind}, rms residual {fit.rms_residual:.3g} V, IPOPT {fit.status})"
+    else:
+        names = set(default_parameters(sc["model"]).names)
+        for key in sc["parameters"]:
+            if key not in names:
+                raise InputError(f"{cfg.source}: [scurve] parameters: unknown S-curve parameter {key!r}")
+        scurve = SCurveModel(sc["model"], default_parameters(sc["model"]).with_values(sc["parameters"]))
+        source = f"given parameters ({sc['model']})"
+    loop = FocusLoop(actuator, scurve, lp["dac_limit_V"])
+    A, B, d = loop.design_plant()
+    standard = standard_controller(A, B, d, loop.Ts, **cfg["standard"])
+    designed, chosen = None, None
+    if controller_path is not None:
+        chosen = load_controller(controller_path, Ts=loop.Ts)
+    elif procedure == "psd" or cfg[procedure]["controller"] == "designed":
+        thetas = uncertainty_set(actuator, cfg.uncertainty_box, points=cfg["robustness"]["points"])
+        designed = designed_controller(A, B, d, loop.Ts, standard.controller,
+                                       check_plants=[loop.design_plant(t) for t in thetas[1:]], **cfg["designed"])
+        warnings += designed.warnings
+        chosen = designed.controller
+    return FocusSetup(cfg, loop, source, standard, designed, chosen, from_file=controller_path is not None,
+                      warnings=warnings)
+
+
+@dataclass
+class CaseStudy:
+    """Everything the case study computed, its figures and its report.
+
+    Attributes
+    ----------
+    setup : FocusSetup
+        The configured loop and controllers.
+    startup, startup_no_disc, startup_fast_ramp, startup_fast_ramp_linear : StartupResult
+        The nominal start-up and the three failure modes (no disc; a ramp six times faster; the same with the
+        S-curve replaced by its slope).
+    jump : JumpResult
+        The focus jump.
+    psd : PSDStudy
+        The PSD comparison and robustness.
+    elapsed_s : float
+        Wall time of the whole study.
+    """
+
+    setup: FocusSetup
+    startup: StartupResult
+    startup_no_disc: StartupResult
+    startup_fast_ramp: StartupResult
+    startup_fast_ramp_linear: StartupResult
+    jump: JumpResult
+    psd: PSDStudy
+    elapsed_s: float
+
+    def figures(self) -> dict:
+        """File name → matplotlib figure: the analogues of seed Figs. 3.4, 4.2, 4.3 and 4.4, |S_up| and the jump."""
+        loop, comparison = self.setup.loop, self.psd.comparison
+        f_rots = self.setup.config["psd"]["f_rot_hz"]
+        bound = None if self.setup.from_file else self.setup.config["designed"]["sup_max_db"]
+        figures = {"fig_3_4_startup.png": self.startup.plot(), "fig_3_4_startup_fast_ramp.png": self.startup_fast_ramp.plot(),
+                   "fig_4_2_syp.png": plot_syp(loop, comparison.controllers, f_rot=f_rots),
+                   "fig_sup.png": plot_sup(loop, comparison.controllers, bound_db=bound),
+                   "fig_jump.png": self.jump.plot()}
+        for k, f in enumerate(f_rots):
+            figures[f"fig_4_{3 + k}_psd_{f:g}hz.png"] = plot_psd(comparison, f)
+        return figures
+
+    def figure_names(self) -> list[str]:
+        """The file names of :meth:`figures`, without drawing them."""
+        f_rots = self.setup.config["psd"]["f_rot_hz"]
+        names = ["fig_3_4_startup.png", "fig_3_4_startup_fast_ramp.png", "fig_4_2_syp.png", "fig_sup.png",
+                 "fig_jump.png"] + [f"fig_4_{3 + k}_psd_{f:g}hz.png" for k, f in enumerate(f_rots)]
+        return sorted(names)
+
+    def to_dict(self) -> dict:
+        """The data of ``case_study.json``."""
+        s, loop = self.setup, self.setup.loop
+        return {"config": s.config.source, "scurve": s.scurve_source, "slope_V_per_um": loop.slope_V_per_um,
+                "zero_crossing_um": loop.zero_crossing_um, "fs_hz": 1 / loop.Ts, "computation_delay": loop.delay,
+                "actuator": loop.actuator.parameters.as_dict(), "standard": s.standard.to_dict(),
+                "designed": s.designed.to_dict() if s.designed else None, "startup": self.startup.to_dict(),
+                "startup_no_disc": self.startup_no_disc.to_dict(), "startup_fast_ramp": self.startup_fast_ramp.to_dict(),
+                "startup_fast_ramp_linear_scurve": self.startup_fast_ramp_linear.to_dict(), "jump": self.jump.to_dict(),
+                "psd": self.psd.comparison.to_dict(), "robustness": self.psd.robustness,
+                "figures": self.figure_names(), "elapsed_s": self.elapsed_s}
+
+    def markdown(self, *, figure_dir: str = ".") -> str:
+        """The Markdown report (``docs/dvd_case_study.md``), figures linked relative to ``figure_dir``."""
+        return case_study_markdown(json.loads(json.dumps(self.to_dict())), figure_dir=figure_dir)
+
+    def text(self) -> str:
+        """PSD comparison, start-up and jump summaries."""
+        return "\n".join([self.psd.text(), self.startup.text(), self.jump.text()])
+
+
+def run_case_study(config_path: str | Path, controller_path: str | Path | None = None, *,
+                   progress=None) -> CaseStudy:
+    """The whole DVD focus case study: start-up, failure modes, focus jump, PSD comparison and robustness.
+
+    Parameters
+    ----------
+    config_path : str or Path
+        The focus configuration.
+    controller_path : str or Path, optional
+        A controller file to use instead of the designed K_RS3.
+    progress : callable, optional
+        ``progress(done, total, row)`` while the PSD simulations run.
+
+    Returns
+    -------
+    CaseStudy
+
+    Raises
+    ------
+    InputError
+        As :func:`setup_focus`.
+    ComputationError
+        When a design or the S-curve fit fails.
+    """
+    t0 = time.perf_counter()
+    setup = setup_focus(config_path, controller_path)
+    fast_rate = 6 * setup.config["startup"]["ramp_rate_V_per_s"]
+    startup = setup.startup()
+    no_disc = setup.startup(present=False)
+    fast = setup.startup(ramp_rate_V_per_s=fast_rate)
+    fast_linear = setup.startup(loop=setup.loop.linearised(), ramp_rate_V_per_s=fast_rate)
+    jump = setup.jump()
+    psd = setup.psd(progress=progress)
+    return CaseStudy(setup, startup, no_disc, fast, fast_linear, jump, psd, elapsed_s=time.perf_counter() - t0)
+

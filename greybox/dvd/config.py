@@ -1,0 +1,188 @@
+"""DVD focus-loop configuration files (TOML) → a validated :class:`FocusConfig`.
+
+Every section and key is optional except ``[loop] actuator`` and the S-curve source; defaults are the values of
+``data/dvd_focus.toml``, which documents each key. Unknown keys, wrong types, out-of-range values and missing files
+are :class:`~greybox.errors.InputError`\\ s naming the file and the key. The S-curve is either measured data to fit
+(``[scurve] csv``, fitted by the caller with :mod:`fitting`) or given parameters (``[scurve] parameters``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from .disc import Disc
+from greybox.errors import InputError
+from .focus_loop import Sequence, segment_length
+from greybox.inputs import read_toml
+
+__all__ = ["FocusConfig", "load_focus_config", "focus_config_from_dict", "SCHEMA"]
+
+# section → key → (default, kind); kinds: pos, nonneg, num, int, frac, str, bool, list (of numbers), pair, choice:a|b
+SCHEMA: dict[str, dict[str, tuple]] = {
+    "loop": {"actuator": (None, "str"), "actuator_theta": ({}, "table"), "fs_hz": (88200.0, "pos"),
+             "computation_delay": (1, "int"), "dac_limit_V": (2.0, "pos")},
+    "scurve": {"csv": (None, "str"), "dz_unit": (None, "str"), "model": ("gaussian", "choice:gaussian|analytical"),
+               "parameters": ({}, "table")},
+    "disc": {"deviation_um": (500.0, "nonneg"), "harmonics": ([1.0, 0.10, 0.05, 0.025], "list"),
+             "noise_rms_V": (0.002, "nonneg"), "eccentricity_um": (50.0, "nonneg"), "layer_spacing_um": (55.0, "pos"),
+             "reflectivity": ([1.0, 1.0], "pair"), "seed": (0, "int")},
+    "standard": {"crossover_hz": (2000.0, "pos"), "phase_margin_deg": (40.0, "pos"), "integrator_ratio": (10.0, "pos"),
+                 "rolloff_ratio": (10.0, "pos")},
+    "designed": {"band_hz": ([12.0, 140.0], "pair"), "modulus_margin": (0.5, "frac"), "sup_max_db": (36.0, "num"),
+                 "youla_order": (60, "int"), "order": (3, "int"), "fast_pole": (0.3, "frac"),
+                 "robust_modulus_margin": (0.29, "nonneg")},
+    "startup": {"controller": ("designed", "choice:designed|standard"), "f_rot_hz": (5.0, "nonneg"),
+                "deviation_um": (100.0, "nonneg"), "focus_offset_um": (300.0, "num"), "ramp_V": ([0.0, 0.6], "pair"),
+                "ramp_rate_V_per_s": (10.0, "pos"), "integrator_delay_s": (0.002, "nonneg"),
+                "sigma_fraction": (0.3, "frac"), "peak_fraction": (0.5, "frac"), "duration_s": (0.08, "pos"),
+                "lock_tolerance_um": (1.0, "pos"), "disc_present": (True, "bool")},
+    "jump": {"controller": ("designed", "choice:designed|standard"), "f_rot_hz": (15.0, "nonneg"),
+             "deviation_um": (500.0, "nonneg"), "distance_um": (55.0, "num"), "kick_V": (1.0, "pos"),
+             "jump_at_s": (0.03, "pos"), "duration_s": (0.05, "pos"), "fade_s": (0.02, "nonneg"),
+             "lock_tolerance_um": (1.0, "pos")},
+    "psd": {"f_rot_hz": ([15.0, 33.0], "list"), "duration_s": (1.0, "pos"), "settle_s": (0.1, "nonneg"),
+            "fade_s": (0.05, "nonneg"), "segment_samples": (32768, "int")},
+    "robustness": {"f0_hz": (0.2, "frac"), "zeta": (0.5, "frac"), "sens_mm_per_V": (0.3, "frac"), "points": (3, "int")},
+    "accuracy": {"depth_of_focus_um": (0.2, "pos")},
+}
+
+
+@dataclass(frozen=True)
+class FocusConfig:
+    source: str
+    base: Path
+    sections: dict
+
+    def __getitem__(self, section: str) -> dict:
+        return self.sections[section]
+
+    @property
+    def actuator_path(self) -> Path:
+        return _resolve(self.base, self["loop"]["actuator"])
+
+    @property
+    def scurve_csv(self) -> Path | None:
+        csv = self["scurve"]["csv"]
+        return None if csv is None else _resolve(self.base, csv)
+
+    @property
+    def Ts(self) -> float:
+        return 1.0 / self["loop"]["fs_hz"]
+
+    @property
+    def uncertainty_box(self) -> dict[str, float]:
+        """Relative half-ranges of the actuator's uncertainty, by parameter name ([robustness])."""
+        return {k: v for k, v in self["robustness"].items() if k != "points"}
+
+    def disc(self, *, f_rot_hz: float, deviation_um: float | None = None, layers: int = 1, present: bool = True) -> Disc:
+        d = self["disc"]
+        return Disc(f_rot_hz=f_rot_hz, deviation_um=d["deviation_um"] if deviation_um is None else deviation_um,
+                    harmonics=tuple(d["harmonics"]), eccentricity_um=d["eccentricity_um"], layers=layers,
+                    layer_spacing_um=d["layer_spacing_um"], reflectivity=tuple(d["reflectivity"]),
+                    noise_rms_V=d["noise_rms_V"], present=present)
+
+    def sequence(self) -> Sequence:
+        s = self["startup"]
+        return Sequence(sigma_fraction=s["sigma_fraction"], peak_fraction=s["peak_fraction"],
+                        ramp_low_V=s["ramp_V"][0], ramp_high_V=s["ramp_V"][1],
+                        ramp_rate_V_per_s=s["ramp_rate_V_per_s"], integrator_delay_s=s["integrator_delay_s"])
+
+
+def _resolve(base: Path, name: str) -> Path:
+    p = Path(name)
+    return p if p.is_absolute() else base / p
+
+
+def load_focus_config(path: str | Path) -> FocusConfig:
+    path = Path(path)
+    doc = read_toml(path, what="TOML focus-loop configuration")
+    return focus_config_from_dict(doc, source=str(path), base=path.parent)
+
+
+def _value(value, kind: str, where: str):
+    def number(v, w):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise InputError(f"{w} must be a finite number, got {v!r}")
+        return float(v)
+
+    if kind == "str":
+        if not isinstance(value, str) or not value:
+            raise InputError(f"{where} must be a non-empty string, got {value!r}")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise InputError(f"{where} must be true or false, got {value!r}")
+        return value
+    if kind == "table":
+        if not isinstance(value, Mapping):
+            raise InputError(f"{where} must be a table of name = number")
+        return {str(k): number(v, f"{where}.{k}") for k, v in value.items()}
+    if kind.startswith("choice:"):
+        options = kind[7:].split("|")
+        if value not in options:
+            raise InputError(f"{where} must be one of {', '.join(options)}, got {value!r}")
+        return value
+    if kind in ("list", "pair"):
+        if not isinstance(value, list) or not value or (kind == "pair" and len(value) != 2):
+            raise InputError(f"{where} must be a list of {'two ' if kind == 'pair' else ''}numbers, got {value!r}")
+        return [number(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    v = number(value, where)
+    if kind == "int":
+        if v != int(v) or v < 0:
+            raise InputError(f"{where} must be a non-negative whole number, got {value!r}")
+        return int(v)
+    if kind == "pos" and v <= 0:
+        raise InputError(f"{where} must be positive, got {value!r}")
+    if kind == "nonneg" and v < 0:
+        raise InputError(f"{where} must be non-negative, got {value!r}")
+    if kind == "frac" and not 0 < v < 1:
+        raise InputError(f"{where} must be between 0 and 1, got {value!r}")
+    return v
+
+
+def focus_config_from_dict(doc: Mapping, *, source: str = "<focus config>", base: Path = Path(".")) -> FocusConfig:
+    unknown = sorted(set(doc) - set(SCHEMA))
+    if unknown:
+        raise InputError(f"{source}: unknown section [{unknown[0]}]; allowed: {', '.join(SCHEMA)}")
+    sections = {}
+    for name, keys in SCHEMA.items():
+        table = doc.get(name, {})
+        if not isinstance(table, Mapping):
+            raise InputError(f"{source}: [{name}] must be a table")
+        bad = sorted(set(table) - set(keys))
+        if bad:
+            raise InputError(f"{source}: [{name}] has unknown key {bad[0]!r}; allowed: {', '.join(keys)}")
+        sections[name] = {k: (_value(table[k], kind, f"{source}: [{name}] {k}") if k in table else default)
+                          for k, (default, kind) in keys.items()}
+    loop, sc = sections["loop"], sections["scurve"]
+    if loop["actuator"] is None:
+        raise InputError(f"{source}: [loop] actuator is missing (the actuator model file, e.g. dvd_focus_actuator.toml)")
+    if (sc["csv"] is None) == (not sc["parameters"]):
+        raise InputError(f"{source}: [scurve] needs exactly one of csv (measured data to fit) or parameters")
+    checks = [
+        ("designed", "band_hz", lambda b: 0 < b[0] < b[1] < 0.5 * loop["fs_hz"], "must be 0 < f1 < f2 < fs/2"),
+        ("designed", "order", lambda v: v >= 2, "must be at least 2 (the fixed parts H_S, H_R take one degree each)"),
+        ("designed", "youla_order", lambda v: v >= 1, "must be at least 1"),
+        ("startup", "ramp_V", lambda r: r[0] < r[1], "must be [low, high] with low < high"),
+        ("psd", "f_rot_hz", lambda fs: all(0 < f < 0.05 * loop["fs_hz"] for f in fs), "must be positive and well below fs"),
+        ("psd", "segment_samples", lambda v: v >= 256, "must be at least 256"),
+        ("jump", "distance_um", lambda v: v != 0, "must be non-zero (> 0: layer 0 → 1, < 0: layer 1 → 0)"),
+        ("robustness", "points", lambda v: v >= 2, "must be at least 2"),
+        ("standard", "phase_margin_deg", lambda v: v < 80, "must be below 80°"),
+    ]
+    for section, key, ok, text in checks:
+        if not ok(sections[section][key]):
+            raise InputError(f"{source}: [{section}] {key} = {sections[section][key]!r} {text}")
+    psd = sections["psd"]
+    if psd["settle_s"] >= psd["duration_s"]:
+        raise InputError(f"{source}: [psd] settle_s must be shorter than duration_s")
+    window = int(round((psd["duration_s"] - psd["settle_s"]) * loop["fs_hz"]))
+    for f in psd["f_rot_hz"]:
+        segment = segment_length(loop["fs_hz"], f, psd["segment_samples"])
+        if window < segment:
+            raise InputError(f"{source}: [psd] duration_s − settle_s gives {window} samples, fewer than one Welch "
+                             f"segment at f_rot = {f:g} Hz ({segment}); lengthen duration_s or shorten segment_samples")
+    return FocusConfig(source=source, base=base, sections=sections)

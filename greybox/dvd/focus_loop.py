@@ -1,0 +1,474 @@
+r"""The DVD focus loop in discrete time, with the nonlinear S-curve between the disc and the controller.
+
+One sample k (sampling period Ts = 1/fs):
+
+    z(k)   = C0 x(k)                                  lens position (µm), actuator sampled exactly (ZOH)
+    e_F(k) = Σ_l ρ_l E(z_d(k) + Δ_l − z(k)) + e_0 + n(k)   the S-curve E of each layer l (spacing Δ_l, reflectivity ρ_l),
+    Σ(k)   = Σ_l ρ_l Σ_E(z_d(k) + Δ_l − z(k))             offset e_0 and noise n(k); the sum signal
+    S(q⁻¹) u_c(k) = R(q⁻¹) e_F(k)                      the RS controller (q⁰ term first), closed modes only
+    u(k)   = sat(u_base + u_c(k))                     DAC output, held over one period (ZOH)
+    x(k+1) = A0 x(k) + B0 u(k − d)                    d samples of computation delay
+
+The loop's plant for design, from u to −e_F, is q⁻ᵈ k_s B/A with k_s the S-curve slope at its zero crossing.
+The controller's past outputs are the *applied* ones (u − u_base after saturation): the RS form of anti-windup.
+
+A small sequencer runs inside the same step, so start-up and focus jumps are simulated sample by sample:
+
+=========  ==========================================================================================
+mode       what happens, and when it moves on
+=========  ==========================================================================================
+search     the lens is ramped (triangle between two voltages); → armed when Σ ≥ threshold
+armed      ramping; → peak when e_F passes the peak level (a fraction of the S-curve's first peak)
+peak       ramping; → capture at the zero crossing of e_F (e_F ≤ 0): the loop is closed, u_base = ramp
+capture    capture controller (the standard lead-lag without its integrator); → locked after the delay
+locked     the main controller, integrator on; a jump command → kick
+kick       u_base + kick for n_kick samples (u_base takes the last closed-loop output) → coast → brake
+brake      u_base − kick for n_brake samples → reclose
+reclose    open loop at u_base; → capture as soon as Σ ≥ threshold (the target layer's S-curve)
+=========  ==========================================================================================
+
+In capture and locked, Σ < threshold means focus is lost and the sequencer returns to search.
+
+The step is one CasADi SX Function (state, input_k, constants) ↦ (state_next, outputs_k); ``mapaccum`` runs it over
+chunks of 4096 samples, natively compiled (:mod:`greybox.compiled`) and cached. The constants (plant matrices,
+controller coefficients, thresholds, timings) are inputs of the compiled Function, so one library serves every
+controller and configuration of the same sizes. :func:`run_python_loop` calls the same step once per sample: the
+baseline of ``benchmarks/bench_focus.py`` and a check in the tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property, lru_cache
+
+import casadi as ca
+import numpy as np
+
+from greybox.compiled import compiled
+from .disc import Disc
+from greybox.errors import ComputationError, InputError
+from .optics import SCurveModel
+from .scurve_features import scurve_features
+from greybox.rs import RSController
+from greybox.statespace import ParametricStateSpace
+
+__all__ = [
+    "MODES", "FocusLoop", "Sequence", "SimulationResult", "run_python_loop", "CHUNK",
+]
+
+MODES = ("search", "armed", "peak", "capture", "locked", "kick", "coast", "brake", "reclose")
+SEARCH, ARMED, PEAK, CAPTURE, LOCKED, KICK, COAST, BRAKE, RECLOSE = range(len(MODES))
+CHUNK = 4096
+_OUTPUTS = ("e", "sigma", "z", "u", "mode")
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """Thresholds and timings of the sequencer (volts, seconds; fractions refer to the S-curve)."""
+
+    sigma_fraction: float = 0.3        # Σ threshold, fraction of Σ at the zero crossing ("focus OK")
+    peak_fraction: float = 0.5         # peak detection level, fraction of the first S-curve peak above the baseline
+    ramp_low_V: float = 0.0
+    ramp_high_V: float = 0.6
+    ramp_rate_V_per_s: float = 10.0
+    integrator_delay_s: float = 2e-3
+    kick_V: float = 0.0                # signed; 0 = no jump
+    kick_samples: int = 0
+    coast_samples: int = 0
+    brake_samples: int = 0
+
+    def __post_init__(self):
+        for key in ("sigma_fraction", "peak_fraction"):
+            v = getattr(self, key)
+            if not 0 < v < 1:
+                raise InputError(f"{key} must be between 0 and 1, got {v!r}")
+        if not self.ramp_high_V > self.ramp_low_V:
+            raise InputError(f"ramp_high_V ({self.ramp_high_V}) must exceed ramp_low_V ({self.ramp_low_V})")
+        if not self.ramp_rate_V_per_s > 0:
+            raise InputError(f"ramp_rate_V_per_s must be positive, got {self.ramp_rate_V_per_s!r}")
+        if self.integrator_delay_s < 0:
+            raise InputError(f"integrator_delay_s must be non-negative, got {self.integrator_delay_s!r}")
+
+
+class _Layout:
+    """Named slices of one flat vector: one list of (name, size) serves the SX views and the numpy packing."""
+
+    def __init__(self, items):
+        self.slices, start = {}, 0
+        for name, size in items:
+            self.slices[name] = slice(start, start + size)
+            start += size
+        self.size = start
+
+    def views(self, v):
+        return {name: v[s] for name, s in self.slices.items()}
+
+    def pack(self, **values) -> np.ndarray:
+        out = np.zeros(self.size)
+        for name, s in self.slices.items():
+            if name not in values:
+                raise KeyError(name)
+            out[s] = np.ravel(values[name])
+        return out
+
+
+def _layouts(nx: int, nd: int, nc: int):
+    h = nc - 1
+    state = _Layout([("x", nx), ("ubuf", nd), ("eh", h), ("uh", h), ("mode", 1), ("timer", 1), ("ramp", 1),
+                     ("dir", 1), ("ubase", 1)])
+    const = _Layout([("A0", nx * nx), ("B0", nx), ("C0", nx), ("scurve", 12), ("offset", 1), ("polarity", 1),
+                     ("layer_dz", 2), ("rho", 2), ("Rc", nc), ("Sc", nc), ("Rm", nc), ("Sm", nc), ("ramp", 3),
+                     ("sigma_thr", 1), ("peak_level", 1), ("n_int", 1), ("u_limit", 1), ("kick", 1),
+                     ("n_kick", 1), ("n_coast", 1), ("n_brake", 1)])
+    return state, const
+
+
+@lru_cache(maxsize=None)
+def _step(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
+    state, const = _layouts(nx, nd, nc)
+    xs, w, ps = ca.SX.sym("x", state.size), ca.SX.sym("w", 3), ca.SX.sym("p", const.size)
+    X, P = state.views(xs), const.views(ps)
+    zd, noise, command = w[0], w[1], w[2]
+    A0 = ca.reshape(P["A0"], nx, nx)
+    z = ca.dot(P["C0"], X["x"])
+    if kind == "linear":  # the linear-gain stand-in: e = k_s (dz − dz_zc), Σ constant (p[0] = k_s V/m, p[1] = Σ, p[2] = dz_zc)
+        dz_, p_ = ca.SX.sym("dz"), ca.SX.sym("p", 12)
+        scurve = ca.Function("linear_scurve", [dz_, p_], [p_[0] * (dz_ - p_[2]), p_[1]])
+    else:
+        scurve = SCurveModel(kind).function
+    e, sigma = P["offset"], 0
+    for layer in range(layers):  # a single-layer disc skips the second S-curve (half the work per sample)
+        el, sl = scurve((zd + P["layer_dz"][layer] - z) * 1e-6, P["scurve"])
+        e, sigma = e + P["rho"][layer] * el, sigma + P["rho"][layer] * sl
+    e_meas = e + noise
+    e_loop = P["polarity"] * e_meas
+    mode, timer = X["mode"], X["timer"]
+    thr, done = P["sigma_thr"], lambda n: timer >= n - 1  # noqa: E731
+    is_ = lambda m: mode == m  # noqa: E731
+    lost = sigma < thr
+    coast_or_brake = ca.if_else(P["n_coast"] > 0, COAST, BRAKE)
+    new_mode = ca.if_else(is_(SEARCH), ca.if_else(sigma >= thr, ARMED, SEARCH),
+               ca.if_else(is_(ARMED), ca.if_else(lost, SEARCH, ca.if_else(e_loop >= P["peak_level"], PEAK, ARMED)),
+               ca.if_else(is_(PEAK), ca.if_else(lost, SEARCH, ca.if_else(e_loop <= 0, CAPTURE, PEAK)),
+               ca.if_else(is_(CAPTURE), ca.if_else(lost, SEARCH, ca.if_else(done(P["n_int"]), LOCKED, CAPTURE)),
+               ca.if_else(is_(LOCKED), ca.if_else(lost, SEARCH, ca.if_else(command > 0.5, KICK, LOCKED)),
+               ca.if_else(is_(KICK), ca.if_else(done(P["n_kick"]), coast_or_brake, KICK),
+               ca.if_else(is_(COAST), ca.if_else(done(P["n_coast"]), BRAKE, COAST),
+               ca.if_else(is_(BRAKE), ca.if_else(done(P["n_brake"]), RECLOSE, BRAKE),
+               ca.if_else(sigma >= thr, CAPTURE, RECLOSE)))))))))
+    searching = new_mode <= PEAK
+    closed = ca.logic_or(new_mode == CAPTURE, new_mode == LOCKED)
+    ubase = ca.if_else(ca.logic_and(mode == PEAK, new_mode == CAPTURE), X["ramp"],
+            ca.if_else(ca.logic_and(mode == LOCKED, new_mode == KICK), X["ubase"] + X["uh"][0], X["ubase"]))
+    e_all = ca.vertcat(e_loop, X["eh"])
+    R = ca.if_else(new_mode == CAPTURE, P["Rc"], P["Rm"])
+    S = ca.if_else(new_mode == CAPTURE, P["Sc"], P["Sm"])
+    uc = (ca.dot(R, e_all) - ca.dot(S[1:], X["uh"])) / S[0]
+    u_open = ca.if_else(searching, X["ramp"],
+             ca.if_else(new_mode == KICK, ubase + P["kick"],
+             ca.if_else(new_mode == BRAKE, ubase - P["kick"], ubase)))
+    u_limit = P["u_limit"]
+    u = ca.fmin(ca.fmax(ca.if_else(closed, ubase + uc, u_open), -u_limit), u_limit)
+    uc_applied = ca.if_else(closed, u - ubase, 0)
+    lo, hi, rate = P["ramp"][0], P["ramp"][1], P["ramp"][2]
+    ramp_next = X["ramp"] + X["dir"] * rate
+    direction = ca.if_else(ramp_next >= hi, -1, ca.if_else(ramp_next <= lo, 1, X["dir"]))
+    ramp_next = ca.if_else(searching, ca.fmin(ca.fmax(ramp_next, lo), hi), X["ramp"])
+    direction = ca.if_else(searching, direction, X["dir"])
+    if nd > 0:
+        applied = X["ubuf"][0]
+        ubuf = ca.vertcat(X["ubuf"][1:nd], u) if nd > 1 else u
+    else:
+        applied, ubuf = u, ca.SX(0, 1)
+    x_next = ca.mtimes(A0, X["x"]) + P["B0"] * applied
+    nxt = ca.vertcat(x_next, ubuf, e_all[:-1], ca.vertcat(uc_applied, X["uh"])[:-1], new_mode,
+                     ca.if_else(new_mode == mode, timer + 1, 0), ramp_next, direction, ubase)
+    y = ca.vertcat(e_meas, sigma, z, u, new_mode)
+    name = f"{kind}_{nx}_{nd}_{nc}_{layers}"
+    return ca.Function(f"focus_step_{name}", [xs, w, ps], [nxt, y], ["x", "w", "p"], ["x_next", "y"])
+
+
+@lru_cache(maxsize=None)
+def _chunk_runner(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
+    step = _step(kind, nx, nd, nc, layers)
+    return compiled(step.mapaccum(f"focus_run_{kind}_{nx}_{nd}_{nc}_{layers}", CHUNK), optimize="-O2")
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Signals of one run, per sample: e_F (V), Σ, lens z (µm), disc z_d (µm, layer 0), u (V) and the mode index."""
+
+    t: np.ndarray
+    e: np.ndarray
+    sigma: np.ndarray
+    z: np.ndarray
+    zd: np.ndarray
+    u: np.ndarray
+    mode: np.ndarray
+    Ts: float
+    zero_crossing_um: float   # defocus at which the loop locks (e_F = 0)
+    sigma_threshold: float
+    controller: str = ""
+
+    @property
+    def defocus_um(self) -> np.ndarray:
+        """z_d − z relative to the lock point (the zero crossing of layer 0), in µm."""
+        return self.zd - self.z - self.zero_crossing_um
+
+    def first(self, mode: int, after: int = 0) -> int | None:
+        hits = np.nonzero(self.mode[after:] == mode)[0]
+        return int(hits[0]) + after if hits.size else None
+
+
+@dataclass
+class FocusLoop:
+    """Actuator (sampled at the loop's Ts, with its computation delay), S-curve and limits of one focus loop.
+
+    Parameters
+    ----------
+    actuator : ParametricStateSpace
+        Continuous-time actuator sampled by exact ZOH at Ts = 1/fs, voltage in, lens position (µm) out; its
+        ``delay`` is the computation delay in samples.
+    scurve : SCurveModel
+        The fitted S-curve model (its parameter values are used).
+    u_limit_V : float
+        DAC saturation.
+    """
+
+    actuator: ParametricStateSpace
+    scurve: SCurveModel
+    u_limit_V: float = 2.0
+    linear: bool = False  # replace the S-curve by its tangent at the zero crossing (and Σ by its in-focus value)
+
+    def __post_init__(self):
+        if not self.actuator.is_siso:
+            raise InputError("the actuator must be SISO")
+        if not self.u_limit_V > 0:
+            raise InputError(f"u_limit_V must be positive, got {self.u_limit_V!r}")
+        p = self.scurve.full_parameters()
+        feats = scurve_features(self.scurve, p)
+        if feats.zero_crossing is None or not feats.slope_at_zero:
+            raise InputError("the S-curve has no zero crossing between its peaks: the loop cannot lock")
+        self._features = feats
+        self.polarity = 1.0 if feats.slope_at_zero > 0 else -1.0
+        names = self.scurve.parameters.names
+        self._offset = float(p[names.index("offset")])
+        self._p_no_offset = p.copy()
+        self._p_no_offset[names.index("offset")] = 0.0
+        _, self._sigma_focus = (float(v[0]) for v in self.scurve.fast_function(feats.zero_crossing, p))
+
+    @property
+    def Ts(self) -> float:
+        return self.actuator.Ts
+
+    @property
+    def delay(self) -> int:
+        return self.actuator.delay
+
+    @property
+    def slope_V_per_um(self) -> float:
+        """|k_s|: the S-curve slope at its zero crossing in V/µm (the loop's polarity makes it positive)."""
+        return abs(self._features.slope_at_zero) * 1e-6
+
+    @property
+    def zero_crossing_um(self) -> float:
+        return self._features.zero_crossing * 1e6
+
+    @property
+    def sigma_in_focus(self) -> float:
+        return self._sigma_focus
+
+    def linearised(self) -> "FocusLoop":
+        """The same loop with the S-curve replaced by a linear gain (its slope at the zero crossing)."""
+        return FocusLoop(self.actuator, self.scurve, self.u_limit_V, True)
+
+    @cached_property
+    def _sampled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        m = self.actuator.discrete_matrices()
+        return np.asarray(m.A), np.asarray(m.B).ravel(), np.asarray(m.C).ravel()
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A0, B0 (1-D), C0 (1-D) of the actuator sampled at Ts (evaluated once per loop)."""
+        return self._sampled
+
+    def design_plant(self, theta: dict | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+        """(A, B, d) of the loop q⁻ᵈ k_s B/A from u to −e_F (B with the q⁰ term first, b0 = 0), at actuator θ."""
+        A, B = self.actuator.siso_polynomials(theta)
+        return np.asarray(A, float), np.asarray(B, float) * self.slope_V_per_um, self.delay
+
+    def dc_gain_um_per_V(self) -> float:
+        A0, B0, C0 = self.matrices()
+        return float(C0 @ np.linalg.solve(np.eye(A0.shape[0]) - A0, B0))
+
+    def peak_level(self, fraction: float) -> float:
+        """The e_F level (loop polarity) that marks the first peak of the up-sweep."""
+        f = self._features
+        first = f.e_max if self.polarity > 0 else -f.e_min
+        base = self.polarity * self._offset
+        return base + fraction * (first - base)
+
+    # ---- running -------------------------------------------------------------------------------------------------
+    def _constants(self, capture: RSController, main: RSController, seq: Sequence, disc: Disc, nc: int) -> np.ndarray:
+        A0, B0, C0 = self.matrices()
+        nx = A0.shape[0]
+        _, const = _layouts(nx, self.delay, nc)
+        pad = lambda v: np.pad(np.asarray(v, float), (0, nc - np.size(v)))  # noqa: E731
+        n_int = max(1, int(round(seq.integrator_delay_s / self.Ts)))
+        if self.linear:
+            f = self._features
+            scurve, offset = np.r_[f.slope_at_zero, self._sigma_focus, f.zero_crossing, np.zeros(9)], 0.0
+        else:
+            scurve, offset = self._p_no_offset, self._offset
+        return const.pack(
+            A0=A0.ravel(order="F"), B0=B0, C0=C0, scurve=scurve, offset=offset, polarity=self.polarity,
+            layer_dz=disc.layer_offsets_um(), rho=disc.layer_reflectivities(),
+            Rc=pad(capture.R), Sc=pad(capture.S), Rm=pad(main.R), Sm=pad(main.S),
+            ramp=[seq.ramp_low_V, seq.ramp_high_V, seq.ramp_rate_V_per_s * self.Ts],
+            sigma_thr=seq.sigma_fraction * self._sigma_focus, peak_level=self.peak_level(seq.peak_fraction),
+            n_int=n_int, u_limit=self.u_limit_V, kick=seq.kick_V, n_kick=seq.kick_samples,
+            n_coast=seq.coast_samples, n_brake=seq.brake_samples)
+
+    def _initial_state(self, nc: int, *, mode: int, u0: float, ramp: float) -> np.ndarray:
+        A0, B0, C0 = self.matrices()
+        nx = A0.shape[0]
+        state, _ = _layouts(nx, self.delay, nc)
+        x0 = np.linalg.solve(np.eye(nx) - A0, B0 * u0)  # at rest under the constant input u0
+        return state.pack(x=x0, ubuf=np.full(self.delay, u0), eh=np.zeros(nc - 1), uh=np.zeros(nc - 1), mode=mode,
+                          timer=0, ramp=ramp, dir=1.0, ubase=u0)
+
+    def simulate(self, zd_um: np.ndarray, *, main: RSController, capture: RSController | None = None,
+                 sequence: Sequence | None = None, disc: Disc | None = None, start: str = "locked",
+                 noise: np.ndarray | None = None, commands: np.ndarray | None = None, focus_offset_um: float = 0.0,
+                 lock_layer: int = 0, python_loop: bool = False) -> SimulationResult:
+        """Run the loop over the disc deviation ``zd_um`` (one value per sample).
+
+        ``start = "locked"`` starts closed with the main controller, lens at rest in focus; ``"search"`` starts the
+        start-up sequence at the ramp's low end (lens at rest there). ``focus_offset_um`` is the disc surface's
+        position relative to the focus of the lens at rest at 0 V (a start-up sets it to where the ramp finds it).
+        ``commands`` holds 1 at the samples where a focus jump starts; ``lock_layer`` is the layer a locked start is
+        locked on (0, or 1 on a dual-layer disc). ``python_loop`` runs the reference loop.
+        """
+        seq = sequence or Sequence()
+        disc = disc or Disc(deviation_um=0.0)
+        capture = capture or main
+        for c in (main, capture):
+            if abs(c.Ts - self.Ts) > 1e-9 * self.Ts:
+                raise InputError(f"controller {c.name} has Ts = {c.Ts:g} s, the loop {self.Ts:g} s")
+        zd = np.asarray(zd_um, dtype=float).ravel()
+        n = zd.size
+        if n == 0 or not np.all(np.isfinite(zd)):
+            raise InputError("the disc deviation must be a non-empty array of finite numbers")
+        noise = np.zeros(n) if noise is None else np.asarray(noise, float).ravel()
+        commands = np.zeros(n) if commands is None else np.asarray(commands, float).ravel()
+        if noise.size != n or commands.size != n:
+            raise InputError(f"noise and commands must have {n} samples like the disc deviation")
+        nc = max(main.R.size, main.S.size, capture.R.size, capture.S.size, 2)
+        p = self._constants(capture, main, seq, disc, nc)
+        if lock_layer not in (0, 1) or (lock_layer == 1 and disc.layer_reflectivities()[1] == 0):
+            raise InputError(f"lock_layer must be 0, or 1 on a dual-layer disc; got {lock_layer!r}")
+        if start == "locked":
+            layer_dz = disc.layer_offsets_um()[lock_layer]
+            u0 = (focus_offset_um + layer_dz + float(zd[0]) - self.zero_crossing_um) / self.dc_gain_um_per_V()
+            x0 = self._initial_state(nc, mode=LOCKED, u0=u0, ramp=u0)
+        elif start == "search":
+            x0 = self._initial_state(nc, mode=SEARCH, u0=seq.ramp_low_V, ramp=seq.ramp_low_V)
+        else:
+            raise InputError(f"start must be 'locked' or 'search', got {start!r}")
+        W = np.vstack([zd + focus_offset_um, noise, commands])
+        A0 = self.matrices()[0]
+        layers = 2 if disc.layer_reflectivities()[1] != 0 else 1
+        args = ("linear" if self.linear else self.scurve.kind, A0.shape[0], self.delay, nc, layers)
+        Y = run_python_loop(_step(*args), x0, W, p) if python_loop else _run_chunks(_chunk_runner(*args), x0, W, p)
+        if not np.all(np.isfinite(Y)):
+            raise ComputationError("the focus-loop simulation diverged (non-finite signals)")
+        t = np.arange(n) * self.Ts
+        return SimulationResult(t=t, e=Y[0], sigma=Y[1], z=Y[2], zd=zd + focus_offset_um, u=Y[3],
+                                mode=Y[4].astype(int), Ts=self.Ts, zero_crossing_um=self.zero_crossing_um,
+                                sigma_threshold=seq.sigma_fraction * self._sigma_focus, controller=main.name)
+
+
+def _run_chunks(runner: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarray) -> np.ndarray:
+    n = W.shape[1]
+    out = np.empty((len(_OUTPUTS), n))
+    x = x0
+    for start in range(0, n, CHUNK):
+        block = W[:, start:start + CHUNK]
+        m = block.shape[1]
+        if m < CHUNK:
+            block = np.hstack([block, np.repeat(block[:, -1:], CHUNK - m, axis=1)])
+        X, Y = runner(x, block, p)
+        out[:, start:start + m] = np.asarray(Y)[:, :m]
+        x = np.asarray(X)[:, m - 1]
+    return out
+
+
+def run_python_loop(step: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The reference: the same step called once per sample from Python (slow; for tests and benchmarks)."""
+    x = ca.DM(x0)
+    out = np.empty((len(_OUTPUTS), W.shape[1]))
+    pd = ca.DM(p)
+    for k in range(W.shape[1]):
+        x, y = step(x, ca.DM(W[:, k]), pd)
+        out[:, k] = np.asarray(y).ravel()
+    return out
+
+
+def smooth_start(t: np.ndarray, fade_s: float) -> np.ndarray:
+    """0 → 1 raised-cosine fade over [0, fade_s] (the disc deviation eased in so the loop starts in lock)."""
+    if fade_s <= 0:
+        return np.ones_like(t)
+    return np.where(t < fade_s, 0.5 * (1 - np.cos(np.pi * np.clip(t / fade_s, 0, 1))), 1.0)
+
+
+def kick_brake_samples(loop: FocusLoop, distance_um: float, kick_V: float) -> tuple[int, int, float]:
+    """Kick and brake lengths (samples) that move the lens by ``distance_um`` and leave it nearly at rest.
+
+    The actuator's own step response s(k) (exact, with its spring) gives the position after a kick of n_k samples and a
+    brake of n_b samples: kick·(s(n_k + n_b) − 2 s(n_b)); velocity likewise. The pair minimising the miss distance plus
+    the residual velocity times one millisecond is chosen on a grid up to four times the double-integrator estimate
+    √(D/a) (vectorised). Returns (n_k, n_b, predicted miss in µm).
+    """
+    if kick_V == 0 or distance_um == 0:
+        raise InputError("a focus jump needs a non-zero distance and kick voltage")
+    if np.sign(kick_V) * np.sign(distance_um) * np.sign(loop.dc_gain_um_per_V()) < 0:
+        raise InputError("kick_V must push the lens towards the target layer (same sign as the distance)")
+    A0, B0, C0 = loop.matrices()
+    # acceleration per volt above the resonance: from two steps of the step response (s(2) ≈ a Ts² for a ZOH input)
+    x, s = np.zeros_like(B0), []
+    estimate = None
+    while estimate is None or len(s) < 4 * estimate + 20:
+        s.append(float(C0 @ x))
+        x = A0 @ x + B0
+        if estimate is None and len(s) > 8:
+            a = abs(s[-1]) * 2 / ((len(s) - 1 - loop.delay) * loop.Ts) ** 2 * abs(kick_V)
+            estimate = int(np.ceil(np.sqrt(abs(distance_um) / a) / loop.Ts)) if a > 0 else 1000
+            estimate = min(estimate, 1500)
+    s = np.asarray(s)
+    k = np.arange(1, (s.size - 2) // 2 + 1)
+    nk, nb = np.meshgrid(k, k, indexing="ij")
+    pos = kick_V * (s[nk + nb] - 2 * s[nb])
+    vel = kick_V * ((s[nk + nb] - s[nk + nb - 1]) - 2 * (s[nb] - s[nb - 1])) / loop.Ts  # µm/s
+    cost = np.abs(pos - distance_um) + np.abs(vel) * 1e-3
+    i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    return int(nk[i, j]), int(nb[i, j]), float(pos[i, j] - distance_um)
+
+
+def welch_psd(x: np.ndarray, Ts: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided PSD by Welch's method (Hann window, 50 % overlap, mean removed): (f Hz, PSD units²/Hz)."""
+    from scipy.signal import welch
+
+    return welch(x, fs=1.0 / Ts, window="hann", nperseg=int(nperseg), noverlap=int(nperseg) // 2, detrend="constant")
+
+
+def psd_at(f: np.ndarray, psd: np.ndarray, f_hz: float, *, bins: int = 1) -> float:
+    """The PSD peak within ±``bins`` bins of f_hz."""
+    k = int(round(f_hz / (f[1] - f[0])))
+    lo, hi = max(k - bins, 0), min(k + bins + 1, f.size)
+    return float(np.max(psd[lo:hi]))
+
+
+def segment_length(fs: float, f_rot: float, target: int = 32768) -> int:
+    """A Welch segment that holds a whole number m of revolutions (harmonics on bins), with about ``target`` samples."""
+    per_rev = fs / f_rot
+    m = max(1, int(round(target / per_rev)))
+    return int(round(m * per_rev))

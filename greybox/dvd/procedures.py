@@ -1,0 +1,303 @@
+"""Start-up (focus search and capture) and focus jumps of the DVD focus loop, and how their outcome is judged.
+
+Start-up (seed Fig. 3.4, and how drives do it): the laser is on and the lens is ramped (a triangle) through focus.
+The sequencer of :mod:`greybox.dvd.focus_loop` waits for the sum signal Σ to cross its threshold, then for the first FE
+peak, then closes the loop at the FE zero crossing with the capture controller, and enables the main controller (with
+its integrator) after a delay. A lost focus (Σ below threshold after closing) sends it back to searching.
+
+The verdict is read off the simulated signals, not assumed:
+
+- ``locked``: the run ends locked (integrator on) and the defocus stays within ``lock_tolerance_um`` of the lock point
+  from ``lock_time_s`` to the end;
+- each closing of the loop is an attempt; an attempt that loses focus is an **overshoot** and is reported with the
+  lens speed relative to the disc at closing and how far past the zero crossing it went;
+- no Σ above threshold during the whole run: **no S-curve** (no disc, or no reflection);
+- residual_rms_um and max_abs_error_um are taken over the last ``residual_window_s`` of the run when locked.
+
+Focus jump (dual-layer disc, layers about 55 µm apart): from lock on layer 0 the controller output is held, a kick
+pulse and a brake pulse (lengths from the actuator's exact step response, :func:`kick_brake_samples`) move the lens to
+layer 1, and the loop re-closes as soon as Σ sees that layer. ``relocked`` and ``jump_time_s`` (command to settled
+within tolerance of layer 1) are judged like a start-up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from greybox.rs import RSController
+
+from .disc import Disc
+from greybox.errors import InputError
+from .focus_loop import (CAPTURE, LOCKED, MODES, SEARCH, FocusLoop, Sequence, SimulationResult,
+                         kick_brake_samples, smooth_start)
+
+__all__ = ["StartupResult", "JumpResult", "run_startup", "run_jump", "settled_from", "closings", "plot_trace"]
+
+
+def settled_from(result: SimulationResult, reference_um: float, tolerance_um: float, *, after: int = 0) -> int | None:
+    """The first sample from which the loop is closed (capture or locked) and |defocus − reference| ≤ tolerance up to
+    the end, which must be locked (integrator on); None otherwise."""
+    closed = (result.mode == LOCKED) | (result.mode == CAPTURE)
+    ok = closed & (np.abs(result.defocus_um - reference_um) <= tolerance_um)
+    ok[:after] = False
+    if not ok[-1] or result.mode[-1] != LOCKED:
+        return None
+    bad = np.nonzero(~ok)[0]
+    return int(bad[-1]) + 1 if bad.size else 0
+
+
+def closings(mode: np.ndarray) -> np.ndarray:
+    """Samples at which the loop closes (the sequencer enters capture from an open-loop mode)."""
+    return np.nonzero((mode[1:] == CAPTURE) & (mode[:-1] != CAPTURE) & (mode[:-1] != LOCKED))[0] + 1
+
+
+def _attempts(result: SimulationResult) -> list[dict]:
+    """Every closing of the loop, with the relative lens speed at closing and what became of it."""
+    mode = result.mode
+    closes = closings(mode)
+    out = []
+    defocus = result.defocus_um
+    for i, k in enumerate(closes):
+        end = closes[i + 1] if i + 1 < len(closes) else mode.size
+        lost = np.nonzero(mode[k:end] == SEARCH)[0]
+        stop = k + int(lost[0]) if lost.size else end
+        speed = (defocus[k] - defocus[max(k - 1, 0)]) / result.Ts * 1e-3  # µm/s → mm/s
+        entry = {"closed_at_s": float(result.t[k]), "speed_mm_per_s": float(speed),
+                 "max_excursion_um": float(np.max(np.abs(defocus[k:stop]))) if stop > k else 0.0,
+                 "outcome": "lost focus (overshoot)" if lost.size else "held"}
+        if lost.size:
+            entry["lost_at_s"] = float(result.t[stop])
+        out.append(entry)
+    return out
+
+
+@dataclass
+class StartupResult:
+    locked: bool
+    lock_time_s: float | None
+    residual_rms_um: float | None
+    max_abs_error_um: float | None
+    attempts: list
+    failure: str | None
+    sigma_max: float
+    signals: SimulationResult
+    controller: str
+    settings: dict = field(default_factory=dict)
+    note: str | None = None  # e.g. locked, but only after overshoots
+
+    def to_dict(self) -> dict:
+        return {"locked": self.locked, "lock_time_s": self.lock_time_s, "residual_rms_um": self.residual_rms_um,
+                "max_abs_error_um": self.max_abs_error_um, "failure": self.failure, "note": self.note,
+                "attempts": self.attempts,
+                "sigma_max": self.sigma_max, "sigma_threshold": self.signals.sigma_threshold,
+                "controller": self.controller, "settings": self.settings}
+
+    def text(self) -> str:
+        lines = [f"start-up with {self.controller}: " + ("LOCKED" if self.locked else "NOT LOCKED")]
+        if self.locked:
+            lines.append(f"  lock time {self.lock_time_s * 1e3:.2f} ms; residual rms {self.residual_rms_um:.4f} µm, "
+                         f"max |error| {self.max_abs_error_um:.4f} µm")
+        for text in (self.failure, self.note):
+            if text:
+                lines.append(f"  {text}")
+        for a in self.attempts:
+            lines.append(f"  closed at {a['closed_at_s'] * 1e3:.2f} ms at {a['speed_mm_per_s']:+.1f} mm/s: "
+                         f"{a['outcome']} (max excursion {a['max_excursion_um']:.2f} µm)")
+        return "\n".join(lines)
+
+    def plot(self, axes=None):
+        return plot_trace(self.signals, axes=axes, title=f"Focus start-up, {self.controller}")
+
+
+@dataclass
+class JumpResult:
+    relocked: bool
+    jump_time_s: float | None
+    kick_samples: int
+    brake_samples: int
+    kick_V: float
+    distance_um: float
+    predicted_miss_um: float
+    residual_rms_um: float | None
+    max_abs_error_um: float | None
+    failure: str | None
+    signals: SimulationResult
+    controller: str
+    from_layer: int = 0
+    to_layer: int = 1
+
+    def to_dict(self) -> dict:
+        Ts = self.signals.Ts
+        return {"relocked": self.relocked, "jump_time_s": self.jump_time_s, "distance_um": self.distance_um,
+                "from_layer": self.from_layer, "to_layer": self.to_layer,
+                "kick_V": self.kick_V, "kick_s": self.kick_samples * Ts, "brake_s": self.brake_samples * Ts,
+                "predicted_miss_um": self.predicted_miss_um, "residual_rms_um": self.residual_rms_um,
+                "max_abs_error_um": self.max_abs_error_um, "failure": self.failure, "controller": self.controller}
+
+    def text(self) -> str:
+        head = (f"focus jump of {self.distance_um:+g} µm (layer {self.from_layer} → {self.to_layer}) with "
+                f"{self.controller}: " + ("RELOCKED" if self.relocked else "NOT RELOCKED"))
+        lines = [head, f"  kick {self.kick_V:+g} V for {self.kick_samples * self.signals.Ts * 1e3:.3f} ms, brake for "
+                       f"{self.brake_samples * self.signals.Ts * 1e3:.3f} ms"]
+        if self.relocked:
+            lines.append(f"  jump time {self.jump_time_s * 1e3:.3f} ms; residual rms {self.residual_rms_um:.4f} µm")
+        if self.failure:
+            lines.append(f"  {self.failure}")
+        return "\n".join(lines)
+
+    def plot(self, axes=None):
+        return plot_trace(self.signals, axes=axes, title=f"Focus jump, {self.controller}",
+                          reference_um=-abs(self.distance_um))  # layer 1's lock point; layer 0's is 0
+
+
+def _residual(result: SimulationResult, start: int, reference_um: float = 0.0) -> tuple[float, float]:
+    err = result.defocus_um[start:] - reference_um
+    return float(np.sqrt(np.mean(err**2))), float(np.max(np.abs(err)))
+
+
+def run_startup(loop: FocusLoop, *, main: RSController, capture: RSController, disc: Disc, sequence: Sequence,
+                duration_s: float = 0.08, focus_offset_um: float = 300.0, lock_tolerance_um: float = 1.0,
+                residual_window_s: float = 0.02, seed: int = 0) -> StartupResult:
+    """Simulate a start-up (search from the ramp's low end) and judge it."""
+    n = int(round(duration_s / loop.Ts))
+    if n < 10:
+        raise InputError(f"startup duration_s = {duration_s!r} is shorter than 10 samples")
+    t = np.arange(n) * loop.Ts
+    result = loop.simulate(disc.vertical_deviation(t), main=main, capture=capture, sequence=sequence, disc=disc,
+                           start="search", noise=disc.noise(n, seed=seed), focus_offset_um=focus_offset_um)
+    attempts = _attempts(result)
+    sigma_max = float(np.max(result.sigma))
+    k = settled_from(result, 0.0, lock_tolerance_um)
+    window = max(1, int(round(residual_window_s / loop.Ts)))
+    locked = k is not None and n - k >= window // 4
+    failure = None
+    rms = worst = None
+    if locked:
+        rms, worst = _residual(result, max(k, n - window))
+    elif sigma_max < result.sigma_threshold:
+        gain = loop.dc_gain_um_per_V()
+        reach = sorted((sequence.ramp_low_V * gain, sequence.ramp_high_V * gain))
+        where = focus_offset_um - loop.zero_crossing_um
+        outside = not reach[0] - 20 <= where <= reach[1] + 20  # 20 µm: about where Σ falls off
+        failure = (f"no S-curve: the sum signal never reached the threshold {result.sigma_threshold:.3g} "
+                   f"(max Σ = {sigma_max:.3g}); " + (
+                       f"the focus ({where:.0f} µm) lies outside the ramp's reach ({reach[0]:.0f} to {reach[1]:.0f} "
+                       "µm of lens travel)" if outside and disc.present else "no disc in the drive, or no reflection"))
+    elif not attempts:
+        failure = "the S-curve was seen but the loop never closed (no FE peak followed by a zero crossing)"
+    elif all(a["outcome"] != "held" for a in attempts):
+        a = attempts[0]
+        failure = (f"overshoot: every attempt lost focus ({len(attempts)} attempts; the first closed at "
+                   f"{a['speed_mm_per_s']:+.1f} mm/s and went {a['max_excursion_um']:.1f} µm past the zero "
+                   "crossing): the ramp is too fast for the capture range")
+    else:
+        failure = f"the loop closed but did not settle within ±{lock_tolerance_um:g} µm by the end of the run"
+    overshoots = sum(a["outcome"] != "held" for a in attempts)
+    note = (f"locked after {overshoots} overshoot(s): the ramp is too fast for a first-sweep lock"
+            if locked and overshoots else None)
+    settings = {"ramp_rate_V_per_s": sequence.ramp_rate_V_per_s, "ramp_V": [sequence.ramp_low_V, sequence.ramp_high_V],
+                "integrator_delay_s": sequence.integrator_delay_s, "focus_offset_um": focus_offset_um,
+                "lock_tolerance_um": lock_tolerance_um, "duration_s": duration_s, "disc_present": disc.present}
+    return StartupResult(locked=locked, lock_time_s=float(t[k]) if locked else None, residual_rms_um=rms,
+                         max_abs_error_um=worst, attempts=attempts, failure=failure, sigma_max=sigma_max,
+                         signals=result, controller=main.name, settings=settings, note=note)
+
+
+def run_jump(loop: FocusLoop, *, main: RSController, capture: RSController, disc: Disc, sequence: Sequence,
+             distance_um: float = 55.0, kick_V: float = 1.0, jump_at_s: float = 0.03, duration_s: float = 0.05,
+             fade_s: float = 0.02, lock_tolerance_um: float = 1.0, residual_window_s: float = 0.01,
+             seed: int = 0) -> JumpResult:
+    """Jump between the layers of a dual-layer disc and judge the re-lock: ``distance_um`` > 0 from layer 0 to layer 1
+    (away from the lens rest position), < 0 from layer 1 back to layer 0. ``kick_V`` is the pulse's magnitude; its
+    sign follows the direction.
+
+    The run starts locked with the disc's deviation eased in over ``fade_s`` (so the loop is in its steady tracking
+    state when the jump command comes at ``jump_at_s``)."""
+    if disc.layers != 2 or abs(disc.layer_spacing_um - abs(distance_um)) > 0.5 * disc.layer_spacing_um:
+        raise InputError(f"a focus jump of {distance_um:g} µm needs a dual-layer disc with about that layer spacing "
+                         f"(disc has {disc.layers} layer(s), spacing {disc.layer_spacing_um:g} µm)")
+    n = int(round(duration_s / loop.Ts))
+    k_jump = int(round(jump_at_s / loop.Ts))
+    if not 0 < k_jump < n:
+        raise InputError(f"jump_at_s = {jump_at_s!r} must lie inside the run (duration_s = {duration_s!r})")
+    kick_V = abs(kick_V) * np.sign(distance_um) * np.sign(loop.dc_gain_um_per_V())
+    nk, nb, miss = kick_brake_samples(loop, distance_um, kick_V)
+    from_layer, to_layer = (0, 1) if distance_um > 0 else (1, 0)
+    seq = replace(sequence, kick_V=kick_V, kick_samples=nk, coast_samples=0, brake_samples=nb)
+    t = np.arange(n) * loop.Ts
+    commands = np.zeros(n)
+    commands[k_jump] = 1.0
+    zd = disc.vertical_deviation(t) * smooth_start(t, fade_s)
+    result = loop.simulate(zd, main=main, capture=capture, sequence=seq, disc=disc, start="locked",
+                           noise=disc.noise(n, seed=seed), commands=commands, lock_layer=from_layer)
+    # locked on layer l, z_d + Δ_l − z = zero crossing: the defocus relative to layer 0's lock point is −Δ_l
+    target = -disc.layer_offsets_um()[to_layer]
+    k = settled_from(result, target, lock_tolerance_um, after=k_jump + nk + nb)
+    window = max(1, int(round(residual_window_s / loop.Ts)))
+    relocked = k is not None and n - k >= window // 4
+    failure, rms, worst = None, None, None
+    if relocked:
+        rms, worst = _residual(result, max(k, n - window), target)
+    else:
+        final = MODES[int(result.mode[-1])]
+        failure = (f"did not re-lock on layer {to_layer} (final mode {final}, final defocus from layer {to_layer} "
+                   f"{result.defocus_um[-1] - target:+.2f} µm)")
+    return JumpResult(relocked=relocked, jump_time_s=float(t[k] - t[k_jump]) if relocked else None, kick_samples=nk,
+                      brake_samples=nb, kick_V=kick_V, distance_um=distance_um, predicted_miss_um=miss,
+                      residual_rms_um=rms, max_abs_error_um=worst, failure=failure, signals=result,
+                      controller=main.name, from_layer=from_layer, to_layer=to_layer)
+
+
+def plot_trace(result: SimulationResult, axes=None, *, title: str = "", reference_um: float = 0.0):
+    """The FE trace of a run (the analogue of seed Fig. 3.4): e_F and Σ, the defocus with u, the sequencer's mode,
+    and a zoom of e_F and Σ over ±1.5 ms around the first closing of the loop (the S-curve as the lens passes focus).
+    ``axes``: four axes to draw into, or None for a new figure."""
+    import matplotlib
+
+    if axes is None:
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(4, 1, figsize=(8, 10), gridspec_kw={"height_ratios": [1.2, 1, 0.8, 1.2]})
+    else:
+        fig = axes[0].figure
+    t_ms = result.t * 1e3
+    axes[0].plot(t_ms, result.e, lw=0.8, label="e_F (V)")
+    axes[0].plot(t_ms, result.sigma, lw=0.8, label="Σ")
+    axes[0].axhline(result.sigma_threshold, color="grey", ls=":", lw=0.8, label="Σ threshold")
+    axes[0].set_ylabel("signal")
+    axes[0].legend(loc="upper left", fontsize=8)
+    axes[0].set_title(title)
+    defocus = result.defocus_um
+    axes[1].plot(t_ms, np.clip(defocus, -40 + min(reference_um, 0), 40 + max(reference_um, 0)), lw=0.8)
+    if reference_um:
+        axes[1].axhline(reference_um, color="grey", ls=":", lw=0.8)
+    axes[1].set_ylabel("z_d − z (µm, clipped)")
+    twin = axes[1].twinx()
+    twin.plot(t_ms, result.u, lw=0.6, color="tab:green", alpha=0.7)
+    twin.set_ylabel("u (V)", color="tab:green")
+    axes[2].step(t_ms, result.mode, where="post", lw=0.8)
+    axes[2].set_yticks(range(len(MODES)), MODES, fontsize=7)
+    axes[2].set_xlabel("t (ms)")
+    for ax in axes[1:3]:
+        ax.sharex(axes[0])
+    closes = closings(result.mode)
+    zoom = axes[3]
+    if closes.size:
+        k = int(closes[0])
+        half = int(round(1.5e-3 / result.Ts))
+        sl = slice(max(k - half, 0), min(k + half, t_ms.size))
+        zoom.plot(t_ms[sl], result.e[sl], lw=0.9, label="e_F (V)")
+        zoom.plot(t_ms[sl], result.sigma[sl], lw=0.9, label="Σ")
+        zoom.axvline(t_ms[k], color="red", lw=0.8, ls="--", label="loop closed")
+        zoom.set_title("zoom on the first closing", fontsize=9)
+        zoom.legend(loc="upper left", fontsize=8)
+    else:
+        zoom.text(0.5, 0.5, "the loop never closed", ha="center", va="center", transform=zoom.transAxes)
+    zoom.set_xlabel("t (ms)")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,260 @@
+"""Features of an S-curve and their sensitivities to the physical parameters (seed §3.3.3, photodetector design).
+
+Features of e_F(Δz), in metres and volts:
+
+- ``dz_max``, ``e_max`` and ``dz_min``, ``e_min``: the peaks (e_F' = 0), on a grid then refined by Newton's method;
+- ``zero_crossing``: where e_F = 0 between the peaks (where a focus servo locks), and ``slope_at_zero`` = e_F' there;
+- ``linear_range``: the interval around the zero crossing where e_F stays within 10% of the linear-gain line
+  slope·(Δz − zero_crossing);
+- ``lock_on_range``: the interval between the peaks.
+
+Sensitivities come from CasADi AD and the implicit-function theorem: at a peak, ∂Δz*/∂p = −(∂²e/∂Δz∂p)/(∂²e/∂Δz²)
+and ∂e*/∂p = ∂e/∂p; at the zero, ∂z0/∂p = −(∂e/∂p)/(∂e/∂Δz) and ∂slope/∂p = ∂²e/∂Δz∂p + (∂²e/∂Δz²)·∂z0/∂p.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from greybox.errors import ComputationError
+from .optics import PICKUP_PARAMETERS, SCurveModel
+
+__all__ = ["SCurveFeatures", "scurve_features", "feature_sensitivities", "FEATURES", "plot_sensitivities"]
+
+FEATURES = ("zero_crossing", "slope_at_zero", "dz_max", "e_max", "dz_min", "e_min", "lock_on_width")
+
+
+@dataclass(frozen=True)
+class SCurveFeatures:
+    """Features of one S-curve (SI units: metres, volts, volts per metre). ``zero_crossing`` is None when e_F does not
+    cross zero between the peaks (an offset larger than a peak)."""
+
+    zero_crossing: float | None
+    slope_at_zero: float | None
+    dz_max: float
+    e_max: float
+    dz_min: float
+    e_min: float
+    linear_range: tuple[float, float] | None
+    lock_on_range: tuple[float, float]
+
+    def to_dict(self, scale: float = 1.0) -> dict:
+        """Positions divided by ``scale`` (metres per output unit); the slope in volts per output unit."""
+        pos = lambda x: None if x is None else float(x) / scale  # noqa: E731
+        return {
+            "zero_crossing": pos(self.zero_crossing),
+            "slope_at_zero": None if self.slope_at_zero is None else float(self.slope_at_zero) * scale,
+            "dz_max": pos(self.dz_max),
+            "e_max": float(self.e_max),
+            "dz_min": pos(self.dz_min),
+            "e_min": float(self.e_min),
+            "linear_range": None if self.linear_range is None else [pos(v) for v in self.linear_range],
+            "lock_on_range": [pos(v) for v in self.lock_on_range],
+        }
+
+
+@lru_cache(maxsize=None)
+def _derivatives(kind: str) -> ca.Function:
+    graph = SCurveModel(kind)._graph
+    dz, p, e = graph.dz, graph.p, graph.e
+    e1 = ca.jacobian(e, dz)
+    e2 = ca.jacobian(e1, dz)
+    e_p = ca.jacobian(e, p)
+    e1_p = ca.jacobian(e1, p)
+    return ca.Function(f"scurve_derivatives_{kind}", [dz, p], [e, e1, e2, e_p, e1_p], ["dz", "p"],
+                       ["e", "e1", "e2", "e_p", "e1_p"])
+
+
+def _eval(model: SCurveModel, dz: np.ndarray, p: np.ndarray):
+    """e, ∂e/∂Δz, ∂²e/∂Δz², ∂e/∂p (n×12) and ∂²e/∂Δz∂p (n×12) at the points dz."""
+    f = _derivatives(model.kind)
+    dz = np.atleast_1d(np.asarray(dz, dtype=float))
+    rows = [f(z, p) for z in dz]  # features need only a handful of points
+    e, e1, e2 = (np.array([float(r[i]) for r in rows]) for i in range(3))
+    e_p = np.array([np.array(r[3]).ravel() for r in rows])
+    e1_p = np.array([np.array(r[4]).ravel() for r in rows])
+    return e, e1, e2, e_p, e1_p
+
+
+def _newton_peak(model, p, z, lo, hi):
+    for _ in range(30):
+        _, e1, e2, _, _ = _eval(model, np.array([z]), p)
+        if e2[0] == 0 or not np.isfinite(e2[0]):
+            break
+        step = -e1[0] / e2[0]
+        z_new = min(max(z + step, lo), hi)
+        if abs(z_new - z) <= 1e-15 + 1e-12 * abs(z):
+            z = z_new
+            break
+        z = z_new
+    return z
+
+
+def scurve_features(model: SCurveModel, values=None, dz_range: tuple[float, float] | None = None, *, n_grid: int = 2001):
+    """Features of the model's e_F(Δz) at parameter ``values`` over ``dz_range`` (metres; ±40 µm by default)."""
+    p = model.full_parameters(values)
+    lo, hi = dz_range if dz_range is not None else (-40e-6, 40e-6)
+    grid = np.linspace(lo, hi, n_grid)
+    e = model.evaluate(grid, p)
+    if not np.all(np.isfinite(e)):
+        raise ComputationError("the S-curve model is not finite on the Δz range")
+    step = grid[1] - grid[0]
+    peaks = []
+    for k in (int(np.argmax(e)), int(np.argmin(e))):
+        a, b = max(lo, grid[k] - step), min(hi, grid[k] + step)
+        peaks.append(_newton_peak(model, p, grid[k], a, b))
+    dz_max, dz_min = peaks
+    (e_max, e_min), *_ = _eval(model, np.array(peaks), p)
+    left, right = sorted((dz_max, dz_min))
+    between = (grid > left) & (grid < right)
+    zero = slope = None
+    linear = None
+    inner = grid[between]
+    if inner.size >= 2:
+        vals = e[between]
+        crossings = np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) <= 0)[0]
+        if crossings.size:
+            k = crossings[np.argmin(np.abs(inner[crossings] - 0.5 * (left + right)))]
+            zero = _bracketed_root(model, p, inner[k], inner[k + 1], vals[k])
+            slope = float(_eval(model, np.array([zero]), p)[1][0])
+            linear = _linear_range(model, p, zero, slope, left, right)
+    return SCurveFeatures(
+        zero_crossing=zero,
+        slope_at_zero=slope,
+        dz_max=float(dz_max),
+        e_max=float(e_max),
+        dz_min=float(dz_min),
+        e_min=float(e_min),
+        linear_range=linear,
+        lock_on_range=(float(left), float(right)),
+    )
+
+
+def _bracketed_root(model, p, a: float, b: float, fa: float) -> float:
+    """The zero of e_F in [a, b] (a sign change): Newton steps, bisection when a step leaves the bracket."""
+    if fa == 0:
+        return float(a)
+    z = 0.5 * (a + b)
+    for _ in range(60):
+        e, e1, *_ = _eval(model, np.array([z]), p)
+        if e[0] == 0:
+            break
+        if np.sign(e[0]) == np.sign(fa):
+            a, fa = z, e[0]
+        else:
+            b = z
+        step = z - e[0] / e1[0] if e1[0] != 0 else np.nan
+        z_new = step if a < step < b else 0.5 * (a + b)
+        if abs(z_new - z) <= 1e-15 * max(1.0, abs(z)) + 1e-18 or b - a <= 1e-17:
+            z = z_new
+            break
+        z = z_new
+    return float(z)
+
+
+def _linear_range(model, p, zero, slope, left, right, *, tolerance=0.1, n=801):
+    """Interval around ``zero`` where |e − slope·(Δz − zero)| ≤ tolerance·|slope·(Δz − zero)|."""
+    out = []
+    for end in (left, right):
+        z = np.linspace(zero, end, n)[1:]
+        e = model.evaluate(z, p)
+        line = slope * (z - zero)
+        bad = np.abs(e - line) > tolerance * np.abs(line)
+        if not bad.any():
+            out.append(float(end))
+            continue
+        k = int(np.argmax(bad))
+        if k == 0:
+            out.append(float(zero))
+            continue
+        # interpolate the 10% crossing between z[k−1] and z[k]
+        r = np.abs(e - line) / np.abs(line) - tolerance
+        out.append(float(z[k - 1] + (z[k] - z[k - 1]) * r[k - 1] / (r[k - 1] - r[k])))
+    return (min(out), max(out))
+
+
+def feature_sensitivities(model: SCurveModel, features: SCurveFeatures, values=None) -> dict[str, dict[str, float]]:
+    """∂feature/∂parameter for every feature of :data:`FEATURES` and every parameter, by AD (SI units per parameter
+    unit). Returns ``{feature: {parameter: derivative}}``; features that do not exist are left out."""
+    p = model.full_parameters(values)
+    names = [row[0] for row in PICKUP_PARAMETERS]
+    out: dict[str, dict[str, float]] = {}
+    peaks = {}
+    for tag, z in (("max", features.dz_max), ("min", features.dz_min)):
+        e, e1, e2, e_p, e1_p = _eval(model, np.array([z]), p)
+        dz_dp = -e1_p[0] / e2[0]
+        peaks[tag] = dz_dp
+        out[f"dz_{tag}"] = dict(zip(names, dz_dp.tolist()))
+        out[f"e_{tag}"] = dict(zip(names, e_p[0].tolist()))  # envelope theorem: e1 = 0 at the peak
+    width = (peaks["max"] - peaks["min"]) * (1.0 if features.dz_max >= features.dz_min else -1.0)
+    out["lock_on_width"] = dict(zip(names, width.tolist()))
+    if features.zero_crossing is not None:
+        e, e1, e2, e_p, e1_p = _eval(model, np.array([features.zero_crossing]), p)
+        z_p = -e_p[0] / e1[0]
+        out["zero_crossing"] = dict(zip(names, z_p.tolist()))
+        out["slope_at_zero"] = dict(zip(names, (e1_p[0] + e2[0] * z_p).tolist()))
+    return {k: out[k] for k in FEATURES if k in out}
+
+
+def feature_values(features: SCurveFeatures) -> dict[str, float | None]:
+    """The scalar features of :data:`FEATURES` in SI units."""
+    lo, hi = features.lock_on_range
+    return {
+        "zero_crossing": features.zero_crossing,
+        "slope_at_zero": features.slope_at_zero,
+        "dz_max": features.dz_max,
+        "e_max": features.e_max,
+        "dz_min": features.dz_min,
+        "e_min": features.e_min,
+        "lock_on_width": hi - lo,
+    }
+
+
+POSITIONS = ("zero_crossing", "dz_max", "dz_min")
+
+
+def relative_sensitivities(sens: dict, features: SCurveFeatures, parameters: dict[str, float]) -> dict:
+    """Relative sensitivities (p/F_ref)·∂F/∂p, dimensionless: the change of the feature, as a fraction of F_ref, per
+    relative change of the parameter. F_ref is the feature itself, except for positions (zero crossing and peaks),
+    which sit near Δz = 0 and are referred to the lock-on width instead. None where the parameter or F_ref is 0."""
+    values = feature_values(features)
+    width = values["lock_on_width"]
+    out = {}
+    for feature, row in sens.items():
+        F = width if feature in POSITIONS else values[feature]
+        out[feature] = {
+            name: (None if not F or not parameters[name] else float(parameters[name] / F * d)) for name, d in row.items()
+        }
+    return out
+
+
+def plot_sensitivities(relative: dict, ax=None):
+    """Grouped bars of the elasticities (one group per feature, one bar per parameter that moves anything)."""
+    import matplotlib
+
+    if ax is None:
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(9, 4.5))
+    else:
+        fig = ax.figure
+    features = list(relative)
+    params = [n for n in next(iter(relative.values())) if any((relative[f][n] or 0) != 0 for f in features)]
+    width = 0.8 / max(1, len(params))
+    colours = matplotlib.colormaps["tab20"]
+    for j, name in enumerate(params):
+        heights = [relative[f][name] or 0.0 for f in features]
+        ax.bar(np.arange(len(features)) + (j - (len(params) - 1) / 2) * width, heights, width, label=name,
+               color=colours(j % 20))
+    ax.set_xticks(np.arange(len(features)), features, rotation=20)
+    ax.axhline(0, color="black", lw=0.8)
+    ax.set_ylabel("relative sensitivity (p/F_ref)·∂F/∂p\n(positions: F_ref = lock-on width)")
+    ax.set_title("S-curve feature sensitivities")
+    ax.legend(fontsize="small", ncol=3)
+    fig.tight_layout()
+    return fig

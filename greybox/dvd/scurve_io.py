@@ -1,0 +1,139 @@
+"""CSV readers with validation: measured S-curves.
+
+An S-curve file has a header row, a Δz column named ``dz_um``, ``dz_nm``, ``dz_mm``, ``dz_m``, or ``dz`` together with an
+explicit unit, and either an ``e_F`` column or the four quadrant columns ``VA, VB, VC, VD`` (then e_F = (VA + VC) −
+(VB + VD) and Σ = VA + VB + VC + VD). Column names are matched without regard to case or surrounding spaces.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from greybox.errors import InputError
+from greybox.inputs import csv_number, read_csv_table
+
+__all__ = ["SCurveData", "read_scurve_csv", "noise_level", "DZ_UNITS", "MIN_POINTS"]
+
+DZ_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "nm": 1e-9}
+MIN_POINTS = 20
+
+
+@dataclass(frozen=True)
+class SCurveData:
+    """A measured S-curve: Δz in metres (sorted, unique), e_F, optional Σ, the file's Δz unit, and warnings."""
+
+    dz: np.ndarray
+    e: np.ndarray
+    sigma: np.ndarray | None
+    unit: str
+    source: str = "<data>"
+    warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def scale(self) -> float:
+        """Metres per unit of the file's Δz column."""
+        return DZ_UNITS[self.unit]
+
+    def dz_in_unit(self) -> np.ndarray:
+        return self.dz / self.scale
+
+
+def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None) -> SCurveData:
+    """Read and validate an S-curve CSV file.
+
+    Raises
+    ------
+    InputError
+        Naming the file and the row or column: unreadable file, no header, missing or ambiguous columns, non-numeric
+        cells, NaN or inf, fewer than 20 points, a flat or one-signed curve with no S shape.
+    """
+    path = Path(path)
+    header, data_rows = read_csv_table(path, example="dz_um, e_F, ...")
+    names = [c.lower() for c in header]
+    index = {}
+    for i, name in enumerate(names):
+        if name in index:
+            raise InputError(f"{path}: column {header[i].strip()!r} appears twice in the header")
+        index[name] = i
+
+    dz_columns = [n for n in ("dz_um", "dz_µm", "dz_nm", "dz_mm", "dz_m", "dz") if n in index]
+    if not dz_columns:
+        raise InputError(f"{path}: missing Δz column: expected one of dz_um, dz_nm, dz_mm, dz_m, or dz with its unit (dz_unit)")
+    if len(dz_columns) > 1:
+        raise InputError(f"{path}: several Δz columns ({', '.join(dz_columns)}); keep one")
+    dz_name = dz_columns[0]
+    if dz_name == "dz":
+        if dz_unit is None:
+            raise InputError(f"{path}: column 'dz' has no unit: name it dz_um, dz_nm or dz_m, or give its unit (dz_unit)")
+        unit = dz_unit
+    else:
+        unit = dz_name[3:]
+        if dz_unit is not None and DZ_UNITS.get(dz_unit) != DZ_UNITS[unit.replace("µ", "u")]:
+            raise InputError(f"{path}: dz_unit {dz_unit} contradicts the column name {dz_name!r}")
+    unit = unit.replace("µ", "u")
+    if unit not in DZ_UNITS:
+        raise InputError(f"dz_unit {unit!r}: expected one of m, mm, um, nm")
+
+    quadrants = ("va", "vb", "vc", "vd")
+    if "e_f" in index or "ef" in index:
+        signal = ["e_f" if "e_f" in index else "ef"]
+    elif all(q in index for q in quadrants):
+        signal = list(quadrants)
+    else:
+        have = [q.upper() for q in quadrants if q in index]
+        hint = f" (found only {', '.join(have)})" if have else ""
+        raise InputError(f"{path}: missing signal column: expected e_F, or the four columns VA, VB, VC, VD{hint}")
+    wanted = [dz_name, *signal]
+    values = np.empty((len(data_rows), len(wanted)))
+    for r, (number, row) in enumerate(data_rows):
+        if len(row) != len(header):
+            raise InputError(f"{path}: line {number}: {len(row)} fields, the header has {len(header)}")
+        for c, name in enumerate(wanted):
+            values[r, c] = csv_number(path, number, header[index[name]], row[index[name]])
+
+    warnings: list[str] = []
+    dz = values[:, 0] * DZ_UNITS[unit]
+    if len(signal) == 1:
+        e, sigma = values[:, 1], None
+    else:
+        va, vb, vc, vd = values[:, 1:].T
+        e, sigma = (va + vc) - (vb + vd), va + vb + vc + vd
+    if np.any(np.diff(dz) < 0):
+        warnings.append(f"{path}: Δz is not sorted; rows were sorted by Δz")
+    order = np.argsort(dz, kind="stable")
+    dz, e = dz[order], e[order]
+    sigma = None if sigma is None else sigma[order]
+    unique, inverse, counts = np.unique(dz, return_inverse=True, return_counts=True)
+    if unique.size < dz.size:
+        warnings.append(f"{path}: {dz.size - unique.size} duplicate Δz rows were averaged")
+        e = np.bincount(inverse, weights=e) / counts
+        sigma = None if sigma is None else np.bincount(inverse, weights=sigma) / counts
+        dz = unique
+    if dz.size < MIN_POINTS:
+        raise InputError(f"{path}: {dz.size} distinct Δz points; at least {MIN_POINTS} are needed")
+    _check_s_shape(path, e)
+    return SCurveData(dz=dz, e=e, sigma=sigma, unit=unit, source=str(path), warnings=tuple(warnings))
+
+
+def noise_level(e: np.ndarray) -> float:
+    """Robust white-noise estimate from second differences, which cancel the curve's local slope:
+    MAD(e[i+1] − 2e[i] + e[i−1]) / 0.6745 / √6."""
+    d = np.diff(e, 2)
+    return float(np.median(np.abs(d - np.median(d))) / 0.6745 / np.sqrt(6.0))
+
+
+def _check_s_shape(path: Path, e: np.ndarray) -> None:
+    span = float(e.max() - e.min())
+    if span <= 1e-12 * max(1.0, float(np.abs(e).max())):
+        raise InputError(f"{path}: e_F is flat (all values {e[0]:g}); no S-curve to fit")
+    tail = max(2, e.size // 10)
+    baseline = float(np.median(np.concatenate([e[:tail], e[-tail:]])))
+    threshold = max(4 * noise_level(e), 0.05 * span)
+    if not (e.max() - baseline > threshold and baseline - e.min() > threshold):
+        side = "positive" if e.max() - baseline > threshold else "negative"
+        raise InputError(
+            f"{path}: e_F has only a {side} lobe about its baseline {baseline:g}; an S-curve needs a positive and a negative peak"
+        )

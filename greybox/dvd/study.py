@@ -1,0 +1,222 @@
+"""The DVD focus-loop case study: K_RS3 against K_act on |S_yp|, margins, e_F PSD and actuator uncertainty.
+
+- |S_yp| of both loops (seed Fig. 4.2), and the margins of :func:`control_design.sensitivity.margins`.
+- The e_F PSD (Welch, Hann, 50 % overlap) of the nonlinear simulated loop with the worst-case disc at each rotation
+  frequency (Figs. 4.3, 4.4), read at f_rot and its harmonics 2–4. Segments hold a whole number of revolutions, so the
+  harmonics fall on bins. The linear prediction k_s·a_h·|S_yp(f_h)| of each harmonic's amplitude is reported beside it
+  (a cross-check: the two agree while the loop stays in the S-curve's linear range).
+- Robustness: both controllers on a grid over the actuator's uncertainty box (f0 ±20 %, ζ ±50 %, sensitivity ±30 % by
+  default, three points per parameter): stability and margins at every point.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from greybox.rs import RSController
+
+from .actuator import uncertainty_set
+from .disc import Disc
+from greybox.errors import InputError
+from .focus_loop import LOCKED, FocusLoop, psd_at, segment_length, smooth_start, welch_psd
+
+from .controllers import loop_margins
+from control_design.sensitivity import Loop
+
+__all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "plot_syp", "plot_sup",
+           "plot_psd", "syp_db"]
+
+HARMONICS = 4  # f_rot and its first three harmonics
+
+
+def syp_db(loop: FocusLoop, controller: RSController, f_hz) -> np.ndarray:
+    A, B, d = loop.design_plant()
+    w = 2 * math.pi * np.asarray(f_hz, float) * loop.Ts
+    return 20 * np.log10(np.abs(Loop(A, B, d, controller.R, controller.S, loop.Ts).response("Syp", w)))
+
+
+@dataclass
+class PSDCase:
+    f_rot_hz: float
+    controller: str
+    rms_error_um: float
+    max_abs_error_um: float
+    harmonics: list
+    stayed_locked: bool
+    f: np.ndarray = field(repr=False, default=None)
+    psd: np.ndarray = field(repr=False, default=None)
+
+    def to_dict(self) -> dict:
+        return {"f_rot_hz": self.f_rot_hz, "rms_error_um": self.rms_error_um, "max_abs_error_um": self.max_abs_error_um,
+                "stayed_locked": self.stayed_locked, "harmonics": self.harmonics}
+
+
+@dataclass
+class ControllerComparison:
+    controllers: list          # RSController
+    margins: dict              # name → Margins
+    cases: dict                # name → [PSDCase]
+    depth_of_focus_um: float
+    segment_samples: dict      # f_rot → samples per Welch segment
+
+    def to_dict(self) -> dict:
+        out = []
+        for c in self.controllers:
+            cases = self.cases[c.name]
+            harmonics = [dict(h, f_rot_hz=case.f_rot_hz) for case in cases for h in case.harmonics]
+            out.append({"name": c.name, "order": c.order, "R": c.R.tolist(), "S": c.S.tolist(),
+                        "description": c.description, "margins": self.margins[c.name].to_dict(),
+                        "rms_error_um": max(case.rms_error_um for case in cases),
+                        "max_abs_error_um": max(case.max_abs_error_um for case in cases),
+                        "within_depth_of_focus": all(case.max_abs_error_um <= self.depth_of_focus_um for case in cases),
+                        "harmonics": harmonics, "cases": [case.to_dict() for case in cases]})
+        return {"controllers": out, "depth_of_focus_um": self.depth_of_focus_um,
+                "welch_segment_samples": {str(k): v for k, v in self.segment_samples.items()}}
+
+
+def _one_case(loop: FocusLoop, controller: RSController, disc: Disc, *, duration_s, settle_s, fade_s, segment, seed):
+    n = int(round(duration_s / loop.Ts))
+    t = np.arange(n) * loop.Ts
+    zd = disc.vertical_deviation(t) * smooth_start(t, fade_s)
+    run = loop.simulate(zd, main=controller, disc=disc, start="locked", noise=disc.noise(n, seed=seed))
+    k0 = int(round(settle_s / loop.Ts))
+    if n - k0 < segment:
+        raise InputError(f"[psd] duration_s − settle_s holds {n - k0} samples, fewer than one Welch segment "
+                               f"({segment}); lengthen duration_s")
+    e = run.e[k0:]
+    f, psd = welch_psd(e, loop.Ts, segment)
+    defocus = run.defocus_um[k0:]
+    amplitudes = disc.harmonic_amplitudes_um()
+    enbw = 1.5 * (f[1] - f[0])  # Hann
+    frequencies = disc.f_rot_hz * np.arange(1, HARMONICS + 1)
+    gains = 10 ** (syp_db(loop, controller, frequencies) / 20)
+    harmonics = []
+    for h, (fh, g) in enumerate(zip(frequencies, gains), start=1):
+        a = amplitudes[h - 1] if h <= amplitudes.size else 0.0
+        predicted = loop.slope_V_per_um * a * g
+        entry = {"harmonic": h, "f_hz": float(fh), "psd_db": 10 * math.log10(max(psd_at(f, psd, fh), 1e-300)),
+                 "disc_amplitude_um": float(a)}
+        entry["linear_prediction_db"] = 10 * math.log10(predicted**2 / 2 / enbw) if predicted > 0 else None
+        harmonics.append(entry)
+    return PSDCase(disc.f_rot_hz, controller.name, float(np.sqrt(np.mean(defocus**2))), float(np.max(np.abs(defocus))),
+                   harmonics, bool(np.all(run.mode == LOCKED)), f, psd)
+
+
+def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Disc], *, duration_s: float = 1.0,
+                settle_s: float = 0.1, fade_s: float = 0.05, segment_target: int = 32768, seed: int = 0,
+                depth_of_focus_um: float = 0.2, progress=None) -> ControllerComparison:
+    """Simulate every controller with every disc (same noise for all controllers) and read the e_F PSD."""
+    A, B, d = loop.design_plant()
+    cases, segs = {c.name: [] for c in controllers}, {}
+    mg = {c.name: loop_margins(A, B, d, c.R, c.S, loop.Ts) for c in controllers}
+    done, total = 0, len(discs) * len(controllers)
+    for disc in discs:
+        segs[disc.f_rot_hz] = segment = segment_length(1.0 / loop.Ts, disc.f_rot_hz, segment_target)
+        for c in controllers:
+            cases[c.name].append(_one_case(loop, c, disc, duration_s=duration_s, settle_s=settle_s, fade_s=fade_s,
+                                           segment=segment, seed=seed))
+            done += 1
+            if progress:
+                progress(done, total, None)
+    return ControllerComparison(list(controllers), mg, cases, depth_of_focus_um, segs)
+
+
+def robustness_over_actuator(loop: FocusLoop, controllers: list[RSController], relative: dict, *,
+                             points: int = 3) -> dict:
+    """Stability and margins of each controller at every point of the actuator's uncertainty grid."""
+    thetas = uncertainty_set(loop.actuator, relative, points=points)
+    per = {c.name: [] for c in controllers}
+    for theta in thetas:
+        A, B, d = loop.design_plant(theta)
+        for c in controllers:
+            m = loop_margins(A, B, d, c.R, c.S, loop.Ts)
+            per[c.name].append({"theta": theta, "stable": m.stable, "modulus": m.modulus, "phase_deg": m.phase_deg,
+                                "gain_db": m.gain_db, "delay_s": m.delay_s})
+    out = {"ranges": {k: [-v, v] for k, v in relative.items()}, "points_per_parameter": points,
+           "n_plants": len(thetas), "controllers": []}
+    for c in controllers:
+        rows = per[c.name]
+        worst = min(rows, key=lambda r: r["modulus"])
+        fin = lambda v: v if math.isfinite(v) else None  # noqa: E731
+        out["controllers"].append({
+            "name": c.name, "all_stable": all(r["stable"] for r in rows),
+            "unstable_points": [r["theta"] for r in rows if not r["stable"]],
+            "min_modulus": worst["modulus"], "worst_modulus_theta": worst["theta"],
+            "min_phase_deg": fin(min(r["phase_deg"] for r in rows)),
+            "min_gain_db": fin(min(r["gain_db"] for r in rows)),
+            "min_delay_s": fin(min(r["delay_s"] for r in rows)),
+            "points": [{**r, "phase_deg": fin(r["phase_deg"]), "gain_db": fin(r["gain_db"]), "delay_s": fin(r["delay_s"])}
+                       for r in rows]})
+    return out
+
+
+def _figure(ax, size=(8, 4.5)):
+    import matplotlib
+
+    if ax is None:
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=size)
+        return fig, ax
+    return ax.figure, ax
+
+
+def plot_syp(loop: FocusLoop, controllers: list[RSController], *, f_rot=(15.0, 33.0), ax=None):
+    """|S_yp| of each loop against frequency (the analogue of seed Fig. 4.2), the rotation harmonics marked."""
+    fig, ax = _figure(ax)
+    f = np.logspace(0, math.log10(0.5 / loop.Ts), 3000)
+    for c in controllers:
+        ax.semilogx(f, syp_db(loop, c, f), label=f"{c.name} (order {c.order})")
+    for fr in f_rot:
+        for h in range(1, HARMONICS + 1):
+            ax.axvline(h * fr, color="grey", lw=0.5, ls=":")
+    ax.axhline(6.02, color="red", lw=0.7, ls="--", label="modulus margin 0.5 (+6 dB)")
+    ax.set_xlabel("f (Hz)")
+    ax.set_ylabel("|S_yp| (dB)")
+    ax.set_title("Output sensitivity of the focus loop")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_sup(loop: FocusLoop, controllers: list[RSController], *, bound_db: float | None = None, ax=None):
+    """|S_up| (noise to the actuator voltage) of each loop, with the design bound."""
+    fig, ax = _figure(ax)
+    A, B, d = loop.design_plant()
+    f = np.logspace(0, math.log10(0.5 / loop.Ts), 3000)
+    w = 2 * math.pi * f * loop.Ts
+    for c in controllers:
+        ax.semilogx(f, 20 * np.log10(np.abs(Loop(A, B, d, c.R, c.S, loop.Ts).response("Sup", w))), label=c.name)
+    if bound_db is not None:
+        ax.axhline(bound_db, color="red", lw=0.7, ls="--", label=f"design bound {bound_db:g} dB")
+    ax.set_xlabel("f (Hz)")
+    ax.set_ylabel("|S_up| (dB)")
+    ax.set_ylim(bottom=-80)  # both have a zero at Nyquist (H_R = 1 + q⁻¹; Tustin), which would squash the axis
+    ax.set_title("Input sensitivity: e_F noise to the DAC voltage")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax=None, f_max: float = 2000.0):
+    """e_F PSD of each controller at one rotation frequency (the analogue of seed Figs. 4.3 and 4.4)."""
+    fig, ax = _figure(ax)
+    for c in comparison.controllers:
+        case = next(x for x in comparison.cases[c.name] if x.f_rot_hz == f_rot)
+        sel = (case.f > 0) & (case.f <= f_max)
+        ax.semilogx(case.f[sel], 10 * np.log10(case.psd[sel]), lw=0.8, label=f"{c.name}: rms {case.rms_error_um:.3f} µm")
+        for h in case.harmonics:
+            ax.plot(h["f_hz"], h["psd_db"], "o", ms=3, color=ax.lines[-1].get_color())
+    ax.set_xlabel("f (Hz)")
+    ax.set_ylabel("PSD of e_F (dB re V²/Hz)")
+    ax.set_title(f"Focus error with the worst-case disc at f_rot = {f_rot:g} Hz")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,93 @@
+"""`greybox design` and `greybox reduce` through the real console script."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import DATA
+from cli_helpers import assert_one_line_error, run
+
+
+def test_design_json_and_plot(tmp_path):
+    proc = run("design", DATA / "design_example.toml", "--json", "d.json", "--plot", "d.png", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "d.json").read_text())
+    for key in ("R", "S", "nR", "nS", "P", "margins", "templates", "checks", "youla"):
+        assert key in data
+    for key in ("modulus", "delay_s", "phase_deg", "gain_db"):
+        assert isinstance(data["margins"][key], float)
+    for t in data["templates"]:
+        assert {"function", "upper_db", "band", "satisfied", "worst_db"} <= set(t) and t["satisfied"]
+    assert data["checks"][0]["name"] == "heavy load" and data["checks"][0]["stable"]
+    for key in ("order", "Q", "objective", "t", "status", "solve_time_s"):
+        assert key in data["youla"]
+    # an own evaluator: A S + q⁻ᵈ B R = P, and P stable
+    A, B, d = np.array([1, -1.5, 0.7]), np.array([0, 1.0, 0.5]), 2
+    R, S = np.array(data["R"]), np.array(data["S"])
+    lhs = np.polyadd(np.convolve(A, S)[::-1], np.convolve(np.concatenate([np.zeros(d), B]), R)[::-1])[::-1]
+    P = np.array(data["P"])
+    np.testing.assert_allclose(lhs[: P.size], P, atol=1e-9)
+    assert np.max(np.abs(np.roots(P))) < 1
+    assert (tmp_path / "d.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_reduce_controller_json(tmp_path):
+    assert run("design", DATA / "design_example.toml", "--json", "d.json", cwd=tmp_path).returncode == 0
+    proc = run("reduce", "d.json", "--order", "3", "--json", "r.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "small-gain" in proc.stdout
+    data = json.loads((tmp_path / "r.json").read_text())
+    for key in ("hsv", "order", "error_bound", "hinf_error"):
+        assert key in data
+    assert data["order"] == 3 and len(data["S"]) == 4
+    assert data["weighted"] and data["stability_measure"] < 1  # the design JSON carries the plant
+    assert abs(sum(data["S"])) < 1e-9  # H_S = 1 − q⁻¹ kept
+    # own evaluator: the reduced controller still stabilises the plant
+    A, B = np.array([1, -1.5, 0.7]), np.array([0, 0, 0, 1.0, 0.5])  # q⁻² B
+    P = np.polyadd(np.convolve(A, data["S"])[::-1], np.convolve(B, data["R"])[::-1])[::-1]
+    assert np.max(np.abs(np.roots(P))) < 1
+
+
+def test_reduce_state_space_npz_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((8, 8))
+    A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))
+    np.savez(tmp_path / "sys.npz", A=A, B=rng.standard_normal((8, 1)), C=rng.standard_normal((1, 8)), dt=0.01)
+    proc = run("reduce", "sys.npz", "--order", "3", "--output", "red.npz", "--json", "r.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    red = np.load(tmp_path / "red.npz")
+    assert red["A"].shape == (3, 3) and float(red["dt"]) == 0.01
+    data = json.loads((tmp_path / "r.json").read_text())
+    assert data["hinf_error"] <= data["error_bound"]
+
+
+def test_reduce_cdplayer_mat(tmp_path, shared_data):
+    proc = run("reduce", shared_data / "slicot_cdplayer.mat", "--order", "12", "--json", "cd.json", "--output",
+               "cd.npz", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "cd.json").read_text())
+    assert data["hsv"][0] == pytest.approx(1.1715e6, rel=1e-4)
+    assert data["hinf_error"] <= data["error_bound"]
+    assert "dt" not in np.load(tmp_path / "cd.npz")
+
+
+@pytest.mark.parametrize(
+    "files, args, code, fragments",
+    [
+        ({"s.toml": "[plant]\nTs = 0.1\nA = [1, -0.5]\nB = [1.0]\n[design]\ncolour = 2\n"}, ["design", "s.toml"], 2,
+         ["s.toml", "[design] has unknown key 'colour'"]),
+        ({"s.toml": "[plant\n"}, ["design", "s.toml"], 2, ["s.toml", "invalid TOML"]),
+        ({"s.toml": "[plant]\nTs = 0.1\nA = [1, -0.5]\nB = [1.0]\n[design]\npoles = [{z = 0.2}]\n"
+                    "youla_order = 2\nobjective = 'min_q'\n[[template]]\nfunction = 'Syp'\nupper_db = -60\n"},
+         ["design", "s.toml"], 1, ["Youla program is infeasible", "binding template"]),
+        ({"c.json": '{"R": [1, 0.5]}'}, ["reduce", "c.json", "--order", "1"], 2, ["c.json", "missing key 'S'"]),
+        ({"c.json": "{nope"}, ["reduce", "c.json", "--order", "1"], 2, ["c.json", "invalid JSON"]),
+        ({"x.txt": "1"}, ["reduce", "x.txt", "--order", "1"], 2, ["expected a controller .json"]),
+        ({}, ["reduce", "none.npz", "--order", "1"], 2, ["none.npz", "file not found"]),
+    ],
+)
+def test_bad_input_and_failures(tmp_path, files, args, code, fragments):
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    assert_one_line_error(run(*args, cwd=tmp_path), code, *fragments)

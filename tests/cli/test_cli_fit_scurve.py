@@ -1,0 +1,107 @@
+"""`greybox fit-scurve` through the real console script: the shipped example, bad input, and batch mode."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from conftest import DATA
+from greybox.dvd.optics import SCurveModel, default_parameters
+from cli_helpers import assert_one_line_error, run
+
+EXAMPLE = DATA / "scurve_example.csv"
+
+
+def write_curve(path, seed=0, **values):
+    model = SCurveModel("gaussian", default_parameters().with_values(values))
+    dz = np.linspace(-20, 20, 200)
+    e = model.evaluate(dz * 1e-6) + 0.005 * np.random.default_rng(seed).standard_normal(dz.size)
+    path.write_text("dz_um,e_F\n" + "\n".join(f"{z:.5f},{v:.6g}" for z, v in zip(dz, e)) + "\n")
+    return path
+
+
+def test_shipped_example(tmp_path):
+    proc = run("fit-scurve", EXAMPLE, "--json", "fit.json", "--plot", "fit.png", "--sensitivity-plot", "sens.png",
+               cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "rms residual" in proc.stdout and "zero crossing" in proc.stdout
+    data = json.loads((tmp_path / "fit.json").read_text())
+    for key in ("model", "parameters", "std_errors", "rms_residual", "r2", "features", "solver"):
+        assert key in data
+    f = data["features"]
+    for key in ("zero_crossing", "slope_at_zero", "dz_max", "e_max", "dz_min", "e_min"):
+        assert isinstance(f[key], float)
+    assert data["solver"]["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    # the generator's truth (data/make_scurve_example.py): astigmatic distance 1.1 mm, h = 45 µm, 8 mV noise; the fit
+    # model has no channel mismatch, so the residual is a little above the noise
+    assert data["parameters"]["astigmatism_mm"] == pytest.approx(1.1, rel=0.03)
+    assert data["parameters"]["detector_half_um"] == pytest.approx(45.0, rel=0.05)
+    assert 0.008 * 0.9 < data["rms_residual"] < 0.008 * 1.5
+    assert 5.0 < f["dz_max"] < 7.0 and -7.0 < f["dz_min"] < -5.0  # µm, the CSV's unit
+    for name in ("fit.png", "sens.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_analytical_model_free_and_fix(tmp_path):
+    proc = run("fit-scurve", EXAMPLE, "--model", "analytical", "--free", "astigmatism_mm,gain,offset,dz0_um",
+               "--fix", "detector_half_um=45", "--starts", "2", "--json", "a.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "a.json").read_text())
+    assert data["model"] == "analytical"
+    assert data["free"] == ["astigmatism_mm", "gain", "offset", "dz0_um"]
+    assert data["parameters"]["detector_half_um"] == 45.0
+
+
+@pytest.mark.parametrize(
+    "content, fragments",
+    [
+        ("dz_um,e_F\n" + "\n".join(f"{i},{(-1) ** i}" for i in range(10)), ["10 distinct Δz points"]),
+        ("dz_um,e_F\n1,2\n3,x\n", ["line 3, column 'e_F'", "'x' is not a number"]),
+        ("dz_um,e_F\n1,2\n3,nan\n", ["line 3", "nan is not finite"]),
+        ("position,e_F\n1,2\n", ["missing Δz column"]),
+        ("dz_um,volts\n1,2\n", ["missing signal column"]),
+        ("dz_um,e_F\n" + "\n".join(f"{i},0.25" for i in range(30)), ["flat"]),
+    ],
+)
+def test_bad_csv_exits_2(tmp_path, content, fragments):
+    (tmp_path / "bad.csv").write_text(content)
+    assert_one_line_error(run("fit-scurve", "bad.csv", cwd=tmp_path), 2, "bad.csv", *fragments)
+
+
+def test_bad_options_exit_2(tmp_path):
+    assert_one_line_error(run("fit-scurve", EXAMPLE, "--free", "focus", cwd=tmp_path), 2, "unknown parameter 'focus'")
+    assert_one_line_error(run("fit-scurve", EXAMPLE, "--fix", "gain", cwd=tmp_path), 2, "--fix 'gain'", "name=value")
+    assert_one_line_error(run("fit-scurve", EXAMPLE, "--starts", "9", cwd=tmp_path), 2, "--starts")
+    assert_one_line_error(run("fit-scurve", EXAMPLE, "--model", "ray", cwd=tmp_path), 2, "invalid choice")
+    assert_one_line_error(run("fit-scurve", "missing.csv", cwd=tmp_path), 2, "missing.csv", "file not found")
+
+
+def test_batch_mode_with_a_failing_file(tmp_path):
+    folder = tmp_path / "line"
+    folder.mkdir()
+    write_curve(folder / "unit1.csv", astigmatism_mm=1.0, detector_half_um=50.0)
+    write_curve(folder / "unit2.csv", seed=1, astigmatism_mm=1.3, detector_half_um=40.0, gain=0.7)
+    (folder / "unit3.csv").write_text("dz_um,e_F\n1,2\n")
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    proc = run("fit-scurve", folder, "--jobs", "2", "--out-dir", "out", "--model", "analytical", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr  # one file had bad input; the others were fitted
+    assert "2 of 3 files fitted" in proc.stdout
+    assert "unit3.csv" in proc.stderr and "Traceback" not in proc.stderr
+    rows = list(csv.DictReader((tmp_path / "out" / "summary.csv").open()))
+    assert [r["status"] for r in rows] == ["ok", "ok", "input error"]
+    assert float(rows[1]["astigmatism_mm"]) == pytest.approx(1.3, rel=0.05)
+    for stem in ("unit1", "unit2"):
+        assert json.loads((tmp_path / "out" / f"{stem}.json").read_text())["model"] == "analytical"
+    assert not (tmp_path / "out" / "unit3.json").exists()
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before  # inputs untouched
+
+
+def test_batch_mode_by_glob(tmp_path):
+    write_curve(tmp_path / "a.csv")
+    write_curve(tmp_path / "b.csv", seed=3)
+    proc = run("fit-scurve", "*.csv", "--out-dir", "fits", "--plots", "--model", "analytical", "--starts", "1",
+               cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "fits" / "a.png").exists() and (tmp_path / "fits" / "b.json").exists()
+    assert_one_line_error(run("fit-scurve", "*.csv", "--json", "x.json", cwd=tmp_path), 2, "batch mode")

@@ -1,0 +1,128 @@
+"""`greybox simulate` and `greybox case-study dvd` through the real console script."""
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+from conftest import DATA
+from greybox.testing import to_toml
+from cli_helpers import assert_one_line_error, run
+
+CONFIG = DATA / "dvd_focus.toml"
+
+
+def config(tmp_path, name="c.toml", **sections):
+    """The shipped configuration with absolute file paths and some keys overridden: section={key: value}."""
+    doc = tomllib.loads(CONFIG.read_text())
+    doc["loop"]["actuator"] = str(DATA / "dvd_focus_actuator.toml")
+    doc["scurve"]["csv"] = str(DATA / "scurve_example.csv")
+    for section, values in sections.items():
+        doc.setdefault(section, {}).update(values)
+    path = tmp_path / name
+    path.write_text(to_toml(doc))
+    return path
+
+
+def test_simulate_startup_json_and_plot(tmp_path):
+    proc = run("simulate", "startup", CONFIG, "--json", "s.json", "--plot", "s.png", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "s.json").read_text())
+    assert data["locked"] is True and data["controller"] == "K_RS3"
+    for key in ("lock_time_s", "residual_rms_um", "max_abs_error_um"):
+        assert isinstance(data[key], float)
+    assert data["max_abs_error_um"] < 0.2 and 0.02 < data["lock_time_s"] < 0.06
+    assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+    assert "LOCKED" in proc.stdout
+
+
+def test_simulate_startup_without_disc_reports_no_lock(tmp_path):
+    cfg = config(tmp_path, startup={"disc_present": False, "controller": "standard"})
+    proc = run("simulate", "startup", cfg, "--json", "s.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "s.json").read_text())
+    assert data["locked"] is False and data["lock_time_s"] is None and "no S-curve" in data["failure"]
+
+
+def test_simulate_jump_with_the_standard_controller(tmp_path):
+    cfg = config(tmp_path, jump={"controller": "standard"})
+    proc = run("simulate", "jump", cfg, "--json", "j.json", "--plot", "j.png", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "j.json").read_text())
+    assert data["relocked"] is True and 0 < data["jump_time_s"] < 0.01 and data["controller"] == "K_act"
+    assert (tmp_path / "j.png").exists()
+
+
+def test_simulate_psd_json_keys_and_a_controller_file(tmp_path):
+    cfg = config(tmp_path, psd={"duration_s": 0.4, "segment_samples": 16384})
+    proc = run("simulate", "psd", cfg, "--json", "p.json", "--plot", "p.png", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "p.json").read_text())
+    names = [c["name"] for c in data["controllers"]]
+    assert names == ["K_act", "K_RS3"]
+    for c in data["controllers"]:
+        assert {"name", "order", "margins", "rms_error_um", "harmonics"} <= set(c) and c["order"] == 3
+        assert [h["f_hz"] for h in c["harmonics"]] == [15, 30, 45, 60, 33, 66, 99, 132]
+        assert all(isinstance(h["psd_db"], float) for h in c["harmonics"])
+    act, rs3 = data["controllers"]
+    assert all(b["psd_db"] < a["psd_db"] for a, b in zip(act["harmonics"], rs3["harmonics"]))
+    assert rs3["margins"]["modulus"] >= 0.5
+    assert all(r["all_stable"] for r in data["robustness"]["controllers"])
+    # the designed controller, saved and given back with --controller, reproduces its own numbers
+    (tmp_path / "mine.json").write_text(json.dumps({"R": rs3["R"], "S": rs3["S"]}))
+    proc = run("simulate", "psd", cfg, "--controller", "mine.json", "--json", "q.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    again = json.loads((tmp_path / "q.json").read_text())["controllers"][1]
+    assert again["name"] == "mine"
+    np.testing.assert_allclose([h["psd_db"] for h in again["harmonics"]], [h["psd_db"] for h in rs3["harmonics"]],
+                               atol=1e-9)
+
+
+@pytest.mark.parametrize("section, values, fragment", [
+    ("startup", {"ramp_rate_V_per_s": -1.0}, "[startup] ramp_rate_V_per_s"),
+    ("psd", {"f_rot": [15.0]}, "unknown key 'f_rot'"),
+    ("designed", {"band_hz": [200.0, 100.0]}, "[designed] band_hz"),
+    ("loop", {"actuator": "missing.toml"}, "missing.toml: file not found"),
+    ("scurve", {"parameters": {"gain": 1.0}}, "exactly one of csv"),
+    ("psd", {"duration_s": 0.2}, "fewer than one Welch segment"),
+])
+def test_bad_configuration_is_one_line_exit_2(tmp_path, section, values, fragment):
+    cfg = config(tmp_path, **{section: values})
+    proc = run("simulate", "startup", cfg, cwd=tmp_path)
+    assert_one_line_error(proc, 2, fragment)
+
+
+def test_bad_inputs_name_the_file(tmp_path):
+    (tmp_path / "bad.toml").write_text("[loop\nactuator = 1")
+    assert_one_line_error(run("simulate", "psd", "bad.toml", cwd=tmp_path), 2, "bad.toml", "invalid TOML")
+    (tmp_path / "bad.csv").write_text("dz_um,e_F\n0,abc\n")
+    cfg = config(tmp_path, scurve={"csv": str(tmp_path / "bad.csv")})
+    assert_one_line_error(run("simulate", "startup", cfg, cwd=tmp_path), 2, "bad.csv")
+    (tmp_path / "c.json").write_text(json.dumps({"R": [1.0], "S": [0.0, 1.0]}))
+    assert_one_line_error(run("simulate", "startup", CONFIG, "--controller", "c.json", cwd=tmp_path), 2, "c.json", "s0")
+    assert_one_line_error(run("simulate", "walk", CONFIG, cwd=tmp_path), 2, "invalid choice")
+
+
+@pytest.mark.slow
+def test_case_study_writes_figures_json_and_report(tmp_path):
+    proc = run("case-study", "dvd", CONFIG, "--out-dir", "out", "--report", "docs/report.md", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "out"
+    for name in ("fig_3_4_startup.png", "fig_4_2_syp.png", "fig_sup.png", "fig_4_3_psd_15hz.png",
+                 "fig_4_4_psd_33hz.png", "fig_jump.png", "case_study.json"):
+        assert (out / name).exists(), name
+    data = json.loads((out / "case_study.json").read_text())
+    assert data["elapsed_s"] < 120
+    assert data["startup"]["locked"] and not data["startup_no_disc"]["locked"]
+    assert not data["startup_fast_ramp"]["locked"] and data["startup_fast_ramp_linear_scurve"]["locked"]
+    assert data["jump"]["relocked"]
+    report = (tmp_path / "docs" / "report.md").read_text()
+    assert "- [ ]" not in report and report.count("- [x]") == 7
+    assert "](../out/fig_4_2_syp.png)" in report
+
+
+def test_a_controller_file_at_another_sampling_rate_is_refused(tmp_path):
+    (tmp_path / "c.json").write_text(json.dumps({"R": [1.0, -0.5], "S": [1.0, -1.0], "Ts": 1e-3}))
+    assert_one_line_error(run("simulate", "startup", CONFIG, "--controller", "c.json", cwd=tmp_path), 2, "c.json",
+                          "Ts = 0.001")

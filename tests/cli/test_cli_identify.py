@@ -1,0 +1,110 @@
+"""`greybox identify` through the real console script."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import DATA
+from greybox.modelfile import load_model
+from greybox.simulation import simulate_closed_loop
+from cli_helpers import assert_one_line_error, run
+
+R = [0.8659, -1.2763, 0.5204]
+S = [1, -0.6283, -0.3717]
+
+
+@pytest.fixture
+def record(tmp_path):
+    model = load_model(DATA / "seed_plant.toml")
+    rng = np.random.default_rng(1)
+    N = 3000
+    r = np.repeat(np.sign(rng.standard_normal(N // 2)), 2)
+    sim = simulate_closed_loop(model, R, S, r, p=0.05 * rng.standard_normal(N))
+    (tmp_path / "clid.csv").write_text("t,r,y\n" + "\n".join(f"{k},{a},{b:.10g}" for k, (a, b) in enumerate(zip(r, sim.y))))
+    (tmp_path / "ctrl.toml").write_text(f"[controller]\nR = {R}\nS = {S}\n")
+    (tmp_path / "ctrl.json").write_text(json.dumps({"R": R, "S": S, "Ts": 1.0}))
+    return tmp_path
+
+
+@pytest.mark.parametrize("controller, algorithm", [("ctrl.toml", "rls2"), ("ctrl.json", "igm2"), ("ctrl.toml", "gm2")])
+def test_identify_recovers_the_seed_plant(record, controller, algorithm):
+    proc = run("identify", DATA / "seed_plant.toml", "clid.csv", "--controller", controller, "--algorithm", algorithm,
+               "--theta0", "theta1=0.3", "theta2=1.0", "theta3=0", "theta4=-0.5", "--passes", "2", "--json", "id.json",
+               "--plot", "id.png", cwd=record)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((record / "id.json").read_text())
+    for key in ("theta", "gamma", "algorithm", "samples", "final_eps_rms", "validation", "status"):
+        assert key in data
+    gamma = np.array(data["gamma"]["a"] + data["gamma"]["b"])
+    tol = 0.03 if algorithm == "rls2" else 0.1
+    np.testing.assert_allclose(gamma, [-1.5, 0.7, 1.0, 0.5], atol=tol)
+    assert data["samples"] == 3000 and data["status"] == "converged"
+    unc = data["validation"]["uncorrelation"]
+    assert len(unc["rn"]) == 2 and unc["threshold"] == pytest.approx(2.17 / np.sqrt(3000))
+    if algorithm == "rls2":  # the gradient methods get close but not to validation accuracy in 2 passes
+        assert unc["passed"]
+    assert (record / "id.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize(
+    "setup, args, fragments",
+    [
+        (lambda p: (p / "bad.csv").write_text("r,y\n1,2\n1,x\n"), ["bad.csv", "--controller", "ctrl.toml"],
+         ["bad.csv", "line 3, column 'y'", "'x' is not a number"]),
+        (lambda p: (p / "bad.csv").write_text("r,z\n1,2\n"), ["bad.csv", "--controller", "ctrl.toml"],
+         ["missing column 'y'"]),
+        (lambda p: (p / "bad.csv").write_text("r,y\n" + "1,2\n" * 12), ["bad.csv", "--controller", "ctrl.toml"],
+         ["12 samples", "10·d0"]),
+        (lambda p: (p / "c.toml").write_text("[controller]\nR = [1]\n"), ["clid.csv", "--controller", "c.toml"],
+         ["c.toml", "missing S"]),
+        (lambda p: None, ["clid.csv", "--controller", "ctrl.toml", "--theta0", "theta9=1"], ["no parameter 'theta9'"]),
+        (lambda p: None, ["clid.csv", "--controller", "ctrl.toml", "--lambda1", "1.5"], ["--lambda1"]),
+    ],
+)
+def test_identify_bad_input(record, setup, args, fragments):
+    setup(record)
+    assert_one_line_error(run("identify", DATA / "seed_plant.toml", *args, cwd=record), 2, *fragments)
+
+
+def test_identify_divergence_exits_1(record):
+    proc = run("identify", DATA / "seed_plant.toml", "clid.csv", "--controller", "ctrl.toml", "--algorithm", "igm1",
+               "--alpha", "50", cwd=record)
+    assert_one_line_error(proc, 1, "diverged at sample", "smaller gain")
+
+
+def test_identify_mimo_from_csv(tmp_path):
+    import sys
+
+    sys.path.insert(0, str(DATA.parent / "tests" / "fitting"))
+    from test_mimo import two_output_model
+
+    truth = np.array([1.2, 0.5, 1.0, 0.6])
+    m = two_output_model(truth).discrete_matrices()
+    K = np.array([[0.3, 0.2]])
+    rng = np.random.default_rng(2)
+    N = 4000
+    r1 = np.repeat(np.sign(rng.standard_normal(N // 4)), 4)
+    x, u_prev, rows = np.zeros(2), 0.0, []
+    for k in range(N):
+        yk = m.C @ x + 0.01 * rng.standard_normal(2)
+        rows.append(f"{r1[k]},0,{yk[0]:.10g},{yk[1]:.10g}")
+        u = float((K @ (np.array([r1[k], 0.0]) - yk))[0])
+        x = m.A @ x + m.B.ravel() * u_prev
+        u_prev = u
+    (tmp_path / "mimo.csv").write_text("r1,r2,y1,y2\n" + "\n".join(rows))
+    (tmp_path / "K.toml").write_text("[controller]\nD = [[0.3, 0.2]]\n")
+    doc = ("[model]\ntime = \"discrete\"\ndelay = 1\n[parameters]\na = 0.84\nc = 0.7\ng1 = 0.6\ng2 = 0.9\n"
+           "[matrices]\nA = [[\"a\", 1], [\"-c\", 0]]\nB = [[1], [0]]\nC = [[\"g1\", 0], [0, \"g2\"]]\n")
+    (tmp_path / "two.toml").write_text(doc)
+    proc = run("identify", "two.toml", "mimo.csv", "--controller", "K.toml", "--algorithm", "mimo", "--f0", "10",
+               "--schedule", "decreasing", "--passes", "2", "--json", "m.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "m.json").read_text())
+    got = np.array([data["theta"][k] for k in ("a", "c", "g1", "g2")])
+    assert np.all(np.abs(got - truth) <= 0.05 * truth), got
+    assert data["validation"]["in_Ds"] and data["status"] == "converged"
+    assert np.array(data["gamma"]["b"]).shape == (2, 1, 2)
+    (tmp_path / "bad.toml").write_text("[controller]\nD = [[0.3]]\n")
+    assert_one_line_error(run("identify", "two.toml", "mimo.csv", "--controller", "bad.toml", "--algorithm", "mimo",
+                              cwd=tmp_path), 2, "bad.toml", "D is 1×1, expected 1×2")

@@ -13,7 +13,6 @@ Run: python benchmarks/bench_design.py [--repeat N]
 from __future__ import annotations
 
 import argparse
-import math
 import warnings
 from pathlib import Path
 

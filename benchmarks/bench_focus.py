@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 from _common import median_time
 
-from greybox.dvd.controllers import standard_controller
 from greybox.dvd import focus_loop as fl
 from greybox.dvd.actuator import load_actuator
+from greybox.dvd.controllers import standard_controller
 from greybox.dvd.disc import Disc
 from greybox.dvd.optics import SCurveModel
 

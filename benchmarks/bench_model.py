@@ -18,13 +18,11 @@ import time
 
 import casadi as ca
 import numpy as np
-from _common import median_time
 import scipy.signal as ss
+from _common import median_time
 
 from greybox.modelfile import model_from_dict
 from greybox.testing import random_model_document
-
-
 
 
 def baseline(model):

@@ -9,8 +9,16 @@ Pole placement with fixed parts H_S, H_R (:mod:`.poles`, :mod:`.bezout`), sensit
 from .bezout import BezoutSolution, solve_bezout
 from .design import DesignResult, PlantCheck, design, design_grid, verification_grid
 from .poles import desired_polynomial, plant_poles, pole_pair, real_pole
-from .reduction import (ControllerReduction, ReducedModel, ReductionReport, balanced_truncation,
-                        hankel_singular_values, hinf_error, reduce_controller, reduce_file)
+from .reduction import (
+                        ControllerReduction,
+                        ReducedModel,
+                        ReductionReport,
+                        balanced_truncation,
+                        hankel_singular_values,
+                        hinf_error,
+                        reduce_controller,
+                        reduce_file,
+)
 from .robust_design import robust_youla, worst_level
 from .robustness import RobustnessReport, analyse, parameter_samples
 from .sensitivity import FUNCTIONS, Loop, Margins, margins, sensitivity

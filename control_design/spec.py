@@ -58,6 +58,7 @@ import numpy as np
 from greybox.errors import InputError
 from greybox.inputs import read_toml
 from greybox.polynomials import poly_mul
+from greybox.validate import check_keys, flag, polynomial, real, whole
 
 from .templates import Template, delay_template, modulus_template
 
@@ -119,35 +120,6 @@ def load_spec(path: str | Path) -> DesignSpec:
     return spec_from_dict(doc, source=str(path), base=path.parent)
 
 
-def _keys(table, allowed, where):
-    if not isinstance(table, Mapping):
-        raise InputError(f"{where} must be a table")
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise InputError(f"{where} has unknown key {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
-
-
-def _number(value, where, *, positive=False, integer=False, minimum=None):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InputError(f"{where} must be a finite number, got {value!r}")
-    if integer and int(value) != value:
-        raise InputError(f"{where} must be a whole number, got {value!r}")
-    if positive and value <= 0:
-        raise InputError(f"{where} must be positive, got {value!r}")
-    if minimum is not None and value < minimum:
-        raise InputError(f"{where} must be at least {minimum}, got {value!r}")
-    return int(value) if integer else float(value)
-
-
-def _poly(value, where, *, monic=False):
-    if not isinstance(value, list) or not value:
-        raise InputError(f"{where} must be a non-empty list of numbers")
-    arr = np.array([_number(v, f"{where}[{i}]") for i, v in enumerate(value)])
-    if monic and abs(arr[0] - 1) > 1e-12:
-        raise InputError(f"{where} must start with 1 (a0 = 1), got {arr[0]:g}")
-    return arr
-
-
 def _plant(table, where, source, base, Ts=None) -> PlantSpec:
     name = table.get("name", "check plant" if "check" in where else "design plant")
     if "model" in table:
@@ -166,26 +138,26 @@ def _plant(table, where, source, base, Ts=None) -> PlantSpec:
             if key not in model.parameters:
                 raise InputError(f"{source}: {where}.theta: {model_path} has no parameter {key!r}")
         model = model.with_parameters(
-            model.parameters.with_values({k: _number(v, f"{source}: {where}.theta.{k}") for k, v in theta.items()}))
+            model.parameters.with_values({k: real(v, f"{source}: {where}.theta.{k}") for k, v in theta.items()}))
         if not model.is_siso:
             raise InputError(f"{source}: {where}: {model_path} is not SISO")
         A, B = model.siso_polynomials()
-        delay = _number(table.get("delay", model.delay), f"{source}: {where}.delay", integer=True, minimum=0)
+        delay = whole(table.get("delay", model.delay), f"{source}: {where}.delay", minimum=0)
         if Ts is not None and abs(model.Ts - Ts) > 1e-12 * Ts:
             raise InputError(f"{source}: {where}: {model_path} has Ts = {model.Ts:g}, the design plant {Ts:g}")
         return PlantSpec(str(name), A, B, delay, model.Ts, model)
     for key in ("A", "B"):
         if key not in table:
             raise InputError(f"{source}: {where}: missing {key} (or give model = \"file.toml\")")
-    A = _poly(table["A"], f"{source}: {where}.A", monic=True)
-    b = _poly(table["B"], f"{source}: {where}.B")
+    A = polynomial(table["A"], f"{source}: {where}.A", monic=True)
+    b = polynomial(table["B"], f"{source}: {where}.B")
     if not np.any(b):
         raise InputError(f"{source}: {where}.B is all zeros")
-    delay = _number(table.get("delay", 0), f"{source}: {where}.delay", integer=True, minimum=0)
+    delay = whole(table.get("delay", 0), f"{source}: {where}.delay", minimum=0)
     if Ts is None:
         if "Ts" not in table:
             raise InputError(f"{source}: {where}: missing Ts (seconds)")
-        Ts = _number(table["Ts"], f"{source}: {where}.Ts", positive=True)
+        Ts = real(table["Ts"], f"{source}: {where}.Ts", positive=True)
     return PlantSpec(str(name), A, np.concatenate([[0.0], b]), delay, float(Ts))
 
 
@@ -198,32 +170,32 @@ def _resonant_pair(frequency_hz: float, damping: float, Ts: float) -> np.ndarray
 
 
 def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".")) -> DesignSpec:
-    _keys(doc, _TOP, f"{source}: top level")
+    check_keys(doc, _TOP, f"{source}: top level")
     for section in ("plant", "design"):
         if section not in doc:
             raise InputError(f"{source}: missing [{section}] section")
-    _keys(doc["plant"], _PLANT, f"{source}: [plant]")
+    check_keys(doc["plant"], _PLANT, f"{source}: [plant]")
     plant = _plant(doc["plant"], "[plant]", source, base)
     checks = []
     raw_checks = doc["plant"].get("check", [])
     if not isinstance(raw_checks, list):
         raise InputError(f"{source}: [[plant.check]] must be an array of tables")
     for i, table in enumerate(raw_checks):
-        _keys(table, _CHECK, f"{source}: [[plant.check]] {i}")
+        check_keys(table, _CHECK, f"{source}: [[plant.check]] {i}")
         checks.append(_plant(table, f"[[plant.check]] {i}", source, base, Ts=plant.Ts))
     design = doc["design"]
-    _keys(design, _DESIGN, f"{source}: [design]")
+    check_keys(design, _DESIGN, f"{source}: [design]")
     Ts = plant.Ts
-    HS = _poly(design.get("HS", [1.0]), f"{source}: [design].HS", monic=True)
-    HR = _poly(design.get("HR", [1.0]), f"{source}: [design].HR", monic=True)
+    HS = polynomial(design.get("HS", [1.0]), f"{source}: [design].HS", monic=True)
+    HR = polynomial(design.get("HR", [1.0]), f"{source}: [design].HR", monic=True)
     if design.get("integrator", False) is True:
         HS = poly_mul(HS, [1.0, -1.0])
     for i, im in enumerate(design.get("internal_model", [])):
         where = f"{source}: [design].internal_model[{i}]"
-        _keys(im, {"frequency_hz", "harmonics", "damping"}, where)
-        f0 = _number(im.get("frequency_hz"), f"{where}.frequency_hz", positive=True)
-        harmonics = _number(im.get("harmonics", 1), f"{where}.harmonics", integer=True, minimum=1)
-        damping = _number(im.get("damping", 0.0), f"{where}.damping", minimum=0)
+        check_keys(im, {"frequency_hz", "harmonics", "damping"}, where)
+        f0 = real(im.get("frequency_hz"), f"{where}.frequency_hz", positive=True)
+        harmonics = whole(im.get("harmonics", 1), f"{where}.harmonics", minimum=1)
+        damping = real(im.get("damping", 0.0), f"{where}.damping", minimum=0)
         for k in range(1, harmonics + 1):
             try:
                 HS = poly_mul(HS, _resonant_pair(k * f0, damping, Ts))
@@ -233,19 +205,17 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
         HR = poly_mul(HR, [1.0, 1.0])
     for i, notch in enumerate(design.get("notches", [])):
         where = f"{source}: [design].notches[{i}]"
-        _keys(notch, {"frequency_hz", "damping"}, where)
+        check_keys(notch, {"frequency_hz", "damping"}, where)
         try:
-            HR = poly_mul(HR, _resonant_pair(_number(notch.get("frequency_hz"), f"{where}.frequency_hz", positive=True),
-                                             _number(notch.get("damping", 0.0), f"{where}.damping", minimum=0), Ts))
+            HR = poly_mul(HR, _resonant_pair(real(notch.get("frequency_hz"), f"{where}.frequency_hz", positive=True),
+                                             real(notch.get("damping", 0.0), f"{where}.damping", minimum=0), Ts))
         except InputError as exc:
             raise InputError(f"{where}: {exc}") from None
     poles = design.get("poles", [])
     if not isinstance(poles, list):
         raise InputError(f"{source}: [design].poles must be a list of tables")
-    youla_order = _number(design.get("youla_order", 0), f"{source}: [design].youla_order", integer=True, minimum=0)
-    robust = design.get("robust", False)
-    if not isinstance(robust, bool):
-        raise InputError(f"{source}: [design].robust must be true or false")
+    youla_order = whole(design.get("youla_order", 0), f"{source}: [design].youla_order", minimum=0)
+    robust = flag(design.get("robust", False), f"{source}: [design].robust")
     objective = design.get("objective", "slack")
     from .youla import OBJECTIVES
 
@@ -255,22 +225,22 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
     if band is not None:
         if not isinstance(band, list) or len(band) != 2:
             raise InputError(f"{source}: [design].objective_band_hz must be [f_min, f_max]")
-        band = tuple(_number(v, f"{source}: [design].objective_band_hz") for v in band)
+        band = tuple(real(v, f"{source}: [design].objective_band_hz") for v in band)
     reduce_to = design.get("reduce_to")
     if reduce_to is not None:
-        reduce_to = _number(reduce_to, f"{source}: [design].reduce_to", integer=True, minimum=1)
-    grid_points = _number(design.get("grid_points", 400), f"{source}: [design].grid_points", integer=True, minimum=20)
-    robust_iterations = _number(design.get("robust_iterations", 8), f"{source}: [design].robust_iterations",
+        reduce_to = whole(reduce_to, f"{source}: [design].reduce_to", minimum=1)
+    grid_points = whole(design.get("grid_points", 400), f"{source}: [design].grid_points", minimum=20)
+    robust_iterations = whole(design.get("robust_iterations", 8), f"{source}: [design].robust_iterations",
                                 integer=True, minimum=1)
 
     templates = []
     margins = doc.get("margins", {})
-    _keys(margins, {"modulus", "delay_s"}, f"{source}: [margins]")
+    check_keys(margins, {"modulus", "delay_s"}, f"{source}: [margins]")
     try:
         if "modulus" in margins:
-            templates.append(modulus_template(_number(margins["modulus"], f"{source}: [margins].modulus")))
+            templates.append(modulus_template(real(margins["modulus"], f"{source}: [margins].modulus")))
         if "delay_s" in margins:
-            templates.append(delay_template(_number(margins["delay_s"], f"{source}: [margins].delay_s"), Ts))
+            templates.append(delay_template(real(margins["delay_s"], f"{source}: [margins].delay_s"), Ts))
     except InputError as exc:
         raise InputError(f"{source}: {exc}") from None
     raw_templates = doc.get("template", [])
@@ -278,15 +248,15 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
         raise InputError(f"{source}: [[template]] must be an array of tables")
     for i, t in enumerate(raw_templates):
         where = f"{source}: [[template]] {i}"
-        _keys(t, _TEMPLATE, where)
+        check_keys(t, _TEMPLATE, where)
         for key in ("function", "upper_db"):
             if key not in t:
                 raise InputError(f"{where}: missing {key}")
         f_max = t.get("f_max_hz")
         try:
-            templates.append(Template(t["function"], _number(t["upper_db"], f"{where}.upper_db"),
-                                      _number(t.get("f_min_hz", 0.0), f"{where}.f_min_hz", minimum=0),
-                                      None if f_max is None else _number(f_max, f"{where}.f_max_hz", positive=True),
+            templates.append(Template(t["function"], real(t["upper_db"], f"{where}.upper_db"),
+                                      real(t.get("f_min_hz", 0.0), f"{where}.f_min_hz", minimum=0),
+                                      None if f_max is None else real(f_max, f"{where}.f_max_hz", positive=True),
                                       name=str(t.get("name", ""))))
         except InputError as exc:
             raise InputError(f"{where}: {exc}") from None
@@ -301,15 +271,15 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
 
 def _robustness(table, source, plant) -> RobustnessSpec:
     where = f"{source}: [robustness]"
-    _keys(table, _ROBUST, where)
+    check_keys(table, _ROBUST, where)
     if plant.model is None:
         raise InputError(f"{where} needs the design plant as a model file ([plant] model = \"file.toml\")")
     method = table.get("method", "grid")
     if method not in ("grid", "monte_carlo"):
         raise InputError(f"{where}.method must be \"grid\" or \"monte_carlo\", got {method!r}")
-    points = _number(table.get("points", 3), f"{where}.points", integer=True, minimum=2)
-    samples = _number(table.get("samples", 100), f"{where}.samples", integer=True, minimum=1)
-    seed = _number(table.get("seed", 0), f"{where}.seed", integer=True, minimum=0)
+    points = whole(table.get("points", 3), f"{where}.points", minimum=2)
+    samples = whole(table.get("samples", 100), f"{where}.samples", minimum=1)
+    seed = whole(table.get("seed", 0), f"{where}.seed", minimum=0)
     params = table.get("parameters", {})
     if not isinstance(params, Mapping) or not params:
         raise InputError(f"{where}.parameters must name at least one model parameter")
@@ -321,12 +291,12 @@ def _robustness(table, source, plant) -> RobustnessSpec:
         if not isinstance(spec, Mapping):
             raise InputError(f"{at} must be {{min, max}} or {{distribution, ...}}")
         if "distribution" in spec:
-            _keys(spec, {"distribution", "mean", "std", "min", "max"}, at)
+            check_keys(spec, {"distribution", "mean", "std", "min", "max"}, at)
             if spec["distribution"] == "normal":
-                out[name] = ("normal", _number(spec.get("mean"), f"{at}.mean"), _number(spec.get("std"), f"{at}.std",
+                out[name] = ("normal", real(spec.get("mean"), f"{at}.mean"), real(spec.get("std"), f"{at}.std",
                                                                                     positive=True))
             elif spec["distribution"] == "uniform":
-                lo, hi = _number(spec.get("min"), f"{at}.min"), _number(spec.get("max"), f"{at}.max")
+                lo, hi = real(spec.get("min"), f"{at}.min"), real(spec.get("max"), f"{at}.max")
                 if not lo < hi:
                     raise InputError(f"{at}: min must be below max")
                 out[name] = ("uniform", lo, hi)
@@ -335,8 +305,8 @@ def _robustness(table, source, plant) -> RobustnessSpec:
             if method == "grid" and out[name][0] == "normal":
                 raise InputError(f"{at}: a normal distribution needs method = \"monte_carlo\"")
         else:
-            _keys(spec, {"min", "max"}, at)
-            lo, hi = _number(spec.get("min"), f"{at}.min"), _number(spec.get("max"), f"{at}.max")
+            check_keys(spec, {"min", "max"}, at)
+            lo, hi = real(spec.get("min"), f"{at}.min"), real(spec.get("max"), f"{at}.max")
             if not lo < hi:
                 raise InputError(f"{at}: min must be below max")
             out[name] = ("uniform", lo, hi)

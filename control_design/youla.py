@@ -105,7 +105,7 @@ class CentralSolution:
     Ts: float
 
     @classmethod
-    def solve(cls, A, B, d: int, P, *, HS=(1.0,), HR=(1.0,), Ts: float = 1.0) -> tuple["CentralSolution", BezoutSolution]:
+    def solve(cls, A, B, d: int, P, *, HS=(1.0,), HR=(1.0,), Ts: float = 1.0) -> tuple[CentralSolution, BezoutSolution]:
         """Solve A S' H_S + q⁻ᵈ B R' H_R = P (:func:`~control_design.bezout.solve_bezout`) and wrap the result.
 
         Parameters

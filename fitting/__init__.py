@@ -6,13 +6,32 @@ validation, bias; :mod:`.analysis`), one-call identification with a report (:mod
 I/O (:mod:`.io`).
 """
 
-from .analysis import (bias_integrand, closed_loop_comparison, convexity, estimated_closed_loop, in_Ds, spr_check,
-                       spr_check_mimo, validate)
+from .analysis import (
+                       bias_integrand,
+                       closed_loop_comparison,
+                       convexity,
+                       estimated_closed_loop,
+                       in_Ds,
+                       spr_check,
+                       spr_check_mimo,
+                       validate,
+)
 from .identify import IdentificationReport, identify, identify_mimo
 from .io import ClosedLoopData, read_closed_loop_csv, read_state_space_controller
 from .mimo import MultivariableIdentifier, closed_loop_matrix, in_Ds_mimo
-from .paa import (ALGORITHMS, GM2, IGM1, IGM2, RLS2, SCHEDULES, AdaptationLaw, ClosedLoopIdentifier, PAAResult,
-                  PAASettings, run_numpy)
+from .paa import (
+                       ALGORITHMS,
+                       GM2,
+                       IGM1,
+                       IGM2,
+                       RLS2,
+                       SCHEDULES,
+                       AdaptationLaw,
+                       ClosedLoopIdentifier,
+                       PAAResult,
+                       PAASettings,
+                       run_numpy,
+)
 
 __all__ = [
     "ALGORITHMS", "AdaptationLaw", "ClosedLoopData", "ClosedLoopIdentifier", "GM2", "IGM1", "IGM2",

@@ -8,12 +8,29 @@ P = A S + q⁻ᵈ B R (:mod:`.rs`), closed-loop simulation, python-control/scipy
 """
 
 from .errors import ComputationError, GreyboxError, InputError
-from .interop import (controller_from_system, controller_to_tf, model_document, model_to_dlti, model_to_statespace,
-                      plant_from_system, plant_table, polynomials_to_dlti, polynomials_to_tf)
+from .interop import (
+                      controller_from_system,
+                      controller_to_tf,
+                      model_document,
+                      model_to_dlti,
+                      model_to_statespace,
+                      plant_from_system,
+                      plant_table,
+                      polynomials_to_dlti,
+                      polynomials_to_tf,
+)
 from .modelfile import load_model, model_from_dict, model_to_toml
 from .parameters import Parameter, ParameterSet
-from .polynomials import (faddeev_leverrier, freq_response, is_stable, poly_add, poly_eval, poly_mul, poly_roots,
-                          poly_sub)
+from .polynomials import (
+                      faddeev_leverrier,
+                      freq_response,
+                      is_stable,
+                      poly_add,
+                      poly_eval,
+                      poly_mul,
+                      poly_roots,
+                      poly_sub,
+)
 from .report import ModelReport, describe_model, plot_bode
 from .rs import RSController, closed_loop_polynomial, delayed, frequency_grid, load_controller, read_controller
 from .sampling import euler, expm, zoh

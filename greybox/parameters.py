@@ -164,19 +164,19 @@ class ParameterSet:
         p[self.free_index] = vec
         return p
 
-    def with_values(self, values: Mapping[str, float]) -> "ParameterSet":
+    def with_values(self, values: Mapping[str, float]) -> ParameterSet:
         """A copy with new values by name. Bounds are checked."""
         new = list(self._params)
         for name, value in values.items():
             new[self._index_of(name)] = replace(new[self._index_of(name)], value=_finite(name, value))
         return ParameterSet(new)
 
-    def with_theta(self, theta: np.ndarray) -> "ParameterSet":
+    def with_theta(self, theta: np.ndarray) -> ParameterSet:
         """A copy with the free parameters set from the vector θ."""
         p = self.full_vector(np.asarray(theta, dtype=float))
         return self.with_values({name: p[i] for i, name in enumerate(self.names)})
 
-    def with_fixed(self, fixed: Mapping[str, bool]) -> "ParameterSet":
+    def with_fixed(self, fixed: Mapping[str, bool]) -> ParameterSet:
         """A copy in which the named parameters are fixed (True) or freed (False)."""
         new = list(self._params)
         for name, flag in fixed.items():

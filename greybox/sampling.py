@@ -13,7 +13,7 @@ result is an ordinary differentiable CasADi expression of θ that can be used in
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 
 import casadi as ca
 import numpy as np
@@ -59,7 +59,7 @@ def _pade13_squared(M: ca.MX, s: int) -> ca.MX:
     return X
 
 
-@lru_cache(maxsize=None)
+@cache
 def _expm_function(n: int) -> ca.Function:
     M = ca.MX.sym("M", n, n)
     branches = [ca.Function(f"expm{n}_s{s}", [M], [_pade13_squared(M, s)]) for s in range(S_MAX + 1)]

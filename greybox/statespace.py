@@ -32,6 +32,7 @@ from .errors import ComputationError, InputError
 from .parameters import ParameterSet
 from .polynomials import faddeev_leverrier, poly_roots
 from .sampling import euler, zoh
+from .validate import is_real
 
 __all__ = ["ParametricStateSpace", "DiscreteMatrices", "ThetaLike"]
 
@@ -97,7 +98,7 @@ class ParametricStateSpace:
             raise InputError(f"time must be 'discrete' or 'continuous', got {time!r}")
         if discretization not in ("zoh", "euler"):
             raise InputError(f"discretization must be 'zoh' or 'euler', got {discretization!r}")
-        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not np.isfinite(Ts) or Ts <= 0:
+        if not is_real(Ts) or Ts <= 0:
             raise InputError(f"Ts must be a positive number of seconds, got {Ts!r}")
         if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
             raise InputError(f"delay must be a non-negative whole number of samples, got {delay!r}")
@@ -199,7 +200,7 @@ class ParametricStateSpace:
         gamma = self._gamma_mx
         return ca.Function("gamma_jacobian", [self._p], [gamma, ca.jacobian(gamma, self._p)], ["p"], ["gamma", "dgamma_dp"])
 
-    def with_parameters(self, parameters: ParameterSet) -> "ParametricStateSpace":
+    def with_parameters(self, parameters: ParameterSet) -> ParametricStateSpace:
         """The same model with other parameter values, bounds or free set (the symbols and matrices are shared)."""
         if parameters.names != self.parameters.names:
             raise InputError(f"parameters {list(parameters.names)} do not match the model's {list(self.parameters.names)}")

@@ -75,8 +75,9 @@ def _fit_one(path: str, out_dir: str, options: dict) -> dict:
         target = Path(out_dir) / (Path(path).stem + ".json")
         write_json(target, fit.to_dict())
         if options.get("plots"):
-            from greybox.outputs import save_figure
             import matplotlib.pyplot as plt
+
+            from greybox.outputs import save_figure
 
             fig = fit.plot()
             save_figure(fig, Path(out_dir) / (Path(path).stem + ".png"))

@@ -8,15 +8,16 @@ are :class:`~greybox.errors.InputError`\\ s naming the file and the key. The S-c
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from .disc import Disc
 from greybox.errors import InputError
-from .focus_loop import Sequence, segment_length
 from greybox.inputs import read_toml
+from greybox.validate import check_keys, flag, real, table
+
+from .disc import Disc
+from .focus_loop import Sequence, segment_length
 
 __all__ = ["FocusConfig", "load_focus_config", "focus_config_from_dict", "SCHEMA"]
 
@@ -103,23 +104,15 @@ def load_focus_config(path: str | Path) -> FocusConfig:
 
 
 def _value(value, kind: str, where: str):
-    def number(v, w):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise InputError(f"{w} must be a finite number, got {v!r}")
-        return float(v)
-
+    number = real
     if kind == "str":
         if not isinstance(value, str) or not value:
             raise InputError(f"{where} must be a non-empty string, got {value!r}")
         return value
     if kind == "bool":
-        if not isinstance(value, bool):
-            raise InputError(f"{where} must be true or false, got {value!r}")
-        return value
+        return flag(value, where)
     if kind == "table":
-        if not isinstance(value, Mapping):
-            raise InputError(f"{where} must be a table of name = number")
-        return {str(k): number(v, f"{where}.{k}") for k, v in value.items()}
+        return {str(k): number(v, f"{where}.{k}") for k, v in table(value, where).items()}
     if kind.startswith("choice:"):
         options = kind[7:].split("|")
         if value not in options:
@@ -144,18 +137,11 @@ def _value(value, kind: str, where: str):
 
 
 def focus_config_from_dict(doc: Mapping, *, source: str = "<focus config>", base: Path = Path(".")) -> FocusConfig:
-    unknown = sorted(set(doc) - set(SCHEMA))
-    if unknown:
-        raise InputError(f"{source}: unknown section [{unknown[0]}]; allowed: {', '.join(SCHEMA)}")
+    check_keys(doc, SCHEMA, f"{source}: top level", kind="section")
     sections = {}
     for name, keys in SCHEMA.items():
-        table = doc.get(name, {})
-        if not isinstance(table, Mapping):
-            raise InputError(f"{source}: [{name}] must be a table")
-        bad = sorted(set(table) - set(keys))
-        if bad:
-            raise InputError(f"{source}: [{name}] has unknown key {bad[0]!r}; allowed: {', '.join(keys)}")
-        sections[name] = {k: (_value(table[k], kind, f"{source}: [{name}] {k}") if k in table else default)
+        section = check_keys(doc.get(name, {}), keys, f"{source}: [{name}]")
+        sections[name] = {k: (_value(section[k], kind, f"{source}: [{name}] {k}") if k in section else default)
                           for k, (default, kind) in keys.items()}
     loop, sc = sections["loop"], sections["scurve"]
     if loop["actuator"] is None:

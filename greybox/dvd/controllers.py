@@ -34,14 +34,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.signal as sig
 
-from greybox.errors import ComputationError, InputError
-from greybox.rs import RSController
-from greybox.polynomials import poly_mul
-
 from control_design.reduction import reduce_controller
 from control_design.sensitivity import Loop, Margins, margins
 from control_design.templates import Template, modulus_template
 from control_design.youla import CentralSolution, youla_shape
+from greybox.errors import ComputationError, InputError
+from greybox.polynomials import poly_mul
+from greybox.rs import RSController
 
 __all__ = ["StandardDesign", "RSDesign", "standard_controller", "designed_controller", "design_grid_hz", "loop_margins"]
 

@@ -21,18 +21,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from greybox.errors import InputError
+from greybox.validate import real
 
 __all__ = ["Disc"]
 
 
 def _check(name: str, value, *, positive=False, nonnegative=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InputError(f"disc {name} must be a finite number, got {value!r}")
-    if positive and value <= 0:
-        raise InputError(f"disc {name} must be positive, got {value!r}")
-    if nonnegative and value < 0:
-        raise InputError(f"disc {name} must be non-negative, got {value!r}")
-    return float(value)
+    return real(value, f"disc {name}", positive=positive, nonnegative=nonnegative)
 
 
 @dataclass(frozen=True)
@@ -85,7 +80,7 @@ class Disc:
         if self.deviation_um > 0 and self.f_rot_hz == 0:
             raise InputError("a disc with vertical deviation needs f_rot_hz > 0")
 
-    def with_(self, **changes) -> "Disc":
+    def with_(self, **changes) -> Disc:
         return replace(self, **changes)
 
     @property
@@ -134,4 +129,6 @@ class Disc:
 
     def noise(self, n: int, *, seed: int = 0) -> np.ndarray:
         """n samples of the focus-error noise (V), reproducible for a given seed."""
-        return np.random.default_rng(seed).normal(0.0, self.noise_rms_V, size=int(n)) if self.noise_rms_V > 0 else np.zeros(int(n))
+        if self.noise_rms_V <= 0:
+            return np.zeros(int(n))
+        return np.random.default_rng(seed).normal(0.0, self.noise_rms_V, size=int(n))

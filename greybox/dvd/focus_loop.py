@@ -39,18 +39,19 @@ baseline of ``benchmarks/bench_focus.py`` and a check in the tests.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from functools import cache, cached_property
 
 import casadi as ca
 import numpy as np
 
 from greybox.compiled import compiled
-from .disc import Disc
 from greybox.errors import ComputationError, InputError
-from .optics import SCurveModel
-from .scurve_features import scurve_features
 from greybox.rs import RSController
 from greybox.statespace import ParametricStateSpace
+
+from .disc import Disc
+from .optics import SCurveModel
+from .scurve_features import scurve_features
 
 __all__ = [
     "MODES", "FocusLoop", "Sequence", "SimulationResult", "run_python_loop", "CHUNK",
@@ -123,7 +124,7 @@ def _layouts(nx: int, nd: int, nc: int):
     return state, const
 
 
-@lru_cache(maxsize=None)
+@cache
 def _step(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
     state, const = _layouts(nx, nd, nc)
     xs, w, ps = ca.SX.sym("x", state.size), ca.SX.sym("w", 3), ca.SX.sym("p", const.size)
@@ -188,7 +189,7 @@ def _step(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
     return ca.Function(f"focus_step_{name}", [xs, w, ps], [nxt, y], ["x", "w", "p"], ["x_next", "y"])
 
 
-@lru_cache(maxsize=None)
+@cache
 def _chunk_runner(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
     step = _step(kind, nx, nd, nc, layers)
     return compiled(step.mapaccum(f"focus_run_{kind}_{nx}_{nd}_{nc}_{layers}", CHUNK), optimize="-O2")
@@ -278,7 +279,7 @@ class FocusLoop:
     def sigma_in_focus(self) -> float:
         return self._sigma_focus
 
-    def linearised(self) -> "FocusLoop":
+    def linearised(self) -> FocusLoop:
         """The same loop with the S-curve replaced by a linear gain (its slope at the zero crossing)."""
         return FocusLoop(self.actuator, self.scurve, self.u_limit_V, True)
 

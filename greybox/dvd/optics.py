@@ -43,7 +43,8 @@ I ∝ exp(−2u²/W_x² − 2v²/W_y²) with 1/e² radii W = √(y² + w0²), w0
 detector (M² the beam-quality factor). In detector coordinates the exponent is k²(y' + c x')² + m x'² with
 k² = α + β, c = (α − β)/(α + β), m = 4αβ/(α + β), α = 1/W_x², β = 1/W_y², so the integral over y' ∈ [0, h] is a
 difference of erf terms and the one over x' ∈ [0, h] is composite Gauss–Legendre on geometrically shrinking panels
-towards 0, where the erf steps (6 nodes on each of 10 panels; error below 5e-8 of the beam power for radii from 0.02 h to 5 h, tested
+towards 0, where the erf steps (6 nodes on each of 10 panels; error below 5e-8 of the beam power for radii from 0.02 h to
+5 h, tested
 against scipy's dblquad).
 
 Output
@@ -72,7 +73,7 @@ when dense, low-noise data resolve the peak shape. Any parameter can be freed or
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from functools import cache, cached_property
 
 import casadi as ca
 import numpy as np
@@ -204,7 +205,7 @@ def gaussian_quadrant_fraction(Wu, Wv, h):
     return (2 / (np.pi * Wu * Wv)) * (np.sqrt(np.pi) / (2 * k)) * total
 
 
-@lru_cache(maxsize=None)
+@cache
 def _fast(kind: str, what: str) -> ca.Function:
     graph = SCurveModel(kind)._graph
     if what == "values":
@@ -249,7 +250,7 @@ class SCurveModel:
         if missing or len(self.parameters) != len(PICKUP_PARAMETERS):
             raise InputError(f"S-curve parameters must be exactly {', '.join(r[0] for r in PICKUP_PARAMETERS)}")
 
-    def with_parameters(self, parameters: ParameterSet) -> "SCurveModel":
+    def with_parameters(self, parameters: ParameterSet) -> SCurveModel:
         return SCurveModel(self.kind, parameters)
 
     @cached_property

@@ -26,12 +26,21 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from greybox.errors import InputError
 from greybox.rs import RSController
 
 from .disc import Disc
-from greybox.errors import InputError
-from .focus_loop import (CAPTURE, LOCKED, MODES, SEARCH, FocusLoop, Sequence, SimulationResult,
-                         kick_brake_samples, smooth_start)
+from .focus_loop import (
+    CAPTURE,
+    LOCKED,
+    MODES,
+    SEARCH,
+    FocusLoop,
+    Sequence,
+    SimulationResult,
+    kick_brake_samples,
+    smooth_start,
+)
 
 __all__ = ["StartupResult", "JumpResult", "run_startup", "run_jump", "settled_from", "closings", "plot_trace"]
 

@@ -83,7 +83,8 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
             ("crossover", lambda c: ", ".join(f"{f:.0f}" for f in c["margins"]["gain_crossovers_hz"]) + " Hz")]
     for label, cell in rows:
         lines.append(f"| {label} | " + " | ".join(cell(ctrls[n]) for n in names) + " |")
-    lines += ["", f"![|S_yp|]({fig('fig_4_2_syp.png')})", "", f"![|S_up|]({fig('fig_sup.png')})", "", "## e_F PSD with the worst-case disc (Figs. 4.3, 4.4)", "",
+    lines += ["", f"![|S_yp|]({fig('fig_4_2_syp.png')})", "", f"![|S_up|]({fig('fig_sup.png')})", "",
+              "## e_F PSD with the worst-case disc (Figs. 4.3, 4.4)", "",
               "| f_rot | harmonic | f (Hz) | " + " | ".join(f"{n} (dB)" for n in names) + f" | {b} − {a} (dB) | "
               "linear prediction " + " / ".join(names) + " (dB) |",
               "|---|---|---|" + "---|" * (len(names) + 2)]
@@ -101,7 +102,7 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
                  for n in names]
         lines.append(f"| {case['f_rot_hz']:g} Hz | " + " | ".join(cells) + " |")
     for k, case in enumerate(ctrls[a]["cases"]):
-        name = "fig_4_%d_psd_%shz.png" % (3 + k, format(case["f_rot_hz"], "g"))
+        name = f"fig_4_{3 + k}_psd_{case['f_rot_hz']:g}hz.png"
         lines.append(f"\n![PSD at {case['f_rot_hz']:g} Hz]({fig(name)})")
     rob = data["robustness"]
     lines += ["", "## Robustness over the actuator's uncertainty", "",
@@ -117,17 +118,19 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
                                              "startup_fast_ramp_linear_scurve", "jump"))
     lines += ["", "## Start-up (Fig. 3.4) and focus jump", "",
               f"- Nominal start-up ({su['controller']}, ramp {su['settings']['ramp_rate_V_per_s']:g} V/s): "
-              + (f"locked {su['lock_time_s'] * 1e3:.2f} ms after the ramp started, residual rms {su['residual_rms_um']:.4f} µm, max "
-                 f"{su['max_abs_error_um']:.4f} µm." if su["locked"] else f"NOT locked: {su['failure']}"),
+              + (f"locked {su['lock_time_s'] * 1e3:.2f} ms after the ramp started, residual rms "
+                 f"{su['residual_rms_um']:.4f} µm, max {su['max_abs_error_um']:.4f} µm." if su["locked"]
+                 else f"NOT locked: {su['failure']}"),
               f"- No disc: {'locked (wrong!)' if nd['locked'] else 'no lock'} — {nd['failure']}",
-              f"- Ramp {fr['settings']['ramp_rate_V_per_s']:g} V/s (6 times faster): {'locked' if fr['locked'] else 'no lock'} — "
-              f"{fr['failure']}",
+              f"- Ramp {fr['settings']['ramp_rate_V_per_s']:g} V/s (6 times faster): "
+              f"{'locked' if fr['locked'] else 'no lock'} — {fr['failure']}",
               f"- The same fast ramp with the S-curve replaced by its slope (a linear gain): "
               f"{'locked' if fl['locked'] else 'no lock'}. The linear model cannot lose focus, so it cannot reproduce "
               "the overshoot: the nonlinearity decides the start-up.",
               f"- Focus jump of {jp['distance_um']:g} µm (kick {jp['kick_V']:g} V for {jp['kick_s'] * 1e3:.3f} ms, brake "
-              f"{jp['brake_s'] * 1e3:.3f} ms): " + (f"re-locked (settled within ±1 µm of layer 1) {jp['jump_time_s'] * 1e3:.2f} ms "
-                                                    "after the jump command." if jp["relocked"] else f"NOT re-locked: {jp['failure']}"),
+              f"{jp['brake_s'] * 1e3:.3f} ms): "
+              + (f"re-locked (settled within ±1 µm of layer 1) {jp['jump_time_s'] * 1e3:.2f} ms after the jump command."
+                 if jp["relocked"] else f"NOT re-locked: {jp['failure']}"),
               "", f"![start-up]({fig('fig_3_4_startup.png')})", "", f"![fast ramp]({fig('fig_3_4_startup_fast_ramp.png')})",
               "", f"![jump]({fig('fig_jump.png')})", "", "## Acceptance", ""]
     b_rob = next(r for r in rob["controllers"] if r["name"] == b)

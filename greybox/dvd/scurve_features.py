@@ -15,12 +15,13 @@ and ∂e*/∂p = ∂e/∂p; at the zero, ∂z0/∂p = −(∂e/∂p)/(∂e/∂Δ
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import casadi as ca
 import numpy as np
 
 from greybox.errors import ComputationError
+
 from .optics import PICKUP_PARAMETERS, SCurveModel
 
 __all__ = ["SCurveFeatures", "scurve_features", "feature_sensitivities", "FEATURES", "plot_sensitivities"]
@@ -57,7 +58,7 @@ class SCurveFeatures:
         }
 
 
-@lru_cache(maxsize=None)
+@cache
 def _derivatives(kind: str) -> ca.Function:
     graph = SCurveModel(kind)._graph
     dz, p, e = graph.dz, graph.p, graph.e

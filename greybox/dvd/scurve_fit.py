@@ -26,15 +26,15 @@ import casadi as ca
 import numpy as np
 
 from greybox.errors import ComputationError, InputError
-from .optics import SCurveModel, default_parameters
 from greybox.parameters import ParameterSet
+
+from .optics import SCurveModel, default_parameters
 from .scurve_features import (
     SCurveFeatures,
     feature_sensitivities,
     relative_sensitivities,
     scurve_features,
 )
-
 from .scurve_io import SCurveData, noise_level
 
 __all__ = ["SCurveFit", "fit_scurve", "start_values", "variable_scales"]
@@ -126,7 +126,8 @@ class SCurveFit:
         lines.append("  features:")
         fmt = lambda v: "n/a" if v is None else f"{v:.5g}"  # noqa: E731
         lines.append(f"    zero crossing {fmt(f['zero_crossing'])} {unit}, slope at zero {fmt(f['slope_at_zero'])} V/{unit}")
-        lines.append(f"    maximum {f['e_max']:.5g} V at {f['dz_max']:.5g} {unit}; minimum {f['e_min']:.5g} V at {f['dz_min']:.5g} {unit}")
+        lines.append(f"    maximum {f['e_max']:.5g} V at {f['dz_max']:.5g} {unit}; "
+                     f"minimum {f['e_min']:.5g} V at {f['dz_min']:.5g} {unit}")
         lo, hi = f["lock_on_range"]
         lines.append(f"    lock-on range [{lo:.5g}, {hi:.5g}] {unit} (width {hi - lo:.5g})")
         if f["linear_range"] is not None:

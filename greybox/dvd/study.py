@@ -16,15 +16,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from control_design.sensitivity import Loop
+from greybox.errors import InputError
 from greybox.rs import RSController
 
 from .actuator import uncertainty_set
-from .disc import Disc
-from greybox.errors import InputError
-from .focus_loop import LOCKED, FocusLoop, psd_at, segment_length, smooth_start, welch_psd
-
 from .controllers import loop_margins
-from control_design.sensitivity import Loop
+from .disc import Disc
+from .focus_loop import LOCKED, FocusLoop, psd_at, segment_length, smooth_start, welch_psd
 
 __all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "plot_syp", "plot_sup",
            "plot_psd", "syp_db"]

@@ -4,9 +4,8 @@ import json
 
 import numpy as np
 import pytest
-
-from conftest import DATA
 from cli_helpers import assert_one_line_error, run
+from conftest import DATA
 
 
 def test_design_json_and_plot(tmp_path):

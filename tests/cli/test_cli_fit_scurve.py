@@ -5,10 +5,10 @@ import json
 
 import numpy as np
 import pytest
-
-from conftest import DATA
-from greybox.dvd.optics import SCurveModel, default_parameters
 from cli_helpers import assert_one_line_error, run
+from conftest import DATA
+
+from greybox.dvd.optics import SCurveModel, default_parameters
 
 EXAMPLE = DATA / "scurve_example.csv"
 

@@ -5,10 +5,10 @@ import tomllib
 
 import numpy as np
 import pytest
-
-from conftest import DATA
-from greybox.testing import to_toml
 from cli_helpers import assert_one_line_error, run
+from conftest import DATA
+
+from greybox.testing import to_toml
 
 CONFIG = DATA / "dvd_focus.toml"
 

@@ -4,11 +4,11 @@ import json
 
 import numpy as np
 import pytest
-
+from cli_helpers import assert_one_line_error, run
 from conftest import DATA
+
 from greybox.modelfile import load_model
 from greybox.simulation import simulate_closed_loop
-from cli_helpers import assert_one_line_error, run
 
 R = [0.8659, -1.2763, 0.5204]
 S = [1, -0.6283, -0.3717]

@@ -1,15 +1,11 @@
 """The real console script `greybox`, run in a temporary folder: exit codes, messages and output files."""
 
 import json
-import shutil
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.signal as ss
-
 from cli_helpers import assert_one_line_error, greybox_script, run
 from conftest import DATA
 

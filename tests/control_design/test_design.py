@@ -8,8 +8,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
-
 from conftest import DATA
+
 from control_design.bezout import solve_bezout
 from control_design.design import design, verification_grid
 from control_design.poles import desired_polynomial

@@ -5,8 +5,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from greybox.dvd.optics import SCurveModel
 from greybox.dvd.batch import collect_inputs, fit_files, summary_csv
+from greybox.dvd.optics import SCurveModel
 
 
 def test_swappable_executor_progress_and_summary(tmp_path):

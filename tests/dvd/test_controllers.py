@@ -9,16 +9,16 @@ import math
 import control
 import numpy as np
 import pytest
-
 from conftest import DATA
-from greybox.dvd.controllers import designed_controller, standard_controller
-from greybox.dvd.study import compare_psd, robustness_over_actuator, syp_db
+
 from greybox.dvd.actuator import load_actuator
+from greybox.dvd.controllers import designed_controller, standard_controller
 from greybox.dvd.disc import Disc
-from greybox.errors import ComputationError, InputError
 from greybox.dvd.focus_loop import FocusLoop
-from greybox.rs import RSController
 from greybox.dvd.optics import SCurveModel
+from greybox.dvd.study import compare_psd, robustness_over_actuator, syp_db
+from greybox.errors import ComputationError, InputError
+from greybox.rs import RSController
 
 HARMONIC_FREQUENCIES = [15, 30, 45, 60, 33, 66, 99, 132]
 

@@ -3,13 +3,13 @@ an independent Gaussian-beam implementation (rms within 1.5 × noise, features m
 
 import numpy as np
 import pytest
+from independent_scurve import independent_scurve, true_features
 
 from greybox import InputError
 from greybox.dvd.optics import SCurveModel, default_parameters
 from greybox.dvd.scurve_features import scurve_features
 from greybox.dvd.scurve_fit import fit_scurve
 from greybox.dvd.scurve_io import SCurveData
-from independent_scurve import independent_scurve, true_features
 
 TRUTH = {"astigmatism_mm": 1.15, "detector_half_um": 42.0, "gain": 0.8, "offset": 0.03, "dz0_um": 0.7, "beam_quality": 1.0}
 

@@ -1,8 +1,8 @@
 """The bias distribution of closed-loop output error (§2.4.4): the exact error identity, and a reduced-order model
 fitted to a higher-order plant is best where the integrand weights most."""
 
-import numpy as np
 import casadi as ca
+import numpy as np
 from scipy.signal import lfilter
 
 from control_design.bezout import solve_bezout

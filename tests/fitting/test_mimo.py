@@ -3,8 +3,8 @@
 import casadi as ca
 import numpy as np
 import scipy.signal as ss
-
 from conftest import DATA
+
 from fitting.mimo import MultivariableIdentifier
 from fitting.paa import ClosedLoopIdentifier, PAASettings
 from greybox import Parameter, ParameterSet, ParametricStateSpace

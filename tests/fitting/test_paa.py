@@ -4,8 +4,8 @@ seed's §2.5 plant, a nonlinear continuous-time grey-box actuator, bias under fe
 import casadi as ca
 import numpy as np
 import pytest
-
 from conftest import DATA
+
 from fitting.analysis import convexity, in_Ds, spr_check, validate
 from fitting.paa import ClosedLoopIdentifier, PAASettings, run_numpy
 from greybox import ComputationError, InputError, Parameter, ParameterSet, ParametricStateSpace

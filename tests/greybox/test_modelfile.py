@@ -4,10 +4,10 @@ import tomllib
 
 import numpy as np
 import pytest
+from conftest import DATA
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import DATA
 from greybox import InputError
 from greybox.modelfile import load_model, model_from_dict
 from greybox.testing import random_model_document, to_toml

@@ -75,7 +75,8 @@ def test_conversion_to_python_control_and_scipy():
     np.testing.assert_allclose(y_scipy, ref[: y_scipy.size], atol=1e-12)
     assert y_scipy.size >= N - 1
     assert tf.dt == Ts and sys.dt == Ts
-    np.testing.assert_allclose(np.sort_complex(control.poles(tf)), np.sort_complex(np.concatenate([poly_roots(A), [0, 0]])), atol=1e-12)
+    expected = np.sort_complex(np.concatenate([poly_roots(A), [0, 0]]))
+    np.testing.assert_allclose(np.sort_complex(control.poles(tf)), expected, atol=1e-12)
 
 
 def random_discrete(seed, n, nu, ny, radius=0.95):

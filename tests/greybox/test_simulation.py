@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from conftest import DATA
+
 from greybox import InputError
 from greybox.modelfile import load_model
 from greybox.rs import closed_loop_polynomial

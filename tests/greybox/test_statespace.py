@@ -4,10 +4,10 @@ import casadi as ca
 import numpy as np
 import pytest
 import scipy.signal as ss
+from conftest import DATA
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import DATA
 from greybox import ComputationError, InputError, Parameter, ParameterSet, ParametricStateSpace
 from greybox.modelfile import load_model, model_from_dict
 from greybox.testing import random_model_document

@@ -231,7 +231,7 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
         reduce_to = whole(reduce_to, f"{source}: [design].reduce_to", minimum=1)
     grid_points = whole(design.get("grid_points", 400), f"{source}: [design].grid_points", minimum=20)
     robust_iterations = whole(design.get("robust_iterations", 8), f"{source}: [design].robust_iterations",
-                                integer=True, minimum=1)
+                              minimum=1)
 
     templates = []
     margins = doc.get("margins", {})

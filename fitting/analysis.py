@@ -72,6 +72,30 @@ def _criterion(model, theta, R, S, r, y, excitation):
 
 
 def convexity(model, theta, R, S, r, y, *, excitation="reference") -> dict:
+    """Convexity of the output-error criterion J(θ) = mean ε(θ)² at θ̂ (seed §2.4).
+
+    A linear parametrization Γ(θ) = Mθ (Γ'θ constant, checked symbolically by CasADi and at two random points) makes J
+    convex; otherwise the eigenvalues of J's Hessian at θ̂ (central differences of closed-loop simulations) say whether
+    it is locally convex.
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        A SISO model.
+    theta : array_like
+        θ̂.
+    R, S : array_like
+        The controller.
+    r, y : array_like
+        The record.
+    excitation : {"reference", "input"}
+        Where r enters.
+
+    Returns
+    -------
+    dict
+        ``linear``, ``convex``, ``message`` and, for a nonlinear Γ, ``hessian_eigenvalues`` and ``criterion``.
+    """
     f = model.gamma_function(jacobian=True)
     t = ca.MX.sym("t", model.d0)
     J = f(t)[1]
@@ -104,7 +128,22 @@ def convexity(model, theta, R, S, r, y, *, excitation="reference") -> dict:
 
 
 def spr_check(S, P, lambda2: float = 1.0, *, n_freq: int = 4096) -> dict:
-    """Strict positive realness of S/P − λ2/2 (SISO RS loop)."""
+    """Strict positive realness of S/P − λ2/2 (SISO RS loop).
+
+    Parameters
+    ----------
+    S, P : array_like
+        The controller's S and the (estimated) closed-loop polynomial P, q⁰ term first.
+    lambda2 : float
+        max λ2(k) of the adaptation law.
+    n_freq : int
+        Grid size on [0, π].
+
+    Returns
+    -------
+    dict
+        ``spr`` (min Re > 0 and P stable), ``min_real``, ``worst_omega_rad_per_sample``, ``lambda2``.
+    """
     w = np.linspace(0, math.pi, n_freq)
     H = freq_response(S, w) / freq_response(P, w) - lambda2 / 2
     k = int(np.argmin(H.real))
@@ -113,6 +152,31 @@ def spr_check(S, P, lambda2: float = 1.0, *, n_freq: int = 4096) -> dict:
 
 
 def validate(model, theta, R, S, r, y, *, excitation="reference") -> dict:
+    """Landau's closed-loop validation of θ̂.
+
+    The normalised cross-correlations RN(i) between the output error ε(k) = y(k) − ŷ(k) (predictor with θ̂ fixed) and
+    ŷ(k − i), i = 1 … n + d, must stay below 2.17/√N; also the estimated closed-loop poles, D_s, the closeness to a
+    direct fit of the closed loop and its frequency response S_yr.
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        A SISO model.
+    theta : array_like
+        θ̂.
+    R, S : array_like
+        The controller.
+    r, y : array_like
+        The record.
+    excitation : {"reference", "input"}
+        Where r enters.
+
+    Returns
+    -------
+    dict
+        ``uncorrelation`` (rn, threshold, passed), ``closed_loop_poles``, ``closeness``, ``in_Ds``, ``eps_rms`` and
+        ``closed_loop_response``.
+    """
     sim = simulate_closed_loop(model, R, S, r, theta=np.asarray(theta, float), excitation=excitation)
     eps = y - sim.y
     N = y.size
@@ -131,14 +195,35 @@ def validate(model, theta, R, S, r, y, *, excitation="reference") -> dict:
             "closed_loop_response": {"omega": w.tolist(), "magnitude_db": (20 * np.log10(np.abs(Syr))).tolist()}}
 
 
-def bias_integrand(A, B, d, A_hat, B_hat, R, S, omega, *, excitation: str = "reference", phi_r=1.0):
+def bias_integrand(A, B, d, A_hat, B_hat, R, S, omega, *, excitation: str = "reference", phi_r=1.0) -> dict:
     """The asymptotic bias distribution of CLOE (§2.4.4): |S_yp|² |S_yu − Ŝ_yu|² |Ŝ_yp|² φ_w at ω (rad/sample).
-
     S_yu = q⁻ᵈB/A is the plant from u to y (Ŝ_yu the model's) and w the excitation seen at the plant input:
     w = (R/S) r for excitation at the reference, w = r for excitation at the input, so φ_w = |R/S|² φ_r or φ_r.
     This is exact, not only asymptotic: with the noise left out, the closed-loop output error is
     ε = y − ŷ = S_yp Ŝ_yp (S_yu − Ŝ_yu) w (tested), so θ̂ minimises the integral of this integrand plus a noise term that
     does not depend on θ̂. Returns the integrand, the weight |S_yp Ŝ_yp|² φ_w and the model error |S_yu − Ŝ_yu|.
+
+    Parameters
+    ----------
+    A, B : array_like
+        The true plant (B with its q⁰ term).
+    d : int
+        Delay in samples.
+    A_hat, B_hat : array_like
+        The model.
+    R, S : array_like
+        The controller.
+    omega : array_like
+        Frequencies in rad/sample.
+    excitation : {"reference", "input"}
+        Where the excitation enters.
+    phi_r : float or array_like
+        The excitation's spectrum φ_r(ω).
+
+    Returns
+    -------
+    dict
+        ``omega``, ``integrand``, ``weight`` and ``model_error``.
     """
     w = np.asarray(omega, dtype=float)
     qB, qB_hat = delayed(B, d), delayed(B_hat, d)
@@ -157,6 +242,24 @@ def spr_check_mimo(model, theta, controller, lambda2: float = 1.0, *, n_freq: in
     denominator A = 1 + z⁻¹A* and the numerators q⁻ᵈB = z⁻¹B*, I + z⁻¹(A* I + B*K) = A I + q⁻ᵈ B K, so
     H'r = (A I + q⁻ᵈ B K)⁻¹ − (λ2/2)I (for SISO with K = R/S this is S/P − λ2/2). The minimum eigenvalue of the
     Hermitian part over a dense grid, the verdict and the worst frequency. ``controller`` = (A_c, B_c, C_c, D_c), e ↦ u.
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        The model (p outputs, m inputs).
+    theta : array_like
+        θ̂.
+    controller : tuple of array_like
+        (A_c, B_c, C_c, D_c).
+    lambda2 : float
+        max λ2(k).
+    n_freq : int
+        Grid size on [0, π].
+
+    Returns
+    -------
+    dict
+        ``spr``, ``min_eigenvalue``, ``worst_omega_rad_per_sample``, ``lambda2``.
     """
     A, B = model.polynomials(theta)  # A: (n+1,), B: (p, m, n+1)
     Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(v, dtype=float)) for v in controller)
@@ -180,7 +283,24 @@ def closed_loop_comparison(model, theta, R, S, r, y) -> dict:
     orders of q⁻ᵈBR/P, started from least squares) against the closed loop computed from the estimated model — the
     matched pole distances and the largest gap between the two frequency responses (dB). Poles that the data barely
     excite (near z = 0, or nearly cancelled by zeros) are poorly determined by any direct fit: read the response gap
-    first."""
+    first.
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        A SISO model.
+    theta : array_like
+        θ̂.
+    R, S : array_like
+        The controller.
+    r, y : numpy.ndarray
+        The record.
+
+    Returns
+    -------
+    dict
+        ``pole_distances``, ``max_pole_distance``, ``max_response_gap_db`` and ``direct_poles``.
+    """
     P_hat = estimated_closed_loop(model, theta, R, S)
     A_hat, B_hat = model.siso_polynomials(theta)
     num_hat = poly_mul(delayed(B_hat, model.delay), R)

@@ -38,6 +38,10 @@ class IdentificationReport:
         Uncorrelation test, closed-loop poles, D_s, closeness, SPR and convexity (SISO) or D_s (MIMO).
     status : str
         "converged" when the estimated loop is in D_s, "outside D_s" otherwise.
+    outputs : int
+        Number of model outputs.
+    warnings : list of str
+        Notes of the run.
     """
 
     model: str

@@ -19,7 +19,17 @@ __all__ = ["ClosedLoopData", "read_closed_loop_csv", "read_state_space_controlle
 
 @dataclass(frozen=True)
 class ClosedLoopData:
-    """A closed-loop record: excitation r and output y (SISO), optional u; from a CSV file."""
+    """A closed-loop record: excitation r and output y (SISO), optional u; from a CSV file.
+
+    Attributes
+    ----------
+    r, y : numpy.ndarray
+        Excitation and output: 1-D for SISO, m × N and p × N for a MIMO record.
+    u : numpy.ndarray or None
+        The plant input, when the file has it.
+    source : str
+        The file.
+    """
 
     r: np.ndarray
     y: np.ndarray
@@ -29,7 +39,25 @@ class ClosedLoopData:
 
 def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0) -> ClosedLoopData:
     """Columns ``r`` and ``y`` (SISO) or ``r1..rm`` and ``y1..yp`` (MIMO; then r and y are m × N and p × N arrays),
-    optional ``u`` (or ``u1..``), ``k``, ``t``. Every problem names the column or line."""
+    optional ``u`` (or ``u1..``), ``k``, ``t``. Every problem names the column or line.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    min_samples : int
+        The least number of samples accepted (10·d0 for identification).
+
+    Returns
+    -------
+    ClosedLoopData
+
+    Raises
+    ------
+    InputError
+        Naming the file, line and column: missing or badly numbered columns, non-numeric or non-finite cells, too few
+        samples.
+    """
     path = Path(path)
     header, rows = read_csv_table(path)
     lower = [h.lower() for h in header]
@@ -62,9 +90,27 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0) -> ClosedLoo
     return ClosedLoopData(stack("r"), stack("y"), stack("u"), str(path))
 
 
-def read_state_space_controller(path: str | Path, n_outputs: int, n_inputs: int):
+def read_state_space_controller(path: str | Path, n_outputs: int, n_inputs: int) -> tuple:
     """A controller e ↦ u in state space (A, B, C, D) from TOML ``[controller] A, B, C, D`` (rows of numbers; A, B, C
-    may be omitted for a static gain D), or from an RS controller (R, S, SISO) converted to state space."""
+    may be omitted for a static gain D), or from an RS controller (R, S, SISO) converted to state space.
+
+    Parameters
+    ----------
+    path : str or Path
+        TOML ``[controller] A, B, C, D`` (or R, S for SISO), or a design JSON.
+    n_outputs, n_inputs : int
+        The model's outputs p and inputs m: the controller maps p errors to m inputs.
+
+    Returns
+    -------
+    (A, B, C, D) : tuple of numpy.ndarray
+        The controller e ↦ u in state space.
+
+    Raises
+    ------
+    InputError
+        When the matrices are not numeric, their shapes do not fit, or an RS controller is given for a MIMO model.
+    """
     path = Path(path)
     if path.suffix.lower() != ".json":
         doc = read_toml(path, what="controller file").get("controller", {})

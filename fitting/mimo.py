@@ -196,6 +196,9 @@ class MultivariableIdentifier:
         self._dim = dim
 
     def initial_state(self, theta0=None) -> np.ndarray:
+        """The step's state at k = 0: θ̂(0), F(0) = f0·I, λ1(0), empty histories and controller state.
+
+        """
         x = np.zeros(self._size)
         lo, hi = self._offsets["theta"]
         x[lo:hi] = self.model.parameters.theta() if theta0 is None else np.asarray(theta0, dtype=float)
@@ -205,6 +208,31 @@ class MultivariableIdentifier:
         return x
 
     def run(self, r, y, *, theta0=None, passes: int = 1, chunk: int = 4096) -> PAAResult:
+        """Run the adaptation (2.30) over the record, ``passes`` times.
+
+        Parameters
+        ----------
+        r, y : array_like
+            Excitation ((m or p) × N) and outputs (p × N).
+        theta0 : array_like, optional
+            θ̂(0); the model's parameter values by default.
+        passes : int
+            Passes over the record.
+        chunk : int
+            Samples per call of the compiled fold.
+
+        Returns
+        -------
+        PAAResult
+            ``eps_prior`` holds ε°(k), p × (passes·N).
+
+        Raises
+        ------
+        InputError
+            When the record's shape does not fit the model or it is too short.
+        ComputationError
+            When θ̂ becomes non-finite.
+        """
         r, y = np.atleast_2d(np.asarray(r, dtype=float)), np.atleast_2d(np.asarray(y, dtype=float))
         if y.shape[0] != self.p:
             raise InputError(f"y has {y.shape[0]} rows (outputs), the model {self.p}")

@@ -395,6 +395,10 @@ class PAAResult:
         ‖θ̂(k) − θ‖ when the true θ was given.
     final_eps_rms : float
         rms of ε° over the last 10 % of the record (the last chunk without histories).
+    status : str
+        "converged" (a divergence raises instead).
+    warnings : list of str
+        Notes of the run.
     """
 
     algorithm: str

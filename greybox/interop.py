@@ -30,6 +30,9 @@ from .polynomials import as_poly
 from .rs import RSController
 
 if TYPE_CHECKING:  # pragma: no cover
+    import control
+    from scipy import signal
+
     from .statespace import ParametricStateSpace, ThetaLike
 
 __all__ = ["model_to_statespace", "model_to_dlti", "polynomials_to_tf", "polynomials_to_dlti", "controller_to_tf",
@@ -65,7 +68,7 @@ def _augmented(model: ParametricStateSpace, theta: ThetaLike) -> tuple[np.ndarra
     return A, B, C, D
 
 
-def model_to_statespace(model: ParametricStateSpace, theta: ThetaLike = None):
+def model_to_statespace(model: ParametricStateSpace, theta: ThetaLike = None) -> "control.StateSpace":
     """The sampled model at θ as a discrete python-control ``StateSpace`` (dt = Ts), delay included.
 
     Parameters
@@ -90,7 +93,7 @@ def model_to_statespace(model: ParametricStateSpace, theta: ThetaLike = None):
     return control.ss(A, B, C, D, model.Ts)
 
 
-def model_to_dlti(model: ParametricStateSpace, theta: ThetaLike = None):
+def model_to_dlti(model: ParametricStateSpace, theta: ThetaLike = None) -> "signal.StateSpace":
     """The sampled model at θ as ``scipy.signal.dlti`` in state-space form (dt = Ts), delay included.
 
     Parameters
@@ -125,7 +128,7 @@ def _tf_arrays(A: object, B: object, d: int) -> tuple[np.ndarray, np.ndarray]:
     return (num if num.size else np.zeros(1)), den
 
 
-def polynomials_to_tf(A: object, B: object, d: int = 0, Ts: float = 1.0):
+def polynomials_to_tf(A: object, B: object, d: int = 0, Ts: float = 1.0) -> "control.TransferFunction":
     """python-control ``TransferFunction`` of q⁻ᵈ B(q⁻¹)/A(q⁻¹) with sampling period Ts.
 
     Parameters
@@ -153,7 +156,7 @@ def polynomials_to_tf(A: object, B: object, d: int = 0, Ts: float = 1.0):
     return control.TransferFunction(num, den, float(Ts))
 
 
-def polynomials_to_dlti(A: object, B: object, d: int = 0, Ts: float = 1.0):
+def polynomials_to_dlti(A: object, B: object, d: int = 0, Ts: float = 1.0) -> "signal.TransferFunction":
     """``scipy.signal.dlti`` of q⁻ᵈ B(q⁻¹)/A(q⁻¹) with sampling period Ts.
 
     Parameters
@@ -181,7 +184,7 @@ def polynomials_to_dlti(A: object, B: object, d: int = 0, Ts: float = 1.0):
     return signal.dlti(num, den, dt=float(Ts))
 
 
-def controller_to_tf(controller: RSController):
+def controller_to_tf(controller: RSController) -> "control.TransferFunction":
     """An RS controller R/S as a discrete python-control ``TransferFunction`` (dt = Ts).
 
     Parameters

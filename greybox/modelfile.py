@@ -44,13 +44,46 @@ _MATRIX_KEYS = {"discrete": ("A", "B", "C", "D"), "continuous": ("F", "G", "C", 
 
 
 def load_model(path: str | Path) -> ParametricStateSpace:
-    """Read and validate a TOML model file."""
+    """Read and validate a TOML model file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A TOML model file (see the README's "Model files").
+
+    Returns
+    -------
+    ParametricStateSpace
+
+    Raises
+    ------
+    InputError
+        Naming the file, the section, the key or the matrix entry and token that is wrong.
+    """
     doc = read_toml(path, what="TOML model file")
     return model_from_dict(doc, source=str(Path(path)))
 
 
 def model_from_dict(doc: Mapping, *, source: str = "<model>") -> ParametricStateSpace:
-    """Build a model from the parsed TOML document ``doc``; ``source`` names it in messages."""
+    """Build a model from the parsed TOML document ``doc``; ``source`` names it in messages.
+
+    Parameters
+    ----------
+    doc : Mapping
+        The parsed TOML: ``model``, ``parameters`` and ``matrices`` tables.
+    source : str
+        The file name (or another label) that error messages start with.
+
+    Returns
+    -------
+    ParametricStateSpace
+
+    Raises
+    ------
+    InputError
+        Naming the section, key, matrix entry and token that is wrong: unknown keys, wrong shapes, expressions outside
+        the whitelist, non-finite nominal matrices.
+    """
     check_keys(doc, _TOP_KEYS, f"{source}: top level")
     for section in ("model", "matrices"):
         if section not in doc:

@@ -73,6 +73,16 @@ class Parameter:
 class ParameterSet:
     """An ordered collection of :class:`Parameter` with θ ↔ dict conversions.
 
+    Parameters
+    ----------
+    parameters : iterable of Parameter
+        Unique names; the order is the order of θ and of Γ'θ's columns.
+
+    Raises
+    ------
+    InputError
+        When two parameters share a name.
+
     Examples
     --------
     >>> ps = ParameterSet([Parameter("k", 2.0), Parameter("m", 1.0, fixed=True)])
@@ -115,10 +125,16 @@ class ParameterSet:
     # -- views ----------------------------------------------------------------------------------------------------------
     @property
     def names(self) -> tuple[str, ...]:
+        """All parameter names, in order.
+
+        """
         return tuple(p.name for p in self._params)
 
     @property
     def free_names(self) -> tuple[str, ...]:
+        """The names of the free parameters (the entries of θ), in order.
+
+        """
         return tuple(p.name for p in self._params if not p.fixed)
 
     @property
@@ -140,10 +156,16 @@ class ParameterSet:
         return self.values()[self.free_index]
 
     def bounds(self, *, free_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds, of the free parameters only (the default) or of all.
+
+        """
         ps = [p for p in self._params if not (free_only and p.fixed)]
         return np.array([p.min for p in ps]), np.array([p.max for p in ps])
 
     def as_dict(self) -> dict[str, float]:
+        """Every parameter's value by name.
+
+        """
         return {p.name: p.value for p in self._params}
 
     # -- conversions ---------------------------------------------------------------------------------------------------

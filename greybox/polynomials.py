@@ -29,7 +29,13 @@ __all__ = [
 
 
 def poly_mul(*polys) -> np.ndarray:
-    """Product of polynomials in q⁻¹."""
+    """Product of polynomials in q⁻¹.
+
+    Returns
+    -------
+    numpy.ndarray
+        The product's coefficients, q⁰ term first ([1.0] for no factors).
+    """
     out = np.array([1.0])
     for p in polys:
         out = np.convolve(out, as_poly(p))
@@ -37,7 +43,17 @@ def poly_mul(*polys) -> np.ndarray:
 
 
 def poly_add(p, q) -> np.ndarray:
-    """Sum of two polynomials in q⁻¹ (the shorter one is padded with higher-order zeros)."""
+    """Sum of two polynomials in q⁻¹ (the shorter one is padded with higher-order zeros).
+
+    Parameters
+    ----------
+    p, q : array_like
+        Polynomials in q⁻¹, q⁰ term first.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
     p, q = as_poly(p), as_poly(q)
     out = np.zeros(max(p.size, q.size))
     out[: p.size] += p
@@ -46,27 +62,72 @@ def poly_add(p, q) -> np.ndarray:
 
 
 def poly_sub(p, q) -> np.ndarray:
-    """Difference p − q of two polynomials in q⁻¹."""
+    """Difference p − q of two polynomials in q⁻¹.
+
+    Parameters
+    ----------
+    p, q : array_like
+        Polynomials in q⁻¹, q⁰ term first.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
     return poly_add(p, -as_poly(q))
 
 
 def poly_eval(p, z) -> np.ndarray:
-    """Evaluate p(q⁻¹) at q = z, that is Σ p_k z⁻ᵏ, for scalar or array z (z ≠ 0)."""
+    """Evaluate p(q⁻¹) at q = z, that is Σ p_k z⁻ᵏ, for scalar or array z (z ≠ 0).
+
+    Parameters
+    ----------
+    p : array_like
+        Polynomial in q⁻¹, q⁰ term first.
+    z : complex or array_like
+        Points in z (non-zero).
+
+    Returns
+    -------
+    numpy.ndarray
+        Complex values, the shape of ``z``.
+    """
     p = as_poly(p)
     zinv = 1.0 / np.asarray(z, dtype=complex)
     return np.polyval(p[::-1], zinv)
 
 
 def freq_response(p, omega) -> np.ndarray:
-    """p(e^{-jω}) on the unit circle, ω in rad/sample."""
+    """p(e^{-jω}) on the unit circle, ω in rad/sample.
+
+    Parameters
+    ----------
+    p : array_like
+        Polynomial in q⁻¹, q⁰ term first.
+    omega : array_like
+        Frequencies in rad/sample.
+
+    Returns
+    -------
+    numpy.ndarray
+        Complex values p(e^{-jω}).
+    """
     omega = np.asarray(omega, dtype=float)
     return poly_eval(p, np.exp(1j * omega))
 
 
 def poly_roots(p) -> np.ndarray:
     """Roots in z of p(z⁻¹) = 0: the poles (for A) or zeros (for B) of the discrete system.
-
     Leading zero coefficients (b0 = 0) are a delay, not a root; trailing zeros give roots at z = 0.
+
+    Parameters
+    ----------
+    p : array_like
+        Polynomial in q⁻¹, q⁰ term first.
+
+    Returns
+    -------
+    numpy.ndarray
+        Complex roots in z.
     """
     p = np.trim_zeros(as_poly(p), "f")
     if p.size <= 1:
@@ -96,7 +157,7 @@ def is_stable(p, *, radius: float = 1.0) -> bool:
     return bool(roots.size == 0 or np.max(np.abs(roots)) < radius - STABILITY_TOLERANCE)
 
 
-def faddeev_leverrier(A0, B0=None, C0=None):
+def faddeev_leverrier(A0, B0=None, C0=None) -> tuple[list, list | None]:
     """Denominator and numerators of C0 (zI − A0)⁻¹ B0 in q⁻¹ by the Faddeev–LeVerrier recursion.
 
     With M_1 = I, c_k = −tr(A0 M_k)/k and M_{k+1} = A0 M_k + c_k I:

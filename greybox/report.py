@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .statespace import ParametricStateSpace, ThetaLike
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
 
 __all__ = ["ModelReport", "describe_model", "plot_bode"]
 
@@ -17,7 +21,25 @@ def _clean(x: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ModelReport:
-    """Everything ``greybox model`` prints: parameters, sampled matrices, Γ(θ), Γ'θ, poles, zeros and DC gain."""
+    """Everything ``greybox model`` prints: parameters, sampled matrices, Γ(θ), Γ'θ, poles, zeros and DC gain.
+
+    Attributes
+    ----------
+    model : ParametricStateSpace
+        The model evaluated.
+    theta : dict
+        Every parameter's value (free and fixed), by name.
+    A, B, C, D : numpy.ndarray
+        The sampled (or discrete) matrices A0, B0, C0, D0.
+    gamma : numpy.ndarray
+        Γ(θ), in the layout of ``model.gamma_labels``.
+    jacobian : numpy.ndarray
+        Γ'θ, one column per free parameter.
+    poles, zeros : numpy.ndarray
+        Poles in z; zeros in z (None for a non-square MIMO model).
+    dc_gain : numpy.ndarray
+        G(1), ny × nu (inf at an integrator).
+    """
 
     model: ParametricStateSpace
     theta: dict[str, float]
@@ -32,6 +54,9 @@ class ModelReport:
     dc_gain: np.ndarray
 
     def to_dict(self) -> dict:
+        """The JSON of ``greybox model``: parameters, theta, A, B, C, D, gamma (a, b, b0), jacobian, poles, zeros, dc_gain,
+        Ts and delay.
+        """
         m = self.model
         n = m.n_states
         a = _clean(self.gamma[:n]).tolist()
@@ -117,7 +142,19 @@ def _complex_text(z: np.ndarray) -> str:
 
 
 def describe_model(model: ParametricStateSpace, theta: ThetaLike = None) -> ModelReport:
-    """Evaluate ``model`` at θ and collect the summary."""
+    """Evaluate ``model`` at θ and collect the summary.
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        Any model.
+    theta : array_like or dict, optional
+        Parameter values (a free vector, or a dict over any parameters); the model's own by default.
+
+    Returns
+    -------
+    ModelReport
+    """
     p = model.full_parameters(theta)
     mats = model.discrete_matrices(theta)
     gamma, jac = model.gamma_and_jacobian(theta)
@@ -137,10 +174,21 @@ def describe_model(model: ParametricStateSpace, theta: ThetaLike = None) -> Mode
     )
 
 
-def plot_bode(report: ModelReport, ax=None, *, n_freq: int = 512):
-    """Bode magnitude (dB) and phase (deg) of every input/output pair up to the Nyquist frequency.
+def plot_bode(report: ModelReport, ax=None, *, n_freq: int = 512) -> "Figure":
+    """Bode magnitude (dB) and phase (deg) of every input/output pair up to the Nyquist frequency, delay included.
 
-    ``ax`` is a pair of matplotlib axes (magnitude, phase); a new figure is made when it is None. Returns the figure.
+    Parameters
+    ----------
+    report : ModelReport
+        The evaluated model.
+    ax : pair of matplotlib axes, optional
+        (magnitude, phase); a new figure is made when None.
+    n_freq : int
+        Number of frequencies.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     import matplotlib
 

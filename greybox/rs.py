@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +24,9 @@ from .errors import InputError
 from .inputs import read_document
 from .polynomials import as_poly, is_stable, poly_add, poly_mul
 from .validate import real, real_list
+
+if TYPE_CHECKING:  # pragma: no cover
+    import control
 
 __all__ = ["RSController", "delayed", "closed_loop_polynomial", "loop_is_stable", "frequency_grid",
            "load_controller", "read_controller"]
@@ -74,7 +78,7 @@ class RSController:
         return {"name": self.name, "order": self.order, "R": self.R.tolist(), "S": self.S.tolist(), "Ts": self.Ts,
                 "description": self.description}
 
-    def to_transfer_function(self):
+    def to_transfer_function(self) -> "control.TransferFunction":
         """This controller R/S as a discrete python-control ``TransferFunction`` (see :mod:`greybox.interop`)."""
         from .interop import controller_to_tf
 

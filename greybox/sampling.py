@@ -72,8 +72,22 @@ def _expm_function(n: int) -> ca.Function:
 
 def expm(M: ca.MX | ca.DM | np.ndarray) -> ca.MX | ca.DM:
     """Matrix exponential of a square CasADi matrix (MX, or numeric), differentiable by CasADi AD.
-
     Accurate to about unit roundoff times the condition of the problem for ‖M‖₁ up to about 5.9e12.
+
+    Parameters
+    ----------
+    M : casadi.MX, casadi.DM or numpy.ndarray
+        A square matrix.
+
+    Returns
+    -------
+    casadi.MX or casadi.DM
+        e^M (Padé 13 with scaling and squaring), differentiable by CasADi AD.
+
+    Raises
+    ------
+    InputError
+        When M is not square.
     """
     n, m = M.shape
     if n != m:
@@ -83,7 +97,7 @@ def expm(M: ca.MX | ca.DM | np.ndarray) -> ca.MX | ca.DM:
     return _expm_function(n)(M)
 
 
-def zoh(F, G, Ts: float):
+def zoh(F, G, Ts: float) -> tuple:
     """Exact zero-order-hold sampling (2.4): A0 = e^{F Ts}, B0 = ∫₀^Ts e^{F τ} dτ G.
 
     Parameters
@@ -104,8 +118,21 @@ def zoh(F, G, Ts: float):
     return E[:n, :n], E[:n, n:]
 
 
-def euler(F, G, Ts: float):
-    """First-order (forward Euler) approximation (2.5): A0 = I + Ts F, B0 = Ts G."""
+def euler(F, G, Ts: float) -> tuple:
+    """First-order (forward Euler) approximation (2.5): A0 = I + Ts F, B0 = Ts G.
+
+    Parameters
+    ----------
+    F, G : casadi.SX, casadi.MX or array_like
+        Continuous-time state and input matrices, n×n and n×m.
+    Ts : float
+        Sampling period in seconds.
+
+    Returns
+    -------
+    (A0, B0)
+        Same type as the inputs.
+    """
     n = F.shape[0]
     return ca.DM.eye(n) + Ts * F, Ts * G
 

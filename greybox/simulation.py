@@ -34,7 +34,17 @@ __all__ = ["ClosedLoopResponse", "simulate_closed_loop"]
 
 @dataclass(frozen=True)
 class ClosedLoopResponse:
-    """Signals of one closed-loop run: time t = k·Ts, excitation r, control u, output y and the polynomial P."""
+    """Signals of one closed-loop run: time t = k·Ts, excitation r, control u, output y and the polynomial P.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Time k·Ts in seconds.
+    r, u, y : numpy.ndarray
+        Excitation, control and output.
+    P : numpy.ndarray
+        The closed-loop polynomial A S + q⁻ᵈ B R.
+    """
 
     t: np.ndarray
     r: np.ndarray
@@ -43,6 +53,9 @@ class ClosedLoopResponse:
     P: np.ndarray
 
     def to_dict(self) -> dict:
+        """The signals and P as lists.
+
+        """
         return {k: getattr(self, k).tolist() for k in ("t", "r", "u", "y", "P")}
 
 
@@ -69,6 +82,8 @@ def simulate_closed_loop(
     r : array_like
         Excitation: the reference (``excitation="reference"``) or the signal added at the plant input
         (``excitation="input"``).
+    excitation : {"reference", "input"}
+        Where r enters: S u = R (r − y), or S u = S r − R y.
     p : array_like, optional
         Output disturbance p(t) added to y.
     theta : dict or array, optional
@@ -79,6 +94,11 @@ def simulate_closed_loop(
     Returns
     -------
     ClosedLoopResponse
+
+    Raises
+    ------
+    InputError
+        When the plant, the polynomials or the signals are not valid, or the loop is not well posed (P(0) = 0).
     """
     if hasattr(plant, "siso_polynomials"):
         A, B = plant.siso_polynomials(theta)

@@ -41,7 +41,13 @@ ThetaLike = np.ndarray | Mapping[str, float] | None
 
 @dataclass(frozen=True)
 class DiscreteMatrices:
-    """Sampled (or discrete) matrices A0, B0, C0, D0 at one θ, as numpy arrays."""
+    """Sampled (or discrete) matrices A0, B0, C0, D0 at one θ, as numpy arrays.
+
+    Attributes
+    ----------
+    A, B, C, D : numpy.ndarray
+        A0 (n×n), B0 (n×nu), C0 (ny×n) and D0 (ny×nu).
+    """
 
     A: np.ndarray
     B: np.ndarray
@@ -69,6 +75,14 @@ class ParametricStateSpace:
     delay : int
         Input delay d in whole samples.
     name : str
+        The model's name.
+    source : str
+        Where the model came from (a file name), for messages.
+
+    Raises
+    ------
+    InputError
+        When the time base, discretization, Ts, delay or the matrices' shapes are not valid.
 
     Examples
     --------
@@ -131,6 +145,9 @@ class ParametricStateSpace:
     # -- structure --------------------------------------------------------------------------------------------------
     @property
     def is_siso(self) -> bool:
+        """One input and one output.
+
+        """
         return self.n_inputs == 1 and self.n_outputs == 1
 
     @cached_property
@@ -141,6 +158,9 @@ class ParametricStateSpace:
 
     @property
     def d0(self) -> int:
+        """d0, the number of free parameters (the length of θ).
+
+        """
         return self.parameters.d0
 
     @cached_property

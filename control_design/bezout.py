@@ -24,7 +24,21 @@ CONDITION_WARNING = 1e10
 
 @dataclass(frozen=True)
 class BezoutSolution:
-    """R = H_R R' and S = H_S S' (q⁰ term first) with A S + q⁻ᵈ B R = P."""
+    """R = H_R R' and S = H_S S' (q⁰ term first) with A S + q⁻ᵈ B R = P.
+
+    Attributes
+    ----------
+    R, S : numpy.ndarray
+        The controller, fixed parts included.
+    R_prime, S_prime : numpy.ndarray
+        R' and S', the minimal-degree solution.
+    P : numpy.ndarray
+        The closed-loop polynomial.
+    condition : float
+        The Sylvester matrix's condition number.
+    warnings : list of str
+        An ill-conditioning warning above 1e10.
+    """
 
     R: np.ndarray
     S: np.ndarray
@@ -59,7 +73,6 @@ def common_roots(p, q, *, tol: float = 1e-6) -> list[complex]:
 
 def solve_bezout(A, B, d: int, P, *, HS=(1.0,), HR=(1.0,)) -> BezoutSolution:
     """Minimal-degree solution of A S' H_S + q⁻ᵈ B R' H_R = P.
-
     Parameters
     ----------
     A, B : array_like
@@ -70,6 +83,17 @@ def solve_bezout(A, B, d: int, P, *, HS=(1.0,), HR=(1.0,)) -> BezoutSolution:
         Desired closed-loop polynomial, P[0] = 1.
     HS, HR : array_like
         Fixed parts of S and R.
+
+    Returns
+    -------
+    BezoutSolution
+
+    Raises
+    ------
+    InputError
+        When A or P is not monic, B is zero, A·H_S and q⁻ᵈB·H_R share a root (named), or deg P is too high.
+    ComputationError
+        When the solution misses P (a singular Sylvester matrix).
     """
     A, P = as_poly(A, name="A"), as_poly(P, name="P")
     HS, HR = as_poly(HS, name="HS"), as_poly(HR, name="HR")

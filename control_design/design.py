@@ -62,6 +62,21 @@ def verification_grid(n: int = 20000) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PlantCheck:
+    """One plant in closed loop with the designed controller, verified on the fine grid.
+
+    Attributes
+    ----------
+    name : str
+        The plant's name.
+    stable : bool
+        Every closed-loop pole inside the unit circle.
+    margins : Margins
+        Modulus, delay, phase and gain margins.
+    templates : list of TemplateCheck
+        Every template's worst value.
+    loop : Loop
+        The loop itself.
+    """
     name: str
     stable: bool
     margins: Margins
@@ -69,12 +84,40 @@ class PlantCheck:
     loop: Loop
 
     def to_dict(self) -> dict:
+        """name, stable, margins and templates, JSON-ready.
+
+        """
         return {"name": self.name, "stable": self.stable, "margins": self.margins.to_dict(),
                 "templates": [t.to_dict(self.loop.Ts) for t in self.templates]}
 
 
 @dataclass
 class DesignResult:
+    """The designed controller and its verification.
+
+    Attributes
+    ----------
+    spec : DesignSpec
+        The spec it was designed from.
+    R, S : numpy.ndarray
+        The controller, q⁰ term first, fixed parts included.
+    P : numpy.ndarray
+        The closed-loop polynomial of the design plant.
+    nominal : PlantCheck
+        The design plant's verification.
+    checks : list of PlantCheck
+        The check plants' verification.
+    youla : YoulaResult or None
+        The Youla program's report (None for pole placement alone).
+    bezout_condition : float
+        The Sylvester matrix's condition number.
+    reduction : dict or None
+        The reduction's report, when ``reduce_to`` was given.
+    robustness : dict or None
+        The robustness report, when ``[robustness]`` was given.
+    warnings : list of str
+        Everything worth a look.
+    """
     spec: DesignSpec
     R: np.ndarray
     S: np.ndarray
@@ -89,9 +132,15 @@ class DesignResult:
 
     @property
     def templates_met(self) -> bool:
+        """Every template holds for the design plant on the verification grid.
+
+        """
         return all(t.satisfied for t in self.nominal.templates)
 
     def to_dict(self) -> dict:
+        """The JSON of ``greybox design``.
+
+        """
         m = self.nominal.margins
         return {
             "source": self.spec.source,
@@ -118,6 +167,9 @@ class DesignResult:
         }
 
     def text(self) -> str:
+        """The controller, margins, Youla report and template checks, as printed by ``greybox design``.
+
+        """
         m = self.nominal.margins
         fmt = lambda p: "[" + ", ".join(f"{v:.8g}" for v in p) + "]"  # noqa: E731
         lines = [f"{self.spec.source}: RS controller, nR = {self.R.size - 1}, nS = {self.S.size - 1}, "
@@ -198,6 +250,28 @@ def check_plant(plant: PlantSpec, R, S, templates, omega) -> PlantCheck:
 
 
 def design(spec: DesignSpec, *, executor=None, progress=None) -> DesignResult:
+    """The design chain: fixed parts → P → Bezout → Youla shaping → reduction → verification.
+
+    Parameters
+    ----------
+    spec : DesignSpec
+        From :func:`~control_design.spec.load_spec`.
+    executor : concurrent.futures.Executor, optional
+        Runs the robustness analysis' plants.
+    progress : callable, optional
+        ``progress(done, total)`` during the robustness analysis.
+
+    Returns
+    -------
+    DesignResult
+
+    Raises
+    ------
+    InputError
+        When the poles or fixed parts cannot be placed (a common root, too many poles).
+    ComputationError
+        When the Youla program is infeasible or fails, or the controller does not stabilise the design plant.
+    """
     plant = spec.plant
     P = desired_polynomial(spec.poles, plant.Ts, plant.A, where=f"{spec.source}: [design].poles")
     central, bez = CentralSolution.solve(plant.A, plant.B, plant.delay, P, HS=spec.HS, HR=spec.HR, Ts=plant.Ts)

@@ -22,7 +22,27 @@ __all__ = ["pole_pair", "real_pole", "plant_poles", "desired_polynomial"]
 
 
 def pole_pair(frequency_hz: float, damping: float, Ts: float) -> np.ndarray:
-    """Second-order factor for a continuous pair (natural frequency in Hz, damping ζ > 0) sampled at Ts."""
+    """Second-order factor for a continuous pair (natural frequency in Hz, damping ζ > 0) sampled at Ts.
+
+    Parameters
+    ----------
+    frequency_hz : float
+        Natural frequency in Hz.
+    damping : float
+        Damping ζ > 0 (ζ > 1 gives two real poles).
+    Ts : float
+        Sampling period in seconds.
+
+    Returns
+    -------
+    numpy.ndarray
+        [1, p1, p2], the discrete pair e^{s Ts} of s² + 2ζω s + ω².
+
+    Raises
+    ------
+    InputError
+        When the frequency or damping is not positive, or the frequency is at or above Nyquist.
+    """
     if not (frequency_hz > 0 and math.isfinite(frequency_hz)):
         raise InputError(f"pole frequency_hz must be positive, got {frequency_hz!r}")
     if not (damping > 0 and math.isfinite(damping)):
@@ -38,7 +58,24 @@ def pole_pair(frequency_hz: float, damping: float, Ts: float) -> np.ndarray:
 
 
 def real_pole(z: float, multiplicity: int = 1) -> np.ndarray:
-    """(1 − z q⁻¹)^multiplicity."""
+    """(1 − z q⁻¹)^multiplicity.
+
+    Parameters
+    ----------
+    z : float
+        The pole, −1 < z < 1.
+    multiplicity : int
+        A positive whole number.
+
+    Returns
+    -------
+    numpy.ndarray
+
+    Raises
+    ------
+    InputError
+        When z is outside the unit circle or the multiplicity is not a positive whole number.
+    """
     if not (math.isfinite(z) and -1 < z < 1):
         raise InputError(f"a real pole must lie inside the unit circle, got z = {z!r}")
     if isinstance(multiplicity, bool) or not isinstance(multiplicity, int) or multiplicity < 1:
@@ -48,7 +85,22 @@ def real_pole(z: float, multiplicity: int = 1) -> np.ndarray:
 
 def plant_poles(A, Ts: float, min_damping: float = 0.0) -> np.ndarray:
     """The plant's poles, each complex pair with its damping raised to at least ``min_damping`` at the same natural
-    frequency; unstable real poles are reflected into the unit circle (1/z)."""
+    frequency; unstable real poles are reflected into the unit circle (1/z).
+
+    Parameters
+    ----------
+    A : array_like
+        The plant's denominator, q⁰ term first.
+    Ts : float
+        Sampling period in seconds.
+    min_damping : float
+        The least damping of every complex pair.
+
+    Returns
+    -------
+    numpy.ndarray
+        The polynomial of the (damped) plant poles, q⁰ term first.
+    """
     factors = []
     roots = poly_roots(A)
     for z in roots[np.imag(roots) >= -1e-12]:
@@ -65,7 +117,29 @@ def plant_poles(A, Ts: float, min_damping: float = 0.0) -> np.ndarray:
 
 def desired_polynomial(specs: Sequence[Mapping], Ts: float, A=None, *, where: str = "[design] poles") -> np.ndarray:
     """P from a list of specifications: ``{frequency_hz, damping}``, ``{z, multiplicity}`` or
-    ``{plant = true, min_damping}``."""
+    ``{plant = true, min_damping}``.
+
+    Parameters
+    ----------
+    specs : sequence of mappings
+        The pole specifications, as in a design spec's ``[design] poles``.
+    Ts : float
+        Sampling period in seconds.
+    A : array_like, optional
+        The plant's denominator, for ``{plant = true}``.
+    where : str
+        The spec's location, the start of error messages.
+
+    Returns
+    -------
+    numpy.ndarray
+        P, q⁰ term first.
+
+    Raises
+    ------
+    InputError
+        Naming the entry that is not a valid pole specification.
+    """
     factors = [np.array([1.0])]
     for k, spec in enumerate(specs):
         at = f"{where}[{k}]"

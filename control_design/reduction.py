@@ -31,6 +31,23 @@ __all__ = ["ReducedModel", "balanced_truncation", "hinf_error", "ControllerReduc
 
 @dataclass(frozen=True)
 class ReducedModel:
+    """A balanced truncation's result.
+
+    Attributes
+    ----------
+    A, B, C, D : numpy.ndarray
+        The reduced system (the unstable and marginal part last, kept exactly).
+    dt : float or None
+        Sampling period; None for continuous time.
+    hsv : numpy.ndarray
+        Hankel singular values of the stable part, decreasing.
+    n_unstable : int
+        States on or outside the stability boundary.
+    order : int
+        States of the reduced system.
+    error_bound : float
+        2 Σ of the discarded Hankel singular values.
+    """
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
@@ -42,6 +59,9 @@ class ReducedModel:
     error_bound: float
 
     def to_dict(self) -> dict:
+        """order, hsv, n_unstable, error_bound and dt.
+
+        """
         return {"order": self.order, "hsv": self.hsv.tolist(), "n_unstable": self.n_unstable,
                 "error_bound": self.error_bound, "dt": self.dt}
 
@@ -89,7 +109,20 @@ def _gramians(A, B, C, dt, *, quasi_triangular=False):
 
 
 def hankel_singular_values(A, B, C, dt=None) -> np.ndarray:
-    """Hankel singular values of a stable system."""
+    """Hankel singular values of a stable system.
+
+    Parameters
+    ----------
+    A, B, C : array_like
+        A stable system.
+    dt : float, optional
+        Sampling period; None for continuous time.
+
+    Returns
+    -------
+    numpy.ndarray
+        Decreasing.
+    """
     Wc, Wo = _gramians(np.asarray(A, float), np.asarray(B, float), np.asarray(C, float), dt)
     return np.linalg.svd(_factor(Wo).T @ _factor(Wc), compute_uv=False)
 
@@ -110,11 +143,36 @@ def _weighted_controllability(As, Bs, weight, dt):
 def balanced_truncation(A, B, C, D=None, order: int = 1, *, dt: float | None = None, tol: float = 1e-9,
                         input_weight=None) -> ReducedModel:
     """Reduce (A, B, C, D) to ``order`` states; ``dt`` None for continuous time, the sampling period otherwise.
-
     ``input_weight`` = (Aw, Bw, Cw, Dw), a stable system W: frequency-weighted truncation after Enns, which balances
     the input-weighted controllability Gramian (the cascade W → G) against the plain observability Gramian, so the
     error ‖(G − G_r) W‖ is what is kept small. The 2Σ bound then holds for no norm and is reported for the weighted
     singular values only as a guide.
+
+    Parameters
+    ----------
+    A, B, C : array_like
+        The system.
+    D : array_like, optional
+        Feedthrough (zero by default).
+    order : int
+        States of the reduced system, at least the number of unstable and marginal states.
+    dt : float, optional
+        Sampling period; None for continuous time.
+    tol : float
+        Distance from the stability boundary below which a pole counts as marginal.
+    input_weight : tuple, optional
+        (Aw, Bw, Cw, Dw) of a stable input weight W.
+
+    Returns
+    -------
+    ReducedModel
+
+    Raises
+    ------
+    InputError
+        When the shapes do not match, an entry is not finite, or the order is out of range.
+    ComputationError
+        When the order keeps a state of zero Hankel singular value.
     """
     A, B, C = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (A, B, C))
     n = A.shape[0]
@@ -165,7 +223,21 @@ def _frequency_response(A, B, C, D, s: np.ndarray) -> np.ndarray:
 
 
 def hinf_error(full, reduced, *, n: int = 2000) -> float:
-    """max_ω σ_max(G(jω) − G_r(jω)) on a grid (log-spaced for continuous time, (0, π] rad/sample for discrete)."""
+    """max_ω σ_max(G(jω) − G_r(jω)) on a grid (log-spaced for continuous time, (0, π] rad/sample for discrete).
+
+    Parameters
+    ----------
+    full : tuple
+        (A, B, C, D, dt) of the full system.
+    reduced : ReducedModel
+        The reduced system.
+    n : int
+        Grid size.
+
+    Returns
+    -------
+    float
+    """
     A, B, C, D, dt = full
     if dt is None:
         scale = np.abs(np.linalg.eigvals(A))
@@ -179,6 +251,27 @@ def hinf_error(full, reduced, *, n: int = 2000) -> float:
 
 @dataclass(frozen=True)
 class ControllerReduction:
+    """A reduced RS controller, fixed parts kept.
+
+    Attributes
+    ----------
+    R, S : numpy.ndarray
+        The reduced controller, fixed parts included.
+    order : int
+        The requested nS.
+    from_order : int
+        nS of the input.
+    hsv : numpy.ndarray
+        Hankel singular values of K' = R'/S'.
+    error_bound : float
+        The 2Σ bound on ‖K' − K'_r‖∞ (unweighted truncation).
+    hinf_error : float
+        The measured ‖K' − K'_r‖∞.
+    warnings : list of str
+        A measured error above the bound.
+    stability_measure : float or None
+        max_ω |W (K' − K'_r)| for the closed-loop weight; below 1 the reduced loop is stable.
+    """
     R: np.ndarray
     S: np.ndarray
     order: int
@@ -190,6 +283,9 @@ class ControllerReduction:
     stability_measure: float | None = None  # max|W (K' − K'_r)| for the closed-loop weight; < 1 ⇒ stable
 
     def to_dict(self) -> dict:
+        """The reduced R, S, orders, Hankel singular values and errors, JSON-ready.
+
+        """
         return {"order": self.order, "from_order": self.from_order, "nR": int(self.R.size - 1),
                 "nS": int(self.S.size - 1), "R": self.R.tolist(), "S": self.S.tolist(), "hsv": self.hsv.tolist(),
                 "error_bound": self.error_bound, "hinf_error": self.hinf_error,
@@ -212,11 +308,32 @@ def divide_exact(p, f, *, name="polynomial", factor="fixed part"):
 
 def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,), plant=None) -> ControllerReduction:
     """Reduce K = R/S to nS = ``order``, keeping H_S and H_R exactly (and any unstable root of S').
-
     With ``plant`` = (A, B, d), the truncation is weighted for closed-loop stability: K − K_r = (H_R/H_S)(K' − K'_r),
     and the small-gain condition |K − K_r|·|S_yv| < 1 on the unit circle (S_yv = q⁻ᵈBS/P) keeps the loop stable, so K'
     is reduced with the input weight W = q⁻ᵈ B H_R S'/P (Enns). The report then also gives
     ``stability_measure`` = max_ω |W (K' − K'_r)|: below 1 the reduced loop is stable by the small-gain theorem.
+
+    Parameters
+    ----------
+    R, S : array_like
+        The controller, q⁰ term first, fixed parts included.
+    Ts : float
+        Sampling period in seconds.
+    order : int
+        nS of the reduced controller.
+    HS, HR : array_like
+        Fixed parts, which must divide S and R.
+    plant : tuple, optional
+        (A, B, d) of the plant, for the closed-loop weighting.
+
+    Returns
+    -------
+    ControllerReduction
+
+    Raises
+    ------
+    InputError
+        When a fixed part does not divide, S'(0) = 0, or the order is out of range.
     """
     R, S, HS, HR = as_poly(R, name="R"), as_poly(S, name="S"), as_poly(HS, name="HS"), as_poly(HR, name="HR")
     Sp = divide_exact(S, HS, name="S", factor="H_S")

@@ -27,7 +27,25 @@ MAX_PLANTS = 20000
 
 
 def parameter_samples(robustness, nominal: dict) -> list[dict]:
-    """The parameter dicts of the uncertainty set (grid: the Cartesian product; Monte Carlo: seeded draws)."""
+    """The parameter dicts of the uncertainty set (grid: the Cartesian product; Monte Carlo: seeded draws).
+
+    Parameters
+    ----------
+    robustness : RobustnessSpec
+        Method, points or samples, seed and the parameter ranges.
+    nominal : dict
+        Every parameter's nominal value.
+
+    Returns
+    -------
+    list of dict
+        One full parameter dict per plant.
+
+    Raises
+    ------
+    InputError
+        When a grid would exceed :data:`MAX_PLANTS` plants.
+    """
     names = list(robustness.parameters)
     if robustness.method == "grid":
         axes = [np.linspace(lo, hi, robustness.points) for _, lo, hi in robustness.parameters.values()]
@@ -55,10 +73,22 @@ def _evaluate(A, B, d, R, S, Ts, templates, omega) -> dict:
 
 @dataclass
 class RobustnessReport:
+    """One row per plant of the uncertainty set.
+
+    Attributes
+    ----------
+    method : str
+        "grid" or "monte_carlo".
+    rows : list of dict
+        θ, stability, margins, violated templates and the verdict of each plant.
+    """
     method: str
     rows: list[dict]
 
     def to_dict(self) -> dict:
+        """The fractions that pass and are stable, the worst margins and case, and every row.
+
+        """
         n = len(self.rows)
         passed = sum(r["passed"] for r in self.rows)
         stable = [r for r in self.rows if r["stable"]]
@@ -79,7 +109,25 @@ class RobustnessReport:
 
 
 def analyse(spec, R, S, *, executor: Executor | None = None, progress=None, n_freq: int = 2048) -> RobustnessReport:
-    """Evaluate the controller R/S on every plant of ``spec.robustness``."""
+    """Evaluate the controller R/S on every plant of ``spec.robustness``.
+
+    Parameters
+    ----------
+    spec : DesignSpec
+        A spec with ``[robustness]`` and a model-file plant.
+    R, S : array_like
+        The controller.
+    executor : concurrent.futures.Executor, optional
+        Runs the plants in parallel (serially by default).
+    progress : callable, optional
+        ``progress(done, total)`` as plants finish.
+    n_freq : int
+        Frequency-grid size for the margins.
+
+    Returns
+    -------
+    RobustnessReport
+    """
     rob = spec.robustness
     model = spec.plant.model
     nominal = model.parameters.as_dict()

@@ -37,7 +37,21 @@ FUNCTIONS = ("Syp", "Sup", "Syv", "Syr", "Syb")
 
 @dataclass(frozen=True)
 class Loop:
-    """A plant q⁻ᵈB/A with an RS controller, sampled at Ts seconds (polynomials q⁰ term first)."""
+    """A plant q⁻ᵈB/A with an RS controller, sampled at Ts seconds (polynomials q⁰ term first).
+
+    Attributes
+    ----------
+    A, B : numpy.ndarray
+        The plant q⁻ᵈ B/A (B with its q⁰ term).
+    d : int
+        Delay in samples.
+    R, S : numpy.ndarray
+        The controller.
+    Ts : float
+        Sampling period in seconds.
+    name : str
+        The plant's name.
+    """
 
     A: np.ndarray
     B: np.ndarray
@@ -89,6 +103,27 @@ class Loop:
 
 
 def sensitivity(loop: Loop, function: str, omega) -> np.ndarray:
+    """The frequency response of one sensitivity function of the loop.
+
+    Parameters
+    ----------
+    loop : Loop
+        The plant and controller.
+    function : {"Syp", "Sup", "Syv", "Syr", "Syb"}
+        Which function.
+    omega : array_like
+        Frequencies in rad/sample.
+
+    Returns
+    -------
+    numpy.ndarray
+        Complex values.
+
+    Raises
+    ------
+    InputError
+        When the function is unknown.
+    """
     if function not in FUNCTIONS:
         raise InputError(f"sensitivity function must be one of {', '.join(FUNCTIONS)}, got {function!r}")
     w = np.asarray(omega, dtype=float)
@@ -97,7 +132,25 @@ def sensitivity(loop: Loop, function: str, omega) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Margins:
-    """Stability margins; frequencies in Hz. ``delay_s`` is inf when |L| < 1 everywhere (no gain crossover)."""
+    """Stability margins; frequencies in Hz. ``delay_s`` is inf when |L| < 1 everywhere (no gain crossover).
+
+    Attributes
+    ----------
+    modulus : float
+        ΔM = 1/max|S_yp|.
+    modulus_frequency_hz : float
+        Where |S_yp| peaks.
+    delay_s : float
+        Δτ, the smallest over the gain crossovers (inf without a crossover).
+    phase_deg : float
+        Δφ, the smallest in magnitude over the gain crossovers.
+    gain_db : float
+        ΔG, the smallest over the phase crossovers.
+    gain_crossovers_hz, phase_crossovers_hz : list of float
+        Every crossover found.
+    stable : bool
+        The closed loop is stable.
+    """
 
     modulus: float
     modulus_frequency_hz: float
@@ -109,6 +162,9 @@ class Margins:
     stable: bool = True
 
     def to_dict(self) -> dict:
+        """The margins, JSON-ready (inf as null).
+
+        """
         fin = lambda v: v if math.isfinite(v) else None  # noqa: E731
         return {
             "modulus": self.modulus,
@@ -148,7 +204,19 @@ def _refine(f, a: float, b: float, fa: float, iterations: int = 60) -> float:
 
 def margins(loop: Loop, omega=None) -> Margins:
     """Modulus, delay, phase and gain margins of the loop on the grid ``omega`` (rad/sample; 4096 points by default),
-    crossovers refined by bisection."""
+    crossovers refined by bisection.
+
+    Parameters
+    ----------
+    loop : Loop
+        The plant and controller.
+    omega : array_like, optional
+        Frequencies in rad/sample; :func:`greybox.rs.frequency_grid` (4096 points) by default.
+
+    Returns
+    -------
+    Margins
+    """
     w = frequency_grid() if omega is None else np.asarray(omega, dtype=float)
     L = loop.open_loop(w)
     distance = np.abs(1 + L)

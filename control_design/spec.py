@@ -75,7 +75,21 @@ _ROBUST = {"method", "points", "samples", "seed", "parameters"}
 
 @dataclass(frozen=True)
 class PlantSpec:
-    """q⁻ᵈB/A with A = [1, a1, ...] and B = [b0, b1, ...] (q⁰ term first), sampled at Ts."""
+    """q⁻ᵈB/A with A = [1, a1, ...] and B = [b0, b1, ...] (q⁰ term first), sampled at Ts.
+
+    Attributes
+    ----------
+    name : str
+        The plant's name.
+    A, B : numpy.ndarray
+        q⁻ᵈ B/A, q⁰ term first.
+    delay : int
+        d in samples.
+    Ts : float
+        Sampling period in seconds.
+    model : ParametricStateSpace or None
+        The model, when the plant came from a model file.
+    """
 
     name: str
     A: np.ndarray
@@ -87,6 +101,21 @@ class PlantSpec:
 
 @dataclass(frozen=True)
 class RobustnessSpec:
+    """The ``[robustness]`` section.
+
+    Attributes
+    ----------
+    method : str
+        "grid" or "monte_carlo".
+    points : int
+        Grid points per parameter.
+    samples : int
+        Monte Carlo draws.
+    seed : int
+        The draws' seed.
+    parameters : dict
+        Name → ("uniform", min, max) or ("normal", mean, std).
+    """
     method: str
     points: int
     samples: int
@@ -96,6 +125,41 @@ class RobustnessSpec:
 
 @dataclass(frozen=True)
 class DesignSpec:
+    """A parsed design spec (see the module docstring for the file format).
+
+    Attributes
+    ----------
+    source : str
+        The file.
+    plant : PlantSpec
+        The design plant.
+    checks : list of PlantSpec
+        Further plants.
+    HS, HR : numpy.ndarray
+        Fixed parts.
+    poles : list
+        Pole specifications.
+    youla_order : int
+        Order of Q (0: pole placement alone).
+    robust : bool
+        Enforce the templates for the check plants too.
+    objective : str
+        The Youla objective.
+    objective_band_hz : (float, float) or None
+        The band of ``min_sup`` / ``min_syp``.
+    reduce_to : int or None
+        nS after reduction.
+    grid_points : int
+        Design grid size.
+    templates : list of Template
+        Margins and band templates.
+    robustness : RobustnessSpec or None
+        The robustness analysis.
+    robust_iterations : int
+        Iterations of the robust design.
+    warnings : list of str
+        Notes from parsing.
+    """
     source: str
     plant: PlantSpec
     checks: list[PlantSpec]
@@ -115,6 +179,22 @@ class DesignSpec:
 
 
 def load_spec(path: str | Path) -> DesignSpec:
+    """Read and validate a TOML design spec.
+
+    Parameters
+    ----------
+    path : str or Path
+        The spec file; a plant ``model`` path is relative to it.
+
+    Returns
+    -------
+    DesignSpec
+
+    Raises
+    ------
+    InputError
+        Naming the file, section and key that is wrong.
+    """
     path = Path(path)
     doc = read_toml(path, what="TOML design spec")
     return spec_from_dict(doc, source=str(path), base=path.parent)
@@ -170,6 +250,26 @@ def _resonant_pair(frequency_hz: float, damping: float, Ts: float) -> np.ndarray
 
 
 def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".")) -> DesignSpec:
+    """A design spec from its parsed TOML document.
+
+    Parameters
+    ----------
+    doc : Mapping
+        The parsed TOML.
+    source : str
+        The file name, the start of error messages.
+    base : Path
+        The folder that model paths are relative to.
+
+    Returns
+    -------
+    DesignSpec
+
+    Raises
+    ------
+    InputError
+        Naming the section and key that is wrong: unknown keys, missing sections, values of the wrong type or range.
+    """
     check_keys(doc, _TOP, f"{source}: top level")
     for section in ("plant", "design"):
         if section not in doc:

@@ -24,7 +24,28 @@ DELAY_CAP_DB = 40.0  # the delay bound tends to ∞ as ω → 0; above this it c
 
 @dataclass(frozen=True)
 class Template:
-    """|function(e^{jω})| ≤ bound over [f_min_hz, f_max_hz]; ``kind`` is "band", "modulus" or "delay"."""
+    """|function(e^{jω})| ≤ bound over [f_min_hz, f_max_hz]; ``kind`` is "band", "modulus" or "delay".
+
+    Attributes
+    ----------
+    function : str
+        Syp, Sup, Syv or Syr.
+    upper_db : float
+        The bound in dB.
+    f_min_hz, f_max_hz : float
+        The band (f_max None for Nyquist).
+    kind : str
+        "band", "modulus" or "delay".
+    delay_s : float
+        The delay margin of a delay template.
+    name : str
+        A label for reports.
+
+    Raises
+    ------
+    InputError
+        When the function is unknown, the bound not finite or the band empty.
+    """
 
     function: str
     upper_db: float
@@ -44,6 +65,9 @@ class Template:
 
     @property
     def label(self) -> str:
+        """The template in words, for reports and the binding-template message.
+
+        """
         if self.name:
             return self.name
         if self.kind == "modulus":
@@ -54,6 +78,9 @@ class Template:
         return f"|{self.function}| ≤ {self.upper_db:g} dB on [{self.f_min_hz:g} Hz, {top}]"
 
     def band(self, Ts: float) -> tuple[float, float]:
+        """The band in Hz, f_max clipped to Nyquist.
+
+        """
         nyquist = 0.5 / Ts
         return self.f_min_hz, min(self.f_max_hz if self.f_max_hz is not None else nyquist, nyquist)
 
@@ -72,18 +99,55 @@ class Template:
         return np.where(active, b, np.nan)
 
     def to_dict(self, Ts: float) -> dict:
+        """function, upper_db, band, kind and label, JSON-ready.
+
+        """
         lo, hi = self.band(Ts)
         return {"function": self.function, "upper_db": self.upper_db, "band": [lo, hi], "kind": self.kind,
                 "label": self.label, **({"delay_s": self.delay_s} if self.kind == "delay" else {})}
 
 
 def modulus_template(modulus: float) -> Template:
+    """|S_yp| ≤ 1/ΔM everywhere: the modulus-margin template.
+
+    Parameters
+    ----------
+    modulus : float
+        ΔM, in (0, 1.5).
+
+    Returns
+    -------
+    Template
+
+    Raises
+    ------
+    InputError
+        When ΔM is out of range.
+    """
     if not 0 < modulus < 1.5:
         raise InputError(f"[margins] modulus must be in (0, 1.5), got {modulus!r}")
     return Template("Syp", -20 * math.log10(modulus), kind="modulus")
 
 
 def delay_template(delay_s: float, Ts: float) -> Template:
+    """|S_yr| ≤ 1/|1 − e^{−jωτ}|: the delay-margin template.
+
+    Parameters
+    ----------
+    delay_s : float
+        The delay margin τ in seconds.
+    Ts : float
+        Sampling period in seconds.
+
+    Returns
+    -------
+    Template
+
+    Raises
+    ------
+    InputError
+        When τ is not positive.
+    """
     if not delay_s > 0:
         raise InputError(f"[margins] delay_s must be positive, got {delay_s!r}")
     return Template("Syr", 0.0, kind="delay", delay_s=float(delay_s))
@@ -91,6 +155,21 @@ def delay_template(delay_s: float, Ts: float) -> Template:
 
 @dataclass(frozen=True)
 class TemplateCheck:
+    """One template evaluated on a grid.
+
+    Attributes
+    ----------
+    template : Template
+        The template.
+    satisfied : bool
+        The worst value is within 1e-6 dB of the bound.
+    worst_db : float
+        max of 20 log10(|X| / bound) over the band.
+    worst_frequency_hz : float
+        Where it occurs.
+    worst_value_db : float
+        |X| there, in dB.
+    """
     template: Template
     satisfied: bool
     worst_db: float  # max of 20 log10(|X| / bound) over the band; ≤ 0 when satisfied
@@ -98,11 +177,31 @@ class TemplateCheck:
     worst_value_db: float
 
     def to_dict(self, Ts: float) -> dict:
+        """The template and its worst value, JSON-ready.
+
+        """
         return {**self.template.to_dict(Ts), "satisfied": self.satisfied, "worst_db": self.worst_db,
                 "worst_frequency_hz": self.worst_frequency_hz, "worst_value_db": self.worst_value_db}
 
 
 def check_templates(loop: Loop, templates, omega: np.ndarray, *, tolerance_db: float = 1e-6) -> list[TemplateCheck]:
+    """Evaluate templates on a loop over a grid.
+
+    Parameters
+    ----------
+    loop : Loop
+        The plant and controller.
+    templates : list of Template
+        The bounds.
+    omega : numpy.ndarray
+        Frequencies in rad/sample.
+    tolerance_db : float
+        How far above the bound still counts as met.
+
+    Returns
+    -------
+    list of TemplateCheck
+    """
     out = []
     for t in templates:
         b = t.bound(omega, loop.Ts)

@@ -67,6 +67,9 @@ class YoulaResult:
     binding: str | None
 
     def to_dict(self) -> dict:
+        """order, Q, objective, t, value, status, solve time and the binding template.
+
+        """
         return {"order": int(self.Q.size - 1) if self.Q.size else 0, "Q": self.Q.tolist(), "objective": self.objective,
                 "t": self.t, "value": self.value, "status": self.status, "solve_time_s": self.solve_time_s,
                 "binding": self.binding}

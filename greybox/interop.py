@@ -68,7 +68,7 @@ def _augmented(model: ParametricStateSpace, theta: ThetaLike) -> tuple[np.ndarra
     return A, B, C, D
 
 
-def model_to_statespace(model: ParametricStateSpace, theta: ThetaLike = None) -> "control.StateSpace":
+def model_to_statespace(model: ParametricStateSpace, theta: ThetaLike = None) -> control.StateSpace:
     """The sampled model at θ as a discrete python-control ``StateSpace`` (dt = Ts), delay included.
 
     Parameters
@@ -93,7 +93,7 @@ def model_to_statespace(model: ParametricStateSpace, theta: ThetaLike = None) ->
     return control.ss(A, B, C, D, model.Ts)
 
 
-def model_to_dlti(model: ParametricStateSpace, theta: ThetaLike = None) -> "signal.StateSpace":
+def model_to_dlti(model: ParametricStateSpace, theta: ThetaLike = None) -> signal.StateSpace:
     """The sampled model at θ as ``scipy.signal.dlti`` in state-space form (dt = Ts), delay included.
 
     Parameters
@@ -128,7 +128,7 @@ def _tf_arrays(A: object, B: object, d: int) -> tuple[np.ndarray, np.ndarray]:
     return (num if num.size else np.zeros(1)), den
 
 
-def polynomials_to_tf(A: object, B: object, d: int = 0, Ts: float = 1.0) -> "control.TransferFunction":
+def polynomials_to_tf(A: object, B: object, d: int = 0, Ts: float = 1.0) -> control.TransferFunction:
     """python-control ``TransferFunction`` of q⁻ᵈ B(q⁻¹)/A(q⁻¹) with sampling period Ts.
 
     Parameters
@@ -156,7 +156,7 @@ def polynomials_to_tf(A: object, B: object, d: int = 0, Ts: float = 1.0) -> "con
     return control.TransferFunction(num, den, float(Ts))
 
 
-def polynomials_to_dlti(A: object, B: object, d: int = 0, Ts: float = 1.0) -> "signal.TransferFunction":
+def polynomials_to_dlti(A: object, B: object, d: int = 0, Ts: float = 1.0) -> signal.TransferFunction:
     """``scipy.signal.dlti`` of q⁻ᵈ B(q⁻¹)/A(q⁻¹) with sampling period Ts.
 
     Parameters
@@ -184,7 +184,7 @@ def polynomials_to_dlti(A: object, B: object, d: int = 0, Ts: float = 1.0) -> "s
     return signal.dlti(num, den, dt=float(Ts))
 
 
-def controller_to_tf(controller: RSController) -> "control.TransferFunction":
+def controller_to_tf(controller: RSController) -> control.TransferFunction:
     """An RS controller R/S as a discrete python-control ``TransferFunction`` (dt = Ts).
 
     Parameters

@@ -174,7 +174,7 @@ def describe_model(model: ParametricStateSpace, theta: ThetaLike = None) -> Mode
     )
 
 
-def plot_bode(report: ModelReport, ax=None, *, n_freq: int = 512) -> "Figure":
+def plot_bode(report: ModelReport, ax=None, *, n_freq: int = 512) -> Figure:
     """Bode magnitude (dB) and phase (deg) of every input/output pair up to the Nyquist frequency, delay included.
 
     Parameters

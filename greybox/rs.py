@@ -78,7 +78,7 @@ class RSController:
         return {"name": self.name, "order": self.order, "R": self.R.tolist(), "S": self.S.tolist(), "Ts": self.Ts,
                 "description": self.description}
 
-    def to_transfer_function(self) -> "control.TransferFunction":
+    def to_transfer_function(self) -> control.TransferFunction:
         """This controller R/S as a discrete python-control ``TransferFunction`` (see :mod:`greybox.interop`)."""
         from .interop import controller_to_tf
 

@@ -5,11 +5,19 @@ import tomllib
 import numpy as np
 import pytest
 import scipy.signal as ss
-
 from conftest import DATA
+
 from greybox import InputError
-from greybox.interop import (controller_from_system, controller_to_tf, model_document, model_to_dlti,
-                             model_to_statespace, plant_from_system, plant_table, polynomials_to_tf)
+from greybox.interop import (
+    controller_from_system,
+    controller_to_tf,
+    model_document,
+    model_to_dlti,
+    model_to_statespace,
+    plant_from_system,
+    plant_table,
+    polynomials_to_tf,
+)
 from greybox.modelfile import load_model, model_from_dict, model_to_toml
 from greybox.rs import RSController
 

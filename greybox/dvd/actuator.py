@@ -29,7 +29,29 @@ REQUIRED = ("f0_hz", "zeta", "sens_mm_per_V")
 
 def load_actuator(path: str | Path, *, Ts: float | None = None, delay: int | None = None,
                   theta: Mapping[str, float] | None = None) -> ParametricStateSpace:
-    """The actuator model of ``path``, sampled at ``Ts`` with ``delay`` whole samples (the file's when None)."""
+    """The actuator model of ``path``, sampled at ``Ts`` with ``delay`` whole samples (the file's when None).
+
+    Parameters
+    ----------
+    path : str or Path
+        The actuator model file.
+    Ts : float, optional
+        The loop's sampling period (the file's when None).
+    delay : int, optional
+        The computation delay in samples (the file's when None).
+    theta : mapping, optional
+        Parameter overrides.
+
+    Returns
+    -------
+    ParametricStateSpace
+
+    Raises
+    ------
+    InputError
+        When the file is not a continuous SISO model with f0_hz, zeta and sens_mm_per_V, or theta names an unknown
+        parameter.
+    """
     path = Path(path)
     doc = copy.deepcopy(read_toml(path, what="TOML actuator model"))
     meta = doc.get("model")
@@ -55,7 +77,27 @@ def load_actuator(path: str | Path, *, Ts: float | None = None, delay: int | Non
 
 def uncertainty_set(model: ParametricStateSpace, relative: Mapping[str, float], *, points: int = 3) -> list[dict]:
     """θ dicts on a grid over nominal·(1 ± relative[name]): ``points`` values per parameter (points ≥ 2 includes the
-    corners; odd ``points`` includes the nominal value). The nominal point comes first."""
+    corners; odd ``points`` includes the nominal value). The nominal point comes first.
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        The actuator.
+    relative : mapping
+        Parameter → relative half-range in [0, 1).
+    points : int
+        Values per parameter, at least 2.
+
+    Returns
+    -------
+    list of dict
+        The nominal point first, then the grid.
+
+    Raises
+    ------
+    InputError
+        When points < 2, a parameter is unknown or a range is out of [0, 1).
+    """
     if points < 2:
         raise InputError(f"robustness points must be at least 2, got {points}")
     nominal = model.parameters.as_dict()

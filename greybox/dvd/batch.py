@@ -42,7 +42,22 @@ class SerialExecutor(Executor):
 
 
 def collect_inputs(items: Iterable[str]) -> list[Path]:
-    """CSV files from paths, directories (their *.csv, sorted) and glob patterns, without duplicates."""
+    """CSV files from paths, directories (their *.csv, sorted) and glob patterns, without duplicates.
+
+    Parameters
+    ----------
+    items : iterable of str
+        Files, folders and glob patterns.
+
+    Returns
+    -------
+    list of Path
+
+    Raises
+    ------
+    InputError
+        When a file is missing, a pattern matches nothing or a folder holds no CSV file.
+    """
     out: list[Path] = []
     for item in items:
         path = Path(item)
@@ -113,7 +128,37 @@ def fit_files(
     progress: Callable[[int, int, dict], None] | None = None,
 ) -> list[dict]:
     """Fit every file; returns the summary rows in input order. ``progress(done, total, row)`` is called as each
-    file finishes. An ``executor`` given by the caller is used as is and not shut down."""
+    file finishes. An ``executor`` given by the caller is used as is and not shut down.
+
+    Parameters
+    ----------
+    paths : iterable of str or Path
+        The CSV files.
+    out_dir : str or Path
+        An existing folder for ``<file>.json`` (and ``<file>.png``).
+    model, free, fix, starts, hessian : see :func:`~greybox.dvd.scurve_fit.fit_scurve`
+        The fit's options, the same for every file.
+    dz_unit : str, optional
+        The unit of a plain ``dz`` column.
+    plots : bool
+        Also write ``<file>.png``.
+    jobs : int
+        Processes of the default pool (ignored when ``executor`` is given).
+    executor : concurrent.futures.Executor, optional
+        Any executor (a Dask client's ``get_executor()`` too); used as is, not shut down.
+    progress : callable, optional
+        ``progress(done, total, row)`` as each file finishes.
+
+    Returns
+    -------
+    list of dict
+        One summary row per file, in input order; a failed file's row says why.
+
+    Raises
+    ------
+    InputError
+        When the output folder does not exist.
+    """
     paths = [str(p) for p in paths]
     out = Path(out_dir)
     if not out.is_dir():
@@ -142,7 +187,15 @@ def fit_files(
 
 
 def summary_csv(rows: list[dict], path: str | Path) -> None:
-    """Write the summary rows as CSV (the fixed columns, then the fitted parameters), atomically."""
+    """Write the summary rows as CSV (the fixed columns, then the fitted parameters), atomically.
+
+    Parameters
+    ----------
+    rows : list of dict
+        From :func:`fit_files`.
+    path : str or Path
+        The summary file.
+    """
     extra = sorted({k for r in rows for k in r} - set(SUMMARY_FIELDS))
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=[*SUMMARY_FIELDS, *extra], extrasaction="ignore")

@@ -118,7 +118,17 @@ class FocusSetup:
 
 @dataclass
 class PSDStudy:
-    """The PSD comparison and the robustness table of one :class:`FocusSetup`."""
+    """The PSD comparison and the robustness table of one :class:`FocusSetup`.
+
+    Attributes
+    ----------
+    setup : FocusSetup
+        The loop and controllers compared.
+    comparison : ControllerComparison
+        Margins and e_F PSD cases.
+    robustness : dict
+        Stability and margins over the actuator's uncertainty box.
+    """
 
     setup: FocusSetup
     comparison: ControllerComparison

@@ -53,6 +53,17 @@ SCHEMA: dict[str, dict[str, tuple]] = {
 
 @dataclass(frozen=True)
 class FocusConfig:
+    """A parsed focus-loop configuration: every section with its defaults filled in.
+
+    Attributes
+    ----------
+    source : str
+        The file.
+    base : Path
+        The folder that the actuator and CSV paths are relative to.
+    sections : dict
+        Section → key → value.
+    """
     source: str
     base: Path
     sections: dict
@@ -62,15 +73,24 @@ class FocusConfig:
 
     @property
     def actuator_path(self) -> Path:
+        """The actuator model file.
+
+        """
         return _resolve(self.base, self["loop"]["actuator"])
 
     @property
     def scurve_csv(self) -> Path | None:
+        """The measured S-curve to fit, or None when parameters are given.
+
+        """
         csv = self["scurve"]["csv"]
         return None if csv is None else _resolve(self.base, csv)
 
     @property
     def Ts(self) -> float:
+        """1/fs.
+
+        """
         return 1.0 / self["loop"]["fs_hz"]
 
     @property
@@ -79,6 +99,9 @@ class FocusConfig:
         return {k: v for k, v in self["robustness"].items() if k != "points"}
 
     def disc(self, *, f_rot_hz: float, deviation_um: float | None = None, layers: int = 1, present: bool = True) -> Disc:
+        """A disc with the configured run-out, harmonics, layers and noise at ``f_rot_hz``.
+
+        """
         d = self["disc"]
         return Disc(f_rot_hz=f_rot_hz, deviation_um=d["deviation_um"] if deviation_um is None else deviation_um,
                     harmonics=tuple(d["harmonics"]), eccentricity_um=d["eccentricity_um"], layers=layers,
@@ -86,6 +109,9 @@ class FocusConfig:
                     noise_rms_V=d["noise_rms_V"], present=present)
 
     def sequence(self) -> Sequence:
+        """The sequencer settings of ``[startup]``.
+
+        """
         s = self["startup"]
         return Sequence(sigma_fraction=s["sigma_fraction"], peak_fraction=s["peak_fraction"],
                         ramp_low_V=s["ramp_V"][0], ramp_high_V=s["ramp_V"][1],
@@ -98,6 +124,22 @@ def _resolve(base: Path, name: str) -> Path:
 
 
 def load_focus_config(path: str | Path) -> FocusConfig:
+    """Read and validate a focus-loop configuration (TOML; ``data/dvd_focus.toml`` documents every key).
+
+    Parameters
+    ----------
+    path : str or Path
+        The configuration file.
+
+    Returns
+    -------
+    FocusConfig
+
+    Raises
+    ------
+    InputError
+        Naming the section and key that is wrong.
+    """
     path = Path(path)
     doc = read_toml(path, what="TOML focus-loop configuration")
     return focus_config_from_dict(doc, source=str(path), base=path.parent)

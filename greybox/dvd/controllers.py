@@ -54,6 +54,25 @@ def loop_margins(A, B, d: int, R, S, Ts: float) -> Margins:
 
 @dataclass(frozen=True)
 class StandardDesign:
+    """K_act and its capture controller.
+
+    Attributes
+    ----------
+    controller : RSController
+        K_act (nR = nS = 3).
+    capture : RSController
+        K_act without its PI term.
+    crossover_hz, phase_margin_deg : float
+        The requested crossover and phase margin.
+    lead_ratio : float
+        α of the lead.
+    gain : float
+        K.
+    continuous : dict
+        The continuous design's corner frequencies.
+    margins : Margins
+        On the nominal loop.
+    """
     controller: RSController
     capture: RSController
     crossover_hz: float
@@ -64,6 +83,9 @@ class StandardDesign:
     margins: Margins
 
     def to_dict(self) -> dict:
+        """The controllers, the design values and the margins, JSON-ready.
+
+        """
         return {"controller": self.controller.to_dict(), "crossover_hz": self.crossover_hz,
                 "phase_margin_deg": self.phase_margin_deg, "lead_ratio": self.lead_ratio, "gain": self.gain,
                 "continuous": self.continuous, "margins": self.margins.to_dict()}
@@ -71,6 +93,33 @@ class StandardDesign:
 
 @dataclass(frozen=True)
 class RSDesign:
+    """K_RS3 and how it was found.
+
+    Attributes
+    ----------
+    controller : RSController
+        The reduced controller.
+    full : RSController
+        The Youla controller before reduction.
+    margins, full_margins : Margins
+        Their margins on the nominal loop.
+    youla_order : int
+        Order of Q.
+    youla_modulus : float
+        The modulus margin the final Youla program was asked for.
+    solve_time_s : float
+        The last Youla solve's time.
+    stability_measure : float or None
+        The weighted-reduction stability measure (< 1: stable).
+    hsv : list of float
+        Hankel singular values of the reduction.
+    iterations : int
+        Youla iterations on the margin.
+    checked_plants : int
+        Plants of the uncertainty set checked.
+    warnings : list of str
+        From the design steps.
+    """
     controller: RSController
     full: RSController
     margins: Margins
@@ -85,6 +134,9 @@ class RSDesign:
     warnings: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
+        """The controller, orders, margins, solve time and reduction figures, JSON-ready.
+
+        """
         return {"controller": self.controller.to_dict(), "full_order": self.full.order,
                 "margins": self.margins.to_dict(), "full_margins": self.full_margins.to_dict(),
                 "youla_order": self.youla_order, "youla_modulus_margin": self.youla_modulus,
@@ -111,7 +163,34 @@ def _continuous(K, wc, alpha, ri, rf, integrator=True):
 def standard_controller(A, B, d: int, Ts: float, *, crossover_hz: float = 2000.0, phase_margin_deg: float = 40.0,
                         integrator_ratio: float = 10.0, rolloff_ratio: float = 10.0) -> StandardDesign:
     """K_act for the loop q⁻ᵈB/A: crossover ``crossover_hz`` with phase margin ``phase_margin_deg`` (both exact on
-    the sampled loop), PI zero at f_c/``integrator_ratio``, roll-off pole at ``rolloff_ratio``·f_c."""
+    the sampled loop), PI zero at f_c/``integrator_ratio``, roll-off pole at ``rolloff_ratio``·f_c.
+
+    Parameters
+    ----------
+    A, B : array_like
+        The loop plant q⁻ᵈ B/A.
+    d : int
+        Delay in samples.
+    Ts : float
+        Sampling period in seconds.
+    crossover_hz : float
+        f_c, below fs/4.
+    phase_margin_deg : float
+        Between 0 and 80°.
+    integrator_ratio, rolloff_ratio : float
+        f_c over the PI zero, the roll-off pole over f_c.
+
+    Returns
+    -------
+    StandardDesign
+
+    Raises
+    ------
+    InputError
+        When the crossover or the phase margin is out of range.
+    ComputationError
+        When the margin is out of the lead-lag's reach or the loop is unstable.
+    """
     if not 0 < crossover_hz < 0.25 / Ts:
         raise InputError(f"crossover_hz must be between 0 and a quarter of fs ({0.25 / Ts:g} Hz), got {crossover_hz!r}")
     if not 0 < phase_margin_deg < 80:
@@ -165,10 +244,49 @@ def designed_controller(A, B, d: int, Ts: float, standard: RSController, *, band
                         order: int = 3, fast_pole: float = 0.3, max_iterations: int = 10, check_plants=(),
                         robust_modulus_margin: float = 0.0, margin_step: float = 0.03) -> RSDesign:
     """K_RS3: Youla shaping around the standard loop's poles, then weighted balanced reduction to ``order``.
-
     ``check_plants`` are further (A, B, d) — the actuator's uncertainty set — on which the reduced controller must be
     stable with a modulus margin of at least ``robust_modulus_margin`` (0: stability only); if not, the Youla margin is
     raised like for the nominal requirement (by ``margin_step`` per iteration).
+
+    Parameters
+    ----------
+    A, B : array_like
+        The loop plant q⁻ᵈ B/A.
+    d : int
+        Delay in samples.
+    Ts : float
+        Sampling period in seconds.
+    standard : RSController
+        K_act, whose closed-loop poles are kept.
+    band_hz : (float, float)
+        The band over which max |S_yp| is minimised.
+    modulus_margin : float
+        The required modulus margin of the reduced loop.
+    sup_max_db : float
+        The bound on |S_up|.
+    youla_order : int
+        Order of Q.
+    order : int
+        nR = nS of the reduced controller.
+    fast_pole : float
+        The extra closed-loop pole for the degree H_R adds.
+    max_iterations : int
+        Youla iterations on the margin at most.
+    check_plants : sequence of (A, B, d)
+        Further plants (the uncertainty set).
+    robust_modulus_margin : float
+        The modulus margin required on every check plant (0: stability only).
+    margin_step : float
+        The Youla margin's increase per iteration.
+
+    Returns
+    -------
+    RSDesign
+
+    Raises
+    ------
+    ComputationError
+        When no iteration meets the margins.
     """
     HS, HR = np.array([1.0, -1.0]), np.array([1.0, 1.0])
     P_act = Loop(A, B, d, standard.R, standard.S, Ts).P

@@ -48,7 +48,22 @@ class Disc:
     eccentricity_um : float
         Radial run-out amplitude (for the radial loop).
     layers : int
-        1 or 2 reflecting layers; ``present=False`` means no disc at all (no reflected light).
+        1 or 2 reflecting layers.
+    layer_spacing_um : float
+        Distance between the layers of a dual-layer disc.
+    reflectivity : (float, float)
+        Relative reflectivity of each layer.
+    noise_rms_V : float
+        White FE noise.
+    present : bool
+        False: no disc at all (no reflected light).
+    name : str
+        A label for reports.
+
+    Raises
+    ------
+    InputError
+        When a length, frequency, harmonic or the layer count is not valid.
     """
 
     f_rot_hz: float = 15.0
@@ -81,10 +96,16 @@ class Disc:
             raise InputError("a disc with vertical deviation needs f_rot_hz > 0")
 
     def with_(self, **changes) -> Disc:
+        """A copy with some fields changed.
+
+        """
         return replace(self, **changes)
 
     @property
     def phases(self) -> np.ndarray:
+        """The phases φ_h in radians.
+
+        """
         if self.phases_deg is not None:
             return np.radians(np.asarray(self.phases_deg, dtype=float))
         h = np.arange(len(self.harmonics))
@@ -119,6 +140,9 @@ class Disc:
         return self.eccentricity_um * np.sin(2 * np.pi * self.f_rot_hz * t)
 
     def layer_offsets_um(self) -> tuple[float, float]:
+        """The height of each layer relative to layer 0 (0 and the spacing).
+
+        """
         return (0.0, self.layer_spacing_um)
 
     def layer_reflectivities(self) -> tuple[float, float]:

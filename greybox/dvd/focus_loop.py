@@ -65,7 +65,25 @@ _OUTPUTS = ("e", "sigma", "z", "u", "mode")
 
 @dataclass(frozen=True)
 class Sequence:
-    """Thresholds and timings of the sequencer (volts, seconds; fractions refer to the S-curve)."""
+    """Thresholds and timings of the sequencer (volts, seconds; fractions refer to the S-curve).
+
+    Attributes
+    ----------
+    sigma_fraction : float
+        Σ threshold, a fraction of Σ at the zero crossing ("focus OK").
+    peak_fraction : float
+        Peak detection level, a fraction of the first S-curve peak above the baseline.
+    ramp_low_V, ramp_high_V : float
+        The search ramp's ends.
+    ramp_rate_V_per_s : float
+        The search ramp's rate.
+    integrator_delay_s : float
+        Time in capture before the main controller (integrator on) takes over.
+    kick_V : float
+        The jump's kick, signed; 0 for no jump.
+    kick_samples, coast_samples, brake_samples : int
+        Lengths of the jump's phases.
+    """
 
     sigma_fraction: float = 0.3        # Σ threshold, fraction of Σ at the zero crossing ("focus OK")
     peak_fraction: float = 0.5         # peak detection level, fraction of the first S-curve peak above the baseline
@@ -197,7 +215,29 @@ def _chunk_runner(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.F
 
 @dataclass(frozen=True)
 class SimulationResult:
-    """Signals of one run, per sample: e_F (V), Σ, lens z (µm), disc z_d (µm, layer 0), u (V) and the mode index."""
+    """Signals of one run, per sample.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Time in seconds.
+    e, sigma : numpy.ndarray
+        e_F (V) and the sum signal Σ.
+    z, zd : numpy.ndarray
+        Lens and disc (layer 0) positions in µm.
+    u : numpy.ndarray
+        The DAC output in volts.
+    mode : numpy.ndarray
+        The sequencer's mode index (see ``MODES``).
+    Ts : float
+        Sampling period in seconds.
+    zero_crossing_um : float
+        The defocus at which the loop locks (e_F = 0).
+    sigma_threshold : float
+        The Σ threshold.
+    controller : str
+        The main controller's name.
+    """
 
     t: np.ndarray
     e: np.ndarray
@@ -217,6 +257,9 @@ class SimulationResult:
         return self.zd - self.z - self.zero_crossing_um
 
     def first(self, mode: int, after: int = 0) -> int | None:
+        """The first sample at or after ``after`` in ``mode``, or None.
+
+        """
         hits = np.nonzero(self.mode[after:] == mode)[0]
         return int(hits[0]) + after if hits.size else None
 
@@ -234,6 +277,13 @@ class FocusLoop:
         The fitted S-curve model (its parameter values are used).
     u_limit_V : float
         DAC saturation.
+    linear : bool
+        Replace the S-curve by its tangent at the zero crossing (and Σ by its in-focus value).
+
+    Raises
+    ------
+    InputError
+        When the actuator is not SISO, the limit not positive, or the S-curve has no zero crossing between its peaks.
     """
 
     actuator: ParametricStateSpace
@@ -260,10 +310,16 @@ class FocusLoop:
 
     @property
     def Ts(self) -> float:
+        """The sampling period, 1/fs.
+
+        """
         return self.actuator.Ts
 
     @property
     def delay(self) -> int:
+        """The computation delay in samples.
+
+        """
         return self.actuator.delay
 
     @property
@@ -273,10 +329,16 @@ class FocusLoop:
 
     @property
     def zero_crossing_um(self) -> float:
+        """The S-curve's zero crossing (the lock point) in µm.
+
+        """
         return self._features.zero_crossing * 1e6
 
     @property
     def sigma_in_focus(self) -> float:
+        """Σ at the zero crossing.
+
+        """
         return self._sigma_focus
 
     def linearised(self) -> FocusLoop:
@@ -298,6 +360,9 @@ class FocusLoop:
         return np.asarray(A, float), np.asarray(B, float) * self.slope_V_per_um, self.delay
 
     def dc_gain_um_per_V(self) -> float:
+        """The actuator's DC gain, µm per volt.
+
+        """
         A0, B0, C0 = self.matrices()
         return float(C0 @ np.linalg.solve(np.eye(A0.shape[0]) - A0, B0))
 

@@ -119,7 +119,22 @@ _WEIGHTS = np.concatenate([(b - a) / 2 * _GL_W for a, b in zip(_EDGES[:-1], _EDG
 
 
 def default_parameters(model: str = "gaussian") -> ParameterSet:
-    """The pick-up parameters with typical DVD values; the default free set of ``model`` is free."""
+    """The pick-up parameters with typical DVD values; the default free set of ``model`` is free.
+
+    Parameters
+    ----------
+    model : {"gaussian", "analytical"}
+        The S-curve model whose default free set is freed.
+
+    Returns
+    -------
+    ParameterSet
+
+    Raises
+    ------
+    InputError
+        When the model is unknown.
+    """
     if model not in MODELS:
         raise InputError(f"S-curve model must be one of {', '.join(MODELS)}, got {model!r}")
     column = 6 if model == "analytical" else 7
@@ -230,8 +245,14 @@ class SCurveModel:
     Parameters
     ----------
     kind : {"analytical", "gaussian"}
+        Uniform ellipse (closed form) or Gaussian beam (quadrature).
     parameters : ParameterSet, optional
         Values, bounds and the free set; :func:`default_parameters` when None.
+
+    Raises
+    ------
+    InputError
+        When the kind is unknown or the parameters are not exactly the pick-up's.
 
     Examples
     --------
@@ -251,6 +272,9 @@ class SCurveModel:
             raise InputError(f"S-curve parameters must be exactly {', '.join(r[0] for r in PICKUP_PARAMETERS)}")
 
     def with_parameters(self, parameters: ParameterSet) -> SCurveModel:
+        """The same model with other parameter values, bounds or free set.
+
+        """
         return SCurveModel(self.kind, parameters)
 
     @cached_property

@@ -84,6 +84,31 @@ def _attempts(result: SimulationResult) -> list[dict]:
 
 @dataclass
 class StartupResult:
+    """The outcome of a start-up.
+
+    Attributes
+    ----------
+    locked : bool
+        The loop locked and held within the tolerance.
+    lock_time_s : float or None
+        From the ramp's start to lock.
+    residual_rms_um, max_abs_error_um : float or None
+        Defocus after lock.
+    attempts : list of dict
+        Every closing (speed, excursion, outcome).
+    failure : str or None
+        Why it did not lock.
+    sigma_max : float
+        The largest Σ seen.
+    signals : SimulationResult
+        The traces.
+    controller : str
+        The main controller's name.
+    settings : dict
+        The start-up settings used.
+    note : str or None
+        For example: locked, but only after overshoots.
+    """
     locked: bool
     lock_time_s: float | None
     residual_rms_um: float | None
@@ -97,6 +122,9 @@ class StartupResult:
     note: str | None = None  # e.g. locked, but only after overshoots
 
     def to_dict(self) -> dict:
+        """The verdict, times, errors, attempts and settings, JSON-ready.
+
+        """
         return {"locked": self.locked, "lock_time_s": self.lock_time_s, "residual_rms_um": self.residual_rms_um,
                 "max_abs_error_um": self.max_abs_error_um, "failure": self.failure, "note": self.note,
                 "attempts": self.attempts,
@@ -104,6 +132,9 @@ class StartupResult:
                 "controller": self.controller, "settings": self.settings}
 
     def text(self) -> str:
+        """A short summary.
+
+        """
         lines = [f"start-up with {self.controller}: " + ("LOCKED" if self.locked else "NOT LOCKED")]
         if self.locked:
             lines.append(f"  lock time {self.lock_time_s * 1e3:.2f} ms; residual rms {self.residual_rms_um:.4f} µm, "
@@ -117,11 +148,41 @@ class StartupResult:
         return "\n".join(lines)
 
     def plot(self, axes=None):
+        """The FE trace (e_F, Σ, defocus, u and the sequencer mode).
+
+        """
         return plot_trace(self.signals, axes=axes, title=f"Focus start-up, {self.controller}")
 
 
 @dataclass
 class JumpResult:
+    """The outcome of a focus jump.
+
+    Attributes
+    ----------
+    relocked : bool
+        The loop re-locked on the target layer.
+    jump_time_s : float or None
+        From the jump command to settling within the tolerance.
+    kick_samples, brake_samples : int
+        Pulse lengths.
+    kick_V : float
+        The kick, signed.
+    distance_um : float
+        The jump (> 0: layer 0 → 1).
+    predicted_miss_um : float
+        The open-loop miss predicted from the actuator's step response.
+    residual_rms_um, max_abs_error_um : float or None
+        Defocus after re-lock.
+    failure : str or None
+        Why it did not re-lock.
+    signals : SimulationResult
+        The traces.
+    controller : str
+        The main controller's name.
+    from_layer, to_layer : int
+        The layers.
+    """
     relocked: bool
     jump_time_s: float | None
     kick_samples: int
@@ -138,6 +199,9 @@ class JumpResult:
     to_layer: int = 1
 
     def to_dict(self) -> dict:
+        """The verdict, times, pulses and errors, JSON-ready.
+
+        """
         Ts = self.signals.Ts
         return {"relocked": self.relocked, "jump_time_s": self.jump_time_s, "distance_um": self.distance_um,
                 "from_layer": self.from_layer, "to_layer": self.to_layer,
@@ -146,6 +210,9 @@ class JumpResult:
                 "max_abs_error_um": self.max_abs_error_um, "failure": self.failure, "controller": self.controller}
 
     def text(self) -> str:
+        """A short summary.
+
+        """
         head = (f"focus jump of {self.distance_um:+g} µm (layer {self.from_layer} → {self.to_layer}) with "
                 f"{self.controller}: " + ("RELOCKED" if self.relocked else "NOT RELOCKED"))
         lines = [head, f"  kick {self.kick_V:+g} V for {self.kick_samples * self.signals.Ts * 1e3:.3f} ms, brake for "
@@ -157,6 +224,9 @@ class JumpResult:
         return "\n".join(lines)
 
     def plot(self, axes=None):
+        """The FE trace around the jump.
+
+        """
         return plot_trace(self.signals, axes=axes, title=f"Focus jump, {self.controller}",
                           reference_um=-abs(self.distance_um))  # layer 1's lock point; layer 0's is 0
 
@@ -169,7 +239,38 @@ def _residual(result: SimulationResult, start: int, reference_um: float = 0.0) -
 def run_startup(loop: FocusLoop, *, main: RSController, capture: RSController, disc: Disc, sequence: Sequence,
                 duration_s: float = 0.08, focus_offset_um: float = 300.0, lock_tolerance_um: float = 1.0,
                 residual_window_s: float = 0.02, seed: int = 0) -> StartupResult:
-    """Simulate a start-up (search from the ramp's low end) and judge it."""
+    """Simulate a start-up (search from the ramp's low end) and judge it.
+
+    Parameters
+    ----------
+    loop : FocusLoop
+        The loop.
+    main, capture : RSController
+        The main controller and the capture controller.
+    disc : Disc
+        The disc (``present=False`` for none).
+    sequence : Sequence
+        The sequencer settings.
+    duration_s : float
+        Simulated time.
+    focus_offset_um : float
+        The lens's distance from focus at the ramp's low end.
+    lock_tolerance_um : float
+        How close to the lock point counts as locked.
+    residual_window_s : float
+        The window after lock for the residual error.
+    seed : int
+        The noise seed.
+
+    Returns
+    -------
+    StartupResult
+
+    Raises
+    ------
+    InputError
+        When the duration is shorter than 10 samples.
+    """
     n = int(round(duration_s / loop.Ts))
     if n < 10:
         raise InputError(f"startup duration_s = {duration_s!r} is shorter than 10 samples")
@@ -223,7 +324,40 @@ def run_jump(loop: FocusLoop, *, main: RSController, capture: RSController, disc
     sign follows the direction.
 
     The run starts locked with the disc's deviation eased in over ``fade_s`` (so the loop is in its steady tracking
-    state when the jump command comes at ``jump_at_s``)."""
+    state when the jump command comes at ``jump_at_s``).
+
+    Parameters
+    ----------
+    loop : FocusLoop
+        The loop.
+    main, capture : RSController
+        The main controller and the capture controller.
+    disc : Disc
+        A dual-layer disc.
+    sequence : Sequence
+        The sequencer settings.
+    distance_um : float
+        The jump, signed.
+    kick_V : float
+        The pulse's magnitude.
+    jump_at_s, duration_s, fade_s : float
+        When the jump command comes, the simulated time, the deviation's fade-in.
+    lock_tolerance_um : float
+        How close to the target counts as re-locked.
+    residual_window_s : float
+        The window after re-lock for the residual error.
+    seed : int
+        The noise seed.
+
+    Returns
+    -------
+    JumpResult
+
+    Raises
+    ------
+    InputError
+        When the disc has no second layer at about that distance, or the jump command lies outside the run.
+    """
     if disc.layers != 2 or abs(disc.layer_spacing_um - abs(distance_um)) > 0.5 * disc.layer_spacing_um:
         raise InputError(f"a focus jump of {distance_um:g} µm needs a dual-layer disc with about that layer spacing "
                          f"(disc has {disc.layers} layer(s), spacing {disc.layer_spacing_um:g} µm)")

@@ -31,8 +31,21 @@ FEATURES = ("zero_crossing", "slope_at_zero", "dz_max", "e_max", "dz_min", "e_mi
 
 @dataclass(frozen=True)
 class SCurveFeatures:
-    """Features of one S-curve (SI units: metres, volts, volts per metre). ``zero_crossing`` is None when e_F does not
-    cross zero between the peaks (an offset larger than a peak)."""
+    """Features of one S-curve (SI units: metres, volts, volts per metre).
+
+    Attributes
+    ----------
+    zero_crossing : float or None
+        Δz where e_F = 0 between the peaks (None when an offset exceeds a peak).
+    slope_at_zero : float or None
+        de_F/dΔz there.
+    dz_max, e_max, dz_min, e_min : float
+        The peaks.
+    linear_range : (float, float) or None
+        Where e_F stays within 10 % of its tangent.
+    lock_on_range : (float, float)
+        Between the peaks.
+    """
 
     zero_crossing: float | None
     slope_at_zero: float | None
@@ -95,8 +108,30 @@ def _newton_peak(model, p, z, lo, hi):
     return z
 
 
-def scurve_features(model: SCurveModel, values=None, dz_range: tuple[float, float] | None = None, *, n_grid: int = 2001):
-    """Features of the model's e_F(Δz) at parameter ``values`` over ``dz_range`` (metres; ±40 µm by default)."""
+def scurve_features(model: SCurveModel, values=None, dz_range: tuple[float, float] | None = None, *,
+                    n_grid: int = 2001) -> SCurveFeatures:
+    """Features of the model's e_F(Δz) at parameter ``values`` over ``dz_range`` (metres; ±40 µm by default).
+
+    Parameters
+    ----------
+    model : SCurveModel
+        The S-curve model.
+    values : array_like or dict, optional
+        Parameter values; the model's own by default.
+    dz_range : (float, float), optional
+        The search range in metres (±40 µm by default).
+    n_grid : int
+        Grid size of the search.
+
+    Returns
+    -------
+    SCurveFeatures
+
+    Raises
+    ------
+    ComputationError
+        When e_F is not finite on the Δz range.
+    """
     p = model.full_parameters(values)
     lo, hi = dz_range if dz_range is not None else (-40e-6, 40e-6)
     grid = np.linspace(lo, hi, n_grid)

@@ -47,7 +47,45 @@ MARQUARDT = 1e-4
 
 @dataclass
 class SCurveFit:
-    """Result of :func:`fit_scurve`. Positions are in metres internally; :meth:`to_dict` converts to the data's unit."""
+    """Result of :func:`fit_scurve`; positions in metres internally, :meth:`to_dict` converts to the data's unit.
+
+    Attributes
+    ----------
+    kind : str
+        The S-curve model.
+    parameters : ParameterSet
+        The fitted values (fixed ones unchanged).
+    std_errors : dict
+        σ²(JᵀJ)⁻¹ standard errors of the free parameters.
+    correlation : numpy.ndarray
+        Their correlation matrix.
+    rms_residual, r2 : float
+        Residual rms and R².
+    status : str
+        IPOPT's return status.
+    success : bool
+        IPOPT converged.
+    iterations : int
+        IPOPT iterations.
+    time_s : float
+        Wall time of the fit.
+    features : SCurveFeatures
+        Of the fitted curve.
+    sensitivities, relative_sensitivities : dict
+        AD sensitivities of every feature to every parameter.
+    data : SCurveData
+        The data fitted.
+    fitted : numpy.ndarray
+        The model at the data's Δz.
+    noise_estimate : float
+        The data's noise level from second differences.
+    hessian : str
+        "gauss-newton" or "exact".
+    starts : list of dict
+        Every multi-start candidate and its outcome.
+    warnings : list of str
+        Everything worth a look.
+    """
 
     kind: str
     parameters: ParameterSet
@@ -71,9 +109,15 @@ class SCurveFit:
 
     @property
     def free_names(self) -> tuple[str, ...]:
+        """The fitted parameters.
+
+        """
         return self.parameters.free_names
 
     def to_dict(self) -> dict:
+        """The JSON of ``greybox fit-scurve``, positions in the data's unit.
+
+        """
         scale = self.data.scale
         feats = self.features.to_dict(scale)
         lin = feats["linear_range"]
@@ -113,6 +157,9 @@ class SCurveFit:
         }
 
     def text(self) -> str:
+        """The report printed by ``greybox fit-scurve``.
+
+        """
         unit = self.data.unit
         f = self.features.to_dict(self.data.scale)
         lines = [f"{self.data.source}: {self.kind} S-curve fit, {self.data.dz.size} points, IPOPT {self.status} "
@@ -453,6 +500,14 @@ def fit_scurve(
     Returns
     -------
     SCurveFit
+
+    Raises
+    ------
+    InputError
+        When the Hessian or starts option, a free or fixed name is not valid, every parameter is fixed, or the data
+        has too few points.
+    ComputationError
+        When IPOPT fails from every start or returns non-finite parameters.
     """
     if hessian not in HESSIANS:
         raise InputError(f"hessian must be one of {', '.join(HESSIANS)}, got {hessian!r}")

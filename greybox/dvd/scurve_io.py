@@ -23,7 +23,23 @@ MIN_POINTS = 20
 
 @dataclass(frozen=True)
 class SCurveData:
-    """A measured S-curve: Δz in metres (sorted, unique), e_F, optional Σ, the file's Δz unit, and warnings."""
+    """A measured S-curve.
+
+    Attributes
+    ----------
+    dz : numpy.ndarray
+        Δz in metres, sorted and unique.
+    e : numpy.ndarray
+        e_F in volts.
+    sigma : numpy.ndarray or None
+        Σ, when the file gives the quadrants.
+    unit : str
+        The file's Δz unit.
+    source : str
+        The file.
+    warnings : tuple of str
+        Sorting and averaging notes.
+    """
 
     dz: np.ndarray
     e: np.ndarray
@@ -38,17 +54,30 @@ class SCurveData:
         return DZ_UNITS[self.unit]
 
     def dz_in_unit(self) -> np.ndarray:
+        """Δz in the file's unit.
+
+        """
         return self.dz / self.scale
 
 
 def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None) -> SCurveData:
     """Read and validate an S-curve CSV file.
-
     Raises
     ------
     InputError
         Naming the file and the row or column: unreadable file, no header, missing or ambiguous columns, non-numeric
         cells, NaN or inf, fewer than 20 points, a flat or one-signed curve with no S shape.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    dz_unit : {"m", "mm", "um", "nm"}, optional
+        The unit of a plain ``dz`` column.
+
+    Returns
+    -------
+    SCurveData
     """
     path = Path(path)
     header, data_rows = read_csv_table(path, example="dz_um, e_F, ...")

@@ -55,6 +55,21 @@ class PSDCase:
 
 @dataclass
 class ControllerComparison:
+    """Controllers side by side: margins and e_F PSD cases.
+
+    Attributes
+    ----------
+    controllers : list of RSController
+        In the order compared.
+    margins : dict
+        Name → Margins on the nominal loop.
+    cases : dict
+        Name → list of PSDCase, one per disc.
+    depth_of_focus_um : float
+        The accuracy requirement.
+    segment_samples : dict
+        f_rot → samples per Welch segment.
+    """
     controllers: list          # RSController
     margins: dict              # name → Margins
     cases: dict                # name → [PSDCase]
@@ -62,6 +77,9 @@ class ControllerComparison:
     segment_samples: dict      # f_rot → samples per Welch segment
 
     def to_dict(self) -> dict:
+        """Per controller: order, R, S, margins, worst rms and max error, harmonics and cases.
+
+        """
         out = []
         for c in self.controllers:
             cases = self.cases[c.name]
@@ -107,7 +125,31 @@ def _one_case(loop: FocusLoop, controller: RSController, disc: Disc, *, duration
 def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Disc], *, duration_s: float = 1.0,
                 settle_s: float = 0.1, fade_s: float = 0.05, segment_target: int = 32768, seed: int = 0,
                 depth_of_focus_um: float = 0.2, progress=None) -> ControllerComparison:
-    """Simulate every controller with every disc (same noise for all controllers) and read the e_F PSD."""
+    """Simulate every controller with every disc (same noise for all controllers) and read the e_F PSD.
+
+    Parameters
+    ----------
+    loop : FocusLoop
+        The nonlinear loop.
+    controllers : list of RSController
+        The controllers compared.
+    discs : list of Disc
+        One simulation per disc and controller (same noise for all controllers).
+    duration_s, settle_s, fade_s : float
+        Simulated time, the transient left out of the PSD, the deviation's fade-in.
+    segment_target : int
+        About this many samples per Welch segment (a whole number of revolutions).
+    seed : int
+        The noise seed.
+    depth_of_focus_um : float
+        The accuracy requirement reported beside the errors.
+    progress : callable, optional
+        ``progress(done, total, None)`` after each simulation.
+
+    Returns
+    -------
+    ControllerComparison
+    """
     A, B, d = loop.design_plant()
     cases, segs = {c.name: [] for c in controllers}, {}
     mg = {c.name: loop_margins(A, B, d, c.R, c.S, loop.Ts) for c in controllers}
@@ -125,7 +167,24 @@ def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Di
 
 def robustness_over_actuator(loop: FocusLoop, controllers: list[RSController], relative: dict, *,
                              points: int = 3) -> dict:
-    """Stability and margins of each controller at every point of the actuator's uncertainty grid."""
+    """Stability and margins of each controller at every point of the actuator's uncertainty grid.
+
+    Parameters
+    ----------
+    loop : FocusLoop
+        The nominal loop (its actuator model is varied).
+    controllers : list of RSController
+        The controllers.
+    relative : dict
+        Parameter → relative half-range of the uncertainty box.
+    points : int
+        Grid points per parameter.
+
+    Returns
+    -------
+    dict
+        The ranges, the number of plants and per controller: all_stable, unstable points and the worst margins.
+    """
     thetas = uncertainty_set(loop.actuator, relative, points=points)
     per = {c.name: [] for c in controllers}
     for theta in thetas:

@@ -20,7 +20,7 @@ def test_closed_loop_polynomial_is_A_S_plus_delayed_B_R(A, B, d, R, S):
     """Against the definition evaluated pointwise: P(z⁻¹) = A(z⁻¹)S(z⁻¹) + z⁻ᵈ B(z⁻¹)R(z⁻¹) at random points."""
     P = closed_loop_polynomial(A, B, d, R, S)
     for z in (0.7 + 0.2j, -1.3, 2.0j):
-        ev = lambda p: np.polyval(np.asarray(p, float)[::-1], 1 / z)  # noqa: E731
+        ev = lambda p, z=z: np.polyval(np.asarray(p, float)[::-1], 1 / z)  # noqa: E731
         expected = ev(A) * ev(S) + z ** (-d) * ev(B) * ev(R)
         assert abs(ev(P) - expected) <= 1e-9 * max(1.0, abs(expected))
 

@@ -1,19 +1,21 @@
-"""The DVD focus-loop case study as one command: the analogues of the seed's Figs. 3.4 (start-up FE trace), 4.2
+"""The DVD focus-loop case study from Python: the analogues of the seed's Figs. 3.4 (start-up FE trace), 4.2
 (|S_yp|), 4.3 and 4.4 (e_F PSD at f_rot = 15 and 33 Hz), a focus jump, the robustness over the actuator's
-uncertainty, and the short report docs/dvd_case_study.md with every number.
+uncertainty, and the report docs/dvd_case_study.md with every number.
 
-It runs ``greybox case-study dvd data/dvd_focus.toml --out-dir docs/dvd_case_study --report docs/dvd_case_study.md``
-(the CLI is the one place that joins the S-curve fit, the designs and the simulation). About 10 s on two cores.
+:func:`greybox.dvd.run_case_study` does the work (S-curve fit, K_act and K_RS3 designs, the nonlinear simulations);
+this script writes what it returns, as ``greybox case-study dvd data/dvd_focus.toml --out-dir docs/dvd_case_study
+--report docs/dvd_case_study.md`` does. About 15 s on two cores.
 
-Run from the project root: python examples/dvd_focus_case_study.py [--out-dir DIR] [--report REPORT.md]
+Run from anywhere: python examples/dvd_focus_case_study.py [--config CFG] [--out-dir DIR] [--report REPORT.md]
 """
 
 import argparse
 import os
-import sys
+import time
 from pathlib import Path
 
-from greybox.cli import main
+from greybox.dvd import run_case_study
+from greybox.outputs import save_figure, write_json, write_text
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -24,4 +26,14 @@ if __name__ == "__main__":
     parser.add_argument("--report", default="docs/dvd_case_study.md")
     args = parser.parse_args()
     os.chdir(ROOT)  # the paths above are relative to the project root, and so are those in the report
-    sys.exit(main(["case-study", "dvd", args.config, "--out-dir", args.out_dir, "--report", args.report]))
+    t0 = time.perf_counter()
+    study = run_case_study(args.config)
+    out, report = Path(args.out_dir), Path(args.report)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, fig in study.figures().items():
+        save_figure(fig, out / name)
+    study.elapsed_s = time.perf_counter() - t0
+    write_json(out / "case_study.json", study.to_dict())
+    write_text(report, study.markdown(figure_dir=os.path.relpath(out, report.parent)))
+    print(study.text())
+    print(f"case study written to {out} and {report} in {study.elapsed_s:.1f} s")

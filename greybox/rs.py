@@ -163,8 +163,8 @@ def frequency_grid(n: int = 4096, *, lowest: float = 1e-4, spacing: str = "both"
         Number of points before merging (half log-spaced, half linear for ``spacing="both"``).
     lowest : float
         The lowest frequency as a fraction of π (the Nyquist frequency).
-    spacing : {"both", "log"}
-        ``"log"`` leaves out the linear part.
+    spacing : {"both", "log", "linear"}
+        ``"log"`` leaves out the linear part, ``"linear"`` the logarithmic one.
     extra : array_like
         Further frequencies (rad/sample) to include, for example template band edges; values outside (0, π] are
         dropped.
@@ -185,12 +185,14 @@ def frequency_grid(n: int = 4096, *, lowest: float = 1e-4, spacing: str = "both"
         raise InputError(f"frequency grid: lowest must be in (0, 1), got {lowest!r}")
     if spacing == "log":
         parts = [np.logspace(math.log10(lowest * math.pi), math.log10(math.pi), int(n))]
+    elif spacing == "linear":
+        parts = [np.linspace(lowest * math.pi, math.pi, int(n))]
     elif spacing == "both":
         half = int(n) // 2
         parts = [np.logspace(math.log10(lowest * math.pi), math.log10(math.pi), half),
                  np.linspace(lowest * math.pi, math.pi, int(n) - half)]
     else:
-        raise InputError(f"frequency grid: spacing must be 'both' or 'log', got {spacing!r}")
+        raise InputError(f"frequency grid: spacing must be 'both', 'log' or 'linear', got {spacing!r}")
     more = np.asarray(extra, dtype=float).ravel()
     parts.append(more[(more > 0) & (more <= math.pi)])
     return np.unique(np.concatenate(parts))

@@ -22,7 +22,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from .errors import InputError
 from .polynomials import as_poly, poly_mul
@@ -117,6 +116,8 @@ def simulate_closed_loop(
     p = np.zeros_like(r) if p is None else finite_array(p, "p", ndim=1, index="sample")
     if p.shape != r.shape:
         raise InputError(f"p has {p.size} samples, r has {r.size}")
+
+    from scipy.signal import lfilter
 
     P = closed_loop_polynomial(A, B, d, R, S)
     d = int(d)

@@ -40,7 +40,7 @@ from control_design.templates import Template, modulus_template
 from control_design.youla import CentralSolution, youla_shape
 from greybox.errors import ComputationError, InputError
 from greybox.polynomials import poly_mul
-from greybox.rs import RSController
+from greybox.rs import RSController, frequency_grid
 
 __all__ = ["StandardDesign", "RSDesign", "standard_controller", "designed_controller", "design_grid_hz", "loop_margins"]
 
@@ -232,11 +232,26 @@ def standard_controller(A, B, d: int, Ts: float, *, crossover_hz: float = 2000.0
 
 
 def design_grid_hz(Ts: float, band_hz, n: int = 700) -> np.ndarray:
-    """Design frequencies (rad/sample): log-spaced from 1 Hz to Nyquist, dense at high frequency, plus band edges."""
-    nyq = 0.5 / Ts
-    f = np.concatenate([np.logspace(0, math.log10(nyq), n), np.linspace(nyq / 50, nyq, n // 2), list(band_hz)])
-    f = np.unique(f[(f > 0) & (f <= nyq)])
-    return 2 * math.pi * f * Ts
+    """Design frequencies of K_RS3 in rad/sample: n log-spaced from 1 Hz to Nyquist, n/2 linear from Nyquist/50 (dense
+    at high frequency, where |S_up| binds), plus the band edges.
+
+    Parameters
+    ----------
+    Ts : float
+        Sampling period in seconds.
+    band_hz : (float, float)
+        The rejection band, whose edges are added.
+    n : int
+        Size of the logarithmic part.
+
+    Returns
+    -------
+    numpy.ndarray
+        ω in rad/sample, sorted and unique.
+    """
+    edges = [2 * math.pi * f * Ts for f in band_hz]
+    return frequency_grid(n, lowest=2 * Ts, spacing="log",
+                          extra=np.concatenate([frequency_grid(n // 2, lowest=0.02, spacing="linear"), edges]))
 
 
 def designed_controller(A, B, d: int, Ts: float, standard: RSController, *, band_hz=(12.0, 140.0),

@@ -132,7 +132,7 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
               + (f"re-locked (settled within ±1 µm of layer 1) {jp['jump_time_s'] * 1e3:.2f} ms after the jump command."
                  if jp["relocked"] else f"NOT re-locked: {jp['failure']}"),
               "", f"![start-up]({fig('fig_3_4_startup.png')})", "", f"![fast ramp]({fig('fig_3_4_startup_fast_ramp.png')})",
-              "", f"![jump]({fig('fig_jump.png')})", "", "## Acceptance", ""]
+              "", f"![jump]({fig('fig_jump.png')})", "", "## Checks behind the claims", ""]
     b_rob = next(r for r in rob["controllers"] if r["name"] == b)
     checks = [
         (f"{b} has a lower e_F PSD than {a} at f_rot and harmonics 2–4, for every f_rot", all_lower),

@@ -43,8 +43,9 @@ def test_frequency_grid():
     assert np.all(np.diff(w) > 0)
     log = frequency_grid(50, lowest=1e-2, spacing="log", extra=[0.5, 7.0, -1.0])
     assert 0.5 in log and log.size == 51
+    np.testing.assert_allclose(frequency_grid(5, lowest=0.2, spacing="linear"), np.linspace(0.2 * np.pi, np.pi, 5))
     with pytest.raises(InputError, match="spacing"):
-        frequency_grid(10, spacing="linear")
+        frequency_grid(10, spacing="quadratic")
 
 
 def test_controller_files(tmp_path):

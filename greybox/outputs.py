@@ -1,25 +1,94 @@
-"""Atomic output files: write to a temporary file in the target folder, then rename over the target."""
+"""Output files that never lose data.
+
+- A regular (or absent) target is written atomically: a temporary file in the target's folder, then a rename over it,
+  so a reader sees the old file or the new one, never half of one. A symlink is followed and the file it points to is
+  replaced the same way (the link stays a link).
+- A FIFO, a character device (``/dev/null``, ``/dev/full``, a terminal) or ``-`` (stdout) is written directly: renaming
+  over it would replace the node instead of writing to it.
+- A full disk is a :class:`~greybox.errors.ComputationError` naming the path (exit 1); a permission problem or a
+  missing folder is an :class:`~greybox.errors.InputError` naming the path (exit 2).
+- :func:`check_outputs` refuses, before any work, an output that resolves to an input or to another output.
+"""
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import stat
+import sys
 import tempfile
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
-from .errors import InputError
+from .errors import ComputationError, InputError
 
-__all__ = ["write_json", "write_text", "save_figure", "write_npz"]
+__all__ = ["write_json", "write_text", "save_figure", "write_npz", "check_outputs", "same_file", "figure_format",
+           "FIGURE_FORMATS"]
+
+FIGURE_FORMATS = ("png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp")
 
 
-def _target(path: str | Path) -> Path:
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InputError(f"{path}: folder {folder} does not exist")
-    if path.is_dir():
-        raise InputError(f"{path}: is a directory, expected a file name")
-    return path
+def _is_stdout(path: str | Path) -> bool:
+    return str(path) == "-"
+
+
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """True when two paths name the same file (after symlinks; an absent file by its resolved path).
+
+    Parameters
+    ----------
+    a, b : str or Path
+        The paths.
+
+    Returns
+    -------
+    bool
+    """
+    if _is_stdout(a) or _is_stdout(b):
+        return False
+    try:
+        if os.path.exists(a) and os.path.exists(b):
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_outputs(outputs: Mapping[str, str | Path | None], inputs: Iterable[str | Path]) -> None:
+    """Refuse outputs that would overwrite an input or each other, before any work starts.
+
+    Parameters
+    ----------
+    outputs : mapping
+        Label (the option that names it, e.g. ``"--json"``) → path; None entries are skipped.
+    inputs : iterable of str or Path
+        Every file the command reads.
+
+    Raises
+    ------
+    InputError
+        Naming the output and the input (or the other output) it resolves to.
+    """
+    given = [(label, path) for label, path in outputs.items() if path is not None and not _is_stdout(path)]
+    sources = [p for p in inputs if p is not None]
+    for label, path in given:
+        for source in sources:
+            if same_file(path, source):
+                raise InputError(f"{label} {path}: is the input {source}; refusing to overwrite an input")
+    for i, (label, path) in enumerate(given):
+        for other_label, other in given[i + 1:]:
+            if same_file(path, other):
+                raise InputError(f"{label} {path} and {other_label} {other} are the same file")
+
+
+def _os_error(path: str | Path, exc: OSError):
+    """The one-line error for a failed write: a full disk is a computation failure, the rest bad input."""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+        return ComputationError(f"{path}: cannot write, the disk is full ({exc.strerror})")
+    if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return InputError(f"{path}: cannot write, permission denied ({exc.strerror})")
+    return InputError(f"{path}: cannot write ({exc.strerror or exc})")
 
 
 def _file_mode(path: Path) -> int:
@@ -32,44 +101,148 @@ def _file_mode(path: Path) -> int:
         return 0o666 & ~umask
 
 
-def _atomic(path: Path, write) -> None:
-    mode = _file_mode(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
+def _write(path: str | Path, write: Callable) -> None:
+    """Write through ``write(binary file)`` to ``path`` by the rules of the module docstring."""
+    if _is_stdout(path):
+        write(sys.stdout.buffer)
+        sys.stdout.buffer.flush()
+        return
+    shown = Path(path)
+    target = Path(os.path.realpath(path))  # follows a symlink (a chain of them too)
+    folder = target.parent
+    if not folder.is_dir():
+        raise InputError(f"{shown}: folder {shown.parent} does not exist")
     try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        os.chmod(tmp, mode)  # mkstemp makes 0600 files
-        os.replace(tmp, path)
-    except BaseException:
+        mode = os.stat(target).st_mode
+    except FileNotFoundError:
+        mode = None
+    except OSError as exc:
+        raise _os_error(shown, exc) from None
+    if mode is not None and stat.S_ISDIR(mode):
+        raise InputError(f"{shown}: is a directory, expected a file name")
+    try:
+        if mode is not None and not stat.S_ISREG(mode):  # FIFO, device, socket: write into it, never replace it
+            with open(target, "wb") as fh:
+                write(fh)
+            return
+        file_mode = _file_mode(target)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")
         try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+            with os.fdopen(fd, "wb") as fh:
+                write(fh)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.chmod(tmp, file_mode)  # mkstemp makes 0600 files
+            os.replace(tmp, target)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+            raise
+    except OSError as exc:
+        raise _os_error(shown, exc) from None
 
 
 def write_json(path: str | Path, data: dict) -> None:
-    """Write ``data`` as indented JSON (strict: NaN and inf are refused), atomically."""
-    path = _target(path)
-    text = json.dumps(data, indent=2, allow_nan=False) + "\n"
-    _atomic(path, lambda fh: fh.write(text.encode("utf-8")))
+    """Write ``data`` as indented JSON (strict: NaN and inf are refused).
+
+    Parameters
+    ----------
+    path : str or Path
+        The target file, a FIFO or device, or ``-`` for stdout.
+    data : dict
+        JSON-ready data.
+
+    Raises
+    ------
+    InputError
+        When the folder does not exist, the target is a directory, or permission is denied.
+    ComputationError
+        When the disk is full, or the data holds NaN or inf.
+    """
+    try:
+        text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+    except ValueError as exc:  # NaN or inf reached a report: a computation problem, not the user's
+        raise ComputationError(f"{path}: the results hold a non-finite number ({exc})") from None
+    _write(path, lambda fh: fh.write(text.encode("utf-8")))
 
 
 def write_text(path: str | Path, text: str) -> None:
-    """Write UTF-8 text atomically."""
-    path = _target(path)
-    _atomic(path, lambda fh: fh.write(text.encode("utf-8")))
+    """Write UTF-8 text.
+
+    Parameters
+    ----------
+    path : str or Path
+        The target file, a FIFO or device, or ``-`` for stdout.
+    text : str
+        The text.
+
+    Raises
+    ------
+    InputError
+        When the folder does not exist, the target is a directory, or permission is denied.
+    ComputationError
+        When the disk is full.
+    """
+    _write(path, lambda fh: fh.write(text.encode("utf-8")))
+
+
+def figure_format(path: str | Path) -> str:
+    """The image format of a figure path by its extension (png for none or for stdout).
+
+    Parameters
+    ----------
+    path : str or Path
+        The target.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    InputError
+        When the extension is not one of :data:`FIGURE_FORMATS`.
+    """
+    if _is_stdout(path):
+        return "png"
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"
+    if fmt not in FIGURE_FORMATS:
+        raise InputError(f"{path}: unsupported figure format {fmt!r}; use one of {', '.join(FIGURE_FORMATS)}")
+    return fmt
 
 
 def save_figure(fig, path: str | Path, *, dpi: int = 120) -> None:
-    """Save a matplotlib figure atomically; the format follows the file's extension (png by default)."""
-    path = _target(path)
-    fmt = path.suffix.lstrip(".").lower() or "png"
-    _atomic(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi))
+    """Save a matplotlib figure; the format follows the file's extension (png by default), then the figure is closed.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    path : str or Path
+        The target file, a FIFO or device, or ``-`` for stdout.
+    dpi : int
+        Resolution.
+
+    Raises
+    ------
+    InputError
+        When the format is not supported, the folder does not exist or permission is denied.
+    ComputationError
+        When the disk is full.
+    """
+    fmt = figure_format(path)
+    try:
+        _write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi))
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
 
 
 def write_npz(path: str | Path, arrays: dict) -> None:
-    """Write numpy arrays as an uncompressed ``.npz`` archive, atomically.
+    """Write numpy arrays as an uncompressed ``.npz`` archive.
 
     Parameters
     ----------
@@ -81,9 +254,10 @@ def write_npz(path: str | Path, arrays: dict) -> None:
     Raises
     ------
     InputError
-        When the target's folder does not exist or the target is a directory.
+        When the folder does not exist, the target is a directory, or permission is denied.
+    ComputationError
+        When the disk is full.
     """
     import numpy as np
 
-    path = _target(path)
-    _atomic(path, lambda fh: np.savez(fh, **arrays))
+    _write(path, lambda fh: np.savez(fh, **arrays))

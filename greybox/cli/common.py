@@ -14,7 +14,7 @@ from collections.abc import Iterable, Mapping
 from greybox.errors import ComputationError, InputError
 
 __all__ = ["Parser", "say", "warn", "ProgressBar", "LazyProgress", "add_outputs", "named_values", "flag_errors",
-           "run"]
+           "guard", "run"]
 
 
 class Parser(argparse.ArgumentParser):
@@ -95,6 +95,20 @@ def named_values(items: list[str] | None, option: str) -> dict[str, float]:
             raise InputError(f"{option} {item!r}: value must be finite")
         out[name] = value
     return out
+
+
+def guard(inputs: Iterable, outputs: Mapping[str, object], figures: Iterable[str] = ()) -> None:
+    """Before any work: every figure output has a supported format, and no output resolves to an input or to another
+    output (:func:`greybox.outputs.check_outputs`)."""
+    from greybox.outputs import check_outputs, figure_format
+
+    for label in figures:
+        if outputs.get(label) is not None:
+            try:
+                figure_format(outputs[label])
+            except InputError as exc:
+                raise InputError(f"{label} {exc}") from None
+    check_outputs(outputs, [p for p in inputs if p is not None])
 
 
 class flag_errors:

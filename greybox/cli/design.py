@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import LazyProgress, add_outputs, say, warn
+from .common import LazyProgress, add_outputs, guard, say, warn
 
 __all__ = ["register"]
 
@@ -26,7 +26,10 @@ def run(args: argparse.Namespace) -> int:
     from control_design.spec import load_spec
     from greybox.outputs import save_figure, write_json
 
+    guard([args.spec], {"--json": args.json, "--plot": args.plot}, ["--plot"])
     spec = load_spec(args.spec)
+    models = [p.model.source for p in [spec.plant, *spec.checks] if p.model is not None]
+    guard([args.spec, *models], {"--json": args.json, "--plot": args.plot})
     result = design(spec, progress=LazyProgress() if spec.robustness is not None else None)
     warn(result.warnings)
     say(result.text())

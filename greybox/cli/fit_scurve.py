@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .common import ProgressBar, add_outputs, flag_errors, named_values, say, warn
+from .common import ProgressBar, add_outputs, flag_errors, guard, named_values, say, warn
 
 __all__ = ["register"]
 
@@ -39,7 +39,10 @@ def register(sub) -> None:
 
 
 def _is_batch(inputs: list[str]) -> bool:
-    return len(inputs) > 1 or any(any(ch in item for ch in "*?[") or Path(item).is_dir() for item in inputs)
+    def pattern(item: str) -> bool:  # an existing file is itself, even when its name holds [ ] * ?
+        return not Path(item).is_file() and any(ch in item for ch in "*?[")
+
+    return len(inputs) > 1 or any(pattern(item) or Path(item).is_dir() for item in inputs)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from greybox.dvd.batch import collect_inputs, fit_files, summary_csv
+    from greybox.dvd.batch import SUMMARY_NAME, collect_inputs, fit_files, summary_csv
     from greybox.dvd.scurve_features import plot_sensitivities
     from greybox.dvd.scurve_fit import fit_scurve
     from greybox.dvd.scurve_io import read_scurve_csv
@@ -62,6 +65,8 @@ def _run(args: argparse.Namespace) -> int:
     if not _is_batch(args.inputs):
         if args.plots or args.out_dir:
             raise InputError("--plots and --out-dir are for batch mode (several files, a folder or a pattern)")
+        guard(args.inputs, {"--json": args.json, "--plot": args.plot, "--sensitivity-plot": args.sensitivity_plot},
+              ["--plot", "--sensitivity-plot"])
         fit = fit_scurve(read_scurve_csv(args.inputs[0], dz_unit=args.dz_unit), **options)
         warn(fit.warnings)
         say(fit.text())
@@ -79,14 +84,19 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError(f"--jobs must be at least 1, got {args.jobs}")
     paths = collect_inputs(args.inputs)
     out_dir = Path(args.out_dir or "scurve_fits")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"--out-dir {out_dir}: exists and is not a folder")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out-dir {out_dir}: cannot create the folder ({exc.strerror})") from None
     rows = fit_files(paths, out_dir=out_dir, jobs=args.jobs, dz_unit=args.dz_unit, plots=args.plots,
                      progress=ProgressBar(len(paths), "fitting"), **options)
-    summary_csv(rows, out_dir / "summary.csv")
+    summary_csv(rows, out_dir / SUMMARY_NAME)
     failed = [r for r in rows if r["status"] != "ok"]
     for row in failed:
         print(f"greybox: error: {row['message']}", file=sys.stderr)
-    say(f"{len(rows) - len(failed)} of {len(rows)} files fitted; summary in {out_dir / 'summary.csv'}")
+    say(f"{len(rows) - len(failed)} of {len(rows)} files fitted; summary in {out_dir / SUMMARY_NAME}")
     if any(r["status"] == "failed" for r in failed):
         return 1
     return 2 if failed else 0

@@ -8,7 +8,7 @@ import os
 import time
 from pathlib import Path
 
-from .common import LazyProgress, add_outputs, say, warn
+from .common import LazyProgress, add_outputs, guard, say, warn
 
 __all__ = ["register"]
 
@@ -43,6 +43,7 @@ def simulate(args: argparse.Namespace) -> int:
     from greybox.dvd.case_study import setup_focus
     from greybox.outputs import save_figure, write_json
 
+    guard(_inputs(args), {"--json": args.json, "--plot": args.plot}, ["--plot"])
     setup = setup_focus(args.config, args.controller, procedure=args.procedure)
     warn(setup.warnings)
     say(setup.describe())
@@ -72,6 +73,10 @@ def case_study(args: argparse.Namespace) -> int:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise InputError(f"{folder}: cannot create the output folder ({exc.strerror})") from None
+    from greybox.dvd.case_study import case_study_outputs
+
+    outputs = {f"--out-dir {out}": out / name for name in case_study_outputs(args.config)}
+    guard(_inputs(args), {**outputs, "--report": report})
     study = run_case_study(args.config, args.controller, progress=LazyProgress("simulating"))
     warn(study.setup.warnings)
     for name, fig in study.figures().items():
@@ -82,3 +87,11 @@ def case_study(args: argparse.Namespace) -> int:
     say(study.text())
     say(f"case study written to {out} and {report} in {study.elapsed_s:.1f} s")
     return 0
+
+
+def _inputs(args: argparse.Namespace) -> list:
+    """The configuration, the files it names (actuator model, S-curve CSV) and the controller file."""
+    from greybox.dvd.config import load_focus_config
+
+    cfg = load_focus_config(args.config)
+    return [args.config, args.controller, cfg.actuator_path, cfg.scurve_csv]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import ProgressBar, add_outputs, flag_errors, named_values, say
+from .common import ProgressBar, add_outputs, flag_errors, guard, named_values, say
 
 __all__ = ["register"]
 
@@ -53,6 +53,7 @@ def _run(args: argparse.Namespace) -> int:
     from greybox.outputs import save_figure, write_json
     from greybox.rs import read_controller
 
+    guard([args.model, args.data, args.controller], {"--json": args.json, "--plot": args.plot}, ["--plot"])
     if args.passes < 1:
         raise InputError(f"--passes must be at least 1, got {args.passes}")
     model = load_model(args.model)

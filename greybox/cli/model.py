@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_outputs, named_values, say
+from .common import add_outputs, guard, named_values, say
 
 __all__ = ["register"]
 
@@ -27,6 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from greybox.outputs import save_figure, write_json
     from greybox.report import describe_model, plot_bode
 
+    guard([args.file], {"--json": args.json, "--plot": args.plot}, ["--plot"])
     model = load_model(args.file)
     theta = named_values(args.theta, "--theta")
     for name in theta:

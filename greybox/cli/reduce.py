@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_outputs, say, warn
+from .common import add_outputs, guard, say, warn
 
 __all__ = ["register"]
 
@@ -27,6 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from greybox.errors import InputError
     from greybox.outputs import write_json, write_npz
 
+    guard([args.input], {"--json": args.json, "--output": args.output})
     report = reduce_file(args.input, args.order)
     warn(report.warnings)
     say(report.text())

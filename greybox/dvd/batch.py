@@ -16,12 +16,14 @@ from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_complet
 from pathlib import Path
 
 from greybox.errors import ComputationError, InputError
-from greybox.outputs import write_json, write_text
+from greybox.outputs import check_outputs, write_json, write_text
 
 from .scurve_fit import fit_scurve
 from .scurve_io import read_scurve_csv
 
-__all__ = ["fit_files", "collect_inputs", "summary_csv", "SUMMARY_FIELDS", "SerialExecutor"]
+__all__ = ["fit_files", "collect_inputs", "output_stems", "summary_csv", "SUMMARY_FIELDS", "SUMMARY_NAME", "SerialExecutor"]
+
+SUMMARY_NAME = "summary.csv"  # reserved in the output folder
 
 SUMMARY_FIELDS = (
     "file", "status", "message", "model", "rms_residual", "r2", "zero_crossing", "slope_at_zero", "dz_max", "e_max",
@@ -61,7 +63,9 @@ def collect_inputs(items: Iterable[str]) -> list[Path]:
     out: list[Path] = []
     for item in items:
         path = Path(item)
-        if any(ch in item for ch in "*?["):
+        if path.is_file():  # an existing literal path wins over a glob reading of it (data[1].csv)
+            out.append(path)
+        elif any(ch in item for ch in "*?["):
             matches = sorted(Path(m) for m in glob.glob(item))
             if not matches:
                 raise InputError(f"{item}: no file matches this pattern")
@@ -79,7 +83,43 @@ def collect_inputs(items: Iterable[str]) -> list[Path]:
     return [Path(p) for p in unique]
 
 
-def _fit_one(path: str, out_dir: str, options: dict) -> dict:
+def output_stems(paths: list[str | Path]) -> list[str]:
+    """One output name per input, unique within the batch: the file's stem, prefixed by as many parent folder names
+    as it takes to tell files of the same name apart (``a/x.csv``, ``b/x.csv`` → ``a_x``, ``b_x``).
+
+    Parameters
+    ----------
+    paths : list of str or Path
+        The inputs.
+
+    Returns
+    -------
+    list of str
+        The stems, in input order.
+    """
+    resolved = [Path(p).resolve() for p in paths]
+    depth = {i: 0 for i in range(len(paths))}
+    while True:
+        names = ["_".join([*r.parent.parts[len(r.parent.parts) - depth[i]:], r.stem]) if depth[i] else r.stem
+                 for i, r in enumerate(resolved)]
+        clashes = {n for n in names if names.count(n) > 1}
+        if not clashes:
+            return names
+        grown = False
+        for i, name in enumerate(names):
+            if name in clashes and depth[i] < len(resolved[i].parent.parts) - 1:
+                depth[i] += 1
+                grown = True
+        if not grown:  # the same names all the way up: number them
+            seen: dict[str, int] = {}
+            out = []
+            for name in names:
+                seen[name] = seen.get(name, 0) + 1
+                out.append(name if names.count(name) == 1 else f"{name}_{seen[name]}")
+            return out
+
+
+def _fit_one(path: str, out_dir: str, options: dict, stem: str) -> dict:
     """Worker: read, fit, write ``<stem>.json`` (and ``<stem>.png``); always returns a summary row."""
     row = {k: "" for k in SUMMARY_FIELDS}
     row["file"] = path
@@ -87,7 +127,7 @@ def _fit_one(path: str, out_dir: str, options: dict) -> dict:
         data = read_scurve_csv(path, dz_unit=options.get("dz_unit"))
         fit = fit_scurve(data, model=options["model"], free=options.get("free"), fix=options.get("fix"),
                          starts=options["starts"], hessian=options["hessian"])
-        target = Path(out_dir) / (Path(path).stem + ".json")
+        target = Path(out_dir) / (stem + ".json")
         write_json(target, fit.to_dict())
         if options.get("plots"):
             import matplotlib.pyplot as plt
@@ -95,7 +135,7 @@ def _fit_one(path: str, out_dir: str, options: dict) -> dict:
             from greybox.outputs import save_figure
 
             fig = fit.plot()
-            save_figure(fig, Path(out_dir) / (Path(path).stem + ".png"))
+            save_figure(fig, Path(out_dir) / (stem + ".png"))
             plt.close(fig)
         feats = fit.to_dict()["features"]
         row.update(status="ok", message="; ".join(fit.warnings), model=fit.kind, rms_residual=fit.rms_residual,
@@ -157,19 +197,30 @@ def fit_files(
     Raises
     ------
     InputError
-        When the output folder does not exist.
+        When the output folder does not exist, or an output (a ``<stem>.json``, ``<stem>.png`` or ``summary.csv``)
+        would overwrite an input.
+
+    Notes
+    -----
+    Output names come from :func:`output_stems`; ``summary.csv`` is reserved in the output folder.
     """
     paths = [str(p) for p in paths]
     out = Path(out_dir)
     if not out.is_dir():
         raise InputError(f"{out}: output folder does not exist")
+    stems = output_stems(paths)
+    planned = {f"{out / (s + '.json')}": out / (s + ".json") for s in stems}
+    if plots:
+        planned.update({f"{out / (s + '.png')}": out / (s + ".png") for s in stems})
+    planned[str(out / SUMMARY_NAME)] = out / SUMMARY_NAME
+    check_outputs({f"output {label}": path for label, path in planned.items()}, paths)
     options = {"model": model, "free": free, "fix": fix, "starts": starts, "hessian": hessian, "dz_unit": dz_unit,
                "plots": plots}
     own = executor is None
     if own:
         executor = SerialExecutor() if jobs <= 1 else ProcessPoolExecutor(max_workers=jobs)
     try:
-        futures = {executor.submit(_fit_one, p, str(out), options): i for i, p in enumerate(paths)}
+        futures = {executor.submit(_fit_one, p, str(out), options, stems[i]): i for i, p in enumerate(paths)}
         rows: list[dict | None] = [None] * len(paths)
         for done, future in enumerate(as_completed(futures), start=1):
             i = futures[future]

@@ -27,7 +27,7 @@ from .procedures import JumpResult, StartupResult, run_jump, run_startup
 from .report import case_study_markdown
 from .study import ControllerComparison, compare_psd, plot_psd, plot_sup, plot_syp, robustness_over_actuator
 
-__all__ = ["FocusSetup", "PSDStudy", "CaseStudy", "setup_focus", "run_case_study", "PROCEDURES"]
+__all__ = ["FocusSetup", "PSDStudy", "CaseStudy", "setup_focus", "run_case_study", "case_study_outputs", "PROCEDURES"]
 
 PROCEDURES = ("startup", "jump", "psd")
 
@@ -284,10 +284,7 @@ class CaseStudy:
 
     def figure_names(self) -> list[str]:
         """The file names of :meth:`figures`, without drawing them."""
-        f_rots = self.setup.config["psd"]["f_rot_hz"]
-        names = ["fig_3_4_startup.png", "fig_3_4_startup_fast_ramp.png", "fig_4_2_syp.png", "fig_sup.png",
-                 "fig_jump.png"] + [f"fig_4_{3 + k}_psd_{f:g}hz.png" for k, f in enumerate(f_rots)]
-        return sorted(names)
+        return _figure_names(self.setup.config)
 
     def to_dict(self) -> dict:
         """The data of ``case_study.json``."""
@@ -308,6 +305,32 @@ class CaseStudy:
     def text(self) -> str:
         """PSD comparison, start-up and jump summaries."""
         return "\n".join([self.psd.text(), self.startup.text(), self.jump.text()])
+
+
+def _figure_names(cfg: FocusConfig) -> list[str]:
+    names = ["fig_3_4_startup.png", "fig_3_4_startup_fast_ramp.png", "fig_4_2_syp.png", "fig_sup.png",
+             "fig_jump.png"] + [f"fig_4_{3 + k}_psd_{f:g}hz.png" for k, f in enumerate(cfg["psd"]["f_rot_hz"])]
+    return sorted(names)
+
+
+def case_study_outputs(config_path: str | Path) -> list[str]:
+    """The file names the case study writes into its output folder: its figures and ``case_study.json``.
+
+    Parameters
+    ----------
+    config_path : str or Path
+        The focus configuration.
+
+    Returns
+    -------
+    list of str
+
+    Raises
+    ------
+    InputError
+        When the configuration is not valid.
+    """
+    return [*_figure_names(load_focus_config(config_path)), "case_study.json"]
 
 
 def run_case_study(config_path: str | Path, controller_path: str | Path | None = None, *,

@@ -16,7 +16,9 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from greybox.errors import InputError
+from greybox.limits import MAX_COEFFICIENTS, MAX_MULTIPLICITY, check_cap
 from greybox.polynomials import poly_mul, poly_roots
+from greybox.validate import real, whole
 
 __all__ = ["pole_pair", "real_pole", "plant_poles", "desired_polynomial"]
 
@@ -43,10 +45,11 @@ def pole_pair(frequency_hz: float, damping: float, Ts: float) -> np.ndarray:
     InputError
         When the frequency or damping is not positive, or the frequency is at or above Nyquist.
     """
-    if not (frequency_hz > 0 and math.isfinite(frequency_hz)):
-        raise InputError(f"pole frequency_hz must be positive, got {frequency_hz!r}")
-    if not (damping > 0 and math.isfinite(damping)):
-        raise InputError(f"pole damping must be positive, got {damping!r}")
+    frequency_hz = real(frequency_hz, "pole frequency_hz", positive=True)
+    damping = real(damping, "pole damping", positive=True)
+    if frequency_hz >= 0.5 / Ts:
+        raise InputError(f"pole frequency_hz = {frequency_hz:g} is at or above the Nyquist frequency {0.5 / Ts:g} Hz "
+                         "(it would alias)")
     w = 2 * math.pi * frequency_hz
     if damping < 1:
         s = complex(-damping * w, w * math.sqrt(1 - damping**2))
@@ -74,12 +77,13 @@ def real_pole(z: float, multiplicity: int = 1) -> np.ndarray:
     Raises
     ------
     InputError
-        When z is outside the unit circle or the multiplicity is not a positive whole number.
+        When z is outside the unit circle or the multiplicity is not a whole number from 1 to
+        :data:`greybox.limits.MAX_MULTIPLICITY`.
     """
-    if not (math.isfinite(z) and -1 < z < 1):
+    z = real(z, "pole z")
+    if not -1 < z < 1:
         raise InputError(f"a real pole must lie inside the unit circle, got z = {z!r}")
-    if isinstance(multiplicity, bool) or not isinstance(multiplicity, int) or multiplicity < 1:
-        raise InputError(f"pole multiplicity must be a positive whole number, got {multiplicity!r}")
+    multiplicity = whole(multiplicity, "pole multiplicity", minimum=1, maximum=MAX_MULTIPLICITY)
     return poly_mul(*([[1.0, -z]] * multiplicity))
 
 
@@ -141,6 +145,7 @@ def desired_polynomial(specs: Sequence[Mapping], Ts: float, A=None, *, where: st
         Naming the entry that is not a valid pole specification.
     """
     factors = [np.array([1.0])]
+    check_cap(len(specs), MAX_COEFFICIENTS, f"{where}: number of entries")
     for k, spec in enumerate(specs):
         at = f"{where}[{k}]"
         if not isinstance(spec, Mapping):
@@ -148,15 +153,15 @@ def desired_polynomial(specs: Sequence[Mapping], Ts: float, A=None, *, where: st
         keys = set(spec)
         try:
             if keys == {"frequency_hz", "damping"}:
-                factors.append(pole_pair(float(spec["frequency_hz"]), float(spec["damping"]), Ts))
+                factors.append(pole_pair(spec["frequency_hz"], spec["damping"], Ts))
             elif keys in ({"z"}, {"z", "multiplicity"}):
-                factors.append(real_pole(float(spec["z"]), spec.get("multiplicity", 1)))
+                factors.append(real_pole(spec["z"], spec.get("multiplicity", 1)))
             elif "plant" in keys and keys <= {"plant", "min_damping"}:
                 if spec["plant"] is not True:
                     raise InputError("plant must be true")
                 if A is None:
                     raise InputError("plant poles need the plant's A polynomial")
-                factors.append(plant_poles(A, Ts, float(spec.get("min_damping", 0.0))))
+                factors.append(plant_poles(A, Ts, real(spec.get("min_damping", 0.0), "min_damping", nonnegative=True)))
             else:
                 raise InputError(
                     f"unknown keys {sorted(keys)}; expected {{frequency_hz, damping}}, {{z, multiplicity}} or "
@@ -166,4 +171,6 @@ def desired_polynomial(specs: Sequence[Mapping], Ts: float, A=None, *, where: st
             raise InputError(f"{at}: {exc}") from None
         except InputError as exc:
             raise InputError(f"{at}: {exc}") from None
-    return poly_mul(*factors)
+    P = poly_mul(*factors)
+    check_cap(P.size, MAX_COEFFICIENTS, f"{where}: coefficients of P")
+    return P

@@ -57,6 +57,16 @@ import numpy as np
 
 from greybox.errors import InputError
 from greybox.inputs import read_toml
+from greybox.limits import (
+    MAX_COEFFICIENTS,
+    MAX_DELAY,
+    MAX_GRID_POINTS,
+    MAX_ITERATIONS,
+    MAX_MULTIPLICITY,
+    MAX_PLANTS,
+    MAX_YOULA_ORDER,
+    check_cap,
+)
 from greybox.polynomials import poly_mul
 from greybox.validate import check_keys, flag, polynomial, real, whole
 
@@ -222,18 +232,18 @@ def _plant(table, where, source, base, Ts=None) -> PlantSpec:
         if not model.is_siso:
             raise InputError(f"{source}: {where}: {model_path} is not SISO")
         A, B = model.siso_polynomials()
-        delay = whole(table.get("delay", model.delay), f"{source}: {where}.delay", minimum=0)
+        delay = whole(table.get("delay", model.delay), f"{source}: {where}.delay", minimum=0, maximum=MAX_DELAY)
         if Ts is not None and abs(model.Ts - Ts) > 1e-12 * Ts:
             raise InputError(f"{source}: {where}: {model_path} has Ts = {model.Ts:g}, the design plant {Ts:g}")
         return PlantSpec(str(name), A, B, delay, model.Ts, model)
     for key in ("A", "B"):
         if key not in table:
             raise InputError(f"{source}: {where}: missing {key} (or give model = \"file.toml\")")
-    A = polynomial(table["A"], f"{source}: {where}.A", monic=True)
-    b = polynomial(table["B"], f"{source}: {where}.B")
+    A = polynomial(table["A"], f"{source}: {where}.A", monic=True, max_length=MAX_COEFFICIENTS)
+    b = polynomial(table["B"], f"{source}: {where}.B", max_length=MAX_COEFFICIENTS)
     if not np.any(b):
         raise InputError(f"{source}: {where}.B is all zeros")
-    delay = whole(table.get("delay", 0), f"{source}: {where}.delay", minimum=0)
+    delay = whole(table.get("delay", 0), f"{source}: {where}.delay", minimum=0, maximum=MAX_DELAY)
     if Ts is None:
         if "Ts" not in table:
             raise InputError(f"{source}: {where}: missing Ts (seconds)")
@@ -286,15 +296,17 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
     design = doc["design"]
     check_keys(design, _DESIGN, f"{source}: [design]")
     Ts = plant.Ts
-    HS = polynomial(design.get("HS", [1.0]), f"{source}: [design].HS", monic=True)
-    HR = polynomial(design.get("HR", [1.0]), f"{source}: [design].HR", monic=True)
+    HS = polynomial(design.get("HS", [1.0]), f"{source}: [design].HS", monic=True, max_length=MAX_COEFFICIENTS)
+    HR = polynomial(design.get("HR", [1.0]), f"{source}: [design].HR", monic=True, max_length=MAX_COEFFICIENTS)
     if design.get("integrator", False) is True:
         HS = poly_mul(HS, [1.0, -1.0])
+    check_cap(len(design.get("internal_model", [])), MAX_MULTIPLICITY, f"{source}: [design].internal_model entries")
+    check_cap(len(design.get("notches", [])), MAX_MULTIPLICITY, f"{source}: [design].notches entries")
     for i, im in enumerate(design.get("internal_model", [])):
         where = f"{source}: [design].internal_model[{i}]"
         check_keys(im, {"frequency_hz", "harmonics", "damping"}, where)
         f0 = real(im.get("frequency_hz"), f"{where}.frequency_hz", positive=True)
-        harmonics = whole(im.get("harmonics", 1), f"{where}.harmonics", minimum=1)
+        harmonics = whole(im.get("harmonics", 1), f"{where}.harmonics", minimum=1, maximum=MAX_MULTIPLICITY)
         damping = real(im.get("damping", 0.0), f"{where}.damping", minimum=0)
         for k in range(1, harmonics + 1):
             try:
@@ -306,15 +318,19 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
     for i, notch in enumerate(design.get("notches", [])):
         where = f"{source}: [design].notches[{i}]"
         check_keys(notch, {"frequency_hz", "damping"}, where)
+        frequency = real(notch.get("frequency_hz"), f"{where}.frequency_hz", positive=True)
+        damping = real(notch.get("damping", 0.0), f"{where}.damping", minimum=0)
         try:
-            HR = poly_mul(HR, _resonant_pair(real(notch.get("frequency_hz"), f"{where}.frequency_hz", positive=True),
-                                             real(notch.get("damping", 0.0), f"{where}.damping", minimum=0), Ts))
+            HR = poly_mul(HR, _resonant_pair(frequency, damping, Ts))
         except InputError as exc:
             raise InputError(f"{where}: {exc}") from None
+    for name, fixed in (("H_S", HS), ("H_R", HR)):
+        check_cap(fixed.size, MAX_COEFFICIENTS, f"{source}: [design] coefficients of {name}")
     poles = design.get("poles", [])
     if not isinstance(poles, list):
         raise InputError(f"{source}: [design].poles must be a list of tables")
-    youla_order = whole(design.get("youla_order", 0), f"{source}: [design].youla_order", minimum=0)
+    youla_order = whole(design.get("youla_order", 0), f"{source}: [design].youla_order", minimum=0,
+                        maximum=MAX_YOULA_ORDER)
     robust = flag(design.get("robust", False), f"{source}: [design].robust")
     objective = design.get("objective", "slack")
     from .youla import OBJECTIVES
@@ -328,19 +344,22 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
         band = tuple(real(v, f"{source}: [design].objective_band_hz") for v in band)
     reduce_to = design.get("reduce_to")
     if reduce_to is not None:
-        reduce_to = whole(reduce_to, f"{source}: [design].reduce_to", minimum=1)
-    grid_points = whole(design.get("grid_points", 400), f"{source}: [design].grid_points", minimum=20)
+        reduce_to = whole(reduce_to, f"{source}: [design].reduce_to", minimum=1, maximum=MAX_COEFFICIENTS)
+    grid_points = whole(design.get("grid_points", 400), f"{source}: [design].grid_points", minimum=20,
+                        maximum=MAX_GRID_POINTS)
     robust_iterations = whole(design.get("robust_iterations", 8), f"{source}: [design].robust_iterations",
-                              minimum=1)
+                              minimum=1, maximum=MAX_ITERATIONS)
 
     templates = []
     margins = doc.get("margins", {})
     check_keys(margins, {"modulus", "delay_s"}, f"{source}: [margins]")
+    modulus = real(margins["modulus"], f"{source}: [margins].modulus") if "modulus" in margins else None
+    delay_s = real(margins["delay_s"], f"{source}: [margins].delay_s") if "delay_s" in margins else None
     try:
-        if "modulus" in margins:
-            templates.append(modulus_template(real(margins["modulus"], f"{source}: [margins].modulus")))
-        if "delay_s" in margins:
-            templates.append(delay_template(real(margins["delay_s"], f"{source}: [margins].delay_s"), Ts))
+        if modulus is not None:
+            templates.append(modulus_template(modulus))
+        if delay_s is not None:
+            templates.append(delay_template(delay_s, Ts))
     except InputError as exc:
         raise InputError(f"{source}: {exc}") from None
     raw_templates = doc.get("template", [])
@@ -353,13 +372,17 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
             if key not in t:
                 raise InputError(f"{where}: missing {key}")
         f_max = t.get("f_max_hz")
+        upper = real(t["upper_db"], f"{where}.upper_db")
+        f_min = real(t.get("f_min_hz", 0.0), f"{where}.f_min_hz", minimum=0)
+        f_max = None if f_max is None else real(f_max, f"{where}.f_max_hz", positive=True)
         try:
-            templates.append(Template(t["function"], real(t["upper_db"], f"{where}.upper_db"),
-                                      real(t.get("f_min_hz", 0.0), f"{where}.f_min_hz", minimum=0),
-                                      None if f_max is None else real(f_max, f"{where}.f_max_hz", positive=True),
-                                      name=str(t.get("name", ""))))
+            template = Template(t["function"], upper, f_min, f_max, name=str(t.get("name", "")))
         except InputError as exc:
             raise InputError(f"{where}: {exc}") from None
+        if f_min >= 0.5 / Ts:
+            raise InputError(f"{where}: f_min_hz = {f_min:g} is at or above the Nyquist frequency {0.5 / Ts:g} Hz "
+                             "(the band would be empty)")
+        templates.append(template)
     robustness = None
     if "robustness" in doc:
         robustness = _robustness(doc["robustness"], source, plant)
@@ -378,7 +401,7 @@ def _robustness(table, source, plant) -> RobustnessSpec:
     if method not in ("grid", "monte_carlo"):
         raise InputError(f"{where}.method must be \"grid\" or \"monte_carlo\", got {method!r}")
     points = whole(table.get("points", 3), f"{where}.points", minimum=2)
-    samples = whole(table.get("samples", 100), f"{where}.samples", minimum=1)
+    samples = whole(table.get("samples", 100), f"{where}.samples", minimum=1, maximum=MAX_PLANTS)
     seed = whole(table.get("seed", 0), f"{where}.seed", minimum=0)
     params = table.get("parameters", {})
     if not isinstance(params, Mapping) or not params:

@@ -15,7 +15,30 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["is_real", "real", "whole", "flag", "table", "check_keys", "real_list", "polynomial", "as_poly",
-           "finite_array"]
+           "finite_array", "shorten"]
+
+
+def shorten(value: object, limit: int = 60) -> str:
+    """``repr(value)`` cut to about ``limit`` characters, for messages (a 400-digit number or a 10⁵-entry list is
+    named, not printed).
+
+    Parameters
+    ----------
+    value : object
+        Anything.
+    limit : int
+        The most characters kept.
+
+    Returns
+    -------
+    str
+    """
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**limit:
+        return f"an integer of {len(str(abs(value)))} digits"
+    text = repr(value) if not isinstance(value, (int, float)) or isinstance(value, bool) else str(value)
+    if len(text) <= limit:
+        return text
+    return f"{text[: limit - 20]}… ({len(text)} characters)"
 
 
 def is_real(value: object) -> bool:
@@ -32,7 +55,10 @@ def is_real(value: object) -> bool:
     """
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         return False
-    return math.isfinite(float(value))
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:  # a 400-digit TOML integer
+        return False
 
 
 def real(value: object, where: str, *, positive: bool = False, nonnegative: bool = False,
@@ -60,16 +86,16 @@ def real(value: object, where: str, *, positive: bool = False, nonnegative: bool
         When the value is not a finite number (a bool included) or breaks a bound.
     """
     if not is_real(value):
-        raise InputError(f"{where} must be a finite number, got {value!r}")
+        raise InputError(f"{where} must be a finite number, got {shorten(value)}")
     x = float(value)  # type: ignore[arg-type]
     if positive and x <= 0:
-        raise InputError(f"{where} must be positive, got {value!r}")
+        raise InputError(f"{where} must be positive, got {shorten(value)}")
     if nonnegative and x < 0:
-        raise InputError(f"{where} must be non-negative, got {value!r}")
+        raise InputError(f"{where} must be non-negative, got {shorten(value)}")
     if minimum is not None and x < minimum:
-        raise InputError(f"{where} must be at least {minimum:g}, got {value!r}")
+        raise InputError(f"{where} must be at least {minimum:g}, got {shorten(value)}")
     if maximum is not None and x > maximum:
-        raise InputError(f"{where} must be at most {maximum:g}, got {value!r}")
+        raise InputError(f"{where} must be at most {maximum:g}, got {shorten(value)}")
     return x
 
 
@@ -96,11 +122,11 @@ def whole(value: object, where: str, *, minimum: int | None = None, maximum: int
     """
     x = real(value, where)
     if x != int(x):
-        raise InputError(f"{where} must be a whole number, got {value!r}")
+        raise InputError(f"{where} must be a whole number, got {shorten(value)}")
     if minimum is not None and x < minimum:
-        raise InputError(f"{where} must be at least {minimum}, got {value!r}")
+        raise InputError(f"{where} must be at least {minimum}, got {shorten(value)}")
     if maximum is not None and x > maximum:
-        raise InputError(f"{where} must be at most {maximum}, got {value!r}")
+        raise InputError(f"{where} must be at most {maximum}, got {shorten(value)}")
     return int(x)
 
 
@@ -124,7 +150,7 @@ def flag(value: object, where: str) -> bool:
         When the value is not a bool.
     """
     if not isinstance(value, bool):
-        raise InputError(f"{where} must be true or false, got {value!r}")
+        raise InputError(f"{where} must be true or false, got {shorten(value)}")
     return value
 
 
@@ -184,7 +210,7 @@ def check_keys(value: object, allowed: Iterable[str], where: str, *, kind: str =
     return mapping
 
 
-def real_list(value: object, where: str, *, length: int | None = None) -> list[float]:
+def real_list(value: object, where: str, *, length: int | None = None, max_length: int | None = None) -> list[float]:
     """A non-empty list of finite numbers, optionally of a given length.
 
     Parameters
@@ -195,6 +221,8 @@ def real_list(value: object, where: str, *, length: int | None = None) -> list[f
         What the value is, the start of the error message; an entry is named ``where[i]``.
     length : int, optional
         The required number of entries.
+    max_length : int, optional
+        The most entries accepted (checked before any entry is converted).
 
     Returns
     -------
@@ -207,11 +235,14 @@ def real_list(value: object, where: str, *, length: int | None = None) -> list[f
     """
     if not isinstance(value, (list, tuple)) or not value or (length is not None and len(value) != length):
         size = f"{length} " if length is not None else "a non-empty list of "
-        raise InputError(f"{where} must be {size}{'numbers' if length is None else 'numbers in a list'}, got {value!r}")
+        raise InputError(f"{where} must be {size}{'numbers' if length is None else 'numbers in a list'}, "
+                         f"got {shorten(value)}")
+    if max_length is not None and len(value) > max_length:
+        raise InputError(f"{where} has {len(value)} entries, more than the cap of {max_length}; see greybox.limits")
     return [real(v, f"{where}[{i}]") for i, v in enumerate(value)]
 
 
-def polynomial(value: object, where: str, *, monic: bool = False) -> np.ndarray:
+def polynomial(value: object, where: str, *, monic: bool = False, max_length: int | None = None) -> np.ndarray:
     """A polynomial in q⁻¹ from a parsed list (q⁰ term first), optionally monic.
 
     Parameters
@@ -222,6 +253,8 @@ def polynomial(value: object, where: str, *, monic: bool = False) -> np.ndarray:
         What the value is, the start of the error message.
     monic : bool
         Require the q⁰ coefficient to be 1.
+    max_length : int, optional
+        The most coefficients accepted.
 
     Returns
     -------
@@ -233,7 +266,7 @@ def polynomial(value: object, where: str, *, monic: bool = False) -> np.ndarray:
     InputError
         When the value is not a non-empty list of finite numbers, or not monic when asked.
     """
-    coefficients = np.array(real_list(value, where))
+    coefficients = np.array(real_list(value, where, max_length=max_length))
     if monic and abs(coefficients[0] - 1) > 1e-12:
         raise InputError(f"{where} must start with 1 (a0 = 1), got {coefficients[0]:g}")
     return coefficients
@@ -264,11 +297,11 @@ def as_poly(p: object, *, name: str = "polynomial") -> np.ndarray:
     try:
         arr = np.array(p, dtype=float).reshape(-1)
     except (TypeError, ValueError):
-        raise InputError(f"{name}: expected numbers, got {p!r}") from None
+        raise InputError(f"{name}: expected numbers, got {shorten(p)}") from None
     if arr.size == 0:
         raise InputError(f"{name}: empty coefficient array")
     if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: coefficients must be finite, got {arr.tolist()}")
+        raise InputError(f"{name}: coefficients must be finite, got {shorten(arr.tolist())}")
     return arr
 
 

@@ -247,11 +247,18 @@ def _nominal_peaks(kind: str, values: tuple[tuple[str, float], ...]) -> tuple[fl
     return tuple(out)
 
 
+def _moving_average(e: np.ndarray, k: int) -> np.ndarray:
+    """np.convolve(e, ones(2k + 1)/(2k + 1), "same") by a cumulative sum: linear in the number of rows."""
+    c = np.concatenate([[0.0], np.cumsum(e)])
+    i = np.arange(e.size)
+    return (c[np.minimum(i + k + 1, e.size)] - c[np.maximum(i - k, 0)]) / (2 * k + 1)
+
+
 def start_values(data: SCurveData, kind: str, parameters: ParameterSet, count: int = 7) -> list[dict[str, float]]:
     """Start values from the curve's features, one dict per multi-start candidate (best guess first)."""
     e, dz = data.e, data.dz
     k = max(1, dz.size // 100)
-    smooth = np.convolve(e, np.ones(2 * k + 1) / (2 * k + 1), mode="same") if dz.size > 10 * k else e
+    smooth = _moving_average(e, k) if dz.size > 10 * k else e
     inner = slice(k, dz.size - k) if dz.size > 4 * k else slice(None)
     i_max = np.argmax(smooth[inner]) + (inner.start or 0)
     i_min = np.argmin(smooth[inner]) + (inner.start or 0)

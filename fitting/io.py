@@ -12,6 +12,7 @@ import numpy as np
 
 from greybox.errors import InputError
 from greybox.inputs import csv_number, read_csv_table, read_toml
+from greybox.limits import MAX_RECORD
 from greybox.rs import read_controller
 
 __all__ = ["ClosedLoopData", "read_closed_loop_csv", "read_state_space_controller"]
@@ -59,7 +60,7 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0) -> ClosedLoo
         samples.
     """
     path = Path(path)
-    header, rows = read_csv_table(path)
+    header, rows = read_csv_table(path, max_rows=MAX_RECORD)
     lower = [h.lower() for h in header]
 
     def numbered(prefix):

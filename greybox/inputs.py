@@ -5,10 +5,13 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import tomllib
 from pathlib import Path
 
 from .errors import InputError
+from .limits import MAX_CELL, MAX_CSV_BYTES
+from .validate import shorten
 
 __all__ = ["read_text", "read_toml", "read_json", "read_document", "read_csv_table", "csv_number", "read_state_space"]
 
@@ -17,6 +20,9 @@ def read_text(path: str | Path, *, what: str = "file", encoding: str = "utf-8") 
     """The file's text; missing, a directory, unreadable or not UTF-8 is an InputError naming the path."""
     path = Path(path)
     try:
+        if path.is_file() and path.stat().st_size > MAX_CSV_BYTES:
+            raise InputError(f"{path}: {path.stat().st_size} bytes, more than the cap of {MAX_CSV_BYTES} for an input "
+                             "file; see greybox.limits")
         return path.read_text(encoding=encoding)
     except FileNotFoundError:
         raise InputError(f"{path}: file not found") from None
@@ -29,19 +35,63 @@ def read_text(path: str | Path, *, what: str = "file", encoding: str = "utf-8") 
 
 
 def read_toml(path: str | Path, *, what: str = "TOML file") -> dict:
-    text = read_text(path, what=what)
+    """A TOML file as a dict (a UTF-8 byte-order mark is accepted, as in CSV files).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str
+        What the file should be, for messages.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    InputError
+        When the file cannot be read, is not TOML, or is nested too deeply.
+    """
+    text = read_text(path, what=what, encoding="utf-8-sig")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise InputError(f"{path}: invalid TOML: nested too deeply") from None
 
 
-def read_json(path: str | Path, *, what: str = "JSON file"):
-    text = read_text(path, what=what)
+def read_json(path: str | Path, *, what: str = "JSON file") -> object:
+    """A JSON file's value (a UTF-8 byte-order mark is accepted; NaN, Infinity and huge integers are refused).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str
+        What the file should be, for messages.
+
+    Returns
+    -------
+    object
+
+    Raises
+    ------
+    InputError
+        When the file cannot be read, is not strict JSON, or is nested too deeply.
+    """
+    text = read_text(path, what=what, encoding="utf-8-sig")
+
+    def refuse(token: str):
+        raise ValueError(f"{token} is not a JSON number")
+
     try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: invalid JSON: {exc}") from None
+        return json.loads(text, parse_constant=refuse)
+    except (json.JSONDecodeError, ValueError) as exc:  # ValueError: NaN/Infinity, or an integer of > 4300 digits
+        raise InputError(f"{path}: invalid JSON: {shorten(str(exc), 120)}") from None
+    except RecursionError:
+        raise InputError(f"{path}: invalid JSON: nested too deeply") from None
 
 
 def read_document(path: str | Path, *, what: str = "file"):
@@ -49,7 +99,8 @@ def read_document(path: str | Path, *, what: str = "file"):
     return read_json(path, what=what) if Path(path).suffix.lower() == ".json" else read_toml(path, what=what)
 
 
-def read_csv_table(path: str | Path, *, example: str = "r, y, ...") -> tuple[list[str], list[tuple[int, list[str]]]]:
+def read_csv_table(path: str | Path, *, example: str = "r, y, ...", max_rows: int | None = None,
+                   ) -> tuple[list[str], list[tuple[int, list[str]]]]:
     """The header (stripped) and the non-empty data rows, with their line numbers, of a CSV file.
 
     Parameters
@@ -58,6 +109,8 @@ def read_csv_table(path: str | Path, *, example: str = "r, y, ...") -> tuple[lis
         The CSV file (UTF-8, an optional byte-order mark).
     example : str
         The header the caller expects, for the message when the first row holds numbers.
+    max_rows : int, optional
+        The most data rows accepted (reading stops, with an error, at the first row past it).
 
     Returns
     -------
@@ -72,7 +125,16 @@ def read_csv_table(path: str | Path, *, example: str = "r, y, ...") -> tuple[lis
     """
     path = Path(path)
     text = read_text(path, what="CSV file", encoding="utf-8-sig")
-    rows = [(i, row) for i, row in enumerate(csv.reader(text.splitlines()), start=1) if any(c.strip() for c in row)]
+    rows = []
+    try:
+        for i, row in enumerate(csv.reader(text.splitlines()), start=1):
+            if any(c.strip() for c in row):
+                rows.append((i, row))
+                if max_rows is not None and len(rows) > max_rows + 1:
+                    raise InputError(f"{path}: more than {max_rows} data rows (the cap for this file); see "
+                                     "greybox.limits")
+    except csv.Error as exc:
+        raise InputError(f"{path}: line {i}: not valid CSV ({exc})") from None
     if not rows:
         raise InputError(f"{path}: empty file, expected a header row and data")
     header = [c.strip() for c in rows[0][1]]
@@ -105,21 +167,24 @@ def csv_number(path: str | Path, line: int, column: str, text: str) -> float:
         Naming the file, line and column, when the cell is not a finite number.
     """
     cell = text.strip()
-    try:
-        value = float(cell)
-    except ValueError:
-        raise InputError(f"{path}: line {line}, column {column.strip()!r}: {cell!r} is not a number") from None
+    where = f"{path}: line {line}, column {column.strip()!r}"
+    if len(cell) > MAX_CELL:
+        raise InputError(f"{where}: a cell of {len(cell)} characters is not a number (at most {MAX_CELL})")
+    if not _NUMBER.fullmatch(cell):  # float() would also take "1_0", "infinity" and surrounding text
+        if cell.lower().lstrip("+-") in ("nan", "inf", "infinity"):
+            raise InputError(f"{where}: {cell} is not finite")
+        raise InputError(f"{where}: {shorten(cell)} is not a number")
+    value = float(cell)
     if not math.isfinite(value):
-        raise InputError(f"{path}: line {line}, column {column.strip()!r}: {cell} is not finite")
+        raise InputError(f"{where}: {cell} is not finite")
     return value
 
 
+_NUMBER = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?")
+
+
 def _is_number(cell: str) -> bool:
-    try:
-        float(cell)
-    except ValueError:
-        return False
-    return True
+    return bool(_NUMBER.fullmatch(cell.strip()))
 
 
 def read_state_space(path: str | Path) -> tuple:

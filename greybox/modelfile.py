@@ -31,9 +31,10 @@ import numpy as np
 from .errors import InputError
 from .expressions import parse_expression
 from .inputs import read_toml
+from .limits import MAX_DELAY, MAX_DIMENSION, MAX_PARAMETERS, check_cap
 from .parameters import Parameter, ParameterSet
 from .statespace import ParametricStateSpace
-from .validate import check_keys, is_real
+from .validate import check_keys, is_real, shorten
 
 __all__ = ["load_model", "model_from_dict", "model_to_toml"]
 
@@ -108,7 +109,9 @@ def model_from_dict(doc: Mapping, *, source: str = "<model>") -> ParametricState
         raise InputError(f"{source}: [model] discretization applies to continuous models only")
     delay = meta.get("delay", 0)
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
-        raise InputError(f"{source}: [model] delay must be a non-negative whole number of samples, got {delay!r}")
+        raise InputError(f"{source}: [model] delay must be a non-negative whole number of samples, got "
+                         f"{shorten(delay)}")
+    check_cap(delay, MAX_DELAY, f"{source}: [model] delay", cost="delay registers in every compiled step")
     name = meta.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise InputError(f"{source}: [model] name must be a string, got {name!r}")
@@ -155,6 +158,7 @@ def model_from_dict(doc: Mapping, *, source: str = "<model>") -> ParametricState
 def _parameters(table: Mapping, source: str) -> ParameterSet:
     if not isinstance(table, Mapping):
         raise InputError(f"{source}: 'parameters' must be a table")
+    check_cap(len(table), MAX_PARAMETERS, f"{source}: [parameters] count")
     params = []
     for name, spec in table.items():
         where = f"{source}: [parameters] {name}"
@@ -189,6 +193,8 @@ def _matrix(rows: object, key: str, symbols: Mapping[str, ca.SX], source: str) -
     width = len(rows[0])
     if width == 0:
         raise InputError(f"{where}: rows must not be empty")
+    check_cap(len(rows), MAX_DIMENSION, f"{where} rows", cost="Γ(θ) is O(n⁴) symbolic work")
+    check_cap(width, MAX_DIMENSION, f"{where} columns", cost="Γ(θ) is O(n⁴) symbolic work")
     out = ca.SX.zeros(len(rows), width)
     for i, row in enumerate(rows):
         if len(row) != width:

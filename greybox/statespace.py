@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ComputationError, InputError
+from .limits import MAX_DELAY, check_cap
 from .parameters import ParameterSet
 from .polynomials import faddeev_leverrier, poly_roots
 from .sampling import euler, zoh
@@ -116,6 +117,7 @@ class ParametricStateSpace:
             raise InputError(f"Ts must be a positive number of seconds, got {Ts!r}")
         if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
             raise InputError(f"delay must be a non-negative whole number of samples, got {delay!r}")
+        check_cap(int(delay), MAX_DELAY, "delay", cost="delay registers in every compiled step")
         self.parameters = parameters
         self.symbols = ca.SX(symbols)
         if self.symbols.numel() != len(parameters):

@@ -14,6 +14,7 @@ import numpy as np
 
 from greybox.errors import InputError
 from greybox.inputs import csv_number, read_csv_table
+from greybox.limits import MAX_SCURVE_POINTS
 
 __all__ = ["SCurveData", "read_scurve_csv", "noise_level", "DZ_UNITS", "MIN_POINTS"]
 
@@ -80,7 +81,7 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None) -> SCurveDa
     SCurveData
     """
     path = Path(path)
-    header, data_rows = read_csv_table(path, example="dz_um, e_F, ...")
+    header, data_rows = read_csv_table(path, example="dz_um, e_F, ...", max_rows=MAX_SCURVE_POINTS)
     names = [c.lower() for c in header]
     index = {}
     for i, name in enumerate(names):

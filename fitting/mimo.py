@@ -25,7 +25,7 @@ from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
 from greybox.polynomials import STABILITY_TOLERANCE
 
-from .paa import PAAResult, PAASettings, pinv_step
+from .paa import PAAResult, PAASettings, check_record, pinv_step
 
 __all__ = ["MultivariableIdentifier", "closed_loop_matrix", "in_Ds_mimo"]
 
@@ -241,6 +241,9 @@ class MultivariableIdentifier:
         N = y.shape[1]
         if N < 10 * self.d0:
             raise InputError(f"{N} samples; at least 10·d0 = {10 * self.d0} are needed")
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(y))):
+            raise InputError("r and y must be finite")
+        check_record(r, self.d0, self.d + self.n, passes)
         x = self.initial_state(theta0)
         Z = np.vstack([r, y])
         lo, hi = self._offsets["theta"]

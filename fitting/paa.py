@@ -43,11 +43,13 @@ import numpy as np
 
 from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
+from greybox.limits import MAX_PASS_SAMPLES, check_cap
+from greybox.validate import shorten
 from greybox.polynomials import as_poly, is_stable
 from greybox.rs import closed_loop_polynomial
 
 __all__ = ["AdaptationLaw", "RLS2", "IGM1", "IGM2", "GM2", "PAASettings", "PAAResult", "ClosedLoopIdentifier",
-           "ALGORITHMS", "SCHEDULES", "run_numpy", "pinv_step"]
+           "ALGORITHMS", "SCHEDULES", "run_numpy", "pinv_step", "check_record"]
 
 OUTSIDE_DS_CHUNKS = 3  # D_s is checked at every chunk end (8192 samples); three in a row outside is divergence
 SCHEDULES = ("decreasing", "constant", "variable", "constant_trace")
@@ -63,6 +65,41 @@ def _unit_interval(name: str, value: float) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
         raise InputError(f"{name} must be in (0, 1], got {value!r}")
     return float(value)
+
+
+def check_record(r: np.ndarray, d0: int, memory: int, passes: int) -> None:
+    """Refuse a record that cannot identify θ: no excitation, shorter than the predictor's memory, or too long to run.
+
+    Parameters
+    ----------
+    r : numpy.ndarray
+        The excitation, 1-D or one row per channel.
+    d0 : int
+        The number of free parameters.
+    memory : int
+        Samples the predictor needs before its regressor is full (delay, histories).
+    passes : int
+        Passes over the record.
+
+    Raises
+    ------
+    InputError
+        When every channel of r is constant (persistently exciting of order 1 only, fewer than d0 > 1), the record
+        is not longer than
+        ``memory``, passes < 1, or passes × N exceeds :data:`greybox.limits.MAX_PASS_SAMPLES`.
+    """
+    r = np.atleast_2d(r)
+    N = r.shape[1]
+    if isinstance(passes, bool) or int(passes) != passes or passes < 1:
+        raise InputError(f"passes must be a whole number of at least 1, got {passes!r}")
+    check_cap(N * int(passes), MAX_PASS_SAMPLES, "passes × record length")
+    if N <= memory:
+        raise InputError(f"the record has {N} samples, not more than the predictor's memory of {memory} (delay and "
+                         "histories): nothing would be identified")
+    if d0 > 1 and np.all(np.ptp(r, axis=1) == 0):
+        names = "r" if r.shape[0] == 1 else ", ".join(f"r{i + 1}" for i in range(r.shape[0]))
+        raise InputError(f"column {names} is constant ({shorten(r[:, 0].tolist())}) over all {N} samples: no "
+                         f"excitation (persistently exciting of order 1, and d0 = {d0} parameters need more)")
 
 
 def pinv_step(J, step_gamma, rcond: float):
@@ -568,7 +605,8 @@ class ClosedLoopIdentifier:
         Raises
         ------
         InputError
-            When r and y differ in length, are too short or not finite.
+            When r and y differ in length, are too short or not finite, r has no excitation, or passes × N
+            exceeds :data:`greybox.limits.MAX_PASS_SAMPLES`.
         ComputationError
             When θ̂ diverges (the sample is named) or the estimated loop stays outside D_s.
         """
@@ -580,6 +618,7 @@ class ClosedLoopIdentifier:
             raise InputError(f"{r.size} samples; at least 10·d0 = {10 * self.d0} are needed")
         if not (np.all(np.isfinite(r)) and np.all(np.isfinite(y))):
             raise InputError("r and y must be finite")
+        check_record(r, self.d0, self.d + self.ny + self.nu, passes)
         x = self.initial_state(theta0)
         lo, hi = self._offsets["theta"]
         start_norm = 1 + np.linalg.norm(x[lo:hi])

@@ -23,7 +23,8 @@ import numpy as np
 from .errors import InputError
 from .inputs import read_document
 from .polynomials import as_poly, is_stable, poly_add, poly_mul
-from .validate import real, real_list
+from .limits import MAX_COEFFICIENTS, check_cap
+from .validate import is_real, real, real_list
 
 if TYPE_CHECKING:  # pragma: no cover
     import control
@@ -65,6 +66,9 @@ class RSController:
             if v.size == 0 or not np.all(np.isfinite(v)):
                 raise InputError(f"controller {self.name}: {key} must be a non-empty list of finite numbers")
             object.__setattr__(self, key, v)
+            check_cap(v.size, MAX_COEFFICIENTS, f"controller {self.name}: {key} coefficients")
+        if not is_real(self.Ts) or self.Ts <= 0:
+            raise InputError(f"controller {self.name}: Ts must be a positive number of seconds, got {self.Ts!r}")
         if self.S[0] == 0:
             raise InputError(f"controller {self.name}: S must start with a non-zero s0")
 
@@ -265,7 +269,12 @@ def _coefficients(doc: dict, key: str, path: Path) -> list[float]:
     if key not in doc:
         raise InputError(f"{path}: missing {key}")
     try:
-        return real_list(doc[key], f"{path}: {key}")
-    except InputError:
+        values = doc[key]
+        if isinstance(values, list):
+            check_cap(len(values), MAX_COEFFICIENTS, f"{path}: {key} coefficients")
+        return real_list(values, f"{path}: {key}")
+    except InputError as exc:
+        if "exceeds the cap" in str(exc):
+            raise
         raise InputError(f"{path}: {key} must be a non-empty list of finite numbers") from None
 

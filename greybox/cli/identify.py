@@ -8,7 +8,7 @@ from .common import ProgressBar, add_outputs, flag_errors, guard, named_values, 
 
 __all__ = ["register"]
 
-FLAGS = {"algorithm": "--algorithm", "schedule": "--schedule", "f0": "--f0", "lambda1": "--lambda1",
+FLAGS = {"passes": "--passes", "algorithm": "--algorithm", "schedule": "--schedule", "f0": "--f0", "lambda1": "--lambda1",
          "lambda0": "--lambda0", "alpha": "--alpha", "excitation": "--excitation"}
 
 
@@ -51,11 +51,9 @@ def _run(args: argparse.Namespace) -> int:
     from greybox.errors import InputError
     from greybox.modelfile import load_model
     from greybox.outputs import save_figure, write_json
-    from greybox.rs import read_controller
+    from greybox.rs import load_controller
 
     guard([args.model, args.data, args.controller], {"--json": args.json, "--plot": args.plot}, ["--plot"])
-    if args.passes < 1:
-        raise InputError(f"--passes must be at least 1, got {args.passes}")
     model = load_model(args.model)
     theta0 = named_values(args.theta0, "--theta0")
     for name in theta0:
@@ -72,7 +70,8 @@ def _run(args: argparse.Namespace) -> int:
         report = identify_mimo(model, controller, np.atleast_2d(data.r), np.atleast_2d(data.y), settings=settings,
                                **common)
     else:
-        R, S = read_controller(args.controller)
+        controller = load_controller(args.controller, Ts=model.Ts)  # a controller at another Ts is refused
+        R, S = controller.R, controller.S
         settings = PAASettings(algorithm=args.algorithm, schedule=args.schedule, f0=args.f0, lambda1=args.lambda1,
                                lambda0=args.lambda0, alpha=args.alpha)
         total = data.y.size * args.passes

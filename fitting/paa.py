@@ -44,9 +44,9 @@ import numpy as np
 from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
 from greybox.limits import MAX_PASS_SAMPLES, check_cap
-from greybox.validate import shorten
 from greybox.polynomials import as_poly, is_stable
 from greybox.rs import closed_loop_polynomial
+from greybox.validate import shorten
 
 __all__ = ["AdaptationLaw", "RLS2", "IGM1", "IGM2", "GM2", "PAASettings", "PAAResult", "ClosedLoopIdentifier",
            "ALGORITHMS", "SCHEDULES", "run_numpy", "pinv_step", "check_record"]

@@ -22,8 +22,8 @@ import numpy as np
 
 from .errors import InputError
 from .inputs import read_document
-from .polynomials import as_poly, is_stable, poly_add, poly_mul
 from .limits import MAX_COEFFICIENTS, check_cap
+from .polynomials import as_poly, is_stable, poly_add, poly_mul
 from .validate import is_real, real, real_list
 
 if TYPE_CHECKING:  # pragma: no cover

@@ -14,6 +14,15 @@ from pathlib import Path
 
 from greybox.errors import InputError
 from greybox.inputs import read_toml
+from greybox.limits import (
+    MAX_COEFFICIENTS,
+    MAX_DELAY,
+    MAX_MULTIPLICITY,
+    MAX_PLANTS,
+    MAX_SIMULATION_SAMPLES,
+    MAX_YOULA_ORDER,
+    check_cap,
+)
 from greybox.validate import check_keys, flag, real, table
 
 from .disc import Disc
@@ -204,6 +213,20 @@ def focus_config_from_dict(doc: Mapping, *, source: str = "<focus config>", base
     for section, key, ok, text in checks:
         if not ok(sections[section][key]):
             raise InputError(f"{source}: [{section}] {key} = {sections[section][key]!r} {text}")
+    fs = loop["fs_hz"]
+    caps = [("loop", "computation_delay", loop["computation_delay"], MAX_DELAY, "delay registers in the compiled step"),
+            ("designed", "youla_order", sections["designed"]["youla_order"], MAX_YOULA_ORDER, "a dense cone program"),
+            ("designed", "order", sections["designed"]["order"], MAX_COEFFICIENTS, "controller coefficients"),
+            ("disc", "harmonics", len(sections["disc"]["harmonics"]), MAX_MULTIPLICITY, "harmonics of the run-out"),
+            ("psd", "f_rot_hz", len(sections["psd"]["f_rot_hz"]), MAX_MULTIPLICITY, "one simulation each"),
+            ("psd", "segment_samples", sections["psd"]["segment_samples"], MAX_SIMULATION_SAMPLES, "samples"),
+            ("robustness", "points", sections["robustness"]["points"] ** (len(sections["robustness"]) - 1), MAX_PLANTS,
+             "plants: points to the power of the uncertain parameters")]
+    for section in ("startup", "jump", "psd"):
+        samples = sections[section]["duration_s"] * fs
+        caps.append((section, "duration_s", samples, MAX_SIMULATION_SAMPLES, f"{samples:.3g} samples at fs = {fs:g} Hz"))
+    for section, key, value, cap, cost in caps:
+        check_cap(value, cap, f"{source}: [{section}] {key}" + (" × fs_hz" if key == "duration_s" else ""), cost=cost)
     psd = sections["psd"]
     if psd["settle_s"] >= psd["duration_s"]:
         raise InputError(f"{source}: [psd] settle_s must be shorter than duration_s")

@@ -22,8 +22,10 @@ import scipy.linalg as sla
 import scipy.signal as ss
 
 from greybox.errors import ComputationError, InputError
+from greybox.limits import MAX_COEFFICIENTS, MAX_DELAY, MAX_STATE_SPACE, check_cap
 from greybox.polynomials import as_poly, freq_response, poly_mul
 from greybox.rs import closed_loop_polynomial, delayed, frequency_grid
+from greybox.validate import polynomial, real, whole
 
 __all__ = ["ReducedModel", "balanced_truncation", "hinf_error", "ControllerReduction", "reduce_controller",
            "hankel_singular_values", "ReductionReport", "reduce_file"]
@@ -491,18 +493,24 @@ def reduce_file(path: str | Path, order: int) -> ReductionReport:
         for key in ("R", "S"):
             if key not in doc:
                 raise InputError(f"{path}: missing key {key!r} (a controller JSON holds R and S)")
-        Ts = doc.get("Ts", 1.0)
+        Ts = real(doc.get("Ts", 1.0), f"{path}: Ts", positive=True)
+        R, S = (polynomial(doc[key], f"{path}: {key}", max_length=MAX_COEFFICIENTS) for key in ("R", "S"))
+        HS, HR = (polynomial(doc.get(key, [1.0]), f"{path}: {key}", monic=True, max_length=MAX_COEFFICIENTS)
+                  for key in ("HS", "HR"))
         plant = doc.get("plant")
         if plant is not None:  # as `greybox design` writes it: weight the truncation for closed-loop stability
-            try:
-                plant = (plant["A"], plant["B"], int(plant.get("delay", 0)))
-            except (KeyError, TypeError, ValueError):
-                raise InputError(f"{path}: 'plant' must hold A, B and delay") from None
-        red = reduce_controller(doc["R"], doc["S"], float(Ts), order, HS=doc.get("HS", [1.0]),
-                                HR=doc.get("HR", [1.0]), plant=plant)
+            if not isinstance(plant, dict) or "A" not in plant or "B" not in plant:
+                raise InputError(f"{path}: 'plant' must hold A, B and delay")
+            plant = (polynomial(plant["A"], f"{path}: plant.A", max_length=MAX_COEFFICIENTS),
+                     polynomial(plant["B"], f"{path}: plant.B", max_length=MAX_COEFFICIENTS),
+                     whole(plant.get("delay", 0), f"{path}: plant.delay", minimum=0, maximum=MAX_DELAY))
+        order = whole(order, "order", minimum=0, maximum=MAX_COEFFICIENTS)
+        red = reduce_controller(R, S, Ts, order, HS=HS, HR=HR, plant=plant)
         return ReductionReport(str(path), "controller", red, None, red.hinf_error, red.from_order, Ts)
     if suffix in (".mat", ".npz"):
         A, B, C, D, dt = read_state_space(path)
+        check_cap(A.shape[0], MAX_STATE_SPACE, f"{path}: states", cost="O(n³) Lyapunov solves")
+        order = whole(order, "order", minimum=0, maximum=A.shape[0])
         red = balanced_truncation(A, B, C, D, order, dt=dt)
         error = hinf_error((A, B, C, red.D, dt), red)
         return ReductionReport(str(path), "state space", None, red, error, int(A.shape[0]), dt)

@@ -12,7 +12,7 @@ import numpy as np
 
 from greybox.errors import InputError
 from greybox.inputs import csv_number, read_csv_table, read_toml
-from greybox.limits import MAX_RECORD
+from greybox.limits import MAX_DIMENSION, MAX_RECORD, check_cap
 from greybox.rs import read_controller
 
 __all__ = ["ClosedLoopData", "read_closed_loop_csv", "read_state_space_controller"]
@@ -115,18 +115,26 @@ def read_state_space_controller(path: str | Path, n_outputs: int, n_inputs: int)
     path = Path(path)
     if path.suffix.lower() != ".json":
         doc = read_toml(path, what="controller file").get("controller", {})
+        if not isinstance(doc, dict):
+            raise InputError(f"{path}: [controller] must be a table")
         if "D" in doc:
             mats = {}
             for key in ("A", "B", "C", "D"):
                 raw = doc.get(key, [] if key != "D" else None)
                 try:
                     arr = np.array(raw, dtype=float)
-                except (TypeError, ValueError):
+                except (TypeError, ValueError, OverflowError):
                     raise InputError(f"{path}: [controller] {key} must be rows of numbers") from None
                 if not np.all(np.isfinite(arr)):
                     raise InputError(f"{path}: [controller] {key} has non-finite entries")
                 mats[key] = arr
             nc = mats["A"].shape[0] if mats["A"].size else 0
+            check_cap(nc, MAX_DIMENSION, f"{path}: [controller] A rows")
+            expected = {"A": (nc, nc), "B": (nc, n_outputs), "C": (n_inputs, nc)}
+            for key, shape in expected.items():
+                if nc and mats[key].size != shape[0] * shape[1]:
+                    raise InputError(f"{path}: [controller] {key} has {mats[key].size} entries, expected "
+                                     f"{shape[0]}×{shape[1]} (states × outputs for B, inputs × states for C)")
             A = mats["A"].reshape(nc, nc)
             B = mats["B"].reshape(nc, n_outputs) if nc else np.zeros((0, n_outputs))
             C = mats["C"].reshape(n_inputs, nc) if nc else np.zeros((n_inputs, 0))

@@ -218,8 +218,14 @@ def read_state_space(path: str | Path) -> tuple:
             raw = loadmat(path)
         else:
             raw = dict(np.load(path, allow_pickle=False))
-    except Exception as exc:  # noqa: BLE001 - any reader failure is bad input
-        raise InputError(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
+    except FileNotFoundError:
+        raise InputError(f"{path}: file not found") from None
+    except ValueError as exc:
+        if "pickle" in str(exc):  # numpy's message for anything that is not an .npy/.npz archive
+            raise InputError(f"{path}: not a numpy .npz archive of arrays") from None
+        raise InputError(f"{path}: cannot read ({shorten(str(exc), 120)})") from None
+    except Exception as exc:  # noqa: BLE001 - any other reader failure is bad input
+        raise InputError(f"{path}: cannot read ({type(exc).__name__}: {shorten(str(exc), 120)})") from None
     mats = {}
     for key in ("A", "B", "C", "D"):
         if key not in raw:
@@ -228,12 +234,23 @@ def read_state_space(path: str | Path) -> tuple:
             raise InputError(f"{path}: missing matrix {key}")
         value = raw[key]
         value = value.toarray() if hasattr(value, "toarray") else np.asarray(value)
-        if not np.issubdtype(value.dtype, np.number):
+        if np.iscomplexobj(value):
+            raise InputError(f"{path}: {key} is complex; a real state-space system is expected")
+        if not np.issubdtype(value.dtype, np.number) or value.dtype == bool:
             raise InputError(f"{path}: {key} is not numeric")
+        if value.ndim > 2:
+            raise InputError(f"{path}: {key} has {value.ndim} dimensions, expected a matrix")
         mats[key] = np.atleast_2d(value.astype(float))
+        if not np.all(np.isfinite(mats[key])):
+            raise InputError(f"{path}: {key} has non-finite entries")
     dt = None
     for key in ("dt", "Ts"):
         if key in raw:
-            value = float(np.asarray(raw[key]).ravel()[0])
+            value = np.asarray(raw[key])
+            if value.size != 1 or not np.issubdtype(value.dtype, np.number) or np.iscomplexobj(value):
+                raise InputError(f"{path}: {key} must be one real number (0 or absent for continuous time)")
+            value = float(value.ravel()[0])
+            if not np.isfinite(value) or value < 0:
+                raise InputError(f"{path}: {key} = {value} must be a positive sampling period, or 0 for continuous time")
             dt = value if value > 0 else None
     return mats["A"], mats["B"], mats["C"], mats.get("D"), dt

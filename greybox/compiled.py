@@ -22,6 +22,18 @@ import casadi as ca
 __all__ = ["compiled", "cache_dir", "compiler", "FLAGS"]
 
 FLAGS = ("-O1", "-fPIC", "-shared")
+COMPILE_TIMEOUT_S = 120
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """Ask Linux to SIGKILL this process when its parent dies (prctl PR_SET_PDEATHSIG); a no-op elsewhere."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
 _loaded: dict[str, ca.Function] = {}
 _failures: dict[str, str] = {}
 
@@ -72,8 +84,10 @@ def compiled(function: ca.Function, *, with_jacobian: bool = False, optimize: st
                 src = Path(tmp) / f"{function.name()}.c"
                 src.write_text(source)
                 out = Path(tmp) / "lib.so"
+                # a compile that hangs is killed after COMPILE_TIMEOUT_S; one whose parent dies (even by SIGKILL) gets
+                # SIGKILL too on Linux; Ctrl-C kills it (subprocess.run) and the temporary folder is removed either way
                 subprocess.run([cc, *flags, str(src), "-o", str(out), "-lm"], check=True, capture_output=True,
-                               timeout=300)
+                               timeout=COMPILE_TIMEOUT_S, preexec_fn=_die_with_parent)
                 os.replace(out, library)
         external = ca.external(function.name(), str(library))
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:

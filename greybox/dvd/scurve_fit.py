@@ -26,6 +26,7 @@ import casadi as ca
 import numpy as np
 
 from greybox.errors import ComputationError, InputError
+from greybox.interrupt import deferred_interrupt, stop_callback
 from greybox.parameters import ParameterSet
 
 from .optics import SCurveModel, default_parameters
@@ -454,6 +455,9 @@ class _Problem:
             "grad_f": self._callbacks[0],
             "hess_lag": self._callbacks[1],
         }
+        self.interrupt = deferred_interrupt()
+        self._stop = stop_callback(n_free, 0, n_all, self.interrupt)
+        opts["iteration_callback"] = self._stop
         self.solver = ca.nlpsol("scurve_fit", "ipopt", {"x": X, "p": P, "f": f}, opts)
 
     def residual(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -463,7 +467,9 @@ class _Problem:
 
     def solve(self, x0, lbx, ubx, full):
         t0 = time.perf_counter()
-        sol = self.solver(x0=x0, lbx=lbx, ubx=ubx, p=full)
+        self.interrupt.requested = False
+        with self.interrupt:  # Ctrl-C stops IPOPT at its next iteration and raises KeyboardInterrupt here
+            sol = self.solver(x0=x0, lbx=lbx, ubx=ubx, p=full)
         stats = self.solver.stats()
         return np.array(sol["x"]).ravel(), float(sol["f"]), stats, time.perf_counter() - t0
 

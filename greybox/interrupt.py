@@ -1,0 +1,101 @@
+"""Ctrl-C inside native solvers.
+
+Python raises KeyboardInterrupt only when it runs Python code. Inside IPOPT the only Python code is the CasADi callbacks,
+and CasADi turns an exception raised there into a failed evaluation, so the solve goes on and the interrupt is lost.
+:class:`deferred_interrupt` replaces the SIGINT handler while a native solve runs: the signal only sets a flag, an
+IPOPT iteration callback (:func:`stop_callback`) returns "stop" at the next iteration (User_Requested_Stop), and the
+context raises KeyboardInterrupt when it exits. Outside the main thread signals cannot be caught; the context then
+does nothing.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+import casadi as ca
+
+__all__ = ["deferred_interrupt", "stop_callback"]
+
+
+class deferred_interrupt:
+    """Context manager: SIGINT sets :attr:`requested` instead of raising; leaving the context raises
+    KeyboardInterrupt when it was requested.
+
+    Attributes
+    ----------
+    requested : bool
+        A SIGINT arrived.
+    """
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def _handler(self, signum, frame) -> None:
+        self.requested = True
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+        if self.requested and kind is None:
+            raise KeyboardInterrupt
+        return False
+
+
+class _StopCallback(ca.Callback):
+    def __init__(self, nx: int, ng: int, np_: int, flag: deferred_interrupt):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.np, self.flag = nx, ng, np_, flag
+        self.construct("greybox_interrupt", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        if name == "lam_p":
+            return ca.Sparsity.dense(self.np)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        return [1 if self.flag.requested else 0]
+
+
+def stop_callback(nx: int, ng: int, np_: int, flag: deferred_interrupt) -> ca.Callback:
+    """An IPOPT ``iteration_callback`` that stops the solve once ``flag.requested`` is set.
+
+    Parameters
+    ----------
+    nx, ng, np_ : int
+        Sizes of the NLP's variables, constraints and parameters.
+    flag : deferred_interrupt
+        The interrupt flag of the running context.
+
+    Returns
+    -------
+    casadi.Callback
+        Keep a reference to it for the solver's lifetime.
+    """
+    return _StopCallback(nx, ng, np_, flag)

@@ -89,10 +89,20 @@ def parse_expression(text: str, symbols: Mapping[str, ca.SX], *, where: str = "e
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
         col = f" at column {exc.offset}" if exc.offset else ""
-        raise InputError(f"{where}: invalid expression {text!r}: {exc.msg}{col}") from None
+        raise InputError(f"{where}: invalid expression {_around(text.strip(), exc.offset)}: {exc.msg}{col}") from None
     except (RecursionError, MemoryError, ValueError):
         raise InputError(f"{where}: expression {text[:40]!r}... is too deeply nested or malformed") from None
     return _Walker(text.strip(), symbols, where).visit(tree.body, 0)
+
+
+def _around(text: str, column: int | None, width: int = 80) -> str:
+    """The expression, or about ``width`` characters of it around ``column`` (1-based) when it is longer."""
+    if len(text) <= width:
+        return repr(text)
+    centre = (column or 1) - 1
+    start = max(0, min(centre - width // 2, len(text) - width))
+    piece = text[start:start + width]
+    return ("…" if start else "") + repr(piece) + ("…" if start + width < len(text) else "")
 
 
 class _Walker:

@@ -126,15 +126,16 @@ def read_csv_table(path: str | Path, *, example: str = "r, y, ...", max_rows: in
     path = Path(path)
     text = read_text(path, what="CSV file", encoding="utf-8-sig")
     rows = []
+    reader = csv.reader(text.splitlines())
     try:
-        for i, row in enumerate(csv.reader(text.splitlines()), start=1):
+        for row in reader:
             if any(c.strip() for c in row):
-                rows.append((i, row))
+                rows.append((reader.line_num, row))
                 if max_rows is not None and len(rows) > max_rows + 1:
                     raise InputError(f"{path}: more than {max_rows} data rows (the cap for this file); see "
                                      "greybox.limits")
     except csv.Error as exc:
-        raise InputError(f"{path}: line {i}: not valid CSV ({exc})") from None
+        raise InputError(f"{path}: line {reader.line_num}: not valid CSV ({exc})") from None
     if not rows:
         raise InputError(f"{path}: empty file, expected a header row and data")
     header = [c.strip() for c in rows[0][1]]

@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import InputError
+from .validate import shorten
 
 __all__ = ["Parameter", "ParameterSet", "RESERVED_NAMES"]
 
@@ -54,8 +55,11 @@ class Parameter:
         for field in ("value", "min", "max"):
             raw = getattr(self, field)
             if isinstance(raw, bool) or not isinstance(raw, (int, float, np.integer, np.floating)):
-                raise InputError(f"parameter {self.name}: {field} must be a number, got {raw!r}")
-            object.__setattr__(self, field, float(raw))
+                raise InputError(f"parameter {self.name}: {field} must be a number, got {shorten(raw)}")
+            try:
+                object.__setattr__(self, field, float(raw))
+            except OverflowError:
+                raise InputError(f"parameter {self.name}: {field} = {shorten(raw)} is too large") from None
         if not math.isfinite(self.value):
             raise InputError(f"parameter {self.name}: value must be finite, got {self.value}")
         if math.isnan(self.min) or math.isnan(self.max):

@@ -232,6 +232,8 @@ def load_controller(path: str | Path, *, Ts: float | None = None, name: str | No
         if not isinstance(doc, dict) or "controller" not in doc:
             raise InputError(f"{path}: missing [controller] table with R and S")
         doc = doc["controller"]
+        if not isinstance(doc, dict):
+            raise InputError(f"{path}: [controller] must be a table with R and S")
     if not isinstance(doc, dict):
         raise InputError(f"{path}: expected a JSON object with R and S")
     R, S = (np.array(_coefficients(doc, key, path)) for key in ("R", "S"))

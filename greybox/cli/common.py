@@ -132,7 +132,17 @@ class flag_errors:
 
 
 def run(command, debug: bool) -> int:
-    """Call ``command()`` and turn its outcome into an exit code, with one line on stderr for a failure."""
+    """Call ``command()`` and turn its outcome into an exit code, with one line on stderr for a failure.
+
+    numpy's floating-point warnings are silenced: the checks behind every result report what went wrong in one line
+    (``--debug`` shows them)."""
+    import warnings
+
+    import numpy as np
+
+    if not debug:
+        np.seterr(all="ignore")
+        warnings.simplefilter("ignore", RuntimeWarning)
     try:
         return int(command())
     except InputError as exc:
@@ -152,8 +162,13 @@ def run(command, debug: bool) -> int:
         return 1
 
 
+MAX_MESSAGE = 400  # characters of the one-line error; longer ones are cut (the file and key come first)
+
+
 def _report(exc: BaseException, debug: bool, prefix: str = "") -> None:
     if debug:
         traceback.print_exc()
     message = " ".join(str(exc).split()) or type(exc).__name__
+    if len(message) > MAX_MESSAGE:
+        message = f"{message[:MAX_MESSAGE]}… ({len(message)} characters)"
     print(f"greybox: error: {prefix}{message}", file=sys.stderr)

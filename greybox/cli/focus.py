@@ -61,22 +61,20 @@ def simulate(args: argparse.Namespace) -> int:
 
 def case_study(args: argparse.Namespace) -> int:
     """Run the case study and write its figures, case_study.json and the report."""
-    from greybox.dvd.case_study import run_case_study
+    from greybox.dvd.case_study import case_study_outputs, run_case_study
     from greybox.errors import InputError
     from greybox.outputs import save_figure, write_json, write_text
 
     t0 = time.perf_counter()
     out = Path(args.out_dir)
     report = Path(args.report) if args.report else out / "dvd_case_study.md"
+    outputs = {f"--out-dir {out}": out / name for name in case_study_outputs(args.config)}
+    guard(_inputs(args), {**outputs, "--report": report})
     for folder in (out, report.parent):
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise InputError(f"{folder}: cannot create the output folder ({exc.strerror})") from None
-    from greybox.dvd.case_study import case_study_outputs
-
-    outputs = {f"--out-dir {out}": out / name for name in case_study_outputs(args.config)}
-    guard(_inputs(args), {**outputs, "--report": report})
     study = run_case_study(args.config, args.controller, progress=LazyProgress("simulating"))
     warn(study.setup.warnings)
     for name, fig in study.figures().items():

@@ -9,7 +9,7 @@ from .common import ProgressBar, add_outputs, flag_errors, guard, named_values, 
 __all__ = ["register"]
 
 FLAGS = {"passes": "--passes", "algorithm": "--algorithm", "schedule": "--schedule", "f0": "--f0", "lambda1": "--lambda1",
-         "lambda0": "--lambda0", "alpha": "--alpha", "excitation": "--excitation"}
+         "lambda0": "--lambda0", "alpha": "--alpha"}
 
 
 def register(sub) -> None:

@@ -72,6 +72,34 @@ class FocusSetup:
             return self.chosen
         return self.standard.controller
 
+    def check_stable(self, procedure: str) -> None:
+        """Refuse to simulate with a main controller that does not stabilise the linearised loop (the nonlinear run
+        would only show it as a failed lock, blamed on the ramp).
+
+        Parameters
+        ----------
+        procedure : {"startup", "jump"}
+            Whose main controller is checked.
+
+        Raises
+        ------
+        InputError
+            When a controller file's controller does not stabilise the loop.
+        ComputationError
+            When a designed controller does not.
+        """
+        from control_design.sensitivity import Loop
+        from greybox.errors import ComputationError
+
+        main = self.main_controller(procedure)
+        A, B, d = self.loop.design_plant()
+        loop = Loop(A, B, d, main.R, main.S, self.loop.Ts)
+        if not loop.is_stable():
+            radius = max(abs(p) for p in loop.closed_loop_poles())
+            text = (f"{main.name} does not stabilise the linearised focus loop (closed-loop pole at |z| = {radius:.4f}); "
+                    f"nothing to simulate")
+            raise (InputError if self.from_file else ComputationError)(text)
+
     def describe(self) -> str:
         """One line: the S-curve, its slope and zero crossing, fs and the computation delay."""
         loop = self.loop
@@ -82,6 +110,7 @@ class FocusSetup:
                 ramp_rate_V_per_s: float | None = None) -> StartupResult:
         """The configured start-up; ``present``, ``ramp_rate_V_per_s`` and ``loop`` override the configuration (the
         failure modes of the case study)."""
+        self.check_stable("startup")
         cfg, s = self.config, self.config["startup"]
         disc = cfg.disc(f_rot_hz=s["f_rot_hz"], deviation_um=s["deviation_um"],
                         present=s["disc_present"] if present is None else present)
@@ -95,6 +124,7 @@ class FocusSetup:
 
     def jump(self) -> JumpResult:
         """The configured focus jump on a dual-layer disc."""
+        self.check_stable("jump")
         cfg, j = self.config, self.config["jump"]
         disc = cfg.disc(f_rot_hz=j["f_rot_hz"], deviation_um=j["deviation_um"], layers=2)
         return run_jump(self.loop, main=self.main_controller("jump"), capture=self.standard.capture, disc=disc,

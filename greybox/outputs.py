@@ -33,6 +33,13 @@ def _is_stdout(path: str | Path) -> bool:
     return str(path) == "-"
 
 
+def _is_device(path: str | Path) -> bool:
+    try:
+        return stat.S_ISCHR(os.stat(path).st_mode)
+    except OSError:
+        return False
+
+
 def same_file(a: str | Path, b: str | Path) -> bool:
     """True when two paths name the same file (after symlinks; an absent file by its resolved path).
 
@@ -78,7 +85,7 @@ def check_outputs(outputs: Mapping[str, str | Path | None], inputs: Iterable[str
                 raise InputError(f"{label} {path}: is the input {source}; refusing to overwrite an input")
     for i, (label, path) in enumerate(given):
         for other_label, other in given[i + 1:]:
-            if same_file(path, other):
+            if same_file(path, other) and not _is_device(path):  # /dev/null twice is harmless
                 raise InputError(f"{label} {path} and {other_label} {other} are the same file")
 
 

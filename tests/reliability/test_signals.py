@@ -1,0 +1,101 @@
+"""Ctrl-C and special output targets through the real console script."""
+
+import json
+import os
+import signal
+import stat
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import DATA
+
+pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="signals and FIFOs as on Linux")
+
+
+def greybox() -> str:
+    return str(Path(sys.executable).parent / "greybox")
+
+
+@pytest.fixture(scope="module")
+def slow_scurve(tmp_path_factory):
+    """An S-curve of 200 000 points: IPOPT takes several seconds over all starts."""
+    from greybox.dvd.optics import SCurveModel
+
+    folder = tmp_path_factory.mktemp("slow")
+    dz = np.linspace(-30e-6, 30e-6, 200_000)
+    e = SCurveModel("gaussian").evaluate(dz) + 0.01 * np.random.default_rng(0).standard_normal(dz.size)
+    path = folder / "big.csv"
+    path.write_text("dz_um,e_F\n" + "\n".join(f"{a * 1e6:.6f},{b:.6f}" for a, b in zip(dz, e)))
+    return path
+
+
+def interrupt_after(argv, cwd, delay_s: float):
+    proc = subprocess.Popen([greybox(), *map(str, argv)], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    time.sleep(delay_s)
+    assert proc.poll() is None, "finished before the interrupt: make the case slower"
+    proc.send_signal(signal.SIGINT)
+    t0 = time.perf_counter()
+    out, err = proc.communicate(timeout=30)
+    return proc.returncode, err, time.perf_counter() - t0
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_an_ipopt_fit(slow_scurve, tmp_path):
+    code, err, waited = interrupt_after(["fit-scurve", slow_scurve, "--starts", "7", "--json", "o.json"], tmp_path, 4.0)
+    assert code == 130 and err.strip().splitlines()[-1] == "greybox: interrupted", err
+    assert waited < 5.0  # one IPOPT iteration over 200 000 points at most
+    assert not (tmp_path / "o.json").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_simulation(tmp_path):
+    code, err, waited = interrupt_after(["simulate", "psd", DATA / "dvd_focus.toml", "--json", "o.json"], tmp_path, 3.0)
+    assert code == 130 and "interrupted" in err, err
+    assert waited < 3.0  # between Youla solves, or between simulation chunks
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_fifo_target_is_written_not_replaced(tmp_path):
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    received = {}
+
+    def read():
+        with open(fifo) as fh:
+            received["text"] = fh.read()
+
+    reader = threading.Thread(target=read)
+    reader.start()
+    proc = subprocess.run([greybox(), "model", DATA / "seed_plant.toml", "--json", fifo], capture_output=True,
+                          text=True, timeout=60)
+    reader.join(timeout=30)
+    assert proc.returncode == 0, proc.stderr
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    assert json.loads(received["text"])["gamma"]
+
+
+def test_device_targets_stay_devices(tmp_path):
+    proc = subprocess.run([greybox(), "model", DATA / "seed_plant.toml", "--json", "/dev/null", "--plot", "/dev/null"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and stat.S_ISCHR(os.stat("/dev/null").st_mode), proc.stderr
+    proc = subprocess.run([greybox(), "model", DATA / "seed_plant.toml", "--plot", "/dev/full"], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 1 and "disk is full" in proc.stderr and stat.S_ISCHR(os.stat("/dev/full").st_mode)
+
+
+def test_write_errors_are_classified(tmp_path):
+    """A full disk is a computation failure (exit 1); a permission problem is the user's (exit 2)."""
+    import errno
+
+    from greybox.errors import ComputationError, InputError
+    from greybox.outputs import _os_error
+
+    assert isinstance(_os_error("x", OSError(errno.ENOSPC, "No space left")), ComputationError)
+    assert isinstance(_os_error("x", OSError(errno.EACCES, "Permission denied")), InputError)
+    assert isinstance(_os_error("x", OSError(errno.EROFS, "Read-only file system")), InputError)

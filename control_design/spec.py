@@ -68,7 +68,7 @@ from greybox.limits import (
     check_cap,
 )
 from greybox.polynomials import poly_mul
-from greybox.validate import check_keys, flag, polynomial, real, whole
+from greybox.validate import check_keys, flag, polynomial, real, shorten, whole
 
 from .templates import Template, delay_template, modulus_template
 
@@ -217,6 +217,8 @@ def _plant(table, where, source, base, Ts=None) -> PlantSpec:
             raise InputError(f"{source}: {where}: give either model or A and B, not both")
         from greybox.modelfile import load_model
 
+        if not isinstance(table["model"], str) or not table["model"]:
+            raise InputError(f"{source}: {where}.model must be a file name, got {shorten(table['model'])}")
         model_path = Path(table["model"])
         if not model_path.is_absolute():
             model_path = base / model_path

@@ -394,7 +394,7 @@ class PAASettings:
     rcond: float = 1e-8
 
     def __post_init__(self) -> None:
-        if self.algorithm not in ALGORITHMS:
+        if not isinstance(self.algorithm, str) or self.algorithm not in ALGORITHMS:
             raise InputError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
         RLS2(schedule=self.schedule, f0=self.f0, lambda1=self.lambda1, lambda0=self.lambda0)  # validates the gains
         if self.alpha is not None:

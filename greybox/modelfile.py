@@ -95,7 +95,7 @@ def model_from_dict(doc: Mapping, *, source: str = "<model>") -> ParametricState
     check_keys(meta, _MODEL_KEYS, f"{source}: [model]")
 
     time = meta.get("time", "discrete")
-    if time not in _MATRIX_KEYS:
+    if not isinstance(time, str) or time not in _MATRIX_KEYS:
         raise InputError(f"{source}: [model] time must be \"discrete\" or \"continuous\", got {time!r}")
     if time == "continuous" and "Ts" not in meta:
         raise InputError(f"{source}: [model] Ts is required when time = \"continuous\"")

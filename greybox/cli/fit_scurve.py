@@ -57,6 +57,7 @@ def _run(args: argparse.Namespace) -> int:
     from greybox.dvd.scurve_fit import fit_scurve
     from greybox.dvd.scurve_io import read_scurve_csv
     from greybox.errors import InputError
+    from greybox.limits import MAX_JOBS, check_cap
     from greybox.outputs import save_figure, write_json
 
     free = [n.strip() for n in args.free.split(",") if n.strip()] if args.free else None
@@ -82,6 +83,7 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError("in batch mode use --out-dir (one JSON per file and summary.csv) and --plots, not --json/--plot")
     if args.jobs < 1:
         raise InputError(f"--jobs must be at least 1, got {args.jobs}")
+    check_cap(args.jobs, MAX_JOBS, "--jobs")
     paths = collect_inputs(args.inputs)
     out_dir = Path(args.out_dir or "scurve_fits")
     if out_dir.exists() and not out_dir.is_dir():

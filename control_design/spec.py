@@ -328,6 +328,10 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
             raise InputError(f"{where}: {exc}") from None
     for name, fixed in (("H_S", HS), ("H_R", HR)):
         check_cap(fixed.size, MAX_COEFFICIENTS, f"{source}: [design] coefficients of {name}")
+    for p in [plant, *checks]:
+        size = p.delay + p.A.size + p.B.size + HS.size + HR.size
+        check_cap(size, MAX_COEFFICIENTS, f"{source}: {p.name}: delay + degrees of A·H_S and B·H_R",
+                  cost=f"a Sylvester matrix of {size}² entries")
     poles = design.get("poles", [])
     if not isinstance(poles, list):
         raise InputError(f"{source}: [design].poles must be a list of tables")

@@ -13,7 +13,7 @@ import numpy as np
 
 from .analysis import convexity, estimated_closed_loop, spr_check, validate
 from .mimo import MultivariableIdentifier, in_Ds_mimo
-from .paa import AdaptationLaw, ClosedLoopIdentifier, PAAResult, PAASettings
+from .paa import AdaptationLaw, ClosedLoopIdentifier, PAAResult, PAASettings, check_record
 
 __all__ = ["IdentificationReport", "identify", "identify_mimo"]
 
@@ -148,6 +148,8 @@ def identify(model, R, S, r, y, *, settings: PAASettings | AdaptationLaw | None 
     ComputationError
         When the adaptation diverges.
     """
+    memory = model.delay + model.n_states + max(np.size(R), np.size(S))
+    check_record(np.asarray(r, dtype=float), model.d0, memory, passes)  # before anything is compiled
     ident = ClosedLoopIdentifier(model, R, S, excitation=excitation, settings=settings)
     result = ident.run(r, y, theta0=theta0, passes=passes, history=history, progress=progress)
     check = validate(model, result.theta, R, S, r, y, excitation=excitation)
@@ -197,6 +199,7 @@ def identify_mimo(model, controller, r, y, *, settings: PAASettings | None = Non
         When θ̂ diverges.
     """
     settings = PAASettings() if settings is None else settings
+    check_record(np.atleast_2d(np.asarray(r, dtype=float)), model.d0, model.delay + model.n_states, passes)
     result = MultivariableIdentifier(model, controller, excitation=excitation, settings=settings).run(
         np.atleast_2d(r), np.atleast_2d(y), theta0=theta0, passes=passes)
     A, B = model.polynomials(result.theta)

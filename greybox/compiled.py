@@ -53,6 +53,19 @@ def compiler() -> str | None:
     return None
 
 
+def _remove_stale(folder: Path, age_s: float = 3600.0) -> None:
+    """Remove temporary compile folders older than ``age_s`` (left by a process killed with SIGKILL mid-compile)."""
+    import time
+
+    now = time.time()
+    for tmp in folder.glob("tmp*"):
+        try:
+            if tmp.is_dir() and now - tmp.stat().st_mtime > age_s:
+                shutil.rmtree(tmp, ignore_errors=True)
+        except OSError:
+            pass
+
+
 def compiled(function: ca.Function, *, with_jacobian: bool = False, optimize: str = "-O1") -> ca.Function:
     """A natively compiled equivalent of ``function`` (an SX Function), or ``function`` itself as the fallback.
 
@@ -80,6 +93,7 @@ def compiled(function: ca.Function, *, with_jacobian: bool = False, optimize: st
     try:
         if not library.exists():
             folder.mkdir(parents=True, exist_ok=True)
+            _remove_stale(folder)
             with tempfile.TemporaryDirectory(dir=folder) as tmp:
                 src = Path(tmp) / f"{function.name()}.c"
                 src.write_text(source)

@@ -7,7 +7,7 @@ README's "Limits" table lists them.
 ==========================  ===========  =====================================================================
 cap                         value        why
 ==========================  ===========  =====================================================================
-MAX_DELAY                   10 000       samples of delay d: registers in every compiled step and state vector
+MAX_DELAY                   1 000        samples of delay d: registers in every compiled step (about 2 s to compile at 1 000)
 MAX_DIMENSION               64           states, inputs or outputs of a model: Γ(θ) is O(n⁴) symbolic work
 MAX_PARAMETERS              256          parameters of a model
 MAX_COEFFICIENTS            1 000        coefficients of a polynomial (A, B, R, S, H_R, H_S, P): compiled steps unroll them
@@ -37,7 +37,7 @@ __all__ = ["MAX_DELAY", "MAX_DIMENSION", "MAX_PARAMETERS", "MAX_COEFFICIENTS", "
            "MAX_ITERATIONS", "MAX_MULTIPLICITY", "MAX_SIMULATION_SAMPLES", "MAX_STATE_SPACE", "MAX_JOBS",
            "check_cap"]
 
-MAX_DELAY = 10_000
+MAX_DELAY = 1_000
 MAX_DIMENSION = 64
 MAX_PARAMETERS = 256
 MAX_COEFFICIENTS = 1_000

@@ -183,6 +183,10 @@ def cases() -> list[Case]:
              ("not a folder",)))
 
     # -- sizes: every cap before any allocation ------------------------------------------------------------------
+    add(Case("cap-identify-delay-longer-than-record", ["identify", "m.toml", "rec.csv", "--controller", "ctrl.toml"], 2,
+             ("memory",), setup=write("m.toml", model_text("900")), timeout=20))
+    add(Case("cap-design-delay-sylvester", ["design", "d.toml"], 2, ("Sylvester",),
+             setup=write("d.toml", spec_text(plant="Ts = 0.05\ndelay = 999\nA = [1, -0.5]\nB = [1.0]"))))
     for delay in ("100000", "1000000000", BIG_INT):
         add(Case(f"cap-model-delay-{len(delay)}", ["model", "m.toml"], 2, ("delay",), setup=write("m.toml",
                                                                                               model_text(delay))))

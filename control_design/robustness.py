@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import itertools
 import math
-from concurrent.futures import Executor, as_completed
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
 
-from greybox.errors import InputError
+from greybox.errors import ComputationError, InputError
+from greybox.limits import MAX_PLANTS
+from greybox.parallel import run_tasks
 from greybox.rs import frequency_grid
 
 from .sensitivity import Loop, margins
@@ -23,7 +25,7 @@ from .templates import check_templates
 
 __all__ = ["parameter_samples", "analyse", "RobustnessReport", "MAX_PLANTS"]
 
-MAX_PLANTS = 20000
+CHUNK = 50  # plants per task on an executor
 
 
 def parameter_samples(robustness, nominal: dict) -> list[dict]:
@@ -58,6 +60,11 @@ def parameter_samples(robustness, nominal: dict) -> list[dict]:
     for name, (kind, a, b) in robustness.parameters.items():
         draws[name] = rng.normal(a, b, robustness.samples) if kind == "normal" else rng.uniform(a, b, robustness.samples)
     return [dict(nominal, **{n: float(draws[n][k]) for n in names}) for k in range(robustness.samples)]
+
+
+def _evaluate_chunk(plants, d, R, S, Ts, templates, omega) -> list[dict]:
+    """Worker: :func:`_evaluate` for several (A, B) of one delay, controller and grid."""
+    return [_evaluate(A, B, d, R, S, Ts, templates, omega) for A, B in plants]
 
 
 def _evaluate(A, B, d, R, S, Ts, templates, omega) -> dict:
@@ -142,21 +149,32 @@ def analyse(spec, R, S, *, executor: Executor | None = None, progress=None, n_fr
             continue
         jobs.append((theta, (A, B, spec.plant.delay, R, S, spec.plant.Ts, spec.templates, omega)))
     rows: list[dict | None] = [None] * len(jobs)
-    futures = {}
+    good = []
     for i, (theta, job) in enumerate(jobs):
         if isinstance(job, Exception):
             rows[i] = {"theta": theta, "stable": False, "modulus": 0.0, "delay_s": 0.0, "phase_deg": math.nan,
                        "gain_db": math.nan, "violated": [f"model failed: {job}"], "worst_template_db": math.inf,
                        "passed": False}
-        elif executor is None:
-            rows[i] = {"theta": theta, **_evaluate(*job)}
+        else:
+            good.append(i)
+    if executor is None:
+        for i in good:
+            rows[i] = {"theta": jobs[i][0], **_evaluate(*jobs[i][1])}
             if progress is not None:
                 progress(sum(r is not None for r in rows), len(jobs))
-        else:
-            futures[executor.submit(_evaluate, *job)] = i
-    for future in as_completed(futures):
-        i = futures[future]
-        rows[i] = {"theta": jobs[i][0], **future.result()}
-        if progress is not None:
-            progress(sum(r is not None for r in rows), len(jobs))
+        return RobustnessReport(rob.method, rows)
+    # work units sized for a network: CHUNK plants per task, the shared arrays once per task
+    chunks = [good[k:k + CHUNK] for k in range(0, len(good), CHUNK)]
+    first = jobs[good[0]][1] if good else None
+    arguments = [([jobs[i][1][:2] for i in chunk], *first[2:]) for chunk in chunks]
+
+    def collect(k: int, result) -> None:
+        if isinstance(result, BaseException):
+            raise ComputationError(f"robustness: a task of {len(chunks[k])} plants failed ({result})")
+        for i, row in zip(chunks[k], result):
+            rows[i] = {"theta": jobs[i][0], **row}
+
+    run_tasks(executor, _evaluate_chunk, arguments, on_result=collect,
+              progress=None if progress is None else lambda d, t, k: progress(sum(r is not None for r in rows),
+                                                                               len(jobs)))
     return RobustnessReport(rob.method, [r for r in rows if r is not None])

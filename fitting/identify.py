@@ -15,7 +15,10 @@ from .analysis import convexity, estimated_closed_loop, spr_check, validate
 from .mimo import MultivariableIdentifier, in_Ds_mimo
 from .paa import AdaptationLaw, ClosedLoopIdentifier, PAAResult, PAASettings, check_record
 
-__all__ = ["IdentificationReport", "identify", "identify_mimo"]
+__all__ = ["IdentificationReport", "identify", "identify_mimo", "identify_records", "record_row", "RECORD_FIELDS"]
+
+RECORD_FIELDS = ("data", "status", "message", "algorithm", "samples", "final_eps_rms", "uncorrelation_max", "in_Ds",
+                 "json")
 
 
 @dataclass
@@ -208,3 +211,105 @@ def identify_mimo(model, controller, r, y, *, settings: PAASettings | None = Non
                                 parameter_names=model.parameters.free_names,
                                 gamma={"a": A[1:].tolist(), "b": B[:, :, 1:].tolist()}, validation={"in_Ds": stable},
                                 status="converged" if stable else "outside D_s", outputs=model.n_outputs)
+
+
+def _identify_record(model_text: str, model_source: str, R, S, record: str, content: bytes, settings,
+                     excitation: str, theta0, passes: int) -> dict:
+    """Worker: parse the model and the record from what the client sent, identify, return the report's JSON."""
+    import tomllib
+
+    from greybox.modelfile import model_from_dict
+
+    from .io import read_closed_loop_csv
+
+    model = model_from_dict(tomllib.loads(model_text), source=model_source)
+    data = read_closed_loop_csv(record, min_samples=10 * model.d0, text=content.decode("utf-8-sig"))
+    report = identify(model, R, S, data.r, data.y, settings=settings, excitation=excitation, theta0=theta0,
+                      passes=passes, history=False, model_source=model_source, data_source=record)
+    return report.to_dict()
+
+
+def identify_records(model_path, R, S, records: list, *, settings: PAASettings | None = None,
+                     excitation: str = "reference", theta0=None, passes: int = 1, executor=None,
+                     on_result=None, progress=None) -> list:
+    """Identify one model from several closed-loop records, one task per record (see :mod:`greybox.parallel`).
+
+    Parameters
+    ----------
+    model_path : str or Path
+        The model file; its text is sent to the workers, which parse it and compile the step once each.
+    R, S : array_like
+        The controller, the same for every record.
+    records : list of str or Path
+        The CSV records; their bytes are sent to the workers (which need not see this machine's disk).
+    settings : PAASettings, optional
+        The adaptation law.
+    excitation : {"reference", "input"}
+        Where r enters.
+    theta0 : array_like, optional
+        θ̂(0).
+    passes : int
+        Passes over each record.
+    executor : concurrent.futures.Executor, optional
+        Where the tasks run (this process by default).
+    on_result : callable, optional
+        ``on_result(index, result)`` as each record finishes (write its JSON here).
+    progress : callable, optional
+        ``progress(done, total, index)``.
+
+    Returns
+    -------
+    list
+        Per record, the report's JSON (:meth:`IdentificationReport.to_dict`) or the exception it raised.
+
+    Raises
+    ------
+    InputError
+        When the model file or a record cannot be read.
+    """
+    from pathlib import Path
+
+    from greybox.inputs import read_text
+    from greybox.parallel import SerialExecutor, run_tasks
+
+    text = read_text(model_path, what="TOML model file", encoding="utf-8-sig")
+    settings = PAASettings() if settings is None else settings
+    arguments = []
+    for record in records:
+        try:
+            content = Path(record).read_bytes()
+        except OSError as exc:
+            from greybox.errors import InputError
+
+            raise InputError(f"{record}: cannot read ({exc.strerror})") from None
+        arguments.append((text, str(model_path), np.asarray(R, float), np.asarray(S, float), str(record), content,
+                          settings, excitation, theta0, passes))
+    return run_tasks(executor or SerialExecutor(), _identify_record, arguments, on_result=on_result,
+                     progress=progress)
+
+
+def record_row(record: str, result) -> dict:
+    """The summary row of one record's result (a report's JSON or an exception).
+
+    Parameters
+    ----------
+    record : str
+        The record's file.
+    result : dict or BaseException
+        From :func:`identify_records`.
+
+    Returns
+    -------
+    dict
+        The :data:`RECORD_FIELDS`, with the θ̂ entries after them.
+    """
+    from greybox.errors import InputError
+
+    if isinstance(result, BaseException):
+        status = "input error" if isinstance(result, InputError) else "failed"
+        return {"data": record, "status": status, "message": str(result)}
+    unc = result["validation"]["uncorrelation"]
+    return {"data": record, "status": result["status"], "message": "", "algorithm": result["algorithm"],
+            "samples": result["samples"], "final_eps_rms": result["final_eps_rms"],
+            "uncorrelation_max": max(abs(v) for v in unc["rn"]), "in_Ds": result["validation"]["in_Ds"],
+            **result["theta"]}

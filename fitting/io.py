@@ -38,7 +38,7 @@ class ClosedLoopData:
     source: str = "<data>"
 
 
-def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0) -> ClosedLoopData:
+def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0, text: str | None = None) -> ClosedLoopData:
     """Columns ``r`` and ``y`` (SISO) or ``r1..rm`` and ``y1..yp`` (MIMO; then r and y are m × N and p × N arrays),
     optional ``u`` (or ``u1..``), ``k``, ``t``. Every problem names the column or line.
 
@@ -48,6 +48,8 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0) -> ClosedLoo
         The CSV file.
     min_samples : int
         The least number of samples accepted (10·d0 for identification).
+    text : str, optional
+        The file's content, already read; ``path`` then only names it.
 
     Returns
     -------
@@ -60,7 +62,7 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0) -> ClosedLoo
         samples.
     """
     path = Path(path)
-    header, rows = read_csv_table(path, max_rows=MAX_RECORD)
+    header, rows = read_csv_table(path, max_rows=MAX_RECORD, text=text)
     lower = [h.lower() for h in header]
 
     def numbered(prefix):

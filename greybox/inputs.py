@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import csv
+import glob
 import json
 import math
 import re
 import tomllib
+from collections.abc import Iterable
 from pathlib import Path
 
 from .errors import InputError
 from .limits import MAX_CELL, MAX_CSV_BYTES
 from .validate import shorten
 
-__all__ = ["read_text", "read_toml", "read_json", "read_document", "read_csv_table", "csv_number", "read_state_space"]
+__all__ = ["read_text", "read_toml", "read_json", "read_document", "read_csv_table", "csv_number", "read_state_space",
+           "collect_inputs"]
 
 
 def read_text(path: str | Path, *, what: str = "file", encoding: str = "utf-8") -> str:
@@ -100,7 +103,7 @@ def read_document(path: str | Path, *, what: str = "file"):
 
 
 def read_csv_table(path: str | Path, *, example: str = "r, y, ...", max_rows: int | None = None,
-                   ) -> tuple[list[str], list[tuple[int, list[str]]]]:
+                   text: str | None = None) -> tuple[list[str], list[tuple[int, list[str]]]]:
     """The header (stripped) and the non-empty data rows, with their line numbers, of a CSV file.
 
     Parameters
@@ -111,6 +114,8 @@ def read_csv_table(path: str | Path, *, example: str = "r, y, ...", max_rows: in
         The header the caller expects, for the message when the first row holds numbers.
     max_rows : int, optional
         The most data rows accepted (reading stops, with an error, at the first row past it).
+    text : str, optional
+        The file's content, already read (a worker gets it as bytes from the client); ``path`` then only names it.
 
     Returns
     -------
@@ -124,7 +129,8 @@ def read_csv_table(path: str | Path, *, example: str = "r, y, ...", max_rows: in
         When the file cannot be read, is empty, or its first row is not a header.
     """
     path = Path(path)
-    text = read_text(path, what="CSV file", encoding="utf-8-sig")
+    if text is None:
+        text = read_text(path, what="CSV file", encoding="utf-8-sig")
     rows = []
     reader = csv.reader(text.splitlines())
     try:
@@ -255,3 +261,44 @@ def read_state_space(path: str | Path) -> tuple:
                 raise InputError(f"{path}: {key} = {value} must be a positive sampling period, or 0 for continuous time")
             dt = value if value > 0 else None
     return mats["A"], mats["B"], mats["C"], mats.get("D"), dt
+
+
+def collect_inputs(items: Iterable[str]) -> list[Path]:
+    """CSV files from paths, directories (their *.csv, sorted) and glob patterns, without duplicates; an existing
+    file name wins over a glob reading of it.
+
+    Parameters
+    ----------
+    items : iterable of str
+        Files, folders and glob patterns.
+
+    Returns
+    -------
+    list of Path
+
+    Raises
+    ------
+    InputError
+        When a file is missing, a pattern matches nothing or a folder holds no CSV file.
+    """
+    out: list[Path] = []
+    for item in items:
+        path = Path(item)
+        if path.is_file():  # an existing literal path wins over a glob reading of it (data[1].csv)
+            out.append(path)
+        elif any(ch in item for ch in "*?["):
+            matches = sorted(Path(m) for m in glob.glob(item))
+            if not matches:
+                raise InputError(f"{item}: no file matches this pattern")
+            out += [m for m in matches if m.is_file()]
+        elif path.is_dir():
+            found = sorted(path.glob("*.csv"))
+            if not found:
+                raise InputError(f"{item}: directory holds no .csv file")
+            out += found
+        elif path.exists():
+            out.append(path)
+        else:
+            raise InputError(f"{item}: file not found")
+    unique = list(dict.fromkeys(p.resolve() for p in out))
+    return [Path(p) for p in unique]

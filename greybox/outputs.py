@@ -23,8 +23,8 @@ from pathlib import Path
 
 from .errors import ComputationError, InputError
 
-__all__ = ["write_json", "write_text", "save_figure", "write_npz", "check_outputs", "same_file", "figure_format",
-           "FIGURE_FORMATS"]
+__all__ = ["write_json", "write_text", "write_bytes", "write_rows", "save_figure", "write_npz", "check_outputs",
+           "same_file", "figure_format", "output_stems", "FIGURE_FORMATS"]
 
 FIGURE_FORMATS = ("png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp")
 
@@ -248,6 +248,56 @@ def save_figure(fig, path: str | Path, *, dpi: int = 120) -> None:
         plt.close(fig)
 
 
+def write_bytes(path: str | Path, data: bytes) -> None:
+    """Write bytes (a PNG rendered elsewhere, say).
+
+    Parameters
+    ----------
+    path : str or Path
+        The target file, a FIFO or device, or ``-`` for stdout.
+    data : bytes
+        The content.
+
+    Raises
+    ------
+    InputError
+        When the folder does not exist, the target is a directory, or permission is denied.
+    ComputationError
+        When the disk is full.
+    """
+    _write(path, lambda fh: fh.write(data))
+
+
+def write_rows(path: str | Path, rows: list[dict], fields: list[str]) -> None:
+    """Write rows as CSV with the given columns (missing values empty, extra keys ignored).
+
+    Parameters
+    ----------
+    path : str or Path
+        The target file.
+    rows : list of dict
+        One dict per row.
+    fields : list of str
+        The columns, in order.
+
+    Raises
+    ------
+    InputError
+        When the folder does not exist, the target is a directory, or permission is denied.
+    ComputationError
+        When the disk is full.
+    """
+    import csv
+    import io
+
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=fields, extrasaction="ignore")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: row.get(k, "") for k in fields})
+    write_text(path, buffer.getvalue())
+
+
 def write_npz(path: str | Path, arrays: dict) -> None:
     """Write numpy arrays as an uncompressed ``.npz`` archive.
 
@@ -268,3 +318,39 @@ def write_npz(path: str | Path, arrays: dict) -> None:
     import numpy as np
 
     _write(path, lambda fh: np.savez(fh, **arrays))
+
+
+def output_stems(paths: list[str | Path]) -> list[str]:
+    """One output name per input, unique within the batch: the file's stem, prefixed by as many parent folder names
+    as it takes to tell files of the same name apart (``a/x.csv``, ``b/x.csv`` → ``a_x``, ``b_x``).
+
+    Parameters
+    ----------
+    paths : list of str or Path
+        The inputs.
+
+    Returns
+    -------
+    list of str
+        The stems, in input order.
+    """
+    resolved = [Path(p).resolve() for p in paths]
+    depth = {i: 0 for i in range(len(paths))}
+    while True:
+        names = ["_".join([*r.parent.parts[len(r.parent.parts) - depth[i]:], r.stem]) if depth[i] else r.stem
+                 for i, r in enumerate(resolved)]
+        clashes = {n for n in names if names.count(n) > 1}
+        if not clashes:
+            return names
+        grown = False
+        for i, name in enumerate(names):
+            if name in clashes and depth[i] < len(resolved[i].parent.parts) - 1:
+                depth[i] += 1
+                grown = True
+        if not grown:  # the same names all the way up: number them
+            seen: dict[str, int] = {}
+            out = []
+            for name in names:
+                seen[name] = seen.get(name, 0) + 1
+                out.append(name if names.count(name) == 1 else f"{name}_{seen[name]}")
+            return out

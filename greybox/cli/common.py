@@ -13,7 +13,7 @@ from collections.abc import Iterable, Mapping
 
 from greybox.errors import ComputationError, InputError
 
-__all__ = ["Parser", "say", "warn", "ProgressBar", "LazyProgress", "add_outputs", "named_values", "flag_errors",
+__all__ = ["Parser", "say", "warn", "ProgressBar", "LazyProgress", "add_outputs", "add_parallel", "named_values", "flag_errors",
            "guard", "run"]
 
 
@@ -77,6 +77,13 @@ def add_outputs(parser: argparse.ArgumentParser, *, json_help: str = "write the 
     if plot_help is not None:
         parser.add_argument("--plot", metavar="OUT.png", help=plot_help)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
+
+
+def add_parallel(parser: argparse.ArgumentParser, what: str) -> None:
+    """--jobs N (local processes) and --scheduler ADDRESS (a Dask scheduler, or local:N for a LocalCluster)."""
+    parser.add_argument("--jobs", type=int, default=1, help=f"parallel local processes for {what} (default 1)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help=f"run {what} on Dask: tcp://host:8786, or local:N for a "
+                        "LocalCluster of N workers started here (needs greybox[distributed])")
 
 
 def named_values(items: list[str] | None, option: str) -> dict[str, float]:

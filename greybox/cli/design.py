@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
+from contextlib import nullcontext
 
-from .common import LazyProgress, add_outputs, guard, say, warn
+from .common import LazyProgress, add_outputs, add_parallel, guard, say, warn
 
 __all__ = ["register"]
 
@@ -17,6 +18,7 @@ def register(sub) -> None:
     p.add_argument("spec", metavar="SPEC.toml", help="design spec")
     add_outputs(p, json_help="write R, S, P, margins, templates, checks and the Youla report",
                 plot_help="plot |S_yp| and |S_up| with their templates")
+    add_parallel(p, "the robustness analysis")
     p.set_defaults(func=run)
 
 
@@ -30,7 +32,11 @@ def run(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
     models = [p.model.source for p in [spec.plant, *spec.checks] if p.model is not None]
     guard([args.spec, *models], {"--json": args.json, "--plot": args.plot})
-    result = design(spec, progress=LazyProgress() if spec.robustness is not None else None)
+    from greybox.parallel import open_executor
+
+    parallel = spec.robustness is not None and (args.scheduler is not None or args.jobs > 1)
+    with open_executor(args.scheduler, jobs=args.jobs) if parallel else nullcontext(None) as executor:
+        result = design(spec, executor=executor, progress=LazyProgress() if spec.robustness is not None else None)
     warn(result.warnings)
     say(result.text())
     if args.json:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .common import ProgressBar, add_outputs, flag_errors, guard, named_values, say, warn
+from .common import ProgressBar, add_outputs, add_parallel, flag_errors, guard, named_values, say, warn
 
 __all__ = ["register"]
 
@@ -31,10 +31,10 @@ def register(sub) -> None:
     add_outputs(p, json_help="write the fit report as JSON",
                 plot_help="plot data, fit, residuals, linear gain and lock-on range")
     p.add_argument("--sensitivity-plot", metavar="OUT.png", help="plot the feature sensitivities")
-    p.add_argument("--jobs", type=int, default=1, help="parallel processes in batch mode (default 1)")
     p.add_argument("--out-dir", metavar="DIR", help="batch mode: folder for <file>.json and summary.csv "
                    "(default scurve_fits)")
     p.add_argument("--plots", action="store_true", help="batch mode: also write <file>.png")
+    add_parallel(p, "batch mode")
     p.set_defaults(func=run)
 
 
@@ -92,8 +92,11 @@ def _run(args: argparse.Namespace) -> int:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"--out-dir {out_dir}: cannot create the folder ({exc.strerror})") from None
-    rows = fit_files(paths, out_dir=out_dir, jobs=args.jobs, dz_unit=args.dz_unit, plots=args.plots,
-                     progress=ProgressBar(len(paths), "fitting"), **options)
+    from greybox.parallel import open_executor
+
+    with open_executor(args.scheduler, jobs=args.jobs) as executor:
+        rows = fit_files(paths, out_dir=out_dir, executor=executor, dz_unit=args.dz_unit, plots=args.plots,
+                         progress=ProgressBar(len(paths), "fitting"), **options)
     summary_csv(rows, out_dir / SUMMARY_NAME)
     failed = [r for r in rows if r["status"] != "ok"]
     for row in failed:

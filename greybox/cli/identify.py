@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import ProgressBar, add_outputs, flag_errors, guard, named_values, say
+from .common import ProgressBar, add_outputs, add_parallel, flag_errors, guard, named_values, say
 
 __all__ = ["register"]
 
@@ -18,7 +18,8 @@ def register(sub) -> None:
                        description="Estimate θ of a grey-box model from closed-loop data (r, y) with a known RS "
                        "controller; θ̂(0) is the model file's values.")
     p.add_argument("model", metavar="MODEL.toml")
-    p.add_argument("data", metavar="DATA.csv", help="columns r and y (optional u, k, t)")
+    p.add_argument("data", metavar="DATA.csv", nargs="+", help="columns r and y (optional u, k, t); several files, a "
+                   "folder or a pattern identify one record each (batch mode, SISO)")
     p.add_argument("--controller", required=True, metavar="CTRL", help="TOML [controller] R, S or design JSON")
     p.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2", "mimo"), default="rls2",
                    help="mimo: the multivariable RLS (2.30), with a state-space controller [controller] A, B, C, D")
@@ -33,6 +34,9 @@ def register(sub) -> None:
     p.add_argument("--passes", type=int, default=1, help="passes over the data")
     add_outputs(p, json_help="write θ̂, Γ(θ̂), the validation and the status as JSON",
                 plot_help="parameter and ε° evolution")
+    p.add_argument("--out-dir", metavar="DIR", help="batch mode: folder for <record>.json and summary.csv "
+                   "(default identify_runs)")
+    add_parallel(p, "batch mode")
     p.set_defaults(func=run)
 
 
@@ -42,12 +46,94 @@ def run(args: argparse.Namespace) -> int:
         return _run(args)
 
 
+def _is_batch(items: list[str]) -> bool:
+    from pathlib import Path
+
+    return len(items) > 1 or any(Path(i).is_dir() or (not Path(i).is_file() and any(c in i for c in "*?["))
+                                 for i in items)
+
+
 def _run(args: argparse.Namespace) -> int:
+    if _is_batch(args.data):
+        return _run_batch(args)
+    if args.out_dir:
+        from greybox.errors import InputError
+
+        raise InputError("--out-dir is for batch mode (several records, a folder or a pattern)")
+    args.data = args.data[0]
+    return _run_one(args)
+
+
+def _settings(args: argparse.Namespace):
+    from fitting.paa import PAASettings
+
+    algorithm = "rls2" if args.algorithm == "mimo" else args.algorithm
+    return PAASettings(algorithm=algorithm, schedule=args.schedule, f0=args.f0, lambda1=args.lambda1,
+                       lambda0=args.lambda0, alpha=None if args.algorithm == "mimo" else args.alpha)
+
+
+def _run_batch(args: argparse.Namespace) -> int:
+    import sys
+    from pathlib import Path
+
+    from fitting.identify import RECORD_FIELDS, identify_records, record_row
+    from greybox.errors import InputError
+    from greybox.inputs import collect_inputs
+    from greybox.modelfile import load_model
+    from greybox.outputs import output_stems, write_json, write_rows
+    from greybox.parallel import open_executor
+    from greybox.rs import load_controller
+
+    if args.json or args.plot:
+        raise InputError("in batch mode use --out-dir (one JSON per record and summary.csv), not --json/--plot")
+    if args.algorithm == "mimo":
+        raise InputError("batch mode identifies SISO records; run --algorithm mimo one record at a time")
+    records = collect_inputs(args.data)
+    out = Path(args.out_dir or "identify_runs")
+    stems = output_stems(records)
+    planned = {f"output {out / (s + '.json')}": out / (s + ".json") for s in stems}
+    planned[f"output {out / 'summary.csv'}"] = out / "summary.csv"
+    guard([args.model, args.controller, *records], planned)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out-dir {out}: exists and is not a folder")
+    model = load_model(args.model)
+    controller = load_controller(args.controller, Ts=model.Ts)
+    theta0 = named_values(args.theta0, "--theta0")
+    for name in theta0:
+        if name not in model.parameters:
+            raise InputError(f"--theta0 {name}: {args.model} has no parameter {name!r}")
+    start = model.parameters.with_values(theta0).theta() if theta0 else None
+    settings = _settings(args)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list = [None] * len(records)
+
+    def collect(i: int, result) -> None:
+        rows[i] = record_row(str(records[i]), result)
+        if not isinstance(result, BaseException):
+            write_json(out / (stems[i] + ".json"), result)
+            rows[i]["json"] = str(out / (stems[i] + ".json"))
+
+    bar = ProgressBar(len(records), "identifying")
+    with open_executor(args.scheduler, jobs=args.jobs) as executor:
+        identify_records(args.model, controller.R, controller.S, records, settings=settings,
+                         excitation=args.excitation, theta0=start, passes=args.passes, executor=executor,
+                         on_result=collect, progress=lambda d, t, i: bar(d, t))
+    extra = sorted({k for r in rows for k in r} - set(RECORD_FIELDS))
+    write_rows(out / "summary.csv", rows, [*RECORD_FIELDS, *extra])
+    failed = [r for r in rows if r["status"] in ("failed", "input error")]
+    for row in failed:
+        print(f"greybox: error: {row['message']}", file=sys.stderr)
+    say(f"{len(rows) - len(failed)} of {len(rows)} records identified; summary in {out / 'summary.csv'}")
+    if any(r["status"] == "failed" for r in failed):
+        return 1
+    return 2 if failed else 0
+
+
+def _run_one(args: argparse.Namespace) -> int:
     import numpy as np
 
     from fitting.identify import identify, identify_mimo
     from fitting.io import read_closed_loop_csv, read_state_space_controller
-    from fitting.paa import PAASettings
     from greybox.errors import InputError
     from greybox.modelfile import load_model
     from greybox.outputs import save_figure, write_json
@@ -65,15 +151,13 @@ def _run(args: argparse.Namespace) -> int:
                   data_source=str(args.data))
     if args.algorithm == "mimo":
         controller = read_state_space_controller(args.controller, model.n_outputs, model.n_inputs)
-        settings = PAASettings(algorithm="rls2", schedule=args.schedule, f0=args.f0, lambda1=args.lambda1,
-                               lambda0=args.lambda0)
+        settings = _settings(args)
         report = identify_mimo(model, controller, np.atleast_2d(data.r), np.atleast_2d(data.y), settings=settings,
                                **common)
     else:
         controller = load_controller(args.controller, Ts=model.Ts)  # a controller at another Ts is refused
         R, S = controller.R, controller.S
-        settings = PAASettings(algorithm=args.algorithm, schedule=args.schedule, f0=args.f0, lambda1=args.lambda1,
-                               lambda0=args.lambda0, alpha=args.alpha)
+        settings = _settings(args)
         total = data.y.size * args.passes
         bar = ProgressBar(total, "identifying") if total > 200_000 else None
         report = identify(model, R, S, data.r, data.y, settings=settings, history=bool(args.plot), progress=bar,

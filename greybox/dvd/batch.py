@@ -8,20 +8,21 @@ The executor can be swapped: a ``ProcessPoolExecutor`` by default, or, for examp
 
 from __future__ import annotations
 
-import csv
-import glob
-import io
 from collections.abc import Callable, Iterable
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor
+from contextlib import nullcontext
 from pathlib import Path
 
 from greybox.errors import ComputationError, InputError
-from greybox.outputs import check_outputs, write_json, write_text
+from greybox.inputs import collect_inputs
+from greybox.outputs import check_outputs, output_stems, write_bytes, write_json, write_rows
+from greybox.parallel import SerialExecutor, open_executor, run_tasks
 
 from .scurve_fit import fit_scurve
 from .scurve_io import read_scurve_csv
 
-__all__ = ["fit_files", "collect_inputs", "output_stems", "summary_csv", "SUMMARY_FIELDS", "SUMMARY_NAME", "SerialExecutor"]
+__all__ = ["fit_files", "collect_inputs", "output_stems", "summary_csv", "SUMMARY_FIELDS", "SUMMARY_NAME",
+           "SerialExecutor"]
 
 SUMMARY_NAME = "summary.csv"  # reserved in the output folder
 
@@ -31,125 +32,45 @@ SUMMARY_FIELDS = (
 )
 
 
-class SerialExecutor(Executor):
-    """Runs each task at submission, in this process (for one job, and for tests)."""
-
-    def submit(self, fn, /, *args, **kwargs):
-        future: Future = Future()
-        try:
-            future.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
-            future.set_exception(exc)
-        return future
-
-
-def collect_inputs(items: Iterable[str]) -> list[Path]:
-    """CSV files from paths, directories (their *.csv, sorted) and glob patterns, without duplicates.
-
-    Parameters
-    ----------
-    items : iterable of str
-        Files, folders and glob patterns.
-
-    Returns
-    -------
-    list of Path
-
-    Raises
-    ------
-    InputError
-        When a file is missing, a pattern matches nothing or a folder holds no CSV file.
-    """
-    out: list[Path] = []
-    for item in items:
-        path = Path(item)
-        if path.is_file():  # an existing literal path wins over a glob reading of it (data[1].csv)
-            out.append(path)
-        elif any(ch in item for ch in "*?["):
-            matches = sorted(Path(m) for m in glob.glob(item))
-            if not matches:
-                raise InputError(f"{item}: no file matches this pattern")
-            out += [m for m in matches if m.is_file()]
-        elif path.is_dir():
-            found = sorted(path.glob("*.csv"))
-            if not found:
-                raise InputError(f"{item}: directory holds no .csv file")
-            out += found
-        elif path.exists():
-            out.append(path)
-        else:
-            raise InputError(f"{item}: file not found")
-    unique = list(dict.fromkeys(p.resolve() for p in out))
-    return [Path(p) for p in unique]
-
-
-def output_stems(paths: list[str | Path]) -> list[str]:
-    """One output name per input, unique within the batch: the file's stem, prefixed by as many parent folder names
-    as it takes to tell files of the same name apart (``a/x.csv``, ``b/x.csv`` → ``a_x``, ``b_x``).
-
-    Parameters
-    ----------
-    paths : list of str or Path
-        The inputs.
-
-    Returns
-    -------
-    list of str
-        The stems, in input order.
-    """
-    resolved = [Path(p).resolve() for p in paths]
-    depth = {i: 0 for i in range(len(paths))}
-    while True:
-        names = ["_".join([*r.parent.parts[len(r.parent.parts) - depth[i]:], r.stem]) if depth[i] else r.stem
-                 for i, r in enumerate(resolved)]
-        clashes = {n for n in names if names.count(n) > 1}
-        if not clashes:
-            return names
-        grown = False
-        for i, name in enumerate(names):
-            if name in clashes and depth[i] < len(resolved[i].parent.parts) - 1:
-                depth[i] += 1
-                grown = True
-        if not grown:  # the same names all the way up: number them
-            seen: dict[str, int] = {}
-            out = []
-            for name in names:
-                seen[name] = seen.get(name, 0) + 1
-                out.append(name if names.count(name) == 1 else f"{name}_{seen[name]}")
-            return out
-
-
-def _fit_one(path: str, out_dir: str, options: dict, stem: str) -> dict:
-    """Worker: read, fit, write ``<stem>.json`` (and ``<stem>.png``); always returns a summary row."""
+def _fit_one(path: str, content: bytes, options: dict, stem: str) -> tuple[dict, dict | None, bytes | None]:
+    """Worker: parse the file's bytes (sent by the client: the worker need not see its disk), fit, and return the
+    summary row, the fit's JSON and, with plots, the PNG bytes. The client writes the files."""
     row = {k: "" for k in SUMMARY_FIELDS}
     row["file"] = path
     try:
-        data = read_scurve_csv(path, dz_unit=options.get("dz_unit"))
+        try:
+            text = content.decode("utf-8-sig")
+        except UnicodeDecodeError:
+            raise InputError(f"{path}: not UTF-8 text") from None
+        data = read_scurve_csv(path, dz_unit=options.get("dz_unit"), text=text)
         fit = fit_scurve(data, model=options["model"], free=options.get("free"), fix=options.get("fix"),
                          starts=options["starts"], hessian=options["hessian"])
-        target = Path(out_dir) / (stem + ".json")
-        write_json(target, fit.to_dict())
+        document = fit.to_dict()
+        png = None
         if options.get("plots"):
+            import io
+
             import matplotlib.pyplot as plt
 
-            from greybox.outputs import save_figure
-
             fig = fit.plot()
-            save_figure(fig, Path(out_dir) / (stem + ".png"))
+            buffer = io.BytesIO()
+            fig.savefig(buffer, format="png", dpi=120)
             plt.close(fig)
-        feats = fit.to_dict()["features"]
+            png = buffer.getvalue()
+        feats = document["features"]
         row.update(status="ok", message="; ".join(fit.warnings), model=fit.kind, rms_residual=fit.rms_residual,
-                   r2=fit.r2, dz_unit=data.unit, iterations=fit.iterations, time_s=round(fit.time_s, 4), json=str(target))
+                   r2=fit.r2, dz_unit=data.unit, iterations=fit.iterations, time_s=round(fit.time_s, 4))
         row.update({k: feats[k] for k in ("zero_crossing", "slope_at_zero", "dz_max", "e_max", "dz_min", "e_min")})
         for name in fit.free_names:
             row[name] = fit.parameters[name].value
+        return row, document, png
     except InputError as exc:
         row.update(status="input error", message=str(exc))
     except ComputationError as exc:
         row.update(status="failed", message=str(exc))
     except Exception as exc:  # noqa: BLE001 - one bad file must not stop the batch
         row.update(status="failed", message=f"internal error: {type(exc).__name__}: {exc}")
-    return row
+    return row, None, None
 
 
 def fit_files(
@@ -216,24 +137,35 @@ def fit_files(
     check_outputs({f"output {label}": path for label, path in planned.items()}, paths)
     options = {"model": model, "free": free, "fix": fix, "starts": starts, "hessian": hessian, "dz_unit": dz_unit,
                "plots": plots}
-    own = executor is None
-    if own:
-        executor = SerialExecutor() if jobs <= 1 else ProcessPoolExecutor(max_workers=jobs)
-    try:
-        futures = {executor.submit(_fit_one, p, str(out), options, stems[i]): i for i, p in enumerate(paths)}
-        rows: list[dict | None] = [None] * len(paths)
-        for done, future in enumerate(as_completed(futures), start=1):
-            i = futures[future]
-            try:
-                rows[i] = future.result()
-            except Exception as exc:  # noqa: BLE001 - a worker that died
-                rows[i] = {**{k: "" for k in SUMMARY_FIELDS}, "file": paths[i], "status": "failed",
-                           "message": f"worker failed: {type(exc).__name__}: {exc}"}
-            if progress is not None:
-                progress(done, len(paths), rows[i])
-    finally:
-        if own:
-            executor.shutdown()
+    arguments = []
+    for path, stem in zip(paths, stems):
+        try:
+            content = Path(path).read_bytes()
+        except OSError as exc:
+            raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+        arguments.append((path, content, options, stem))
+    rows: list[dict | None] = [None] * len(paths)
+
+    def collect(i: int, result) -> None:  # the client writes every file, as each task finishes
+        if isinstance(result, BaseException):  # the worker was lost for good (Dask retries a dead worker's tasks)
+            rows[i] = {**{k: "" for k in SUMMARY_FIELDS}, "file": paths[i], "status": "failed",
+                       "message": f"{paths[i]}: worker failed: {type(result).__name__}: {result}"}
+            return
+        row, document, png = result
+        if document is not None:
+            target = out / (stems[i] + ".json")
+            write_json(target, document)
+            row["json"] = str(target)
+            if png is not None:
+                write_bytes(out / (stems[i] + ".png"), png)
+        rows[i] = row
+
+    def report(done: int, total: int, i: int) -> None:
+        if progress is not None:
+            progress(done, total, rows[i])
+
+    with open_executor(jobs=jobs) if executor is None else nullcontext(executor) as pool:
+        run_tasks(pool, _fit_one, arguments, on_result=collect, progress=report)
     return [r for r in rows if r is not None]
 
 
@@ -248,9 +180,4 @@ def summary_csv(rows: list[dict], path: str | Path) -> None:
         The summary file.
     """
     extra = sorted({k for r in rows for k in r} - set(SUMMARY_FIELDS))
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=[*SUMMARY_FIELDS, *extra], extrasaction="ignore")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: row.get(k, "") for k in writer.fieldnames})
-    write_text(path, buffer.getvalue())
+    write_rows(path, rows, [*SUMMARY_FIELDS, *extra])

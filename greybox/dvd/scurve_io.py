@@ -61,7 +61,7 @@ class SCurveData:
         return self.dz / self.scale
 
 
-def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None) -> SCurveData:
+def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str | None = None) -> SCurveData:
     """Read and validate an S-curve CSV file.
     Raises
     ------
@@ -75,13 +75,15 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None) -> SCurveDa
         The CSV file.
     dz_unit : {"m", "mm", "um", "nm"}, optional
         The unit of a plain ``dz`` column.
+    text : str, optional
+        The file's content, already read; ``path`` then only names it.
 
     Returns
     -------
     SCurveData
     """
     path = Path(path)
-    header, data_rows = read_csv_table(path, example="dz_um, e_F, ...", max_rows=MAX_SCURVE_POINTS)
+    header, data_rows = read_csv_table(path, example="dz_um, e_F, ...", max_rows=MAX_SCURVE_POINTS, text=text)
     names = [c.lower() for c in header]
     index = {}
     for i, name in enumerate(names):

@@ -1,0 +1,134 @@
+"""Running independent tasks in parallel: in this process, a local process pool, or a Dask cluster.
+
+:func:`open_executor` turns a ``--scheduler`` address or a ``--jobs`` count into a ``concurrent.futures`` executor:
+no scheduler and one job runs tasks here (:class:`SerialExecutor`); ``--jobs N`` a process pool; ``local:N`` a
+``distributed.LocalCluster`` of N single-threaded worker processes started and closed here; ``tcp://host:8786`` (or
+any Dask address) an existing scheduler. Dask is optional (``pip install greybox[distributed]``) and imported only
+then. :func:`run_tasks` submits the tasks and gathers their results in input order as they finish, an exception in
+place of the result of a task that failed, so one bad task does not stop the others; a worker that dies has its
+tasks rerun by Dask on another worker.
+
+Tasks must be module-level functions with picklable arguments (paths, bytes, dicts, arrays); they return values, and
+the caller writes every output file, so no two workers ever write one path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+
+from .errors import InputError
+from .limits import MAX_JOBS, check_cap
+from .validate import whole
+
+__all__ = ["SerialExecutor", "open_executor", "run_tasks"]
+
+
+class SerialExecutor(Executor):
+    """Runs each task at submission, in this process (one job, and tests)."""
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        """Run ``fn(*args, **kwargs)`` now; its result or exception is in the returned future."""
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
+            if isinstance(exc, KeyboardInterrupt):
+                raise
+            future.set_exception(exc)
+        return future
+
+
+@contextmanager
+def open_executor(scheduler: str | None = None, *, jobs: int = 1) -> Iterator[Executor]:
+    """An executor for ``scheduler`` (a Dask address or ``local:N``) or, without one, for ``jobs`` local processes.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        ``local:N`` for a LocalCluster of N workers, or the address of a running Dask scheduler.
+    jobs : int
+        Local processes when no scheduler is given (1: this process).
+
+    Yields
+    ------
+    concurrent.futures.Executor
+        Closed (and a LocalCluster shut down) when the context exits.
+
+    Raises
+    ------
+    InputError
+        When the address or worker count is not valid, Dask is not installed, or the scheduler cannot be reached.
+    """
+    if scheduler is None:
+        jobs = whole(jobs, "jobs", minimum=1)
+        check_cap(jobs, MAX_JOBS, "jobs")
+        if jobs == 1:
+            yield SerialExecutor()
+            return
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            yield pool
+        return
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise InputError(f"scheduler {scheduler!r} needs Dask: pip install 'greybox[distributed]'") from None
+    cluster = None
+    if scheduler.startswith("local:"):
+        text = scheduler.partition(":")[2]
+        workers = whole(int(text) if text.isdigit() else text, f"scheduler {scheduler!r}: workers", minimum=1)
+        check_cap(workers, MAX_JOBS, f"scheduler {scheduler!r}: workers")
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(scheduler, timeout=10)
+        except (OSError, TimeoutError, ValueError) as exc:
+            if cluster is not None:
+                cluster.close()
+            raise InputError(f"scheduler {scheduler!r}: cannot connect ({exc})") from None
+    try:
+        yield client.get_executor()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_tasks(executor: Executor, fn: Callable, arguments: Sequence[tuple], *,
+              on_result: Callable[[int, object], None] | None = None,
+              progress: Callable[[int, int, int], None] | None = None) -> list:
+    """``fn(*args)`` for every tuple of ``arguments`` through ``executor``; the results in input order.
+
+    Parameters
+    ----------
+    executor : concurrent.futures.Executor
+        From :func:`open_executor`, or any other (a Dask client's ``get_executor()``).
+    fn : callable
+        A module-level function.
+    arguments : sequence of tuple
+        One tuple of positional arguments per task.
+    on_result : callable, optional
+        ``on_result(index, result)`` as each task finishes (in the caller's thread: write outputs here).
+    progress : callable, optional
+        ``progress(done, total, index)`` after ``on_result``.
+
+    Returns
+    -------
+    list
+        Each task's result, or the exception it raised (a worker lost for good included).
+    """
+    futures = {executor.submit(fn, *args): i for i, args in enumerate(arguments)}
+    results: list = [None] * len(futures)
+    for done, future in enumerate(as_completed(futures), start=1):
+        i = futures[future]
+        try:
+            results[i] = future.result()
+        except Exception as exc:  # noqa: BLE001 - reported for its task
+            results[i] = exc
+        if on_result is not None:
+            on_result(i, results[i])
+        if progress is not None:
+            progress(done, len(futures), i)
+    return results

@@ -13,8 +13,8 @@ from collections.abc import Iterable, Mapping
 
 from greybox.errors import ComputationError, InputError
 
-__all__ = ["Parser", "say", "warn", "ProgressBar", "LazyProgress", "add_outputs", "add_parallel", "named_values", "flag_errors",
-           "guard", "run"]
+__all__ = ["Parser", "say", "warn", "ProgressBar", "LazyProgress", "add_outputs", "add_parallel", "batch_outcome",
+           "named_values", "flag_errors", "guard", "run"]
 
 
 class Parser(argparse.ArgumentParser):
@@ -84,6 +84,18 @@ def add_parallel(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument("--jobs", type=int, default=1, help=f"parallel local processes for {what} (default 1)")
     parser.add_argument("--scheduler", metavar="ADDRESS", help=f"run {what} on Dask: tcp://host:8786, or local:N for a "
                         "LocalCluster of N workers started here (needs greybox[distributed])")
+
+
+def batch_outcome(rows: list[dict], summary, done: str) -> int:
+    """Print one error line per failed row and the summary line; the exit code of a batch: 1 if a computation
+    failed, 2 if an input was bad, else 0. A row's ``status`` is "failed", "input error" or anything else (done)."""
+    failed = [r for r in rows if r["status"] in ("failed", "input error")]
+    for row in failed:
+        print(f"greybox: error: {row['message']}", file=sys.stderr)
+    say(f"{len(rows) - len(failed)} of {len(rows)} {done}; summary in {summary}")
+    if any(r["status"] == "failed" for r in failed):
+        return 1
+    return 2 if failed else 0
 
 
 def named_values(items: list[str] | None, option: str) -> dict[str, float]:

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-from .common import ProgressBar, add_outputs, add_parallel, flag_errors, guard, named_values, say, warn
+from .common import ProgressBar, add_outputs, add_parallel, batch_outcome, flag_errors, guard, named_values, say, warn
 
 __all__ = ["register"]
 
@@ -98,10 +97,4 @@ def _run(args: argparse.Namespace) -> int:
         rows = fit_files(paths, out_dir=out_dir, executor=executor, dz_unit=args.dz_unit, plots=args.plots,
                          progress=ProgressBar(len(paths), "fitting"), **options)
     summary_csv(rows, out_dir / SUMMARY_NAME)
-    failed = [r for r in rows if r["status"] != "ok"]
-    for row in failed:
-        print(f"greybox: error: {row['message']}", file=sys.stderr)
-    say(f"{len(rows) - len(failed)} of {len(rows)} files fitted; summary in {out_dir / SUMMARY_NAME}")
-    if any(r["status"] == "failed" for r in failed):
-        return 1
-    return 2 if failed else 0
+    return batch_outcome(rows, out_dir / SUMMARY_NAME, "files fitted")

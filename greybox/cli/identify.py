@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import ProgressBar, add_outputs, add_parallel, flag_errors, guard, named_values, say
+from .common import ProgressBar, add_outputs, add_parallel, batch_outcome, flag_errors, guard, named_values, say
 
 __all__ = ["register"]
 
@@ -73,7 +73,6 @@ def _settings(args: argparse.Namespace):
 
 
 def _run_batch(args: argparse.Namespace) -> int:
-    import sys
     from pathlib import Path
 
     from fitting.identify import RECORD_FIELDS, identify_records, record_row
@@ -120,13 +119,7 @@ def _run_batch(args: argparse.Namespace) -> int:
                          on_result=collect, progress=lambda d, t, i: bar(d, t))
     extra = sorted({k for r in rows for k in r} - set(RECORD_FIELDS))
     write_rows(out / "summary.csv", rows, [*RECORD_FIELDS, *extra])
-    failed = [r for r in rows if r["status"] in ("failed", "input error")]
-    for row in failed:
-        print(f"greybox: error: {row['message']}", file=sys.stderr)
-    say(f"{len(rows) - len(failed)} of {len(rows)} records identified; summary in {out / 'summary.csv'}")
-    if any(r["status"] == "failed" for r in failed):
-        return 1
-    return 2 if failed else 0
+    return batch_outcome(rows, out / "summary.csv", "records identified")
 
 
 def _run_one(args: argparse.Namespace) -> int:

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from greybox.errors import ComputationError, InputError
 from greybox.polynomials import as_poly, poly_mul, poly_roots, poly_sub
@@ -71,7 +72,8 @@ def common_roots(p, q, *, tol: float = 1e-6) -> list[complex]:
     return shared
 
 
-def solve_bezout(A, B, d: int, P, *, HS=(1.0,), HR=(1.0,)) -> BezoutSolution:
+def solve_bezout(A: ArrayLike, B: ArrayLike, d: int, P: ArrayLike, *, HS: ArrayLike = (1.0,),
+                 HR: ArrayLike = (1.0,)) -> BezoutSolution:
     """Minimal-degree solution of A S' H_S + q⁻ᵈ B R' H_R = P.
     Parameters
     ----------

@@ -9,6 +9,8 @@ verification uses 20 000 frequencies and reports the worst violation between des
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -249,7 +251,7 @@ def check_plant(plant: PlantSpec, R, S, templates, omega) -> PlantCheck:
     return PlantCheck(plant.name, loop.is_stable(), margins(loop, omega), check_templates(loop, templates, omega), loop)
 
 
-def design(spec: DesignSpec, *, executor=None, progress=None) -> DesignResult:
+def design(spec: DesignSpec, *, executor: Executor | None = None, progress: Callable | None = None) -> DesignResult:
     """The design chain: fixed parts → P → Bezout → Youla shaping → reduction → verification.
 
     Parameters

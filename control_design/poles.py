@@ -14,6 +14,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from greybox.errors import InputError
 from greybox.limits import MAX_COEFFICIENTS, MAX_MULTIPLICITY, check_cap
@@ -87,7 +88,7 @@ def real_pole(z: float, multiplicity: int = 1) -> np.ndarray:
     return poly_mul(*([[1.0, -z]] * multiplicity))
 
 
-def plant_poles(A, Ts: float, min_damping: float = 0.0) -> np.ndarray:
+def plant_poles(A: ArrayLike, Ts: float, min_damping: float = 0.0) -> np.ndarray:
     """The plant's poles, each complex pair with its damping raised to at least ``min_damping`` at the same natural
     frequency; unstable real poles are reflected into the unit circle (1/z).
 
@@ -119,7 +120,7 @@ def plant_poles(A, Ts: float, min_damping: float = 0.0) -> np.ndarray:
     return poly_mul(*factors) if factors else np.array([1.0])
 
 
-def desired_polynomial(specs: Sequence[Mapping], Ts: float, A=None, *, where: str = "[design] poles") -> np.ndarray:
+def desired_polynomial(specs: Sequence[Mapping], Ts: float, A: ArrayLike = None, *, where: str = "[design] poles") -> np.ndarray:
     """P from a list of specifications: ``{frequency_hz, damping}``, ``{z, multiplicity}`` or
     ``{plant = true, min_damping}``.
 

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg as sla
 import scipy.signal as ss
+from numpy.typing import ArrayLike
 
 from greybox.errors import ComputationError, InputError
 from greybox.limits import MAX_COEFFICIENTS, MAX_DELAY, MAX_STATE_SPACE, check_cap
@@ -110,7 +111,7 @@ def _gramians(A, B, C, dt, *, quasi_triangular=False):
     return Wc, Wo
 
 
-def hankel_singular_values(A, B, C, dt=None) -> np.ndarray:
+def hankel_singular_values(A: ArrayLike, B: ArrayLike, C: ArrayLike, dt: float | None = None) -> np.ndarray:
     """Hankel singular values of a stable system.
 
     Parameters
@@ -142,8 +143,8 @@ def _weighted_controllability(As, Bs, weight, dt):
     return W[:n, :n]
 
 
-def balanced_truncation(A, B, C, D=None, order: int = 1, *, dt: float | None = None, tol: float = 1e-9,
-                        input_weight=None) -> ReducedModel:
+def balanced_truncation(A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike | None = None, order: int = 1, *,
+                        dt: float | None = None, tol: float = 1e-9, input_weight: tuple | None = None) -> ReducedModel:
     """Reduce (A, B, C, D) to ``order`` states; ``dt`` None for continuous time, the sampling period otherwise.
     ``input_weight`` = (Aw, Bw, Cw, Dw), a stable system W: frequency-weighted truncation after Enns, which balances
     the input-weighted controllability Gramian (the cascade W → G) against the plain observability Gramian, so the
@@ -224,7 +225,7 @@ def _frequency_response(A, B, C, D, s: np.ndarray) -> np.ndarray:
     return np.array([C @ np.linalg.solve(sk * np.eye(n) - A, B) + D for sk in s])
 
 
-def hinf_error(full, reduced, *, n: int = 2000) -> float:
+def hinf_error(full: tuple, reduced: ReducedModel, *, n: int = 2000) -> float:
     """max_ω σ_max(G(jω) − G_r(jω)) on a grid (log-spaced for continuous time, (0, π] rad/sample for discrete).
 
     Parameters
@@ -308,7 +309,8 @@ def divide_exact(p, f, *, name="polynomial", factor="fixed part"):
     return quotient
 
 
-def reduce_controller(R, S, Ts: float, order: int, *, HS=(1.0,), HR=(1.0,), plant=None) -> ControllerReduction:
+def reduce_controller(R: ArrayLike, S: ArrayLike, Ts: float, order: int, *, HS: ArrayLike = (1.0,),
+                      HR: ArrayLike = (1.0,), plant: tuple | None = None) -> ControllerReduction:
     """Reduce K = R/S to nS = ``order``, keeping H_S and H_R exactly (and any unstable root of S').
     With ``plant`` = (A, B, d), the truncation is weighted for closed-loop stability: K − K_r = (H_R/H_S)(K' − K'_r),
     and the small-gain condition |K − K_r|·|S_yv| < 1 on the unit circle (S_yv = q⁻ᵈBS/P) keeps the loop stable, so K'

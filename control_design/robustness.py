@@ -8,6 +8,14 @@ template met). Plants run through any ``concurrent.futures`` executor (a Dask cl
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .spec import DesignSpec, RobustnessSpec
+
 import itertools
 import math
 from concurrent.futures import Executor
@@ -28,7 +36,7 @@ __all__ = ["parameter_samples", "analyse", "RobustnessReport", "MAX_PLANTS"]
 CHUNK = 50  # plants per task on an executor
 
 
-def parameter_samples(robustness, nominal: dict) -> list[dict]:
+def parameter_samples(robustness: RobustnessSpec, nominal: dict) -> list[dict]:
     """The parameter dicts of the uncertainty set (grid: the Cartesian product; Monte Carlo: seeded draws).
 
     Parameters
@@ -115,7 +123,8 @@ class RobustnessReport:
         }
 
 
-def analyse(spec, R, S, *, executor: Executor | None = None, progress=None, n_freq: int = 2048) -> RobustnessReport:
+def analyse(spec: DesignSpec, R: ArrayLike, S: ArrayLike, *, executor: Executor | None = None,
+            progress: Callable | None = None, n_freq: int = 2048) -> RobustnessReport:
     """Evaluate the controller R/S on every plant of ``spec.robustness``.
 
     Parameters

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from greybox.errors import InputError
 from greybox.polynomials import as_poly, freq_response, is_stable, poly_mul, poly_roots
@@ -102,7 +103,7 @@ class Loop:
                 / (freq_response(self.A, w) * freq_response(self.S, w)))
 
 
-def sensitivity(loop: Loop, function: str, omega) -> np.ndarray:
+def sensitivity(loop: Loop, function: str, omega: ArrayLike) -> np.ndarray:
     """The frequency response of one sensitivity function of the loop.
 
     Parameters
@@ -202,7 +203,7 @@ def _refine(f, a: float, b: float, fa: float, iterations: int = 60) -> float:
     return 0.5 * (a + b)
 
 
-def margins(loop: Loop, omega=None) -> Margins:
+def margins(loop: Loop, omega: ArrayLike = None) -> Margins:
     """Modulus, delay, phase and gain margins of the loop on the grid ``omega`` (rad/sample; 4096 points by default),
     crossovers refined by bisection.
 

@@ -184,7 +184,7 @@ class TemplateCheck:
                 "worst_frequency_hz": self.worst_frequency_hz, "worst_value_db": self.worst_value_db}
 
 
-def check_templates(loop: Loop, templates, omega: np.ndarray, *, tolerance_db: float = 1e-6) -> list[TemplateCheck]:
+def check_templates(loop: Loop, templates: list, omega: np.ndarray, *, tolerance_db: float = 1e-6) -> list[TemplateCheck]:
     """Evaluate templates on a loop over a grid.
 
     Parameters

@@ -17,16 +17,18 @@ import math
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from greybox.polynomials import freq_response, is_stable, poly_mul, poly_roots
 from greybox.rs import closed_loop_polynomial, delayed
 from greybox.simulation import simulate_closed_loop
+from greybox.statespace import ParametricStateSpace
 
 __all__ = ["convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate", "estimated_closed_loop",
            "bias_integrand", "closed_loop_comparison"]
 
 
-def estimated_closed_loop(model, theta, R, S) -> np.ndarray:
+def estimated_closed_loop(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: ArrayLike) -> np.ndarray:
     """P̂ = Â S + q⁻ᵈ B̂ R of the model at θ̂ in closed loop with R/S (:func:`greybox.rs.closed_loop_polynomial`).
 
     Parameters
@@ -47,7 +49,7 @@ def estimated_closed_loop(model, theta, R, S) -> np.ndarray:
     return closed_loop_polynomial(A, B, model.delay, R, S)
 
 
-def in_Ds(model, theta, R, S) -> bool:
+def in_Ds(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: ArrayLike) -> bool:
     """θ̂ ∈ D_s: the estimated model in closed loop with R/S is stable.
 
     Parameters
@@ -71,7 +73,8 @@ def _criterion(model, theta, R, S, r, y, excitation):
     return float(np.mean((y - sim.y) ** 2))
 
 
-def convexity(model, theta, R, S, r, y, *, excitation="reference") -> dict:
+def convexity(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: ArrayLike, r: ArrayLike, y: ArrayLike, *,
+              excitation: str = "reference") -> dict:
     """Convexity of the output-error criterion J(θ) = mean ε(θ)² at θ̂ (seed §2.4).
 
     A linear parametrization Γ(θ) = Mθ (Γ'θ constant, checked symbolically by CasADi and at two random points) makes J
@@ -127,7 +130,7 @@ def convexity(model, theta, R, S, r, y, *, excitation="reference") -> dict:
             "message": "nonlinear Γ(θ): J is " + ("locally convex at θ̂" if np.all(eig > 0) else "not convex at θ̂")}
 
 
-def spr_check(S, P, lambda2: float = 1.0, *, n_freq: int = 4096) -> dict:
+def spr_check(S: ArrayLike, P: ArrayLike, lambda2: float = 1.0, *, n_freq: int = 4096) -> dict:
     """Strict positive realness of S/P − λ2/2 (SISO RS loop).
 
     Parameters
@@ -151,7 +154,8 @@ def spr_check(S, P, lambda2: float = 1.0, *, n_freq: int = 4096) -> dict:
             "worst_omega_rad_per_sample": float(w[k]), "lambda2": lambda2}
 
 
-def validate(model, theta, R, S, r, y, *, excitation="reference") -> dict:
+def validate(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: ArrayLike, r: ArrayLike, y: ArrayLike, *,
+             excitation: str = "reference") -> dict:
     """Landau's closed-loop validation of θ̂.
 
     The normalised cross-correlations RN(i) between the output error ε(k) = y(k) − ŷ(k) (predictor with θ̂ fixed) and
@@ -195,7 +199,8 @@ def validate(model, theta, R, S, r, y, *, excitation="reference") -> dict:
             "closed_loop_response": {"omega": w.tolist(), "magnitude_db": (20 * np.log10(np.abs(Syr))).tolist()}}
 
 
-def bias_integrand(A, B, d, A_hat, B_hat, R, S, omega, *, excitation: str = "reference", phi_r=1.0) -> dict:
+def bias_integrand(A: ArrayLike, B: ArrayLike, d: int, A_hat: ArrayLike, B_hat: ArrayLike, R: ArrayLike, S: ArrayLike,
+                   omega: ArrayLike, *, excitation: str = "reference", phi_r: ArrayLike = 1.0) -> dict:
     """The asymptotic bias distribution of CLOE (§2.4.4): |S_yp|² |S_yu − Ŝ_yu|² |Ŝ_yp|² φ_w at ω (rad/sample).
     S_yu = q⁻ᵈB/A is the plant from u to y (Ŝ_yu the model's) and w the excitation seen at the plant input:
     w = (R/S) r for excitation at the reference, w = r for excitation at the input, so φ_w = |R/S|² φ_r or φ_r.
@@ -237,7 +242,8 @@ def bias_integrand(A, B, d, A_hat, B_hat, R, S, omega, *, excitation: str = "ref
     return {"omega": w, "integrand": weight * error**2, "weight": weight, "model_error": error}
 
 
-def spr_check_mimo(model, theta, controller, lambda2: float = 1.0, *, n_freq: int = 2048) -> dict:
+def spr_check_mimo(model: ParametricStateSpace, theta: ArrayLike, controller: tuple, lambda2: float = 1.0, *,
+                   n_freq: int = 2048) -> dict:
     """SPR of H'r(z⁻¹) = [I + z⁻¹(A* + B*K)]⁻¹ − (λ2/2)I (2.32, 2.36) for the MIMO predictor: with the common
     denominator A = 1 + z⁻¹A* and the numerators q⁻ᵈB = z⁻¹B*, I + z⁻¹(A* I + B*K) = A I + q⁻ᵈ B K, so
     H'r = (A I + q⁻ᵈ B K)⁻¹ − (λ2/2)I (for SISO with K = R/S this is S/P − λ2/2). The minimum eigenvalue of the
@@ -278,7 +284,8 @@ def spr_check_mimo(model, theta, controller, lambda2: float = 1.0, *, n_freq: in
     return {"spr": bool(worst > 0), "min_eigenvalue": worst, "worst_omega_rad_per_sample": worst_w, "lambda2": lambda2}
 
 
-def closed_loop_comparison(model, theta, R, S, r, y) -> dict:
+def closed_loop_comparison(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: ArrayLike, r: ArrayLike,
+                           y: ArrayLike) -> dict:
     """Landau's closeness check: the closed loop r → y identified directly from the data (an output-error fit of the
     orders of q⁻ᵈBR/P, started from least squares) against the closed loop computed from the estimated model — the
     matched pole distances and the largest gap between the two frequency responses (dB). Poles that the data barely

@@ -7,9 +7,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+from greybox.statespace import ParametricStateSpace
 
 from .analysis import convexity, estimated_closed_loop, spr_check, validate
 from .mimo import MultivariableIdentifier, in_Ds_mimo
@@ -112,9 +116,10 @@ class IdentificationReport:
         return fig
 
 
-def identify(model, R, S, r, y, *, settings: PAASettings | AdaptationLaw | None = None, excitation: str = "reference",
-             theta0=None, passes: int = 1, history: bool = True, progress=None, model_source: str = "<model>",
-             data_source: str = "<data>") -> IdentificationReport:
+def identify(model: ParametricStateSpace, R: ArrayLike, S: ArrayLike, r: ArrayLike, y: ArrayLike, *,
+             settings: PAASettings | AdaptationLaw | None = None, excitation: str = "reference",
+             theta0: ArrayLike | None = None, passes: int = 1, history: bool = True, progress: Callable | None = None,
+             model_source: str = "<model>", data_source: str = "<data>") -> IdentificationReport:
     """Closed-loop output-error identification of a SISO model with a known RS controller, then validation.
 
     Parameters
@@ -166,9 +171,9 @@ def identify(model, R, S, r, y, *, settings: PAASettings | AdaptationLaw | None 
                                 validation=validation, status="converged" if check["in_Ds"] else "outside D_s")
 
 
-def identify_mimo(model, controller, r, y, *, settings: PAASettings | None = None, excitation: str = "reference",
-                  theta0=None, passes: int = 1, model_source: str = "<model>",
-                  data_source: str = "<data>") -> IdentificationReport:
+def identify_mimo(model: ParametricStateSpace, controller: tuple, r: ArrayLike, y: ArrayLike, *,
+                  settings: PAASettings | None = None, excitation: str = "reference", theta0: ArrayLike | None = None,
+                  passes: int = 1, model_source: str = "<model>", data_source: str = "<data>") -> IdentificationReport:
     """The multivariable adaptation (2.30) with a state-space controller, then the D_s check.
 
     Parameters

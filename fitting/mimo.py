@@ -20,17 +20,19 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
 from greybox.polynomials import STABILITY_TOLERANCE
+from greybox.statespace import ParametricStateSpace
 
 from .paa import PAAResult, PAASettings, check_record, pinv_step
 
 __all__ = ["MultivariableIdentifier", "closed_loop_matrix", "in_Ds_mimo"]
 
 
-def closed_loop_matrix(model, theta, controller) -> np.ndarray:
+def closed_loop_matrix(model: ParametricStateSpace, theta: ArrayLike, controller: tuple) -> np.ndarray:
     """The state matrix of the estimated closed loop: the model at θ̂, its input delay as a chain of registers, and
     the state-space controller e ↦ u (e = −y in the loop's homogeneous part).
 
@@ -72,7 +74,7 @@ def closed_loop_matrix(model, theta, controller) -> np.ndarray:
     return Acl
 
 
-def in_Ds_mimo(model, theta, controller) -> bool:
+def in_Ds_mimo(model: ParametricStateSpace, theta: ArrayLike, controller: tuple) -> bool:
     """θ̂ ∈ D_s for a MIMO loop: every eigenvalue of :func:`closed_loop_matrix` inside the unit circle.
 
     Parameters
@@ -114,7 +116,8 @@ class MultivariableIdentifier:
         When the model has a feedthrough, the controller's shapes do not fit, or the settings are not RLS-2.
     """
 
-    def __init__(self, model, controller, *, excitation: str = "reference", settings: PAASettings | None = None):
+    def __init__(self, model: ParametricStateSpace, controller: tuple, *, excitation: str = "reference",
+                 settings: PAASettings | None = None):
         settings = PAASettings() if settings is None else settings
         if not model.strictly_proper:
             raise InputError("the model must be strictly proper (D = 0) for the CLOE predictor")

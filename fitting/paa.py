@@ -40,12 +40,14 @@ from functools import cached_property
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
 from greybox.limits import MAX_PASS_SAMPLES, check_cap
 from greybox.polynomials import as_poly, is_stable
 from greybox.rs import closed_loop_polynomial
+from greybox.statespace import ParametricStateSpace
 from greybox.validate import shorten
 
 __all__ = ["AdaptationLaw", "RLS2", "IGM1", "IGM2", "GM2", "PAASettings", "PAAResult", "ClosedLoopIdentifier",
@@ -472,7 +474,7 @@ class ClosedLoopIdentifier:
         unknown.
     """
 
-    def __init__(self, model, R, S, *, excitation: str = "reference",
+    def __init__(self, model: ParametricStateSpace, R: ArrayLike, S: ArrayLike, *, excitation: str = "reference",
                  settings: PAASettings | AdaptationLaw | None = None):
         law = settings.law() if isinstance(settings, PAASettings) else (settings or RLS2())
         if not isinstance(law, AdaptationLaw):
@@ -683,7 +685,8 @@ class ClosedLoopIdentifier:
                          final_eps_rms=float(np.sqrt(np.mean(last**2))))
 
 
-def run_numpy(identifier: ClosedLoopIdentifier, r, y, *, theta0=None) -> tuple[np.ndarray, np.ndarray]:
+def run_numpy(identifier: ClosedLoopIdentifier, r: ArrayLike, y: ArrayLike, *,
+              theta0: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Plain per-sample numpy loop of RLS-2, IGM-1 and IGM-2 (Γ and Γ'θ from the model's CasADi Function, called
     per sample): the reference for tests and the benchmark baseline.
 

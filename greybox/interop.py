@@ -240,7 +240,7 @@ def _siso_z(system, what: str) -> tuple[np.ndarray, np.ndarray, float]:
     return num, den, float(dt)
 
 
-def plant_from_system(system, *, what: str = "system") -> tuple[np.ndarray, np.ndarray, int, float]:
+def plant_from_system(system: object, *, what: str = "system") -> tuple[np.ndarray, np.ndarray, int, float]:
     """A discrete SISO system as the plant q⁻ᵈ B/A of the design layer.
 
     Parameters
@@ -279,7 +279,7 @@ def plant_from_system(system, *, what: str = "system") -> tuple[np.ndarray, np.n
     return A, B, d, Ts
 
 
-def plant_table(system, *, name: str = "design plant") -> dict:
+def plant_table(system: object, *, name: str = "design plant") -> dict:
     """A discrete SISO system as a design spec's ``[plant]`` table: Ts, delay, A = [1, a1, …] and B = [b1, b2, …].
 
     Parameters
@@ -305,7 +305,7 @@ def plant_table(system, *, name: str = "design plant") -> dict:
     return {"name": name, "Ts": Ts, "delay": int(d), "A": A.tolist(), "B": B[1:].tolist()}
 
 
-def model_document(system, *, name: str = "imported") -> dict:
+def model_document(system: object, *, name: str = "imported") -> dict:
     """A discrete state-space system as a model-file document with numeric matrices and no parameters.
 
     Parameters
@@ -350,7 +350,7 @@ def model_document(system, *, name: str = "imported") -> dict:
     return doc
 
 
-def controller_from_system(system, *, name: str = "K") -> RSController:
+def controller_from_system(system: object, *, name: str = "K") -> RSController:
     """A causal discrete SISO controller (e ↦ u) as an RS controller, S normalised to s0 = 1.
 
     Parameters

@@ -11,6 +11,7 @@ without a symbolic determinant or adjugate: n matrix products, on CasADi SX, MX 
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .validate import as_poly
 
@@ -42,7 +43,7 @@ def poly_mul(*polys) -> np.ndarray:
     return out
 
 
-def poly_add(p, q) -> np.ndarray:
+def poly_add(p: ArrayLike, q: ArrayLike) -> np.ndarray:
     """Sum of two polynomials in q⁻¹ (the shorter one is padded with higher-order zeros).
 
     Parameters
@@ -61,7 +62,7 @@ def poly_add(p, q) -> np.ndarray:
     return out
 
 
-def poly_sub(p, q) -> np.ndarray:
+def poly_sub(p: ArrayLike, q: ArrayLike) -> np.ndarray:
     """Difference p − q of two polynomials in q⁻¹.
 
     Parameters
@@ -76,7 +77,7 @@ def poly_sub(p, q) -> np.ndarray:
     return poly_add(p, -as_poly(q))
 
 
-def poly_eval(p, z) -> np.ndarray:
+def poly_eval(p: ArrayLike, z: ArrayLike) -> np.ndarray:
     """Evaluate p(q⁻¹) at q = z, that is Σ p_k z⁻ᵏ, for scalar or array z (z ≠ 0).
 
     Parameters
@@ -96,7 +97,7 @@ def poly_eval(p, z) -> np.ndarray:
     return np.polyval(p[::-1], zinv)
 
 
-def freq_response(p, omega) -> np.ndarray:
+def freq_response(p: ArrayLike, omega: ArrayLike) -> np.ndarray:
     """p(e^{-jω}) on the unit circle, ω in rad/sample.
 
     Parameters
@@ -115,7 +116,7 @@ def freq_response(p, omega) -> np.ndarray:
     return poly_eval(p, np.exp(1j * omega))
 
 
-def poly_roots(p) -> np.ndarray:
+def poly_roots(p: ArrayLike) -> np.ndarray:
     """Roots in z of p(z⁻¹) = 0: the poles (for A) or zeros (for B) of the discrete system.
     Leading zero coefficients (b0 = 0) are a delay, not a root; trailing zeros give roots at z = 0.
 
@@ -138,7 +139,7 @@ def poly_roots(p) -> np.ndarray:
 STABILITY_TOLERANCE = 1e-12
 
 
-def is_stable(p, *, radius: float = 1.0) -> bool:
+def is_stable(p: ArrayLike, *, radius: float = 1.0) -> bool:
     """True when every root of p(z⁻¹) lies inside the circle |z| < radius − 1e-12: the project's one stability test
     (of A, of P = A S + q⁻ᵈ B R, of the estimated closed loop in D_s).
 
@@ -157,7 +158,7 @@ def is_stable(p, *, radius: float = 1.0) -> bool:
     return bool(roots.size == 0 or np.max(np.abs(roots)) < radius - STABILITY_TOLERANCE)
 
 
-def faddeev_leverrier(A0, B0=None, C0=None) -> tuple[list, list | None]:
+def faddeev_leverrier(A0: ArrayLike, B0: ArrayLike | None = None, C0: ArrayLike | None = None) -> tuple[list, list | None]:
     """Denominator and numerators of C0 (zI − A0)⁻¹ B0 in q⁻¹ by the Faddeev–LeVerrier recursion.
 
     With M_1 = I, c_k = −tr(A0 M_k)/k and M_{k+1} = A0 M_k + c_k I:

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.axes import Axes
+
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -174,7 +179,7 @@ def describe_model(model: ParametricStateSpace, theta: ThetaLike = None) -> Mode
     )
 
 
-def plot_bode(report: ModelReport, ax=None, *, n_freq: int = 512) -> Figure:
+def plot_bode(report: ModelReport, ax: Axes | None = None, *, n_freq: int = 512) -> Figure:
     """Bode magnitude (dB) and phase (deg) of every input/output pair up to the Nyquist frequency, delay included.
 
     Parameters

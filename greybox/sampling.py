@@ -17,6 +17,7 @@ from functools import cache
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ComputationError, InputError
 
@@ -97,7 +98,7 @@ def expm(M: ca.MX | ca.DM | np.ndarray) -> ca.MX | ca.DM:
     return _expm_function(n)(M)
 
 
-def zoh(F, G, Ts: float) -> tuple:
+def zoh(F: ArrayLike, G: ArrayLike, Ts: float) -> tuple:
     """Exact zero-order-hold sampling (2.4): A0 = e^{F Ts}, B0 = ∫₀^Ts e^{F τ} dτ G.
 
     Parameters
@@ -118,7 +119,7 @@ def zoh(F, G, Ts: float) -> tuple:
     return E[:n, :n], E[:n, n:]
 
 
-def euler(F, G, Ts: float) -> tuple:
+def euler(F: ArrayLike, G: ArrayLike, Ts: float) -> tuple:
     """First-order (forward Euler) approximation (2.5): A0 = I + Ts F, B0 = Ts G.
 
     Parameters

@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InputError
 from .polynomials import as_poly, poly_mul
@@ -59,14 +60,14 @@ class ClosedLoopResponse:
 
 
 def simulate_closed_loop(
-    plant,
-    R,
-    S,
-    r,
+    plant: tuple | None,
+    R: ArrayLike,
+    S: ArrayLike,
+    r: ArrayLike,
     *,
     excitation: str = "reference",
-    p=None,
-    theta=None,
+    p: ArrayLike = None,
+    theta: ArrayLike = None,
     Ts: float | None = None,
 ) -> ClosedLoopResponse:
     """Simulate the plant in closed loop with the RS controller K = R/S.

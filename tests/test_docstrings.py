@@ -5,7 +5,7 @@ method has a numpydoc docstring (in the manner of python-control's ``doctest``/d
 - functions that return a value (annotated, not ``-> None``) have a ``Returns`` section;
 - functions that raise directly have a ``Raises`` section;
 - classes document their constructor's parameters (``Parameters`` or ``Attributes``);
-- public signatures carry a return annotation.
+- public signatures are annotated: every parameter and the return value.
 """
 
 import ast
@@ -90,6 +90,10 @@ def check_function(name: str, func) -> list[str]:
         missing = [p for p in params if p not in documented]
         if missing:
             problems.append(f"{name}: parameters not documented: {', '.join(missing)}")
+    unannotated = [p.name for p in inspect.signature(func).parameters.values()
+                   if p.name in params and p.annotation is inspect.Parameter.empty]
+    if unannotated:
+        problems.append(f"{name}: parameters without a type hint: {', '.join(unannotated)}")
     ret = inspect.signature(func).return_annotation
     if ret is inspect.Signature.empty:
         problems.append(f"{name}: no return annotation")
@@ -108,6 +112,10 @@ def check_class(name: str, cls) -> list[str]:
     init = cls.__init__
     if init is not object.__init__ and "__init__" in {k for c in cls.__mro__ if c is not object for k in vars(c)}:
         params = parameters(init)
+        unannotated = [p.name for p in inspect.signature(init).parameters.values()
+                       if p.name in params and p.annotation is inspect.Parameter.empty]
+        if unannotated:
+            problems.append(f"{name}: constructor parameters without a type hint: {', '.join(unannotated)}")
         documented = documented_names(section(doc, "Parameters")) | documented_names(section(doc, "Attributes"))
         missing = [p for p in params if p not in documented]
         if missing:
@@ -140,4 +148,5 @@ def test_the_checker_finds_gaps():
 
     problems = check_function("undocumented", undocumented)
     assert any("b" in p for p in problems) and any("Returns" in p for p in problems)
+    assert any("type hint: a" in p for p in problems)
     assert any("Raises" in p for p in problems)

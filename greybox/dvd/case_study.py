@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -364,7 +365,7 @@ def case_study_outputs(config_path: str | Path) -> list[str]:
 
 
 def run_case_study(config_path: str | Path, controller_path: str | Path | None = None, *,
-                   progress=None) -> CaseStudy:
+                   progress: Callable | None = None) -> CaseStudy:
     """The whole DVD focus case study: start-up, failure modes, focus jump, PSD comparison and robustness.
 
     Parameters

@@ -29,10 +29,12 @@ K_RS3 (designed)
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.signal as sig
+from numpy.typing import ArrayLike
 
 from control_design.reduction import reduce_controller
 from control_design.sensitivity import Loop, Margins, margins
@@ -160,8 +162,9 @@ def _continuous(K, wc, alpha, ri, rf, integrator=True):
                       "f_p_hz": wp / (2 * math.pi), "f_f_hz": wf / (2 * math.pi)}
 
 
-def standard_controller(A, B, d: int, Ts: float, *, crossover_hz: float = 2000.0, phase_margin_deg: float = 40.0,
-                        integrator_ratio: float = 10.0, rolloff_ratio: float = 10.0) -> StandardDesign:
+def standard_controller(A: ArrayLike, B: ArrayLike, d: int, Ts: float, *, crossover_hz: float = 2000.0,
+                        phase_margin_deg: float = 40.0, integrator_ratio: float = 10.0,
+                        rolloff_ratio: float = 10.0) -> StandardDesign:
     """K_act for the loop q⁻ᵈB/A: crossover ``crossover_hz`` with phase margin ``phase_margin_deg`` (both exact on
     the sampled loop), PI zero at f_c/``integrator_ratio``, roll-off pole at ``rolloff_ratio``·f_c.
 
@@ -254,9 +257,10 @@ def design_grid_hz(Ts: float, band_hz, n: int = 700) -> np.ndarray:
                           extra=np.concatenate([frequency_grid(n // 2, lowest=0.02, spacing="linear"), edges]))
 
 
-def designed_controller(A, B, d: int, Ts: float, standard: RSController, *, band_hz=(12.0, 140.0),
-                        modulus_margin: float = 0.5, sup_max_db: float = 36.0, youla_order: int = 60,
-                        order: int = 3, fast_pole: float = 0.3, max_iterations: int = 10, check_plants=(),
+def designed_controller(A: ArrayLike, B: ArrayLike, d: int, Ts: float, standard: RSController, *,
+                        band_hz: tuple[float, float] = (12.0, 140.0), modulus_margin: float = 0.5,
+                        sup_max_db: float = 36.0, youla_order: int = 60, order: int = 3, fast_pole: float = 0.3,
+                        max_iterations: int = 10, check_plants: Sequence[tuple] = (),
                         robust_modulus_margin: float = 0.0, margin_step: float = 0.03) -> RSDesign:
     """K_RS3: Youla shaping around the standard loop's poles, then weighted balanced reduction to ``order``.
     ``check_plants`` are further (A, B, d) — the actuator's uncertainty set — on which the reduced controller must be

@@ -19,6 +19,7 @@ from functools import cache
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from greybox.errors import ComputationError
 
@@ -108,7 +109,7 @@ def _newton_peak(model, p, z, lo, hi):
     return z
 
 
-def scurve_features(model: SCurveModel, values=None, dz_range: tuple[float, float] | None = None, *,
+def scurve_features(model: SCurveModel, values: ArrayLike | None = None, dz_range: tuple[float, float] | None = None, *,
                     n_grid: int = 2001) -> SCurveFeatures:
     """Features of the model's e_F(Δz) at parameter ``values`` over ``dz_range`` (metres; ±40 µm by default).
 

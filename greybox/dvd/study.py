@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -124,7 +125,7 @@ def _one_case(loop: FocusLoop, controller: RSController, disc: Disc, *, duration
 
 def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Disc], *, duration_s: float = 1.0,
                 settle_s: float = 0.1, fade_s: float = 0.05, segment_target: int = 32768, seed: int = 0,
-                depth_of_focus_um: float = 0.2, progress=None) -> ControllerComparison:
+                depth_of_focus_um: float = 0.2, progress: Callable | None = None) -> ControllerComparison:
     """Simulate every controller with every disc (same noise for all controllers) and read the e_F PSD.
 
     Parameters

@@ -26,14 +26,38 @@ COMPILE_TIMEOUT_S = 120
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    """Ask Linux to SIGKILL this process when its parent dies (prctl PR_SET_PDEATHSIG); a no-op elsewhere."""
+    """Ask Linux to send SIGTERM to this process when its parent dies (prctl PR_SET_PDEATHSIG); a no-op elsewhere."""
     try:
         import ctypes
         import signal
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
+
+
+def _run_compiler(command: list[str]) -> None:
+    """Run the C compiler so that it never outlives its purpose.
+
+    The compiler driver starts its own children (cc1, as, ld), which a plain kill of the driver leaves running. So the
+    command runs under coreutils' ``timeout``, which puts itself and the compiler in one process group, kills that
+    group after COMPILE_TIMEOUT_S, and forwards a SIGTERM it receives to the whole group; ``timeout`` gets SIGTERM when
+    greybox dies (PR_SET_PDEATHSIG) and when greybox stops the compile (Ctrl-C, any exception).
+    """
+    wrapper = shutil.which("timeout")
+    full = [wrapper, "-s", "KILL", str(COMPILE_TIMEOUT_S), *command] if wrapper else command
+    process = subprocess.Popen(full, stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=_die_with_parent)
+    try:
+        out, err = process.communicate(timeout=COMPILE_TIMEOUT_S + 10)
+    except BaseException:
+        process.terminate()  # timeout forwards it to the compiler's process group
+        try:
+            process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            process.kill()
+        raise
+    if process.returncode != 0:
+        raise subprocess.CalledProcessError(process.returncode, full, out, err)
 _loaded: dict[str, ca.Function] = {}
 _failures: dict[str, str] = {}
 
@@ -98,10 +122,7 @@ def compiled(function: ca.Function, *, with_jacobian: bool = False, optimize: st
                 src = Path(tmp) / f"{function.name()}.c"
                 src.write_text(source)
                 out = Path(tmp) / "lib.so"
-                # a compile that hangs is killed after COMPILE_TIMEOUT_S; one whose parent dies (even by SIGKILL) gets
-                # SIGKILL too on Linux; Ctrl-C kills it (subprocess.run) and the temporary folder is removed either way
-                subprocess.run([cc, *flags, str(src), "-o", str(out), "-lm"], check=True, capture_output=True,
-                               timeout=COMPILE_TIMEOUT_S, preexec_fn=_die_with_parent)
+                _run_compiler([cc, *flags, str(src), "-o", str(out), "-lm"])
                 os.replace(out, library)
         external = ca.external(function.name(), str(library))
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:

@@ -99,3 +99,36 @@ def test_write_errors_are_classified(tmp_path):
     assert isinstance(_os_error("x", OSError(errno.ENOSPC, "No space left")), ComputationError)
     assert isinstance(_os_error("x", OSError(errno.EACCES, "Permission denied")), InputError)
     assert isinstance(_os_error("x", OSError(errno.EROFS, "Read-only file system")), InputError)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGINT])
+def test_a_compile_dies_with_greybox(tmp_path, how):
+    """Kill greybox (SIGKILL, or Ctrl-C) while the C compiler runs: no compiler process survives it."""
+    script = (
+        "import tomllib\n"
+        "from pathlib import Path\n"
+        "from greybox.modelfile import model_from_dict\n"
+        "from fitting.paa import ClosedLoopIdentifier\n"
+        f"doc = tomllib.loads(Path({str(DATA / 'seed_plant.toml')!r}).read_text())\n"
+        "doc['model']['delay'] = 900\n"
+        "ClosedLoopIdentifier(model_from_dict(doc), [0.8659, -1.2763, 0.5204], [1, -0.6283, -0.3717])\n"
+    )
+    cache = tmp_path / "cache"
+    proc = subprocess.Popen([sys.executable, "-c", script], env={**os.environ, "GREYBOX_CACHE_DIR": str(cache)})
+
+    def compilers() -> list[str]:
+        out = subprocess.run(["ps", "-ww", "-eo", "pid,args"], capture_output=True, text=True).stdout
+        return [line for line in out.splitlines() if str(cache) in line and "python" not in line]
+
+    for _ in range(1200):  # wait for the compile to start (building the graph comes first)
+        if compilers():
+            break
+        time.sleep(0.05)
+    assert compilers(), "the compile did not start"
+    proc.send_signal(how)
+    proc.wait(timeout=30)
+    deadline = time.time() + 10
+    while compilers() and time.time() < deadline:
+        time.sleep(0.1)
+    assert not compilers(), compilers()

@@ -67,8 +67,13 @@ def open_executor(scheduler: str | None = None, *, jobs: int = 1) -> Iterator[Ex
         if jobs == 1:
             yield SerialExecutor()
             return
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        pool = ProcessPoolExecutor(max_workers=jobs)
+        try:
             yield pool
+        except BaseException:  # Ctrl-C or an error: drop the queued tasks instead of waiting for them
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
         return
     try:
         from distributed import Client, LocalCluster
@@ -85,8 +90,6 @@ def open_executor(scheduler: str | None = None, *, jobs: int = 1) -> Iterator[Ex
         try:
             client = Client(scheduler, timeout=10)
         except (OSError, TimeoutError, ValueError) as exc:
-            if cluster is not None:
-                cluster.close()
             raise InputError(f"scheduler {scheduler!r}: cannot connect ({exc})") from None
     try:
         yield client.get_executor()

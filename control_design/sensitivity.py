@@ -97,10 +97,9 @@ class Loop:
         return sensitivity(self, function, omega)
 
     def open_loop(self, omega: np.ndarray) -> np.ndarray:
-        """L = q⁻ᵈ B R / (A S) at ω (rad/sample)."""
+        """L = q⁻ᵈ B R / (A S) at ω (rad/sample), from the cached products (the numerators of S_yr and S_yp)."""
         w = np.asarray(omega, dtype=float)
-        return (freq_response(delayed(self.B, self.d), w) * freq_response(self.R, w)
-                / (freq_response(self.A, w) * freq_response(self.S, w)))
+        return freq_response(self._numerators["Syr"], w) / freq_response(self._numerators["Syp"], w)
 
 
 def sensitivity(loop: Loop, function: str, omega: ArrayLike) -> np.ndarray:

@@ -223,12 +223,13 @@ def _identify_record(model_text: str, model_source: str, R, S, record: str, cont
     """Worker: parse the model and the record from what the client sent, identify, return the report's JSON."""
     import tomllib
 
+    from greybox.inputs import decode_text
     from greybox.modelfile import model_from_dict
 
     from .io import read_closed_loop_csv
 
     model = model_from_dict(tomllib.loads(model_text), source=model_source)
-    data = read_closed_loop_csv(record, min_samples=10 * model.d0, text=content.decode("utf-8-sig"))
+    data = read_closed_loop_csv(record, min_samples=10 * model.d0, text=decode_text(record, content, encoding="utf-8-sig"))
     report = identify(model, R, S, data.r, data.y, settings=settings, excitation=excitation, theta0=theta0,
                       passes=passes, history=False, model_source=model_source, data_source=record)
     return report.to_dict()
@@ -272,21 +273,15 @@ def identify_records(model_path, R, S, records: list, *, settings: PAASettings |
     InputError
         When the model file or a record cannot be read.
     """
-    from pathlib import Path
 
-    from greybox.inputs import read_text
+    from greybox.inputs import read_bytes, read_text
     from greybox.parallel import SerialExecutor, run_tasks
 
     text = read_text(model_path, what="TOML model file", encoding="utf-8-sig")
     settings = PAASettings() if settings is None else settings
     arguments = []
     for record in records:
-        try:
-            content = Path(record).read_bytes()
-        except OSError as exc:
-            from greybox.errors import InputError
-
-            raise InputError(f"{record}: cannot read ({exc.strerror})") from None
+        content = read_bytes(record, what="CSV file")
         arguments.append((text, str(model_path), np.asarray(R, float), np.asarray(S, float), str(record), content,
                           settings, excitation, theta0, passes))
     return run_tasks(executor or SerialExecutor(), _identify_record, arguments, on_result=on_result,

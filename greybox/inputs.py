@@ -15,26 +15,74 @@ from .errors import InputError
 from .limits import MAX_CELL, MAX_CSV_BYTES
 from .validate import shorten
 
-__all__ = ["read_text", "read_toml", "read_json", "read_document", "read_csv_table", "csv_number", "read_state_space",
-           "collect_inputs"]
+__all__ = ["read_bytes", "decode_text", "read_text", "read_toml", "read_json", "read_document", "read_csv_table",
+           "csv_number", "read_state_space", "collect_inputs"]
 
 
-def read_text(path: str | Path, *, what: str = "file", encoding: str = "utf-8") -> str:
-    """The file's text; missing, a directory, unreadable or not UTF-8 is an InputError naming the path."""
+def read_bytes(path: str | Path, *, what: str = "file") -> bytes:
+    """The file's bytes; missing, a directory, unreadable or above :data:`greybox.limits.MAX_CSV_BYTES` is an
+    InputError naming the path.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str
+        What the file should be, for messages.
+
+    Returns
+    -------
+    bytes
+
+    Raises
+    ------
+    InputError
+        When the file is missing, a directory, unreadable or too large.
+    """
     path = Path(path)
     try:
         if path.is_file() and path.stat().st_size > MAX_CSV_BYTES:
             raise InputError(f"{path}: {path.stat().st_size} bytes, more than the cap of {MAX_CSV_BYTES} for an input "
                              "file; see greybox.limits")
-        return path.read_text(encoding=encoding)
+        return path.read_bytes()
     except FileNotFoundError:
         raise InputError(f"{path}: file not found") from None
     except IsADirectoryError:
         raise InputError(f"{path}: is a directory, expected a {what}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not UTF-8 text") from None
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+
+
+def decode_text(path: str | Path, content: bytes, *, encoding: str = "utf-8") -> str:
+    """Bytes of a text file as text; not valid in ``encoding`` is an InputError naming the path.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file, for the message.
+    content : bytes
+        Its bytes.
+    encoding : str
+        ``utf-8``, or ``utf-8-sig`` to accept a byte-order mark.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    InputError
+        When the bytes are not valid text.
+    """
+    try:
+        return content.decode(encoding)
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not UTF-8 text") from None
+
+
+def read_text(path: str | Path, *, what: str = "file", encoding: str = "utf-8") -> str:
+    """The file's text; missing, a directory, unreadable or not UTF-8 is an InputError naming the path."""
+    return decode_text(path, read_bytes(path, what=what), encoding=encoding)
 
 
 def read_toml(path: str | Path, *, what: str = "TOML file") -> dict:

@@ -172,7 +172,7 @@ def write_json(path: str | Path, data: dict) -> None:
         text = json.dumps(data, indent=2, allow_nan=False) + "\n"
     except ValueError as exc:  # NaN or inf reached a report: a computation problem, not the user's
         raise ComputationError(f"{path}: the results hold a non-finite number ({exc})") from None
-    _write(path, lambda fh: fh.write(text.encode("utf-8")))
+    write_text(path, text)
 
 
 def write_text(path: str | Path, text: str) -> None:
@@ -192,7 +192,7 @@ def write_text(path: str | Path, text: str) -> None:
     ComputationError
         When the disk is full.
     """
-    _write(path, lambda fh: fh.write(text.encode("utf-8")))
+    write_bytes(path, text.encode("utf-8"))
 
 
 def figure_format(path: str | Path) -> str:

@@ -14,7 +14,7 @@ from collections.abc import Iterable, Mapping
 from greybox.errors import ComputationError, InputError
 
 __all__ = ["Parser", "say", "warn", "ProgressBar", "LazyProgress", "add_outputs", "add_parallel", "batch_outcome",
-           "named_values", "flag_errors", "guard", "run"]
+           "is_batch", "out_dir", "create_dir", "named_values", "flag_errors", "guard", "run"]
 
 
 class Parser(argparse.ArgumentParser):
@@ -84,6 +84,34 @@ def add_parallel(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument("--jobs", type=int, default=1, help=f"parallel local processes for {what} (default 1)")
     parser.add_argument("--scheduler", metavar="ADDRESS", help=f"run {what} on Dask: tcp://host:8786, or local:N for a "
                         "LocalCluster of N workers started here (needs greybox[distributed])")
+
+
+def is_batch(items: list[str]) -> bool:
+    """Several inputs, a folder, or a pattern (an existing file is itself, even when its name holds [ ] * ?)."""
+    from pathlib import Path
+
+    def pattern(item: str) -> bool:
+        return not Path(item).is_file() and any(ch in item for ch in "*?[")
+
+    return len(items) > 1 or any(pattern(item) or Path(item).is_dir() for item in items)
+
+
+def out_dir(value: str | None, default: str):
+    """The --out-dir folder (``default`` when not given); an existing file there is an input error."""
+    from pathlib import Path
+
+    folder = Path(value or default)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"--out-dir {folder}: exists and is not a folder")
+    return folder
+
+
+def create_dir(folder, label: str = "--out-dir") -> None:
+    """mkdir -p, a failure an input error naming the folder."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{label} {folder}: cannot create the folder ({exc.strerror})") from None
 
 
 def batch_outcome(rows: list[dict], summary, done: str) -> int:

@@ -3,9 +3,21 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from .common import ProgressBar, add_outputs, add_parallel, batch_outcome, flag_errors, guard, named_values, say, warn
+from .common import (
+    ProgressBar,
+    add_outputs,
+    add_parallel,
+    batch_outcome,
+    create_dir,
+    flag_errors,
+    guard,
+    is_batch,
+    named_values,
+    out_dir,
+    say,
+    warn,
+)
 
 __all__ = ["register"]
 
@@ -37,13 +49,6 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _is_batch(inputs: list[str]) -> bool:
-    def pattern(item: str) -> bool:  # an existing file is itself, even when its name holds [ ] * ?
-        return not Path(item).is_file() and any(ch in item for ch in "*?[")
-
-    return len(inputs) > 1 or any(pattern(item) or Path(item).is_dir() for item in inputs)
-
-
 def run(args: argparse.Namespace) -> int:
     """Fit one file (text, --json, --plot) or a batch (<file>.json per input and summary.csv)."""
     with flag_errors(FLAGS):
@@ -56,13 +61,13 @@ def _run(args: argparse.Namespace) -> int:
     from greybox.dvd.scurve_fit import fit_scurve
     from greybox.dvd.scurve_io import read_scurve_csv
     from greybox.errors import InputError
-    from greybox.limits import MAX_JOBS, check_cap
     from greybox.outputs import save_figure, write_json
+    from greybox.parallel import open_executor
 
     free = [n.strip() for n in args.free.split(",") if n.strip()] if args.free else None
     fix = named_values(args.fix, "--fix")
     options = dict(model=args.model, free=free, fix=fix or None, starts=args.starts, hessian=args.hessian)
-    if not _is_batch(args.inputs):
+    if not is_batch(args.inputs):
         if args.plots or args.out_dir:
             raise InputError("--plots and --out-dir are for batch mode (several files, a folder or a pattern)")
         guard(args.inputs, {"--json": args.json, "--plot": args.plot, "--sensitivity-plot": args.sensitivity_plot},
@@ -80,21 +85,11 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.json or args.plot or args.sensitivity_plot:
         raise InputError("in batch mode use --out-dir (one JSON per file and summary.csv) and --plots, not --json/--plot")
-    if args.jobs < 1:
-        raise InputError(f"--jobs must be at least 1, got {args.jobs}")
-    check_cap(args.jobs, MAX_JOBS, "--jobs")
     paths = collect_inputs(args.inputs)
-    out_dir = Path(args.out_dir or "scurve_fits")
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"--out-dir {out_dir}: exists and is not a folder")
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--out-dir {out_dir}: cannot create the folder ({exc.strerror})") from None
-    from greybox.parallel import open_executor
-
-    with open_executor(args.scheduler, jobs=args.jobs) as executor:
-        rows = fit_files(paths, out_dir=out_dir, executor=executor, dz_unit=args.dz_unit, plots=args.plots,
+    folder = out_dir(args.out_dir, "scurve_fits")
+    with open_executor(args.scheduler, jobs=args.jobs) as executor:  # checks jobs and the scheduler first
+        create_dir(folder)
+        rows = fit_files(paths, out_dir=folder, executor=executor, dz_unit=args.dz_unit, plots=args.plots,
                          progress=ProgressBar(len(paths), "fitting"), **options)
-    summary_csv(rows, out_dir / SUMMARY_NAME)
-    return batch_outcome(rows, out_dir / SUMMARY_NAME, "files fitted")
+    summary_csv(rows, folder / SUMMARY_NAME)
+    return batch_outcome(rows, folder / SUMMARY_NAME, "files fitted")

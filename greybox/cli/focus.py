@@ -8,7 +8,7 @@ import os
 import time
 from pathlib import Path
 
-from .common import LazyProgress, add_outputs, guard, say, warn
+from .common import LazyProgress, add_outputs, create_dir, guard, say, warn
 
 __all__ = ["register"]
 
@@ -62,7 +62,6 @@ def simulate(args: argparse.Namespace) -> int:
 def case_study(args: argparse.Namespace) -> int:
     """Run the case study and write its figures, case_study.json and the report."""
     from greybox.dvd.case_study import case_study_outputs, run_case_study
-    from greybox.errors import InputError
     from greybox.outputs import save_figure, write_json, write_text
 
     t0 = time.perf_counter()
@@ -70,11 +69,8 @@ def case_study(args: argparse.Namespace) -> int:
     report = Path(args.report) if args.report else out / "dvd_case_study.md"
     outputs = {f"--out-dir {out}": out / name for name in case_study_outputs(args.config)}
     guard(_inputs(args), {**outputs, "--report": report})
-    for folder in (out, report.parent):
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise InputError(f"{folder}: cannot create the output folder ({exc.strerror})") from None
+    for folder, label in ((out, "--out-dir"), (report.parent, "--report")):
+        create_dir(folder, label)
     study = run_case_study(args.config, args.controller, progress=LazyProgress("simulating"))
     warn(study.setup.warnings)
     for name, fig in study.figures().items():

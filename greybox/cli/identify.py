@@ -4,12 +4,24 @@ from __future__ import annotations
 
 import argparse
 
-from .common import ProgressBar, add_outputs, add_parallel, batch_outcome, flag_errors, guard, named_values, say
+from .common import (
+    ProgressBar,
+    add_outputs,
+    add_parallel,
+    batch_outcome,
+    create_dir,
+    flag_errors,
+    guard,
+    is_batch,
+    named_values,
+    out_dir,
+    say,
+)
 
 __all__ = ["register"]
 
 FLAGS = {"passes": "--passes", "algorithm": "--algorithm", "schedule": "--schedule", "f0": "--f0", "lambda1": "--lambda1",
-         "lambda0": "--lambda0", "alpha": "--alpha"}
+         "lambda0": "--lambda0", "alpha": "--alpha", "jobs": "--jobs"}
 
 
 def register(sub) -> None:
@@ -46,15 +58,8 @@ def run(args: argparse.Namespace) -> int:
         return _run(args)
 
 
-def _is_batch(items: list[str]) -> bool:
-    from pathlib import Path
-
-    return len(items) > 1 or any(Path(i).is_dir() or (not Path(i).is_file() and any(c in i for c in "*?["))
-                                 for i in items)
-
-
 def _run(args: argparse.Namespace) -> int:
-    if _is_batch(args.data):
+    if is_batch(args.data):
         return _run_batch(args)
     if args.out_dir:
         from greybox.errors import InputError
@@ -62,6 +67,17 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError("--out-dir is for batch mode (several records, a folder or a pattern)")
     args.data = args.data[0]
     return _run_one(args)
+
+
+def _theta0(args: argparse.Namespace, model):
+    """θ̂(0) from --theta0 NAME=VALUE (None: the model file's values)."""
+    from greybox.errors import InputError
+
+    theta0 = named_values(args.theta0, "--theta0")
+    for name in theta0:
+        if name not in model.parameters:
+            raise InputError(f"--theta0 {name}: {args.model} has no parameter {name!r}")
+    return model.parameters.with_values(theta0).theta() if theta0 else None
 
 
 def _settings(args: argparse.Namespace):
@@ -73,7 +89,6 @@ def _settings(args: argparse.Namespace):
 
 
 def _run_batch(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
     from fitting.identify import RECORD_FIELDS, identify_records, record_row
     from greybox.errors import InputError
@@ -88,22 +103,16 @@ def _run_batch(args: argparse.Namespace) -> int:
     if args.algorithm == "mimo":
         raise InputError("batch mode identifies SISO records; run --algorithm mimo one record at a time")
     records = collect_inputs(args.data)
-    out = Path(args.out_dir or "identify_runs")
+    out = out_dir(args.out_dir, "identify_runs")
     stems = output_stems(records)
     planned = {f"output {out / (s + '.json')}": out / (s + ".json") for s in stems}
     planned[f"output {out / 'summary.csv'}"] = out / "summary.csv"
     guard([args.model, args.controller, *records], planned)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out-dir {out}: exists and is not a folder")
     model = load_model(args.model)
     controller = load_controller(args.controller, Ts=model.Ts)
-    theta0 = named_values(args.theta0, "--theta0")
-    for name in theta0:
-        if name not in model.parameters:
-            raise InputError(f"--theta0 {name}: {args.model} has no parameter {name!r}")
-    start = model.parameters.with_values(theta0).theta() if theta0 else None
+    start = _theta0(args, model)
     settings = _settings(args)
-    out.mkdir(parents=True, exist_ok=True)
+    create_dir(out)
     rows: list = [None] * len(records)
 
     def collect(i: int, result) -> None:
@@ -127,18 +136,13 @@ def _run_one(args: argparse.Namespace) -> int:
 
     from fitting.identify import identify, identify_mimo
     from fitting.io import read_closed_loop_csv, read_state_space_controller
-    from greybox.errors import InputError
     from greybox.modelfile import load_model
     from greybox.outputs import save_figure, write_json
     from greybox.rs import load_controller
 
     guard([args.model, args.data, args.controller], {"--json": args.json, "--plot": args.plot}, ["--plot"])
     model = load_model(args.model)
-    theta0 = named_values(args.theta0, "--theta0")
-    for name in theta0:
-        if name not in model.parameters:
-            raise InputError(f"--theta0 {name}: {args.model} has no parameter {name!r}")
-    start = model.parameters.with_values(theta0).theta() if theta0 else None
+    start = _theta0(args, model)
     data = read_closed_loop_csv(args.data, min_samples=10 * model.d0)
     common = dict(excitation=args.excitation, theta0=start, passes=args.passes, model_source=str(args.model),
                   data_source=str(args.data))

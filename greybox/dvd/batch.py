@@ -14,7 +14,7 @@ from contextlib import nullcontext
 from pathlib import Path
 
 from greybox.errors import ComputationError, InputError
-from greybox.inputs import collect_inputs
+from greybox.inputs import collect_inputs, decode_text, read_bytes
 from greybox.outputs import check_outputs, output_stems, write_bytes, write_json, write_rows
 from greybox.parallel import SerialExecutor, open_executor, run_tasks
 
@@ -38,11 +38,7 @@ def _fit_one(path: str, content: bytes, options: dict, stem: str) -> tuple[dict,
     row = {k: "" for k in SUMMARY_FIELDS}
     row["file"] = path
     try:
-        try:
-            text = content.decode("utf-8-sig")
-        except UnicodeDecodeError:
-            raise InputError(f"{path}: not UTF-8 text") from None
-        data = read_scurve_csv(path, dz_unit=options.get("dz_unit"), text=text)
+        data = read_scurve_csv(path, dz_unit=options.get("dz_unit"), text=decode_text(path, content, encoding="utf-8-sig"))
         fit = fit_scurve(data, model=options["model"], free=options.get("free"), fix=options.get("fix"),
                          starts=options["starts"], hessian=options["hessian"])
         document = fit.to_dict()
@@ -139,11 +135,7 @@ def fit_files(
                "plots": plots}
     arguments = []
     for path, stem in zip(paths, stems):
-        try:
-            content = Path(path).read_bytes()
-        except OSError as exc:
-            raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-        arguments.append((path, content, options, stem))
+        arguments.append((path, read_bytes(path, what="CSV file"), options, stem))
     rows: list[dict | None] = [None] * len(paths)
 
     def collect(i: int, result) -> None:  # the client writes every file, as each task finishes

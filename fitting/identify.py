@@ -17,7 +17,7 @@ from greybox.statespace import ParametricStateSpace
 
 from .analysis import convexity, estimated_closed_loop, spr_check, validate
 from .mimo import MultivariableIdentifier, in_Ds_mimo
-from .paa import AdaptationLaw, ClosedLoopIdentifier, PAAResult, PAASettings, check_record
+from .paa import AdaptationLaw, ClosedLoopIdentifier, PAAResult, PAASettings, check_record, predictor_memory
 
 __all__ = ["IdentificationReport", "identify", "identify_mimo", "identify_records", "record_row", "RECORD_FIELDS"]
 
@@ -156,8 +156,8 @@ def identify(model: ParametricStateSpace, R: ArrayLike, S: ArrayLike, r: ArrayLi
     ComputationError
         When the adaptation diverges.
     """
-    memory = model.delay + model.n_states + max(np.size(R), np.size(S))
-    check_record(np.asarray(r, dtype=float), model.d0, memory, passes)  # before anything is compiled
+    memory = predictor_memory(model.n_states, model.delay, R, S)
+    check_record(np.asarray(r, dtype=float), model.d0, memory, passes)  # the run's own check, before anything compiles
     ident = ClosedLoopIdentifier(model, R, S, excitation=excitation, settings=settings)
     result = ident.run(r, y, theta0=theta0, passes=passes, history=history, progress=progress)
     check = validate(model, result.theta, R, S, r, y, excitation=excitation)

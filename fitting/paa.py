@@ -51,7 +51,8 @@ from greybox.statespace import ParametricStateSpace
 from greybox.validate import shorten
 
 __all__ = ["AdaptationLaw", "RLS2", "IGM1", "IGM2", "GM2", "PAASettings", "PAAResult", "ClosedLoopIdentifier",
-           "ALGORITHMS", "SCHEDULES", "run_numpy", "pinv_step", "check_record"]
+           "ALGORITHMS", "SCHEDULES", "run_numpy", "pinv_step", "check_record",
+           "predictor_memory"]
 
 OUTSIDE_DS_CHUNKS = 3  # D_s is checked at every chunk end (8192 samples); three in a row outside is divergence
 SCHEDULES = ("decreasing", "constant", "variable", "constant_trace")
@@ -67,6 +68,24 @@ def _unit_interval(name: str, value: float) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
         raise InputError(f"{name} must be in (0, 1], got {value!r}")
     return float(value)
+
+
+def predictor_memory(n: int, d: int, R: ArrayLike, S: ArrayLike) -> int:
+    """Samples the SISO predictor keeps: the delay, ŷ(k) … ŷ(k−ny+1) and û(k) … û(k−nu+1) (the ``memory`` of
+    :func:`check_record`).
+
+    Parameters
+    ----------
+    n, d : int
+        Model order and delay.
+    R, S : array_like
+        The controller.
+
+    Returns
+    -------
+    int
+    """
+    return d + max(n, np.size(R)) + max(n + d, np.size(S))
 
 
 def check_record(r: np.ndarray, d0: int, memory: int, passes: int) -> None:
@@ -620,7 +639,7 @@ class ClosedLoopIdentifier:
             raise InputError(f"{r.size} samples; at least 10·d0 = {10 * self.d0} are needed")
         if not (np.all(np.isfinite(r)) and np.all(np.isfinite(y))):
             raise InputError("r and y must be finite")
-        check_record(r, self.d0, self.d + self.ny + self.nu, passes)
+        check_record(r, self.d0, predictor_memory(self.n, self.d, self.R, self.S), passes)
         x = self.initial_state(theta0)
         lo, hi = self._offsets["theta"]
         start_norm = 1 + np.linalg.norm(x[lo:hi])

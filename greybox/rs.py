@@ -270,13 +270,11 @@ def read_controller(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 def _coefficients(doc: dict, key: str, path: Path) -> list[float]:
     if key not in doc:
         raise InputError(f"{path}: missing {key}")
+    values = doc[key]
+    if isinstance(values, list):
+        check_cap(len(values), MAX_COEFFICIENTS, f"{path}: {key} coefficients")
     try:
-        values = doc[key]
-        if isinstance(values, list):
-            check_cap(len(values), MAX_COEFFICIENTS, f"{path}: {key} coefficients")
         return real_list(values, f"{path}: {key}")
-    except InputError as exc:
-        if "exceeds the cap" in str(exc):
-            raise
+    except InputError:
         raise InputError(f"{path}: {key} must be a non-empty list of finite numbers") from None
 

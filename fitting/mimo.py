@@ -6,14 +6,22 @@ controller given in state space, x_c(k+1) = A_c x_c + B_c e, û = C_c x_c + D_c 
 reference) or e = −ŷ and û += r (excitation at the plant input). Φ(k) is dim Γ × p: column i holds −ŷ_i(k) …
 −ŷ_i(k−n+1) in the a-rows and û_j(k−d) … û_j(k−d−n+1) in the rows of the block (i, j).
 
-The adaptation (2.30) with Λ1 = λ1 I and Λ2 = λ2 I:
+The adaptation (2.30) with Λ1 = λ1(k) I and Λ2 = λ2(k) I, 0 < λ1 ≤ 1, 0 ≤ λ2 < 2, the SISO schedules (decreasing,
+constant or variable forgetting with a constant λ2; constant trace with λ2(k) = λ1(k)) and the guard
+F(k)⁻¹ > αF(0)⁻¹ (forgetting stops where tr F would pass dim Γ · f0/α):
 
-    F(k+1)⁻¹ = λ1 F(k)⁻¹ + λ2 Φ Φᵀ,   ε(k+1) = (I + Φᵀ F Φ)⁻¹ ε°(k+1)  (λ1 = λ2 = 1),
-    θ̂(k+1) = θ̂(k) + J⁺ F(k+1) Φ(k) ε°(k+1)  (= J⁺ F(k) Φ(k) ε(k+1) for λ1 = λ2 = 1),
+    F(k+1) = (1/λ1){F − FΦ[(λ1/λ2)I + ΦᵀFΦ]⁻¹ΦᵀF}   (i.e. F(k+1)⁻¹ = λ1 F(k)⁻¹ + λ2 ΦΦᵀ),
+    θ̂(k+1) = θ̂(k) + J⁺ F(k+1) Φ(k) ε°(k+1),
+    ε(k+1) = y(k+1) − Φᵀ(k)Γ(θ̂(k+1))   (the a posteriori error (2.25), formed and reported).
 
-with J⁺ the scale-invariant pseudoinverse of Γ'θ used by RLS-2, and the same gain schedules (constant trace excepted).
-For p = m = 1 it is RLS-2 exactly (tested). With a strongly nonlinear Γ(θ) and a start far off, use a moderate F(0)
-(f0 ≈ 10): the first Γ-space steps scale with f0 and, mapped through J⁺, can overshoot.
+How the seed's (2.30) is read: it writes θ̂(k+1) = θ̂(k) + J⁻¹F(k+1)Φ ε(k+1) with ε(k+1) = (I + ΦᵀF(k)Φ)⁻¹ε°(k+1),
+which taken literally normalises twice (F(k+1)Φ = F(k)Φ(I + ΦᵀF(k)Φ)⁻¹ for λ1 = λ2 = 1 already contains the factor).
+The standard integral PAA it generalises is θ̂(k+1) = θ̂(k) + F(k)Φ ε(k+1) = θ̂(k) + F(k+1)Φ ε°(k+1), one normalisation;
+this module implements that, and the identity ε(k+1) = (I + ΦᵀF(k)Φ)⁻¹ε°(k+1) is then exact for linear Γ = Mθ with
+λ1 = λ2 = 1 (tested), which is the sense in which the seed's last line holds. J⁺ is the scale-invariant
+pseudoinverse of Γ'θ used by RLS-2. For p = m = 1 it is RLS-2 exactly (tested). With a strongly nonlinear Γ(θ) and a
+start far off, use a moderate F(0) (f0 ≈ 10): the first Γ-space steps scale with f0 and, mapped through J⁺, can
+overshoot. θ̂ is projected onto the model file's bounds after every step.
 """
 
 from __future__ import annotations
@@ -27,7 +35,7 @@ from greybox.errors import ComputationError, InputError
 from greybox.polynomials import STABILITY_TOLERANCE
 from greybox.statespace import ParametricStateSpace
 
-from .paa import PAAResult, PAASettings, check_record, pinv_step
+from .paa import PAAResult, PAASettings, RunMonitor, bound_hits, check_record, pinv_step, project
 
 __all__ = ["MultivariableIdentifier", "closed_loop_matrix", "in_Ds_mimo"]
 
@@ -155,7 +163,8 @@ class MultivariableIdentifier:
         Ac, Bc, Cc, Dc = (ca.DM(v) for v in self.controller)
         expandable = self.model.time == "discrete" or self.model.discretization == "euler"
         X = ca.SX if expandable else ca.MX
-        sizes = [("theta", d0), ("F", dim * dim), ("lam", 1), ("yh", n * p), ("uh", (n + d) * m), ("xc", self.nc)]
+        sizes = [("theta", d0), ("F", dim * dim), ("lam", 1), ("hits", d0), ("yh", n * p), ("uh", (n + d) * m),
+                 ("xc", self.nc)]
         offsets, pos = {}, 0
         for key, size in sizes:
             offsets[key] = (pos, pos + size)
@@ -175,16 +184,24 @@ class MultivariableIdentifier:
         gamma, J = f(theta)
         Phi = self._regressor(yh, uh)
         eps_prior = y_next - ca.mtimes(Phi.T, gamma)
-        lam1 = {"decreasing": ca.DM(1.0), "constant": ca.DM(s.lambda1)}.get(s.schedule, lam[0])
-        if s.schedule == "constant_trace":
-            raise InputError("constant trace is implemented for SISO RLS-2 only")
         FPhi = ca.mtimes(F, Phi)
-        F_new = (F - ca.mtimes(FPhi, ca.solve(lam1 * ca.DM.eye(p) + ca.mtimes(Phi.T, FPhi), FPhi.T))) / lam1
-        F_plain = F - ca.mtimes(FPhi, ca.solve(ca.DM.eye(p) + ca.mtimes(Phi.T, FPhi), FPhi.T))
-        F_new = ca.if_else(ca.trace(F_new) > s.f0 / s.guard, F_plain, F_new)
-        step_gamma = ca.mtimes(ca.mtimes(F_new, Phi), eps_prior)
-        theta_new = theta + pinv_step(J, step_gamma, s.rcond)
+        PFP = ca.mtimes(Phi.T, FPhi)
+        if s.schedule == "constant_trace":
+            # λ1 = λ2 with tr F(k+1) = tr F(0): tr F(k+1) = (tr F − tr[FΦ(I + ΦᵀFΦ)⁻¹ΦᵀF]) / λ1
+            lam1 = (ca.trace(F) - ca.trace(ca.mtimes(FPhi, ca.solve(ca.DM.eye(p) + PFP, FPhi.T)))) / (s.f0 * dim)
+            lam2 = lam1
+        else:
+            lam1 = {"decreasing": ca.DM(1.0), "constant": ca.DM(s.lambda1)}.get(s.schedule, lam[0])
+            lam2 = ca.DM(s.lambda2)
+        # F(k+1) = (1/λ1){F − FΦ[(λ1/λ2)I + ΦᵀFΦ]⁻¹ΦᵀF}, as λ2 FΦ(λ1 I + λ2 ΦᵀFΦ)⁻¹ΦᵀF so that λ2 = 0 is allowed
+        F_new = (F - lam2 * ca.mtimes(FPhi, ca.solve(lam1 * ca.DM.eye(p) + lam2 * PFP, FPhi.T))) / lam1
+        # guard F(k)⁻¹ > αF(0)⁻¹: where tr F would pass dim·f0/α, stop forgetting (λ1 = 1)
+        F_plain = F - lam2 * ca.mtimes(FPhi, ca.solve(ca.DM.eye(p) + lam2 * PFP, FPhi.T))
+        F_new = ca.if_else(ca.trace(F_new) > dim * s.f0 / s.guard, F_plain, F_new)
+        step_gamma = ca.mtimes(ca.mtimes(F_new, Phi), eps_prior)  # F(k+1)Φ ε°(k+1) (see the module docstring)
+        theta_new, hit = project(theta + pinv_step(J, step_gamma, s.rcond), *self.model.parameters.bounds())
         y_post = ca.mtimes(Phi.T, f(theta_new)[0])
+        eps_post = y_next - y_post  # ε(k+1) (2.25); = (I + ΦᵀF(k)Φ)⁻¹ε°(k+1) for linear Γ and λ1 = λ2 = 1 (tested)
         e = (r_next - y_post) if self.excitation == "reference" else -y_post
         u_new = ca.mtimes(Cc, xc) + ca.mtimes(Dc, e)
         if self.excitation == "input":
@@ -193,8 +210,10 @@ class MultivariableIdentifier:
         yh_new = ca.vertcat(y_post.T, yh[:-1, :]) if n > 1 else y_post.T
         uh_new = ca.vertcat(u_new.T, uh[:-1, :]) if n + d > 1 else u_new.T
         lam_next = s.lambda0 * lam[0] + 1 - s.lambda0 if s.schedule == "variable" else lam[0]
-        x_next = ca.vertcat(theta_new, ca.vec(F_new), lam_next, ca.vec(yh_new), ca.vec(uh_new), xc_new)
-        step = ca.Function("mimo_step", [x, z], [x_next, ca.vertcat(eps_prior, theta_new)], ["x", "z"], ["x_next", "out"])
+        x_next = ca.vertcat(theta_new, ca.vec(F_new), lam_next, part("hits") + hit, ca.vec(yh_new), ca.vec(uh_new),
+                            xc_new)
+        step = ca.Function("mimo_step", [x, z], [x_next, ca.vertcat(eps_prior, eps_post, theta_new)], ["x", "z"],
+                           ["x_next", "out"])
         self.step = compiled(step, optimize="-O3") if expandable else step
         self._dim = dim
 
@@ -210,7 +229,8 @@ class MultivariableIdentifier:
         x[self._offsets["lam"][0]] = self.settings.lambda1
         return x
 
-    def run(self, r, y, *, theta0=None, passes: int = 1, chunk: int = 4096) -> PAAResult:
+    def run(self, r, y, *, theta0=None, passes: int = 1, chunk: int = 4096, history: bool = True,
+            progress=None) -> PAAResult:
         """Run the adaptation (2.30) over the record, ``passes`` times.
 
         Parameters
@@ -223,6 +243,10 @@ class MultivariableIdentifier:
             Passes over the record.
         chunk : int
             Samples per call of the compiled fold.
+        history : bool
+            Keep ε°(k) and θ̂(k) for every sample.
+        progress : callable, optional
+            ``progress(done, total)`` after every chunk.
 
         Returns
         -------
@@ -234,7 +258,7 @@ class MultivariableIdentifier:
         InputError
             When the record's shape does not fit the model or it is too short.
         ComputationError
-            When θ̂ becomes non-finite.
+            When θ̂ becomes non-finite (the sample is named) or the estimated loop leaves D_s.
         """
         r, y = np.atleast_2d(np.asarray(r, dtype=float)), np.atleast_2d(np.asarray(y, dtype=float))
         if y.shape[0] != self.p:
@@ -246,13 +270,14 @@ class MultivariableIdentifier:
             raise InputError(f"{N} samples; at least 10·d0 = {10 * self.d0} are needed")
         if not (np.all(np.isfinite(r)) and np.all(np.isfinite(y))):
             raise InputError("r and y must be finite")
-        check_record(r, self.d0, self.d + self.n, passes)
+        check_record(r, self.d0, self.d + self.n, passes, order=min(self.d0, self._dim))
         x = self.initial_state(theta0)
         Z = np.vstack([r, y])
         lo, hi = self._offsets["theta"]
+        monitor = RunMonitor("mimo", N, passes, self.d0, 1 + np.linalg.norm(x[lo:hi]), self.in_Ds, history)
         runners = {}
-        eps_all = []
-        for _ in range(passes):
+        p_out = self.p
+        for p in range(passes):
             x[self._offsets["yh"][0] :] = 0.0
             for begin in range(0, N, chunk):
                 end = min(begin + chunk, N)
@@ -260,13 +285,33 @@ class MultivariableIdentifier:
                 if k not in runners:
                     runners[k] = self.step.fold(k)
                 x_last, O = runners[k](x, Z[:, begin:end])
+                O = np.array(O)
+                monitor.chunk(p, begin, O[:p_out], O[p_out : 2 * p_out], O[2 * p_out :], x[lo:hi])
                 x = np.array(x_last).ravel()
-                if not np.all(np.isfinite(x[lo:hi])):
-                    raise ComputationError(f"mimo: θ̂ diverged by sample {end}; try a smaller f0")
-                eps_all.append(np.array(O)[: self.p])
-        eps = np.hstack(eps_all)
+                if progress is not None:
+                    progress(p * N + end, passes * N)
+            monitor.end_of_pass(p, x[lo:hi])
         theta = x[lo:hi]
-        last = eps[:, -max(N // 10, 1):]
+        rms_prior, rms_post = monitor.rms()
         return PAAResult(algorithm="mimo", theta=theta, gamma=self.model.gamma(theta), samples=N, passes=passes,
-                         eps_prior=eps, theta_history=None, distance=None,
-                         final_eps_rms=float(np.sqrt(np.mean(last**2))))
+                         eps_prior=np.hstack(monitor.eps_hist) if history else None,
+                         theta_history=np.vstack(monitor.theta_hist) if history else None, distance=None,
+                         final_eps_rms=rms_prior, final_eps_post_rms=rms_post, drift=monitor.drift(theta),
+                         bound_hits=bound_hits(self.model, x[slice(*self._offsets["hits"])]))
+
+    def in_Ds(self, theta: ArrayLike) -> bool:
+        """θ̂ ∈ D_s for this loop (:func:`in_Ds_mimo`); False when the model cannot be evaluated at θ̂.
+
+        Parameters
+        ----------
+        theta : array_like
+            θ̂.
+
+        Returns
+        -------
+        bool
+        """
+        try:
+            return in_Ds_mimo(self.model, np.asarray(theta, float), self.controller)
+        except (ComputationError, InputError, np.linalg.LinAlgError):
+            return False

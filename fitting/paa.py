@@ -50,17 +50,31 @@ from greybox.rs import closed_loop_polynomial
 from greybox.statespace import ParametricStateSpace
 from greybox.validate import shorten
 
-__all__ = ["AdaptationLaw", "RLS2", "IGM1", "IGM2", "GM2", "PAASettings", "PAAResult", "ClosedLoopIdentifier",
-           "ALGORITHMS", "SCHEDULES", "run_numpy", "pinv_step", "check_record",
-           "predictor_memory"]
+__all__ = ["AdaptationLaw", "RLS2", "IGM1", "IGM2", "GM2", "GM2N", "PAASettings", "PAAResult", "ClosedLoopIdentifier",
+           "ALGORITHMS", "SCHEDULES", "run_numpy", "pinv_step", "check_record", "excitation_rank", "project",
+           "bound_hits", "predictor_memory", "RunMonitor", "gain_bound", "SETTLE_FRACTION"]
 
 OUTSIDE_DS_CHUNKS = 3  # D_s is checked at every chunk end (8192 samples); three in a row outside is divergence
+PE_TOLERANCE = 1e-9  # relative eigenvalue below which the excitation's autocorrelation matrix is singular
+SETTLE_FRACTION = 0.25  # θ̂ has settled when it moves little over this last part of the last pass
 SCHEDULES = ("decreasing", "constant", "variable", "constant_trace")
 
 
 def _positive(name: str, value: float) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value > 0 and math.isfinite(value)):
         raise InputError(f"{name} must be a positive number, got {value!r}")
+    return float(value)
+
+
+def _non_negative(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value >= 0 and math.isfinite(value)):
+        raise InputError(f"{name} must be a non-negative number, got {value!r}")
+    return float(value)
+
+
+def _lambda2(value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 2:
+        raise InputError(f"lambda2 must be in [0, 2), got {value!r}")
     return float(value)
 
 
@@ -88,7 +102,7 @@ def predictor_memory(n: int, d: int, R: ArrayLike, S: ArrayLike) -> int:
     return d + max(n, np.size(R)) + max(n + d, np.size(S))
 
 
-def check_record(r: np.ndarray, d0: int, memory: int, passes: int) -> None:
+def check_record(r: np.ndarray, d0: int, memory: int, passes: int, *, order: int | None = None) -> None:
     """Refuse a record that cannot identify θ: no excitation, shorter than the predictor's memory, or too long to run.
 
     Parameters
@@ -101,13 +115,16 @@ def check_record(r: np.ndarray, d0: int, memory: int, passes: int) -> None:
         Samples the predictor needs before its regressor is full (delay, histories).
     passes : int
         Passes over the record.
+    order : int, optional
+        The order of persistent excitation θ needs (min(d0, dim Γ), each sinusoid counting 2 and a constant 1):
+        the autocorrelation matrix of r(k) … r(k−L+1), L = order lags of every channel stacked, must have
+        rank of at least ``order`` (relative tolerance :data:`PE_TOLERANCE`). None checks only for constant channels.
 
     Raises
     ------
     InputError
-        When every channel of r is constant (persistently exciting of order 1 only, fewer than d0 > 1), the record
-        is not longer than
-        ``memory``, passes < 1, or passes × N exceeds :data:`greybox.limits.MAX_PASS_SAMPLES`.
+        When every channel of r is constant (and d0 > 1), r is not persistently exciting of ``order``, the record
+        is not longer than ``memory``, passes < 1, or passes × N exceeds :data:`greybox.limits.MAX_PASS_SAMPLES`.
     """
     r = np.atleast_2d(r)
     N = r.shape[1]
@@ -117,10 +134,81 @@ def check_record(r: np.ndarray, d0: int, memory: int, passes: int) -> None:
     if N <= memory:
         raise InputError(f"the record has {N} samples, not more than the predictor's memory of {memory} (delay and "
                          "histories): nothing would be identified")
+    names = "r" if r.shape[0] == 1 else ", ".join(f"r{i + 1}" for i in range(r.shape[0]))
     if d0 > 1 and np.all(np.ptp(r, axis=1) == 0):
-        names = "r" if r.shape[0] == 1 else ", ".join(f"r{i + 1}" for i in range(r.shape[0]))
         raise InputError(f"column {names} is constant ({shorten(r[:, 0].tolist())}) over all {N} samples: no "
                          f"excitation (persistently exciting of order 1, and d0 = {d0} parameters need more)")
+    if order is None or order <= 1:
+        return
+    rank, size = excitation_rank(r, order)
+    if rank < order:
+        raise InputError(f"column {names} is persistently exciting of order {rank} only (rank of its {size} × {size} "
+                         f"autocorrelation matrix), and θ ({d0} parameters) needs order {order}: add excitation "
+                         "(a PRBS, or more sinusoids)")
+
+
+def excitation_rank(r: np.ndarray, lags: int) -> tuple[int, int]:
+    """The numerical rank of the autocorrelation matrix of [r(k) … r(k−lags+1)] (channels stacked, not centred: a
+    constant counts as order 1) and its size.
+
+    Parameters
+    ----------
+    r : numpy.ndarray
+        channels × N.
+    lags : int
+        L.
+
+    Returns
+    -------
+    rank, size : int
+    """
+    r = np.atleast_2d(np.asarray(r, dtype=float))
+    c, N = r.shape
+    if N <= lags:
+        return 0, c * lags
+    # E[r(k−i) r(k−j)ᵀ] from the lagged products: O(c² L N)
+    rows = np.vstack([r[:, lags - 1 - i : N - i] for i in range(lags)])
+    G = rows @ rows.T / rows.shape[1]
+    eig = np.linalg.eigvalsh(G)
+    top = float(eig[-1])
+    return int(np.sum(eig > PE_TOLERANCE * top)) if top > 0 else 0, G.shape[0]
+
+
+def project(theta, lower: np.ndarray, upper: np.ndarray):
+    """θ̂ projected onto the box [lower, upper] (the model file's bounds), symbolically, and the indicator of the
+    components the projection moved.
+
+    Parameters
+    ----------
+    theta : casadi.SX or casadi.MX
+        θ̂(k+1) before the projection.
+    lower, upper : numpy.ndarray
+        The free parameters' bounds (±inf where there is none).
+
+    Returns
+    -------
+    theta, hit : casadi.SX or casadi.MX
+    """
+    lo, hi = ca.DM(np.maximum(lower, -1e300)), ca.DM(np.minimum(upper, 1e300))
+    clipped = ca.fmin(ca.fmax(theta, lo), hi)
+    return clipped, (theta < lo) + (theta > hi)
+
+
+def bound_hits(model: ParametricStateSpace, counts: np.ndarray) -> dict[str, int]:
+    """The samples at which each free parameter was held at a bound, for the ones that were.
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        The model.
+    counts : numpy.ndarray
+        Per free parameter, the number of samples the projection was active.
+
+    Returns
+    -------
+    dict
+    """
+    return {name: int(c) for name, c in zip(model.parameters.free_names, np.round(counts)) if c > 0}
 
 
 def pinv_step(J, step_gamma, rcond: float):
@@ -208,6 +296,9 @@ class AdaptationLaw:
 class RLS2(AdaptationLaw):
     """RLS-2 (2.29) with gain schedule ``schedule`` (one of :data:`SCHEDULES`), F(0) = f0·I.
 
+    F(k+1) = (1/λ1(k)) [F(k) − F(k)φφᵀF(k) / (λ1(k)/λ2(k) + φᵀF(k)φ)], written as
+    F(k+1) = (1/λ1)[F − λ2 FφφᵀF / (λ1 + λ2 φᵀFφ)] so that λ2 = 0 (a fixed F up to forgetting) is allowed.
+
     Parameters
     ----------
     schedule : str
@@ -218,8 +309,10 @@ class RLS2(AdaptationLaw):
         λ1 (constant forgetting) or λ1(0) (variable forgetting), in (0, 1].
     lambda0 : float
         The variable-forgetting rate λ0, in (0, 1].
+    lambda2 : float
+        λ2, in [0, 2) (the seed's range); ignored by ``constant_trace``, where λ2(k) = λ1(k).
     guard : float
-        α_F of the guard F(k)⁻¹ > α_F F(0)⁻¹.
+        α of the guard F(k)⁻¹ > αF(0)⁻¹ (F is not allowed to grow past f0/α).
     rcond : float
         Regularisation of J⁺.
 
@@ -233,6 +326,7 @@ class RLS2(AdaptationLaw):
     f0: float = 1000.0
     lambda1: float = 0.95
     lambda0: float = 0.99
+    lambda2: float = 1.0
     guard: float = 1e-6
     rcond: float = 1e-8
     name = "rls2"
@@ -243,6 +337,13 @@ class RLS2(AdaptationLaw):
         _positive("f0", self.f0)
         _unit_interval("lambda1", self.lambda1)
         _unit_interval("lambda0", self.lambda0)
+        _lambda2(self.lambda2)
+        _positive("guard", self.guard)
+
+    @property
+    def lambda2_max(self) -> float:
+        """max_k λ2(k): λ2, or 1 for constant trace (λ2(k) = λ1(k) ≤ 1)."""
+        return 1.0 if self.schedule == "constant_trace" else self.lambda2
 
     def blocks(self, n: int, d0: int, ny: int, nu: int) -> dict[str, int]:
         return {"F": (2 * n) ** 2}
@@ -257,30 +358,118 @@ class RLS2(AdaptationLaw):
         n, phi = c.n, c.phi
         F = ca.reshape(c.blocks["F"], 2 * n, 2 * n)
         Fphi = ca.mtimes(F, phi)
-        denom_unit = 1 + ca.dot(phi, Fphi)
+        pFp = ca.dot(phi, Fphi)
         if self.schedule == "constant_trace":
-            # tr F(k+1) = (1/λ1)(tr F − ‖Fφ‖²/(1 + φᵀFφ)) = tr F(0) for λ2 = λ1 (α = 1)
-            lam1 = (ca.trace(F) - ca.sumsqr(Fphi) / denom_unit) / (self.f0 * 2 * n)
+            # tr F(k+1) = (1/λ1)(tr F − ‖Fφ‖²/(1 + φᵀFφ)) = tr F(0) for λ2 = λ1
+            lam1 = (ca.trace(F) - ca.sumsqr(Fphi) / (1 + pFp)) / (self.f0 * 2 * n)
             lam2 = lam1
         else:
             lam1 = {"decreasing": ca.DM(1.0), "constant": ca.DM(self.lambda1)}.get(self.schedule, c.lam)
-            lam2 = ca.DM(1.0)
-        F_new = (F - ca.mtimes(Fphi, Fphi.T) / (lam1 / lam2 + ca.dot(phi, Fphi))) / lam1
-        # guard F(k)⁻¹ > α_F F(0)⁻¹: where λmax would pass f0/α_F, stop forgetting (λ1 = 1)
-        F_plain = F - ca.mtimes(Fphi, Fphi.T) / denom_unit
-        F_new = ca.if_else(ca.trace(F_new) > self.f0 / self.guard, F_plain, F_new)
+            lam2 = ca.DM(self.lambda2)
+        F_new = (F - lam2 * ca.mtimes(Fphi, Fphi.T) / (lam1 + lam2 * pFp)) / lam1
+        # guard F(k)⁻¹ > αF(0)⁻¹: where tr F would pass 2n·f0/α, stop forgetting (λ1 = 1)
+        F_plain = F - lam2 * ca.mtimes(Fphi, Fphi.T) / (1 + lam2 * pFp)
+        F_new = ca.if_else(ca.trace(F_new) > 2 * n * self.f0 / self.guard, F_plain, F_new)
         theta_new = c.theta + pinv_step(c.J, ca.mtimes(F_new, phi) * c.eps_prior, self.rcond)
         lam_next = self.lambda0 * c.lam + 1 - self.lambda0 if self.schedule == "variable" else c.lam
         return theta_new, lam_next, {"F": ca.vec(F_new)}
 
     def to_dict(self) -> dict:
         return {"algorithm": self.name, "schedule": self.schedule, "f0": self.f0, "lambda1": self.lambda1,
-                "lambda0": self.lambda0}
+                "lambda0": self.lambda0, "lambda2": self.lambda2}
+
+
+class _Gradient(AdaptationLaw):
+    """The gradient laws: θ̂(k+1) = θ̂(k) + gain(k) · g(k) · ε°(k+1), with a direction g and a scalar gain."""
+
+    def direction(self, c: StepContext) -> object:
+        """g(k) = Γ'θᵀ φ(k) (the integral-gradient direction)."""
+        return ca.mtimes(c.J.T, c.phi)
+
+    def gain(self, c: StepContext, g) -> object:
+        """The scalar step size of this sample."""
+        raise NotImplementedError
+
+    def update(self, c: StepContext) -> tuple[object, object, dict]:
+        g = self.direction(c)
+        return c.theta + self.gain(c, g) * g * c.eps_prior, c.lam, self.next_blocks(c)
+
+    def next_blocks(self, c: StepContext) -> dict:
+        """The law's next state blocks (none)."""
+        return {}
 
 
 @dataclass(frozen=True)
-class IGM1(AdaptationLaw):
-    """IGM-1: θ̂(k+1) = θ̂(k) + α Jᵀφ(k) ε°(k+1) (not normalised: it needs α‖Jᵀφ‖² < 2).
+class IGM1(_Gradient):
+    """IGM-1 (2.27): θ̂(k+1) = θ̂(k) + α1 Γ'θᵀφ(k) ε°(k+1) / (1 + α2 φᵀ(k)φ(k)).
+
+    The step is normalised by the regressor, not by the gradient: it is stable (a posteriori error smaller than the a
+    priori one, linear Γ) when α1 ‖Γ'θᵀφ‖² / (1 + α2 ‖φ‖²) < 2 at every sample, which holds for any φ when
+    α1 σ²max(Γ'θ) < 2 α2 (:func:`gain_bound` computes both from the data).
+
+    Parameters
+    ----------
+    alpha1, alpha2 : float
+        The gains α1 > 0 and α2 ≥ 0.
+
+    Raises
+    ------
+    InputError
+        When a gain is out of range.
+    """
+
+    alpha1: float = 0.05
+    alpha2: float = 1.0
+    name = "igm1"
+
+    def __post_init__(self) -> None:
+        _positive("alpha1", self.alpha1)
+        _non_negative("alpha2", self.alpha2)
+
+    def gain(self, c: StepContext, g) -> object:
+        return self.alpha1 / (1 + self.alpha2 * ca.sumsqr(c.phi))
+
+    def to_dict(self) -> dict:
+        return {"algorithm": self.name, "alpha1": self.alpha1, "alpha2": self.alpha2}
+
+
+@dataclass(frozen=True)
+class IGM2(_Gradient):
+    """IGM-2 (2.28): θ̂(k+1) = θ̂(k) + α1 Γ'θᵀφ ε°(k+1) / (1 + α1 φᵀΓ'θΓ'θᵀφ), IGM-1 normalised by its own gradient
+    (stable for any α1 > 0 in the linear case: ε(k+1) = ε°(k+1) / (1 + α1‖Γ'θᵀφ‖²)).
+
+    Parameters
+    ----------
+    alpha1 : float
+        The gain α1 > 0.
+
+    Raises
+    ------
+    InputError
+        When α1 is not positive.
+    """
+
+    alpha1: float = 0.01
+    name = "igm2"
+
+    def __post_init__(self) -> None:
+        _positive("alpha1", self.alpha1)
+
+    def gain(self, c: StepContext, g) -> object:
+        return self.alpha1 / (1 + self.alpha1 * ca.sumsqr(g))
+
+    def to_dict(self) -> dict:
+        return {"algorithm": self.name, "alpha1": self.alpha1}
+
+
+@dataclass(frozen=True)
+class GM2(_Gradient):
+    """GM-2 (2.26), as the seed writes it: θ̂(k+1) = θ̂(k) + α (Γ'θᵀφ(k) + ∂φ(k)ᵀ/∂θ̂ Γ) ε°(k+1), not normalised.
+
+    ∂φ/∂θ̂ (the sensitivities ∂ŷ/∂θ̂ and ∂û/∂θ̂) is propagated through the predictor's own closed loop by forward AD.
+    Not normalised, it is stable only for small α: α‖g‖² < 2 at every sample in the linear case, which
+    :func:`gain_bound` estimates from the data at θ̂(0). On the seed's §2.5 record it converges at α = 0.01–0.02
+    and diverges at 0.1. :class:`GM2N` is the normalised variant.
 
     Parameters
     ----------
@@ -294,68 +483,13 @@ class IGM1(AdaptationLaw):
     """
 
     alpha: float = 0.01
-    name = "igm1"
+    name = "gm2"
 
     def __post_init__(self) -> None:
         _positive("alpha", self.alpha)
 
-    def _gain(self, g) -> object:
+    def gain(self, c: StepContext, g) -> object:
         return self.alpha
-
-    def _direction(self, c: StepContext) -> object:
-        return ca.mtimes(c.J.T, c.phi)
-
-    def update(self, c: StepContext) -> tuple[object, object, dict]:
-        g = self._direction(c)
-        return c.theta + self._gain(g) * g * c.eps_prior, c.lam, self._next_blocks(c)
-
-    def _next_blocks(self, c: StepContext) -> dict:
-        return {}
-
-    def to_dict(self) -> dict:
-        return {"algorithm": self.name, "alpha": self.alpha}
-
-
-@dataclass(frozen=True)
-class IGM2(IGM1):
-    """IGM-2: θ̂(k+1) = θ̂(k) + α Jᵀφ(k) ε°(k+1) / (1 + α ‖Jᵀφ(k)‖²), the normalised form of IGM-1.
-
-    Parameters
-    ----------
-    alpha : float
-        The gain α > 0.
-
-    Raises
-    ------
-    InputError
-        When α is not positive.
-    """
-
-    alpha: float = 0.5
-    name = "igm2"
-
-    def _gain(self, g) -> object:
-        return self.alpha / (1 + self.alpha * ca.sumsqr(g))
-
-
-@dataclass(frozen=True)
-class GM2(IGM2):
-    """GM-2 (2.26): the full gradient Jᵀφ + (∂φᵀ/∂θ̂) Γ, with the predictor's sensitivities ∂ŷ/∂θ̂ and ∂û/∂θ̂
-    propagated through its closed loop; normalised as IGM-2.
-
-    Parameters
-    ----------
-    alpha : float
-        The gain α > 0.
-
-    Raises
-    ------
-    InputError
-        When α is not positive.
-    """
-
-    alpha: float = 0.5
-    name = "gm2"
 
     def blocks(self, n: int, d0: int, ny: int, nu: int) -> dict[str, int]:
         return {"dy": ny * d0, "du": nu * d0}
@@ -365,44 +499,82 @@ class GM2(IGM2):
         du = ca.reshape(c.blocks["du"], c.nu, c.d0)
         return dy, du, ca.vertcat(-dy[:c.n, :], du[c.d:c.d + c.n, :])  # ∂φ/∂θ̂, 2n × d0
 
-    def _direction(self, c: StepContext) -> object:
+    def direction(self, c: StepContext) -> object:
         return ca.mtimes(c.J.T, c.phi) + ca.mtimes(self._sensitivities(c)[2].T, c.gamma)
 
-    def _next_blocks(self, c: StepContext) -> dict:
+    def next_blocks(self, c: StepContext) -> dict:
         # forward AD of the predictor's own recursion at fixed θ: ŷ(k+1) = Γ(θ)ᵀφ(k), û from the controller
         dy, du, dphi = self._sensitivities(c)
-        dy_post = ca.jacobian(ca.dot(c.gamma, c.phi), c.theta) + ca.mtimes(c.gamma.T, dphi)  # 1 × d0
+        dy_post = ca.mtimes(c.phi.T, c.J) + ca.mtimes(c.gamma.T, dphi)  # 1 × d0
         dyh = ca.vertcat(dy_post, dy[:-1, :])
         du_new = -(sum(c.R[i] * dyh[i, :] for i in range(c.R.size))
                    + sum(c.S[i] * du[i - 1, :] for i in range(1, c.S.size))) / c.S[0]
         duh = ca.vertcat(du_new, du[:-1, :])
         return {"dy": ca.vec(dyh), "du": ca.vec(duh)}
 
+    def to_dict(self) -> dict:
+        return {"algorithm": self.name, "alpha": self.alpha}
 
-ALGORITHMS = {"rls2": RLS2, "igm1": IGM1, "igm2": IGM2, "gm2": GM2}
+
+@dataclass(frozen=True)
+class GM2N(GM2):
+    """GM-2 normalised (not in the seed): the full gradient g of :class:`GM2` with IGM-2's normalisation,
+    θ̂(k+1) = θ̂(k) + α1 g ε°(k+1) / (1 + α1 ‖g‖²). Named ``gm2n``; ``gm2`` is the seed's law.
+
+    Parameters
+    ----------
+    alpha1 : float
+        The gain α1 > 0.
+
+    Raises
+    ------
+    InputError
+        When α1 is not positive.
+    """
+
+    alpha: float = 0.0
+    alpha1: float = 0.01
+    name = "gm2n"
+
+    def __post_init__(self) -> None:
+        _positive("alpha1", self.alpha1)
+
+    def gain(self, c: StepContext, g) -> object:
+        return self.alpha1 / (1 + self.alpha1 * ca.sumsqr(g))
+
+    def to_dict(self) -> dict:
+        return {"algorithm": self.name, "alpha1": self.alpha1}
+
+
+ALGORITHMS = {"rls2": RLS2, "igm1": IGM1, "igm2": IGM2, "gm2": GM2, "gm2n": GM2N}
 
 
 @dataclass(frozen=True)
 class PAASettings:
     """Algorithm name and gains in one value, as a command line or a config file gives them; :meth:`law` builds the
-    strategy object.
+    strategy object (a gain that does not belong to the chosen law is refused, so a typo cannot pass silently).
 
-    Documented, stable defaults: RLS-2 with variable forgetting (λ1(0) = 0.95, λ0 = 0.99), f0 = 1000, α_F = 1e-6;
-    IGM-2 and GM-2 with α = 0.5 (normalised); IGM-1 with α = 0.01 (not normalised: it needs α‖Jᵀφ‖² < 2, which 0.01
-    keeps for signals of order one).
+    Defaults, each converging on the seed's §2.5 record from θ̂(0) = [0.3, 1, 0, −0.5] (tested): RLS-2 with variable
+    forgetting (λ1(0) = 0.95, λ0 = 0.99, λ2 = 1), f0 = 1000, guard α = 1e-6; IGM-1 with α1 = 0.05, α2 = 1;
+    IGM-2 and GM-2N with α1 = 0.01; GM-2 (not normalised) with α = 0.01. The gradient laws' constant gains trade
+    speed for noise: larger gains converge sooner but leave θ̂ jittering (IGM-2 at α1 = 0.5 keeps ‖θ̂ − θ‖ ≈ 0.04
+    on that record, at 0.01 about 0.01).
 
     Parameters
     ----------
     algorithm : str
         One of :data:`ALGORITHMS`.
-    schedule, f0, lambda1, lambda0, guard, rcond : see :class:`RLS2`.
+    schedule, f0, lambda1, lambda0, lambda2, guard, rcond : see :class:`RLS2`.
     alpha : float, optional
-        The gradient gain; None for the algorithm's default.
+        GM-2's gain α; None for its default.
+    alpha1, alpha2 : float, optional
+        The gains of IGM-1 (α1, α2), IGM-2 and GM-2N (α1); None for the law's defaults.
 
     Raises
     ------
     InputError
-        When the algorithm is unknown or a gain is out of range; the message names the setting.
+        When the algorithm is unknown, a gain is out of range or given to a law that has no such gain; the message
+        names the setting.
     """
 
     algorithm: str = "rls2"
@@ -410,25 +582,33 @@ class PAASettings:
     f0: float = 1000.0
     lambda1: float = 0.95
     lambda0: float = 0.99
+    lambda2: float = 1.0
     alpha: float | None = None
+    alpha1: float | None = None
+    alpha2: float | None = None
     guard: float = 1e-6
     rcond: float = 1e-8
 
     def __post_init__(self) -> None:
         if not isinstance(self.algorithm, str) or self.algorithm not in ALGORITHMS:
             raise InputError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
-        RLS2(schedule=self.schedule, f0=self.f0, lambda1=self.lambda1, lambda0=self.lambda0)  # validates the gains
-        if self.alpha is not None:
-            _positive("alpha", self.alpha)
+        RLS2(schedule=self.schedule, f0=self.f0, lambda1=self.lambda1, lambda0=self.lambda0, lambda2=self.lambda2,
+             guard=self.guard)  # validates the RLS gains
+        accepted = {"rls2": (), "igm1": ("alpha1", "alpha2"), "igm2": ("alpha1",), "gm2": ("alpha",),
+                    "gm2n": ("alpha1",)}[self.algorithm]
+        for name in ("alpha", "alpha1", "alpha2"):
+            if getattr(self, name) is not None and name not in accepted:
+                takes = ", ".join(accepted) or "no gradient gain"
+                raise InputError(f"{name} does not apply to {self.algorithm} (it takes {takes})")
         self.law()
 
     def law(self) -> AdaptationLaw:
         """The adaptation law these settings describe."""
         if self.algorithm == "rls2":
             return RLS2(schedule=self.schedule, f0=self.f0, lambda1=self.lambda1, lambda0=self.lambda0,
-                        guard=self.guard, rcond=self.rcond)
-        cls = ALGORITHMS[self.algorithm]
-        return cls() if self.alpha is None else cls(alpha=self.alpha)
+                        lambda2=self.lambda2, guard=self.guard, rcond=self.rcond)
+        gains = {k: getattr(self, k) for k in ("alpha", "alpha1", "alpha2") if getattr(self, k) is not None}
+        return ALGORITHMS[self.algorithm](**gains)
 
 
 @dataclass
@@ -446,15 +626,20 @@ class PAAResult:
     samples, passes : int
         Record length and passes over it.
     eps_prior : numpy.ndarray or None
-        ε°(k) over all passes (with ``history=True``).
+        ε°(k) over all passes (with ``history=True``); p × (passes·N) for a MIMO run.
     theta_history : numpy.ndarray or None
         θ̂(k), one row per sample (with ``history=True``).
     distance : numpy.ndarray or None
         ‖θ̂(k) − θ‖ when the true θ was given.
     final_eps_rms : float
-        rms of ε° over the last 10 % of the record (the last chunk without histories).
-    status : str
-        "converged" (a divergence raises instead).
+        rms of ε°(k) over the last pass (all outputs), with or without histories.
+    final_eps_post_rms : float
+        rms of the a posteriori ε(k) (2.25) over the last pass.
+    drift : float
+        How far θ̂ still moves at the end: max ‖θ̂(k) − θ̂(N)‖ / ‖θ̂(N)‖ over the last :data:`SETTLE_FRACTION` of
+        the last pass.
+    bound_hits : dict
+        Samples at which the projection onto the model file's bounds was active, per parameter (hit ones only).
     warnings : list of str
         Notes of the run.
     """
@@ -468,8 +653,100 @@ class PAAResult:
     theta_history: np.ndarray | None
     distance: np.ndarray | None
     final_eps_rms: float
-    status: str = "converged"
+    final_eps_post_rms: float = math.nan
+    drift: float = math.nan
+    bound_hits: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+
+
+class RunMonitor:
+    """What a chunked run keeps while it folds: ε° and ε over the last pass, θ̂ over the settle window, the
+    divergence checks that name the sample, and the histories when asked for. Shared by the SISO and MIMO runs.
+
+    Parameters
+    ----------
+    name : str
+        The algorithm, for messages.
+    N, passes, d0 : int
+        Record length, passes and free parameters.
+    start_norm : float
+        1 + ‖θ̂(0)‖ (θ̂ beyond 10⁶ times this is divergence).
+    in_Ds : callable
+        θ̂ ↦ bool.
+    history : bool
+        Keep ε°(k) and θ̂(k) for every sample.
+    """
+
+    def __init__(self, name: str, N: int, passes: int, d0: int, start_norm: float, in_Ds, history: bool):
+        self.name, self.N, self.passes, self.d0, self.start_norm = name, N, passes, d0, start_norm
+        self.in_Ds, self.history = in_Ds, history
+        self.window = max(int(math.ceil(SETTLE_FRACTION * N)), 1)
+        self.eps_hist: list = []
+        self.theta_hist: list = []
+        self.settle: list = []
+        self.sq_prior = self.sq_post = 0.0
+        self.count = 0
+        self.outside = 0  # consecutive chunk ends with the estimated loop outside D_s
+        self.left_at: int | None = None  # first sample of the current run of outside checks
+        self.last_inside: np.ndarray | None = None
+
+    def chunk(self, p: int, begin: int, eps_prior: np.ndarray, eps_post: np.ndarray, thetas: np.ndarray,
+              theta_before: np.ndarray) -> None:
+        """Take one folded chunk: ε° and ε (outputs × m), θ̂(k) (d0 × m), θ̂ before the chunk."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            bad = ~np.all(np.isfinite(thetas), axis=0) | (np.linalg.norm(thetas, axis=0) > 1e6 * self.start_norm)
+        if bad.any():
+            k = p * self.N + begin + int(np.argmax(bad))
+            raise ComputationError(f"{self.name}: θ̂ diverged at sample {k} (non-finite or exploding); try a smaller "
+                                   "gain (alpha, alpha1, f0) or more forgetting control")
+        m = thetas.shape[1]
+        if p == self.passes - 1:
+            self.sq_prior += float(np.sum(eps_prior**2))
+            self.sq_post += float(np.sum(eps_post**2))
+            self.count += eps_prior.size
+            if begin + m > self.N - self.window:
+                self.settle.append(thetas[:, max(self.N - self.window - begin, 0):])
+        if self.history:
+            self.eps_hist.append(eps_prior)
+            self.theta_hist.append(thetas.T)
+        end = p * self.N + begin + m
+        if self.in_Ds(thetas[:, -1]):
+            self.outside, self.left_at = 0, None
+            return
+        if self.outside == 0:
+            self.left_at = p * self.N + begin + self._first_outside(np.column_stack([theta_before, thetas]))
+        self.outside += 1
+        if self.outside >= OUTSIDE_DS_CHUNKS:
+            raise ComputationError(f"{self.name}: the estimated closed loop left D_s (unstable) at sample {self.left_at} "
+                                   f"and stayed outside to sample {end}; try a smaller gain")
+
+    def _first_outside(self, thetas: np.ndarray) -> int:
+        """The first sample of the chunk after which θ̂ stays outside D_s (bisection: column 0 is θ̂ before it)."""
+        lo, hi = 0, thetas.shape[1] - 1  # in_Ds(lo) assumed, not in_Ds(hi)
+        if not self.in_Ds(thetas[:, 0]):
+            return 0
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if self.in_Ds(thetas[:, mid]) else (lo, mid)
+        return hi - 1
+
+    def end_of_pass(self, p: int, theta: np.ndarray) -> None:
+        """The D_s check at the end of a pass."""
+        if not self.in_Ds(theta):
+            where = f"at sample {self.left_at}" if self.left_at is not None else f"by the end of pass {p + 1}"
+            raise ComputationError(f"{self.name}: the estimated closed loop left D_s (unstable) {where} and is outside "
+                                   f"it at the end of pass {p + 1} (sample {(p + 1) * self.N}); try a smaller gain")
+
+    def drift(self, theta: np.ndarray) -> float:
+        """max ‖θ̂(k) − θ̂(N)‖ / ‖θ̂(N)‖ over the settle window."""
+        window = np.hstack(self.settle) if self.settle else theta[:, None]
+        scale = max(float(np.linalg.norm(theta)), 1e-12)
+        return float(np.max(np.linalg.norm(window - theta[:, None], axis=0)) / scale)
+
+    def rms(self) -> tuple[float, float]:
+        """rms ε° and ε over the last pass."""
+        n = max(self.count, 1)
+        return math.sqrt(self.sq_prior / n), math.sqrt(self.sq_post / n)
 
 
 class ClosedLoopIdentifier:
@@ -516,6 +793,7 @@ class ClosedLoopIdentifier:
         self.ny = max(self.n, self.R.size)  # ŷ(k) … ŷ(k−ny+1)
         self.nu = max(self.n + self.d, self.S.size)  # û(k) … û(k−nu+1)
         self.nr = max(self.T.size - 1, 1)  # r(k) … r(k−nr+1)
+        self.order = min(self.d0, 2 * self.n)  # the persistence of excitation θ needs
         self._build()
 
     @property
@@ -525,7 +803,7 @@ class ClosedLoopIdentifier:
 
     # -- the symbolic step ------------------------------------------------------------------------------------------
     def _layout(self) -> tuple[dict[str, tuple[int, int]], int]:
-        sizes = {"theta": self.d0, "lam": 1, "yh": self.ny, "uh": self.nu, "rh": self.nr,
+        sizes = {"theta": self.d0, "lam": 1, "yh": self.ny, "uh": self.nu, "rh": self.nr, "hits": self.d0,
                  **self.law.blocks(self.n, self.d0, self.ny, self.nu)}
         offsets, pos = {}, 0
         for key, size in sizes.items():
@@ -549,6 +827,7 @@ class ClosedLoopIdentifier:
         context = StepContext(theta=theta, gamma=gamma, J=J, phi=phi, eps_prior=eps_prior, lam=lam[0], blocks=own,
                               n=n, d=d, d0=self.d0, ny=self.ny, nu=self.nu, R=self.R, S=self.S)
         theta_new, lam_next, own_next = self.law.update(context)
+        theta_new, hit = project(theta_new, *self.model.parameters.bounds())
         y_post = ca.dot(self._gamma_fn(theta_new)[0], phi)
         eps_post = y_next - y_post
         # predictor's controller: S û = T r − R ŷ
@@ -559,7 +838,8 @@ class ClosedLoopIdentifier:
                  - sum(self.R[i] * yh_new[i] for i in range(self.R.size))
                  - sum(self.S[i] * uh[i - 1] for i in range(1, self.S.size))) / self.S[0]
         uh_new = ca.vertcat(u_new, uh[:-1])
-        x_next = ca.vertcat(theta_new, lam_next, yh_new, uh_new, rh_new, *(own_next[key] for key in own))
+        x_next = ca.vertcat(theta_new, lam_next, yh_new, uh_new, rh_new, part("hits") + hit,
+                            *(own_next[key] for key in own))
         step = ca.Function("cloe_step", [x, z], [x_next, ca.vertcat(eps_prior, eps_post, theta_new)], ["x", "z"],
                            ["x_next", "out"])
         self.step = compiled(step, optimize="-O3") if self._expandable() else step
@@ -639,17 +919,16 @@ class ClosedLoopIdentifier:
             raise InputError(f"{r.size} samples; at least 10·d0 = {10 * self.d0} are needed")
         if not (np.all(np.isfinite(r)) and np.all(np.isfinite(y))):
             raise InputError("r and y must be finite")
-        check_record(r, self.d0, predictor_memory(self.n, self.d, self.R, self.S), passes)
+        check_record(r, self.d0, predictor_memory(self.n, self.d, self.R, self.S), passes, order=self.order)
         x = self.initial_state(theta0)
         lo, hi = self._offsets["theta"]
-        start_norm = 1 + np.linalg.norm(x[lo:hi])
+        monitor = RunMonitor(self.algorithm, r.size, passes, self.d0, 1 + np.linalg.norm(x[lo:hi]), self._in_Ds,
+                             history)
         Z = np.vstack([r, y])
         N = r.size
-        eps_hist, theta_hist = [], []
         runners: dict[int, ca.Function] = {}
         total = passes * N
         done = 0
-        outside = 0  # consecutive chunk ends with the estimated closed loop outside D_s
         for p in range(passes):
             x[self._offsets["yh"][0] : self._offsets["rh"][1]] = 0.0  # each pass restarts the predictor loop
             for begin in range(0, N, chunk):
@@ -660,54 +939,82 @@ class ClosedLoopIdentifier:
                     # outputs (ε°, ε, θ̂) are stacked
                     runners[m] = self.step.fold(m)
                 x_last, O = runners[m](x, Z[:, begin:end])
-                x_last = np.array(x_last).ravel()
-                theta_last = x_last[lo:hi]
-                with np.errstate(over="ignore", invalid="ignore"):
-                    diverged = not np.all(np.isfinite(theta_last)) or np.linalg.norm(theta_last) > 1e6 * start_norm
-                if history or diverged:
-                    O = np.array(O)
-                    thetas = O[2:, :]
-                    with np.errstate(over="ignore", invalid="ignore"):
-                        bad = ~np.all(np.isfinite(thetas), axis=0) | (np.linalg.norm(thetas, axis=0) > 1e6 * start_norm)
-                    if bad.any():
-                        k = begin + int(np.argmax(bad)) + p * N
-                        raise ComputationError(f"{self.algorithm}: θ̂ diverged at sample {k} (non-finite or "
-                                               "exploding); try a smaller gain (alpha, f0) or more forgetting control")
-                    eps_hist.append(O[0])
-                    theta_hist.append(thetas.T)
-                last_chunk = O
-                x = x_last.copy()
-                if not self._in_Ds(theta_last):
-                    outside += 1
-                    if outside >= OUTSIDE_DS_CHUNKS:
-                        raise ComputationError(
-                            f"{self.algorithm}: the estimated closed loop has stayed outside D_s (unstable) "
-                            f"for {outside} checks up to sample {p * N + end}; try a smaller gain")
-                else:
-                    outside = 0
+                O = np.array(O)
+                monitor.chunk(p, begin, O[:1], O[1:2], O[2:], x[lo:hi])
+                x = np.array(x_last).ravel()
                 done += m
                 if progress is not None:
                     progress(done, total)
-            if not self._in_Ds(x[lo:hi]):
-                raise ComputationError(f"{self.algorithm}: the estimated closed loop left D_s (unstable) by "
-                                       f"the end of pass {p + 1} (sample {done}); try a smaller gain")
+            monitor.end_of_pass(p, x[lo:hi])
         theta = x[lo:hi]
-        eps = np.concatenate(eps_hist) if history else None
-        thist = np.vstack(theta_hist) if history else None
+        eps = np.concatenate([e.ravel() for e in monitor.eps_hist]) if history else None
+        thist = np.vstack(monitor.theta_hist) if history else None
         distance = None
         if theta_true is not None and thist is not None:
             distance = np.linalg.norm(thist - np.asarray(theta_true, float)[None, :], axis=1)
-        # final ε° rms: over the last 10 % of the record with histories, over the last chunk without
-        last = np.concatenate(eps_hist)[-max(N // 10, 1):] if history else np.array(last_chunk[0, :]).ravel()
+        rms_prior, rms_post = monitor.rms()
         return PAAResult(algorithm=self.algorithm, theta=theta, gamma=self.model.gamma(theta), samples=N,
                          passes=passes, eps_prior=eps, theta_history=thist, distance=distance,
-                         final_eps_rms=float(np.sqrt(np.mean(last**2))))
+                         final_eps_rms=rms_prior, final_eps_post_rms=rms_post, drift=monitor.drift(theta),
+                         bound_hits=bound_hits(self.model, x[slice(*self._offsets["hits"])]))
+
+
+def gain_bound(identifier: ClosedLoopIdentifier, r: ArrayLike, y: ArrayLike, theta0: ArrayLike | None = None
+               ) -> dict | None:
+    """The largest gain that keeps the a posteriori error below the a priori one at every sample of the record, for
+    the laws that are not normalised (GM-2's α, IGM-1's α1); None for the others.
+
+    With Γ linear, one step changes the error by ε(k+1) = ε°(k+1)(1 − γ(k)‖Γ'θᵀφ(k)‖²) for a step
+    γ(k) Γ'θᵀφ ε°, so |ε| < |ε°| needs γ(k)‖Γ'θᵀφ(k)‖² < 2: α < 2 / max_k ‖Γ'θᵀφ‖² for GM-2 (its sensitivity term
+    left out) and α1 < 2 min_k (1 + α2‖φ‖²) / ‖Γ'θᵀφ‖² for IGM-1. It is evaluated at θ̂(0) with the measured
+    regressor φ(k) (2.18: y and the controller's u from the record), which the predictor's φ approaches as θ̂
+    converges, so it is an estimate for nonlinear Γ(θ).
+
+    Parameters
+    ----------
+    identifier : ClosedLoopIdentifier
+        The model, controller and law.
+    r, y : array_like
+        The record.
+    theta0 : array_like, optional
+        θ̂(0).
+
+    Returns
+    -------
+    dict or None
+        ``{"gain": name, "value": the law's gain, "bound": the estimate, "exceeded": bool}``.
+    """
+    from scipy.signal import lfilter
+
+    law = identifier.law
+    if law.name not in ("gm2", "igm1"):
+        return None
+    r = np.asarray(r, dtype=float).ravel()
+    y = np.asarray(y, dtype=float).ravel()
+    u = lfilter(identifier.T, identifier.S, r) - lfilter(identifier.R, identifier.S, y)
+    n, d = identifier.n, identifier.d
+    N = y.size
+    lag = lambda v, i: np.concatenate([np.zeros(min(i, N)), v[: max(N - i, 0)]])  # noqa: E731
+    Phi = np.column_stack([-lag(y, i) for i in range(n)] + [lag(u, d + i) for i in range(n)])
+    theta = identifier.model.parameters.theta() if theta0 is None else np.asarray(theta0, dtype=float)
+    J = identifier.model.jacobian(theta)
+    grad2 = np.sum((Phi @ J) ** 2, axis=1)
+    top = float(np.max(grad2))
+    if law.name == "gm2":
+        name, value = "alpha", law.alpha
+        bound = 2 / top if top > 0 else math.inf
+    else:
+        name, value = "alpha1", law.alpha1
+        ratio = (1 + law.alpha2 * np.sum(Phi**2, axis=1)) / np.maximum(grad2, 1e-300)
+        bound = float(2 * np.min(ratio))
+    return {"gain": name, "value": float(value), "bound": float(bound), "exceeded": bool(value > bound)}
 
 
 def run_numpy(identifier: ClosedLoopIdentifier, r: ArrayLike, y: ArrayLike, *,
               theta0: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Plain per-sample numpy loop of RLS-2, IGM-1 and IGM-2 (Γ and Γ'θ from the model's CasADi Function, called
-    per sample): the reference for tests and the benchmark baseline.
+    """Plain per-sample numpy loop of every law (RLS-2, IGM-1, IGM-2, GM-2, GM-2N), written from the equations
+    (2.26)–(2.29) independently of the strategy objects (Γ and Γ'θ from the model's CasADi Function, called per
+    sample; the projection onto the model file's bounds included): the reference for tests.
 
     Parameters
     ----------
@@ -724,22 +1031,17 @@ def run_numpy(identifier: ClosedLoopIdentifier, r: ArrayLike, y: ArrayLike, *,
         θ̂(k), one row per sample.
     eps : numpy.ndarray
         ε°(k).
-
-    Raises
-    ------
-    InputError
-        For GM-2, which it does not cover.
     """
     ident = identifier
     s = ident.law
-    if s.name not in ("rls2", "igm1", "igm2"):
-        raise InputError("run_numpy covers rls2, igm1 and igm2")
     f = ident.model.gamma_function(jacobian=True)
     n, d, d0 = ident.n, ident.d, ident.d0
+    lower, upper = ident.model.parameters.bounds()
     theta = ident.model.parameters.theta() if theta0 is None else np.asarray(theta0, dtype=float).copy()
     F = s.f0 * np.eye(2 * n) if s.name == "rls2" else None
     lam = s.initial_lambda()
     yh, uh, rh = np.zeros(ident.ny), np.zeros(ident.nu), np.zeros(ident.nr)
+    dyh, duh = np.zeros((ident.ny, d0)), np.zeros((ident.nu, d0))  # GM-2: ∂ŷ/∂θ̂, ∂û/∂θ̂ of the histories
     thetas, eps = np.empty((len(r), d0)), np.empty(len(r))
     for k in range(len(r)):
         g, J = (np.array(v) for v in f(theta))
@@ -753,10 +1055,11 @@ def run_numpy(identifier: ClosedLoopIdentifier, r: ArrayLike, y: ArrayLike, *,
                 lam2 = lam1
             else:
                 lam1 = {"decreasing": 1.0, "constant": s.lambda1}.get(s.schedule, lam)
-                lam2 = 1.0
-            F_new = (F - np.outer(Fphi, Fphi) / (lam1 / lam2 + phi @ Fphi)) / lam1
-            if np.trace(F_new) > s.f0 / s.guard:
-                F_new = F - np.outer(Fphi, Fphi) / (1 + phi @ Fphi)
+                lam2 = s.lambda2
+            # (2.29): F(k+1) = [F − FφφᵀF / (λ1/λ2 + φᵀFφ)] / λ1
+            F_new = (F - np.outer(Fphi, Fphi) / (lam1 / lam2 + phi @ Fphi)) / lam1 if lam2 > 0 else F / lam1
+            if np.trace(F_new) > 2 * n * s.f0 / s.guard:
+                F_new = F - lam2 * np.outer(Fphi, Fphi) / (1 + lam2 * phi @ Fphi)
             F = F_new
             col = np.sqrt(np.sum(J * J, axis=0)) + 1e-300
             Js = J / col
@@ -764,9 +1067,23 @@ def run_numpy(identifier: ClosedLoopIdentifier, r: ArrayLike, y: ArrayLike, *,
             if s.schedule == "variable":
                 lam = s.lambda0 * lam + 1 - s.lambda0
         else:
-            grad = J.T @ phi
-            gain = s.alpha if s.name == "igm1" else s.alpha / (1 + s.alpha * grad @ grad)
+            dphi = np.vstack([-dyh[:n], duh[d : d + n]])
+            grad = J.T @ phi  # Γ'θᵀφ
+            if s.name in ("gm2", "gm2n"):
+                grad = grad + dphi.T @ g  # + ∂φᵀ/∂θ̂ Γ
+            gain = {"igm1": lambda: s.alpha1 / (1 + s.alpha2 * phi @ phi),
+                    "igm2": lambda: s.alpha1 / (1 + s.alpha1 * grad @ grad),
+                    "gm2": lambda: s.alpha,
+                    "gm2n": lambda: s.alpha1 / (1 + s.alpha1 * grad @ grad)}[s.name]()
+            if s.name in ("gm2", "gm2n"):
+                # the sensitivity of the a posteriori prediction at fixed θ, then of the predictor's û
+                dy_new = phi @ J + g @ dphi
+                dyh = np.vstack([dy_new, dyh[:-1]])
+                du_new = -(sum(ident.R[i] * dyh[i] for i in range(ident.R.size))
+                           + sum(ident.S[i] * duh[i - 1] for i in range(1, ident.S.size))) / ident.S[0]
+                duh = np.vstack([du_new, duh[:-1]])
             theta = theta + gain * grad * e0
+        theta = np.clip(theta, lower, upper)
         g_new = np.array(f(theta)[0]).ravel()
         y_post = g_new @ phi
         yh = np.concatenate([[y_post], yh[:-1]])

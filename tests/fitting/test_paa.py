@@ -40,13 +40,17 @@ def seed_record(noise=0.02, N=2000, seed=0, coloured=False):
     return model, r, sim
 
 
-@pytest.mark.parametrize("algorithm, schedule", [("rls2", "decreasing"), ("rls2", "constant"), ("rls2", "variable"),
-                                                 ("rls2", "constant_trace"), ("igm1", "variable"), ("igm2", "variable")])
-def test_compiled_recursion_matches_numpy_loop(algorithm, schedule):
+@pytest.mark.parametrize("algorithm, schedule, gains", [
+    ("rls2", "decreasing", {}), ("rls2", "constant", {}), ("rls2", "variable", {}), ("rls2", "variable", {"lambda2": 0.6}),
+    ("rls2", "constant", {"lambda2": 0.0, "f0": 0.01, "lambda1": 0.999}), ("rls2", "constant_trace", {"f0": 1.0}),
+    ("igm1", "variable", {"alpha1": 0.08, "alpha2": 0.5}), ("igm2", "variable", {"alpha1": 0.3}),
+    ("gm2", "variable", {"alpha": 0.015}), ("gm2n", "variable", {"alpha1": 0.2})])
+def test_compiled_recursion_matches_numpy_loop(algorithm, schedule, gains):
+    """Every law (2.26)–(2.29) against run_numpy, the plain per-sample loop written from the equations; constant
+    trace keeps tr F = tr F(0), so it needs a small F(0)."""
     model, r, sim = seed_record(N=600)
-    f0 = 1.0 if schedule == "constant_trace" else 1000.0  # constant trace keeps tr F = tr F(0): a small F(0)
-    ident = ClosedLoopIdentifier(model, R, S, settings=PAASettings(algorithm=algorithm, schedule=schedule, lambda1=0.97,
-                                                                   f0=f0))
+    gains = {"f0": 1000.0, "lambda1": 0.97, **gains}
+    ident = ClosedLoopIdentifier(model, R, S, settings=PAASettings(algorithm=algorithm, schedule=schedule, **gains))
     start = model.parameters.theta() * 0.6
     res = ident.run(r, sim.y, theta0=start, chunk=250)
     thetas, eps = run_numpy(ident, r, sim.y, theta0=start)
@@ -148,7 +152,7 @@ def test_gm2_regressor_sensitivity_matches_finite_differences():
 def test_divergence_names_the_sample_and_errors():
     model, r, sim = seed_record(N=400)
     with pytest.raises(ComputationError, match=r"diverged at sample \d+.*smaller gain"):
-        ClosedLoopIdentifier(model, R, S, settings=PAASettings(algorithm="igm1", alpha=50.0)).run(r, sim.y)
+        ClosedLoopIdentifier(model, R, S, settings=PAASettings(algorithm="igm1", alpha1=500.0, alpha2=0.0)).run(r, sim.y)
     with pytest.raises(InputError, match="at least 10·d0"):
         ClosedLoopIdentifier(model, R, S).run(r[:30], sim.y[:30])
     with pytest.raises(InputError, match="algorithm must be one of"):

@@ -24,7 +24,9 @@ from greybox.rs import closed_loop_polynomial, delayed
 from greybox.simulation import simulate_closed_loop
 from greybox.statespace import ParametricStateSpace
 
-__all__ = ["convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate", "estimated_closed_loop",
+EXACT_FIT = 1e-9  # rms ε / rms y below which the fit is exact and the uncorrelation test is passed as such
+
+__all__ = ["EXACT_FIT", "convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate", "estimated_closed_loop",
            "bias_integrand", "closed_loop_comparison"]
 
 
@@ -159,8 +161,9 @@ def validate(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: Arr
     """Landau's closed-loop validation of θ̂.
 
     The normalised cross-correlations RN(i) between the output error ε(k) = y(k) − ŷ(k) (predictor with θ̂ fixed) and
-    ŷ(k − i), i = 1 … n + d, must stay below 2.17/√N; also the estimated closed-loop poles, D_s, the closeness to a
-    direct fit of the closed loop and its frequency response S_yr.
+    ŷ(k − i), i = 1 … n + d, must stay below 2.17/√N (a residual below :data:`EXACT_FIT` times the output's rms is
+    an exact fit and passes); also the estimated closed-loop poles, D_s, the closeness to a direct fit of the closed
+    loop and its frequency response S_yr.
 
     Parameters
     ----------
@@ -192,7 +195,10 @@ def validate(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: Arr
     A, B = model.siso_polynomials(theta)
     w = np.logspace(-3, 0, 200) * math.pi
     Syr = freq_response(poly_mul(delayed(B, model.delay), R), w) / freq_response(P, w)
-    return {"uncorrelation": {"rn": rn, "threshold": threshold, "passed": bool(np.all(np.abs(rn) <= threshold))},
+    # a residual at round-off level (noise-free data, exact model) makes RN a ratio of round-off errors: passed
+    exact = bool(math.sqrt(np.mean(eps**2)) <= EXACT_FIT * math.sqrt(np.mean(np.asarray(y, float) ** 2)))
+    return {"uncorrelation": {"rn": rn, "threshold": threshold, "exact_fit": exact,
+                              "passed": bool(exact or np.all(np.abs(rn) <= threshold))},
             "closed_loop_poles": [[float(z.real), float(z.imag)] for z in poly_roots(P)],
             "closeness": closed_loop_comparison(model, theta, R, S, np.asarray(r, float), np.asarray(y, float)),
             "in_Ds": bool(is_stable(P)), "eps_rms": float(np.sqrt(np.mean(eps**2))),

@@ -2,7 +2,13 @@
 
 :func:`identify` (SISO, RS controller) and :func:`identify_mimo` (several outputs, state-space controller) return an
 :class:`IdentificationReport`, a value with ``to_dict()`` (the JSON of ``greybox identify``), ``text()`` and
-``plot()``. The status is "converged" only when the estimated closed loop lies in D_s.
+``plot()``.
+
+The verdict (:func:`verdict`): "converged" only when every check behind it passes — θ̂ in D_s (the estimated closed
+loop is stable), θ̂ settled (it moves less than ``settle_tolerance`` relative over the last quarter of the last
+pass), the uncorrelation test |RN(i)| ≤ 2.17/√N for i = 1 … n + d (every output), and no parameter ending on a bound
+of the model file. Otherwise the status names each failed check with its numbers, e.g.
+``not converged: uncorrelation test failed, max |RN| 0.65 > 0.040``.
 """
 
 from __future__ import annotations
@@ -15,11 +21,91 @@ from numpy.typing import ArrayLike
 
 from greybox.statespace import ParametricStateSpace
 
-from .analysis import convexity, estimated_closed_loop, spr_check, validate
-from .mimo import MultivariableIdentifier, in_Ds_mimo
-from .paa import AdaptationLaw, ClosedLoopIdentifier, PAAResult, PAASettings, check_record, predictor_memory
+from .analysis import convexity, estimated_closed_loop, spr_check, spr_check_mimo, validate
+from .mimo import MultivariableIdentifier, validate_mimo
+from .paa import (
+    SETTLE_FRACTION,
+    AdaptationLaw,
+    ClosedLoopIdentifier,
+    PAAResult,
+    PAASettings,
+    check_record,
+    gain_bound,
+    predictor_memory,
+)
 
-__all__ = ["IdentificationReport", "identify", "identify_mimo", "identify_records", "record_row", "RECORD_FIELDS"]
+__all__ = ["IdentificationReport", "identify", "identify_mimo", "identify_records", "record_row", "RECORD_FIELDS",
+           "verdict", "SETTLE_TOLERANCE"]
+
+SETTLE_TOLERANCE = 0.01  # θ̂ has settled when max ‖θ̂(k) − θ̂(N)‖/‖θ̂(N)‖ over the settle window is below this
+
+
+def verdict(result: PAAResult, in_ds: bool, uncorrelation: dict, at_bounds: dict[str, float], *,
+            settle_tolerance: float = SETTLE_TOLERANCE) -> tuple[str, dict]:
+    """The status of a recursive run and the checks behind it.
+
+    Parameters
+    ----------
+    result : PAAResult
+        The run (its ``drift``).
+    in_ds : bool
+        θ̂ ∈ D_s.
+    uncorrelation : dict
+        ``rn`` (a list, or one list per output), ``threshold`` and ``passed``.
+    at_bounds : dict
+        Parameters whose final value is on a bound of the model file, with the bound.
+    settle_tolerance : float
+        The largest relative drift of θ̂ that counts as settled.
+
+    Returns
+    -------
+    status : str
+        "converged", or "not converged: " and each failed check with its numbers.
+    checks : dict
+        ``converged``, ``in_Ds``, ``settled`` (drift, tolerance, window, passed), ``uncorrelation`` (max_rn,
+        threshold, passed) and ``at_bounds``.
+    """
+    rn = np.abs(np.asarray(uncorrelation["rn"], dtype=float))
+    max_rn = float(np.max(rn)) if rn.size else 0.0
+    threshold = float(uncorrelation["threshold"])
+    settled = bool(np.isfinite(result.drift) and result.drift <= settle_tolerance)
+    failed = []
+    if not in_ds:
+        failed.append("the estimated closed loop is outside D_s (unstable)")
+    if not uncorrelation["passed"]:
+        failed.append(f"uncorrelation test failed, max |RN| {max_rn:.3g} > {threshold:.3g}")
+    if not settled:
+        failed.append(f"θ̂ has not settled, it still moves by {100 * result.drift:.3g} % > "
+                      f"{100 * settle_tolerance:.3g} % over the last {100 * SETTLE_FRACTION:.0f} % of the last pass")
+    if at_bounds:
+        failed.append("θ̂ ends on a bound of the model file: " + ", ".join(f"{k} = {v:.6g}" for k, v in at_bounds.items()))
+    checks = {"converged": not failed, "in_Ds": bool(in_ds),
+              "settled": {"drift": result.drift, "tolerance": settle_tolerance, "window_fraction": SETTLE_FRACTION,
+                          "passed": settled},
+              "uncorrelation": {"max_rn": max_rn, "threshold": threshold, "passed": bool(uncorrelation["passed"])},
+              "at_bounds": at_bounds}
+    return ("converged" if not failed else "not converged: " + "; ".join(failed)), checks
+
+
+def _at_bounds(model: ParametricStateSpace, theta: np.ndarray) -> dict[str, float]:
+    """The free parameters that end on (within 1e-9 relative of) a bound, with the bound."""
+    lower, upper = model.parameters.bounds()
+    out = {}
+    for name, value, lo, hi in zip(model.parameters.free_names, theta, lower, upper):
+        for bound in (lo, hi):
+            if np.isfinite(bound) and abs(value - bound) <= 1e-9 * max(1.0, abs(bound)):
+                out[name] = float(bound)
+    return out
+
+
+def _run_warnings(result: PAAResult, bound: dict | None) -> list[str]:
+    notes = []
+    if bound and bound["exceeded"]:
+        notes.append(f"{bound['gain']} = {bound['value']:.4g} exceeds the stable-gain estimate {bound['bound']:.4g} "
+                     "(2 / max ‖Γ'θᵀφ‖² at θ̂(0) from the measured regressor): expect divergence, lower it")
+    for name, count in result.bound_hits.items():
+        notes.append(f"θ̂ was held at a bound of {name} (model file) at {count} samples")
+    return notes
 
 RECORD_FIELDS = ("data", "status", "message", "algorithm", "samples", "final_eps_rms", "uncorrelation_max", "in_Ds",
                  "json")
@@ -42,13 +128,18 @@ class IdentificationReport:
     gamma : dict
         ``{"a": [...], "b": [...]}``.
     validation : dict
-        Uncorrelation test, closed-loop poles, D_s, closeness, SPR and convexity (SISO) or D_s (MIMO).
+        Uncorrelation test, closed-loop poles, D_s, closeness, SPR and convexity (SISO); uncorrelation per output,
+        D_s and SPR (MIMO).
     status : str
-        "converged" when the estimated loop is in D_s, "outside D_s" otherwise.
+        "converged" or "not converged: …" naming each failed check (:func:`verdict`).
+    checks : dict
+        The checks behind the status.
     outputs : int
         Number of model outputs.
     warnings : list of str
-        Notes of the run.
+        Notes of the run (a gain above its stable estimate, bounds that held θ̂).
+    gain_bound : dict or None
+        The stable-gain estimate of a law that is not normalised (:func:`fitting.paa.gain_bound`).
     """
 
     model: str
@@ -59,8 +150,15 @@ class IdentificationReport:
     gamma: dict
     validation: dict
     status: str
+    checks: dict = field(default_factory=dict)
     outputs: int = 1
     warnings: list[str] = field(default_factory=list)
+    gain_bound: dict | None = None
+
+    @property
+    def converged(self) -> bool:
+        """Every check behind "converged" passed."""
+        return self.status == "converged"
 
     @property
     def theta(self) -> dict[str, float]:
@@ -70,10 +168,13 @@ class IdentificationReport:
     def to_dict(self) -> dict:
         """The JSON of ``greybox identify``: model, data, algorithm, schedule, samples, passes, theta, gamma,
         final_eps_rms, validation and status."""
-        return {"model": self.model, "data": self.data, "algorithm": self.result.algorithm,
-                "schedule": self.law.get("schedule"), "samples": self.result.samples, "passes": self.result.passes,
-                "theta": self.theta, "gamma": self.gamma, "final_eps_rms": self.result.final_eps_rms,
-                "validation": self.validation, "status": self.status}
+        r = self.result
+        return {"model": self.model, "data": self.data, "algorithm": r.algorithm, "law": self.law,
+                "schedule": self.law.get("schedule"), "samples": r.samples, "passes": r.passes,
+                "theta": self.theta, "gamma": self.gamma, "final_eps_rms": r.final_eps_rms,
+                "final_eps_post_rms": r.final_eps_post_rms, "drift": r.drift, "bound_hits": r.bound_hits,
+                "gain_bound": self.gain_bound, "validation": self.validation, "checks": self.checks,
+                "status": self.status, "warnings": self.warnings}
 
     def text(self) -> str:
         """A short summary: θ̂, Γ(θ̂), the validation verdict."""
@@ -85,9 +186,13 @@ class IdentificationReport:
         if self.outputs == 1:
             fmt = lambda v: ", ".join(f"{x:.6g}" for x in v)  # noqa: E731
             lines.append(f"  Γ(θ̂): a = [{fmt(self.gamma['a'])}], b = [{fmt(self.gamma['b'])}]")
-            unc = self.validation["uncorrelation"]
-            lines.append(f"  validation: max |RN(i)| = {max(abs(v) for v in unc['rn']):.4f} (threshold "
-                         f"{unc['threshold']:.4f}: {'passed' if unc['passed'] else 'FAILED'})")
+        c = self.checks
+        if c:
+            unc, settled = c["uncorrelation"], c["settled"]
+            lines.append(f"  checks: in D_s {'yes' if c['in_Ds'] else 'NO'}; uncorrelation max |RN(i)| = "
+                         f"{unc['max_rn']:.4f} (threshold {unc['threshold']:.4f}: "
+                         f"{'passed' if unc['passed'] else 'FAILED'}); drift {100 * settled['drift']:.3g} % "
+                         f"(tolerance {100 * settled['tolerance']:.3g} %: {'settled' if settled['passed'] else 'MOVING'})")
         return "\n".join(lines)
 
     def plot(self, axes=None):
@@ -107,11 +212,15 @@ class IdentificationReport:
         top.set_ylabel("θ̂(k)")
         top.legend(fontsize="small")
         top.grid(alpha=0.3)
-        bottom.plot(np.ravel(self.result.eps_prior), lw=0.6)
+        eps = np.atleast_2d(self.result.eps_prior)
+        for i, row in enumerate(eps):
+            bottom.plot(row, lw=0.6, label=f"output {i + 1}" if eps.shape[0] > 1 else None)
+        if eps.shape[0] > 1:
+            bottom.legend(fontsize="small")
         bottom.set_ylabel("ε°(k)")
         bottom.set_xlabel("sample k (all passes)")
         bottom.grid(alpha=0.3)
-        top.set_title(f"{self.result.algorithm}: parameter and error evolution")
+        top.set_title(f"{self.result.algorithm}: parameter and error evolution — {self.status}", fontsize="small")
         fig.tight_layout()
         return fig
 
@@ -119,8 +228,10 @@ class IdentificationReport:
 def identify(model: ParametricStateSpace, R: ArrayLike, S: ArrayLike, r: ArrayLike, y: ArrayLike, *,
              settings: PAASettings | AdaptationLaw | None = None, excitation: str = "reference",
              theta0: ArrayLike | None = None, passes: int = 1, history: bool = True, progress: Callable | None = None,
-             model_source: str = "<model>", data_source: str = "<data>") -> IdentificationReport:
-    """Closed-loop output-error identification of a SISO model with a known RS controller, then validation.
+             settle_tolerance: float = SETTLE_TOLERANCE, model_source: str = "<model>",
+             data_source: str = "<data>") -> IdentificationReport:
+    """Closed-loop output-error identification of a SISO model with a known RS controller, then validation and
+    the verdict (:func:`verdict`).
 
     Parameters
     ----------
@@ -139,9 +250,11 @@ def identify(model: ParametricStateSpace, R: ArrayLike, S: ArrayLike, r: ArrayLi
     passes : int
         Passes over the record.
     history : bool
-        Keep θ̂(k) and ε°(k) (needed by :meth:`IdentificationReport.plot`).
+        Keep θ̂(k) and ε°(k) (needed by :meth:`IdentificationReport.plot`); the verdict does not depend on it.
     progress : callable, optional
         ``progress(done, total)`` while the record runs.
+    settle_tolerance : float
+        The relative drift of θ̂ below which it has settled.
     model_source, data_source : str
         Names for the report.
 
@@ -152,29 +265,37 @@ def identify(model: ParametricStateSpace, R: ArrayLike, S: ArrayLike, r: ArrayLi
     Raises
     ------
     InputError
-        When the model, controller, settings or record are not valid.
+        When the model, controller, settings or record are not valid, or r is not persistently exciting enough.
     ComputationError
-        When the adaptation diverges.
+        When the adaptation diverges (the sample is named).
     """
     memory = predictor_memory(model.n_states, model.delay, R, S)
-    check_record(np.asarray(r, dtype=float), model.d0, memory, passes)  # the run's own check, before anything compiles
+    # the run's own check, before anything compiles
+    check_record(np.asarray(r, dtype=float), model.d0, memory, passes, order=min(model.d0, 2 * model.n_states))
     ident = ClosedLoopIdentifier(model, R, S, excitation=excitation, settings=settings)
+    bound = gain_bound(ident, r, y, theta0)
     result = ident.run(r, y, theta0=theta0, passes=passes, history=history, progress=progress)
     check = validate(model, result.theta, R, S, r, y, excitation=excitation)
     n = model.n_states
     validation = {**check,
                   "spr": spr_check(S, estimated_closed_loop(model, result.theta, R, S), ident.law.lambda2_max),
                   "convexity": convexity(model, result.theta, R, S, r, y, excitation=excitation)}
+    status, checks = verdict(result, check["in_Ds"], check["uncorrelation"], _at_bounds(model, result.theta),
+                             settle_tolerance=settle_tolerance)
     return IdentificationReport(model=model_source, data=data_source, result=result, law=ident.law.to_dict(),
                                 parameter_names=model.parameters.free_names,
                                 gamma={"a": result.gamma[:n].tolist(), "b": result.gamma[n:].tolist()},
-                                validation=validation, status="converged" if check["in_Ds"] else "outside D_s")
+                                validation=validation, status=status, checks=checks,
+                                warnings=_run_warnings(result, bound), gain_bound=bound)
 
 
 def identify_mimo(model: ParametricStateSpace, controller: tuple, r: ArrayLike, y: ArrayLike, *,
                   settings: PAASettings | None = None, excitation: str = "reference", theta0: ArrayLike | None = None,
-                  passes: int = 1, model_source: str = "<model>", data_source: str = "<data>") -> IdentificationReport:
-    """The multivariable adaptation (2.30) with a state-space controller, then the D_s check.
+                  passes: int = 1, history: bool = True, progress: Callable | None = None,
+                  settle_tolerance: float = SETTLE_TOLERANCE, model_source: str = "<model>",
+                  data_source: str = "<data>") -> IdentificationReport:
+    """The multivariable adaptation (2.30) with a state-space controller, then the uncorrelation test per output,
+    D_s, SPR and the verdict (:func:`verdict`).
 
     Parameters
     ----------
@@ -192,6 +313,12 @@ def identify_mimo(model: ParametricStateSpace, controller: tuple, r: ArrayLike, 
         θ̂(0).
     passes : int
         Passes over the record.
+    history : bool
+        Keep θ̂(k) and ε°(k) (for the plot).
+    progress : callable, optional
+        ``progress(done, total)``.
+    settle_tolerance : float
+        The relative drift of θ̂ below which it has settled.
     model_source, data_source : str
         Names for the report.
 
@@ -207,19 +334,24 @@ def identify_mimo(model: ParametricStateSpace, controller: tuple, r: ArrayLike, 
         When θ̂ diverges.
     """
     settings = PAASettings() if settings is None else settings
-    check_record(np.atleast_2d(np.asarray(r, dtype=float)), model.d0, model.delay + model.n_states, passes)
-    result = MultivariableIdentifier(model, controller, excitation=excitation, settings=settings).run(
-        np.atleast_2d(r), np.atleast_2d(y), theta0=theta0, passes=passes)
+    r, y = np.atleast_2d(np.asarray(r, dtype=float)), np.atleast_2d(np.asarray(y, dtype=float))
+    check_record(r, model.d0, model.delay + model.n_states, passes)
+    ident = MultivariableIdentifier(model, controller, excitation=excitation, settings=settings)
+    result = ident.run(r, y, theta0=theta0, passes=passes, history=history, progress=progress)
     A, B = model.polynomials(result.theta)
-    stable = in_Ds_mimo(model, result.theta, controller)
+    check = validate_mimo(model, result.theta, ident.controller, r, y, excitation=excitation)
+    validation = {**check, "spr": spr_check_mimo(model, result.theta, ident.controller, settings.law().lambda2_max)}
+    status, checks = verdict(result, check["in_Ds"], check["uncorrelation"], _at_bounds(model, result.theta),
+                             settle_tolerance=settle_tolerance)
     return IdentificationReport(model=model_source, data=data_source, result=result, law=settings.law().to_dict(),
                                 parameter_names=model.parameters.free_names,
-                                gamma={"a": A[1:].tolist(), "b": B[:, :, 1:].tolist()}, validation={"in_Ds": stable},
-                                status="converged" if stable else "outside D_s", outputs=model.n_outputs)
+                                gamma={"a": A[1:].tolist(), "b": B[:, :, 1:].tolist()}, validation=validation,
+                                status=status, checks=checks, outputs=model.n_outputs,
+                                warnings=_run_warnings(result, None))
 
 
 def _identify_record(model_text: str, model_source: str, R, S, record: str, content: bytes, settings,
-                     excitation: str, theta0, passes: int) -> dict:
+                     excitation: str, theta0, passes: int, settle_tolerance: float = SETTLE_TOLERANCE) -> dict:
     """Worker: parse the model and the record from what the client sent, identify, return the report's JSON."""
     import tomllib
 
@@ -231,13 +363,14 @@ def _identify_record(model_text: str, model_source: str, R, S, record: str, cont
     model = model_from_dict(tomllib.loads(model_text), source=model_source)
     data = read_closed_loop_csv(record, min_samples=10 * model.d0, text=decode_text(record, content, encoding="utf-8-sig"))
     report = identify(model, R, S, data.r, data.y, settings=settings, excitation=excitation, theta0=theta0,
-                      passes=passes, history=False, model_source=model_source, data_source=record)
+                      passes=passes, history=False, settle_tolerance=settle_tolerance, model_source=model_source,
+                      data_source=record)
     return report.to_dict()
 
 
 def identify_records(model_path, R, S, records: list, *, settings: PAASettings | None = None,
                      excitation: str = "reference", theta0=None, passes: int = 1, executor=None,
-                     on_result=None, progress=None) -> list:
+                     on_result=None, progress=None, settle_tolerance: float = SETTLE_TOLERANCE) -> list:
     """Identify one model from several closed-loop records, one task per record (see :mod:`greybox.parallel`).
 
     Parameters
@@ -262,6 +395,8 @@ def identify_records(model_path, R, S, records: list, *, settings: PAASettings |
         ``on_result(index, result)`` as each record finishes (write its JSON here).
     progress : callable, optional
         ``progress(done, total, index)``.
+    settle_tolerance : float
+        The relative drift of θ̂ below which it has settled.
 
     Returns
     -------
@@ -283,7 +418,7 @@ def identify_records(model_path, R, S, records: list, *, settings: PAASettings |
     for record in records:
         content = read_bytes(record, what="CSV file")
         arguments.append((text, str(model_path), np.asarray(R, float), np.asarray(S, float), str(record), content,
-                          settings, excitation, theta0, passes))
+                          settings, excitation, theta0, passes, settle_tolerance))
     return run_tasks(executor or SerialExecutor(), _identify_record, arguments, on_result=on_result,
                      progress=progress)
 
@@ -308,8 +443,7 @@ def record_row(record: str, result) -> dict:
     if isinstance(result, BaseException):
         status = "input error" if isinstance(result, InputError) else "failed"
         return {"data": record, "status": status, "message": str(result)}
-    unc = result["validation"]["uncorrelation"]
     return {"data": record, "status": result["status"], "message": "", "algorithm": result["algorithm"],
             "samples": result["samples"], "final_eps_rms": result["final_eps_rms"],
-            "uncorrelation_max": max(abs(v) for v in unc["rn"]), "in_Ds": result["validation"]["in_Ds"],
+            "uncorrelation_max": result["checks"]["uncorrelation"]["max_rn"], "in_Ds": result["validation"]["in_Ds"],
             **result["theta"]}

@@ -1071,10 +1071,12 @@ def run_numpy(identifier: ClosedLoopIdentifier, r: ArrayLike, y: ArrayLike, *,
             grad = J.T @ phi  # Γ'θᵀφ
             if s.name in ("gm2", "gm2n"):
                 grad = grad + dphi.T @ g  # + ∂φᵀ/∂θ̂ Γ
-            gain = {"igm1": lambda: s.alpha1 / (1 + s.alpha2 * phi @ phi),
-                    "igm2": lambda: s.alpha1 / (1 + s.alpha1 * grad @ grad),
-                    "gm2": lambda: s.alpha,
-                    "gm2n": lambda: s.alpha1 / (1 + s.alpha1 * grad @ grad)}[s.name]()
+            if s.name == "igm1":
+                gain = s.alpha1 / (1 + s.alpha2 * phi @ phi)  # (2.27)
+            elif s.name == "gm2":
+                gain = s.alpha  # (2.26)
+            else:
+                gain = s.alpha1 / (1 + s.alpha1 * grad @ grad)  # (2.28), and GM-2N
             if s.name in ("gm2", "gm2n"):
                 # the sensitivity of the a posteriori prediction at fixed θ, then of the predictor's û
                 dy_new = phi @ J + g @ dphi

@@ -116,12 +116,16 @@ def create_dir(folder, label: str = "--out-dir") -> None:
 
 def batch_outcome(rows: list[dict], summary, done: str) -> int:
     """Print one error line per failed row and the summary line; the exit code of a batch: 1 if a computation
-    failed, 2 if an input was bad, else 0. A row's ``status`` is "failed", "input error" or anything else (done)."""
+    failed (an identification that did not converge included: its JSON is written), 2 if an input was bad, else 0.
+    A row's ``status`` is "failed", "input error", "not converged: …" or anything else (done)."""
     failed = [r for r in rows if r["status"] in ("failed", "input error")]
+    unconverged = [r for r in rows if str(r["status"]).startswith("not converged")]
     for row in failed:
         print(f"greybox: error: {row['message']}", file=sys.stderr)
-    say(f"{len(rows) - len(failed)} of {len(rows)} {done}; summary in {summary}")
-    if any(r["status"] == "failed" for r in failed):
+    for row in unconverged:
+        print(f"greybox: error: {row['data']}: {row['status']}", file=sys.stderr)
+    say(f"{len(rows) - len(failed) - len(unconverged)} of {len(rows)} {done}; summary in {summary}")
+    if unconverged or any(r["status"] == "failed" for r in failed):
         return 1
     return 2 if failed else 0
 

@@ -16,34 +16,46 @@ from .common import (
     named_values,
     out_dir,
     say,
+    warn,
 )
 
 __all__ = ["register"]
 
 FLAGS = {"passes": "--passes", "algorithm": "--algorithm", "schedule": "--schedule", "f0": "--f0", "lambda1": "--lambda1",
-         "lambda0": "--lambda0", "alpha": "--alpha", "jobs": "--jobs"}
+         "lambda0": "--lambda0", "lambda2": "--lambda2", "alpha": "--alpha", "alpha1": "--alpha1", "alpha2": "--alpha2",
+         "guard": "--guard", "jobs": "--jobs"}
 
 
 def register(sub) -> None:
     """Add the ``identify`` subcommand."""
-    p = sub.add_parser("identify", help="closed-loop output-error identification (RLS-2, IGM-1, IGM-2, GM-2)",
+    p = sub.add_parser("identify", help="closed-loop output-error identification (RLS-2, IGM-1, IGM-2, GM-2, MIMO)",
                        description="Estimate θ of a grey-box model from closed-loop data (r, y) with a known RS "
-                       "controller; θ̂(0) is the model file's values.")
+                       "controller; θ̂(0) is the model file's values. The status is 'converged' only when θ̂ is in D_s, "
+                       "has settled and passes the uncorrelation test; otherwise it names the failed checks and the "
+                       "exit code is 1 (JSON and plot are still written).")
     p.add_argument("model", metavar="MODEL.toml")
     p.add_argument("data", metavar="DATA.csv", nargs="+", help="columns r and y (optional u, k, t); several files, a "
                    "folder or a pattern identify one record each (batch mode, SISO)")
     p.add_argument("--controller", required=True, metavar="CTRL", help="TOML [controller] R, S or design JSON")
-    p.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2", "mimo"), default="rls2",
-                   help="mimo: the multivariable RLS (2.30), with a state-space controller [controller] A, B, C, D")
+    p.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2", "gm2n", "mimo"), default="rls2",
+                   help="the seed's laws (2.26)-(2.29); gm2n: GM-2 normalised like IGM-2 (not in the seed); mimo: the "
+                   "multivariable RLS (2.30), with a state-space controller [controller] A, B, C, D")
     p.add_argument("--excitation", choices=("reference", "input"), default="reference")
     p.add_argument("--theta0", nargs="+", action="extend", metavar="NAME=VALUE", help="override θ̂(0)")
     p.add_argument("--schedule", choices=("decreasing", "constant", "variable", "constant_trace"),
-                   default="variable", help="RLS-2 gain schedule (default variable forgetting)")
+                   default="variable", help="RLS-2 / MIMO gain schedule (default variable forgetting)")
     p.add_argument("--lambda1", type=float, default=0.95, help="forgetting factor λ1 (initial, for variable)")
     p.add_argument("--lambda0", type=float, default=0.99, help="variable-forgetting rate λ0")
+    p.add_argument("--lambda2", type=float, default=1.0, help="λ2 in [0, 2) (RLS-2, MIMO; default 1)")
     p.add_argument("--f0", type=float, default=1000.0, help="F(0) = f0·I")
-    p.add_argument("--alpha", type=float, default=None, help="gradient gain α (IGM/GM)")
+    p.add_argument("--guard", type=float, default=1e-6, help="α of the guard F(k)⁻¹ > αF(0)⁻¹ (default 1e-6)")
+    p.add_argument("--alpha", type=float, default=None, help="GM-2's gain α (default 0.01)")
+    p.add_argument("--alpha1", type=float, default=None,
+                   help="α1 of IGM-1 (default 0.05), IGM-2 and GM-2N (default 0.01)")
+    p.add_argument("--alpha2", type=float, default=None, help="α2 of IGM-1 (default 1)")
     p.add_argument("--passes", type=int, default=1, help="passes over the data")
+    p.add_argument("--settle-tol", type=float, default=0.01, metavar="TOL", help="θ̂ has settled when it moves less "
+                   "than TOL relative over the last quarter of the last pass (default 0.01)")
     add_outputs(p, json_help="write θ̂, Γ(θ̂), the validation and the status as JSON",
                 plot_help="parameter and ε° evolution")
     p.add_argument("--out-dir", metavar="DIR", help="batch mode: folder for <record>.json and summary.csv "
@@ -82,10 +94,14 @@ def _theta0(args: argparse.Namespace, model):
 
 def _settings(args: argparse.Namespace):
     from fitting.paa import PAASettings
+    from greybox.errors import InputError
 
+    if not (args.settle_tol > 0 and args.settle_tol < 1):
+        raise InputError(f"--settle-tol must be in (0, 1), got {args.settle_tol!r}")
     algorithm = "rls2" if args.algorithm == "mimo" else args.algorithm
     return PAASettings(algorithm=algorithm, schedule=args.schedule, f0=args.f0, lambda1=args.lambda1,
-                       lambda0=args.lambda0, alpha=None if args.algorithm == "mimo" else args.alpha)
+                       lambda0=args.lambda0, lambda2=args.lambda2, guard=args.guard, alpha=args.alpha,
+                       alpha1=args.alpha1, alpha2=args.alpha2)
 
 
 def _run_batch(args: argparse.Namespace) -> int:
@@ -125,7 +141,7 @@ def _run_batch(args: argparse.Namespace) -> int:
     with open_executor(args.scheduler, jobs=args.jobs) as executor:
         identify_records(args.model, controller.R, controller.S, records, settings=settings,
                          excitation=args.excitation, theta0=start, passes=args.passes, executor=executor,
-                         on_result=collect, progress=lambda d, t, i: bar(d, t))
+                         on_result=collect, progress=lambda d, t, i: bar(d, t), settle_tolerance=args.settle_tol)
     extra = sorted({k for r in rows for k in r} - set(RECORD_FIELDS))
     write_rows(out / "summary.csv", rows, [*RECORD_FIELDS, *extra])
     return batch_outcome(rows, out / "summary.csv", "records identified")
@@ -143,25 +159,33 @@ def _run_one(args: argparse.Namespace) -> int:
     guard([args.model, args.data, args.controller], {"--json": args.json, "--plot": args.plot}, ["--plot"])
     model = load_model(args.model)
     start = _theta0(args, model)
+    settings = _settings(args)
     data = read_closed_loop_csv(args.data, min_samples=10 * model.d0)
+    total = data.y.shape[-1] * args.passes
+    bar = ProgressBar(total, "identifying") if total > 200_000 else None
     common = dict(excitation=args.excitation, theta0=start, passes=args.passes, model_source=str(args.model),
-                  data_source=str(args.data))
+                  data_source=str(args.data), history=bool(args.plot), progress=bar, settle_tolerance=args.settle_tol)
     if args.algorithm == "mimo":
         controller = read_state_space_controller(args.controller, model.n_outputs, model.n_inputs)
-        settings = _settings(args)
         report = identify_mimo(model, controller, np.atleast_2d(data.r), np.atleast_2d(data.y), settings=settings,
                                **common)
     else:
         controller = load_controller(args.controller, Ts=model.Ts)  # a controller at another Ts is refused
-        R, S = controller.R, controller.S
-        settings = _settings(args)
-        total = data.y.size * args.passes
-        bar = ProgressBar(total, "identifying") if total > 200_000 else None
-        report = identify(model, R, S, data.r, data.y, settings=settings, history=bool(args.plot), progress=bar,
-                          **common)
+        report = identify(model, controller.R, controller.S, data.r, data.y, settings=settings, **common)
     say(report.text())
+    warn(report.warnings)
     if args.json:
         write_json(args.json, report.to_dict())
-    if args.plot and args.algorithm != "mimo":
+    if args.plot:
         save_figure(report.plot(), args.plot)
-    return 0
+    return _outcome(args.data, report.status)
+
+
+def _outcome(data, status: str) -> int:
+    """Exit 0 when converged, else one error line and 1 (the outputs are written by then)."""
+    import sys
+
+    if status == "converged":
+        return 0
+    print(f"greybox: error: {data}: {status}", file=sys.stderr)
+    return 1

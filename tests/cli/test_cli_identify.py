@@ -32,19 +32,75 @@ def test_identify_recovers_the_seed_plant(record, controller, algorithm):
     proc = run("identify", DATA / "seed_plant.toml", "clid.csv", "--controller", controller, "--algorithm", algorithm,
                "--theta0", "theta1=0.3", "theta2=1.0", "theta3=0", "theta4=-0.5", "--passes", "2", "--json", "id.json",
                "--plot", "id.png", cwd=record)
-    assert proc.returncode == 0, proc.stderr
-    data = json.loads((record / "id.json").read_text())
-    for key in ("theta", "gamma", "algorithm", "samples", "final_eps_rms", "validation", "status"):
+    data = json.loads((record / "id.json").read_text())  # written whatever the verdict
+    for key in ("theta", "gamma", "algorithm", "samples", "final_eps_rms", "validation", "checks", "status"):
         assert key in data
     gamma = np.array(data["gamma"]["a"] + data["gamma"]["b"])
     tol = 0.03 if algorithm == "rls2" else 0.1
     np.testing.assert_allclose(gamma, [-1.5, 0.7, 1.0, 0.5], atol=tol)
-    assert data["samples"] == 3000 and data["status"] == "converged"
     unc = data["validation"]["uncorrelation"]
     assert len(unc["rn"]) == 2 and unc["threshold"] == pytest.approx(2.17 / np.sqrt(3000))
-    if algorithm == "rls2":  # the gradient methods get close but not to validation accuracy in 2 passes
-        assert unc["passed"]
-    assert (record / "id.png").read_bytes()[:4] == b"\x89PNG"
+    assert data["samples"] == 3000 and (record / "id.png").read_bytes()[:4] == b"\x89PNG"
+    checks = data["checks"]
+    passed = checks["in_Ds"] and checks["uncorrelation"]["passed"] and checks["settled"]["passed"]
+    assert checks["converged"] == passed and (data["status"] == "converged") == passed
+    assert proc.returncode == (0 if passed else 1), proc.stderr
+    if algorithm == "rls2":
+        assert passed and data["status"] == "converged"
+    else:  # the constant-gain laws get close, but not to the validation's accuracy on this record: said, exit 1
+        assert not unc["passed"]
+        assert_one_line_error(proc, 1, "not converged: uncorrelation test failed, max |RN|")
+
+
+def test_identify_stalled_gm2n_is_not_converged(record):
+    """The old default (GM-2 normalised, α = 0.5) stalls on the seed's §2.5 record from [0.3, 1, 0, −0.5] at an
+    estimated pole near |z| = 1: in D_s and settled, but the uncorrelation test fails by 16×, so exit 1."""
+    from greybox.simulation import simulate_closed_loop
+
+    model = load_model(DATA / "seed_plant.toml")
+    rng = np.random.default_rng(0)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("seed_2_5", DATA.parent / "examples" / "seed_2_5.py")
+    seed = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(seed)
+    r = seed.prbs(3000)
+    y = simulate_closed_loop(model, R, S, r, p=0.05 * rng.standard_normal(r.size)).y
+    (record / "seed.csv").write_text("r,y\n" + "\n".join(f"{a},{b:.12g}" for a, b in zip(r, y)))
+    proc = run("identify", DATA / "seed_plant.toml", "seed.csv", "--controller", "ctrl.toml", "--algorithm", "gm2n",
+               "--alpha1", "0.5", "--theta0", "theta1=0.3", "theta2=1.0", "theta3=0", "theta4=-0.5", "--json", "s.json",
+               cwd=record)
+    assert_one_line_error(proc, 1, "seed.csv", "not converged: uncorrelation test failed, max |RN| 0.65")
+    data = json.loads((record / "s.json").read_text())
+    assert data["status"].startswith("not converged") and data["checks"]["in_Ds"]
+    # the seed's GM-2 (not normalised) at its default α = 0.01 converges there in the parametric sense
+    proc = run("identify", DATA / "seed_plant.toml", "seed.csv", "--controller", "ctrl.toml", "--algorithm", "gm2",
+               "--theta0", "theta1=0.3", "theta2=1.0", "theta3=0", "theta4=-0.5", "--json", "g.json", cwd=record)
+    theta = np.array(list(json.loads((record / "g.json").read_text())["theta"].values()))
+    assert np.linalg.norm(theta - [0.6, 2.1, -0.5, -1.2]) < 0.02
+
+
+def test_final_eps_rms_does_not_depend_on_the_plot(record):
+    args = ("identify", DATA / "seed_plant.toml", "clid.csv", "--controller", "ctrl.toml")
+    run(*args, "--json", "a.json", cwd=record)
+    run(*args, "--json", "b.json", "--plot", "b.png", cwd=record)
+    a, b = (json.loads((record / f).read_text()) for f in ("a.json", "b.json"))
+    assert a["final_eps_rms"] == pytest.approx(b["final_eps_rms"], rel=1e-12)
+    assert a["status"] == b["status"] == "converged"
+
+
+@pytest.mark.parametrize("column, fragments", [
+    (lambda k: 0.0 * k, ["column r is constant"]),
+    (lambda k: np.sin(0.3 * k), ["column r is persistently exciting of order 2 only", "needs order 4"]),
+])
+def test_identify_without_excitation_is_an_input_error(record, column, fragments):
+    k = np.arange(2000)
+    r = column(k)
+    y = simulate_closed_loop(load_model(DATA / "seed_plant.toml"), R, S, r,
+                             p=0.05 * np.random.default_rng(3).standard_normal(k.size)).y
+    (record / "flat.csv").write_text("r,y\n" + "\n".join(f"{a:.12g},{b:.12g}" for a, b in zip(r, y)))
+    proc = run("identify", DATA / "seed_plant.toml", "flat.csv", "--controller", "ctrl.toml", cwd=record)
+    assert_one_line_error(proc, 2, *fragments)
 
 
 @pytest.mark.parametrize(
@@ -60,6 +116,11 @@ def test_identify_recovers_the_seed_plant(record, controller, algorithm):
          ["c.toml", "missing S"]),
         (lambda p: None, ["clid.csv", "--controller", "ctrl.toml", "--theta0", "theta9=1"], ["no parameter 'theta9'"]),
         (lambda p: None, ["clid.csv", "--controller", "ctrl.toml", "--lambda1", "1.5"], ["--lambda1"]),
+        (lambda p: None, ["clid.csv", "--controller", "ctrl.toml", "--lambda2", "2"], ["--lambda2 must be in [0, 2)"]),
+        (lambda p: None, ["clid.csv", "--controller", "ctrl.toml", "--alpha", "0.1"],
+         ["--alpha does not apply to rls2"]),
+        (lambda p: None, ["clid.csv", "--controller", "ctrl.toml", "--algorithm", "igm2", "--alpha2", "1"],
+         ["--alpha2 does not apply to igm2", "--alpha1"]),
     ],
 )
 def test_identify_bad_input(record, setup, args, fragments):
@@ -69,7 +130,7 @@ def test_identify_bad_input(record, setup, args, fragments):
 
 def test_identify_divergence_exits_1(record):
     proc = run("identify", DATA / "seed_plant.toml", "clid.csv", "--controller", "ctrl.toml", "--algorithm", "igm1",
-               "--alpha", "50", cwd=record)
+               "--alpha1", "500", "--alpha2", "0", cwd=record)
     assert_one_line_error(proc, 1, "diverged at sample", "smaller gain")
 
 

@@ -11,11 +11,12 @@ from pathlib import Path
 import numpy as np
 
 from greybox.errors import InputError
-from greybox.inputs import csv_number, read_csv_table, read_toml
+from greybox.inputs import read_numeric_csv, read_toml, read_whitespace_table
 from greybox.limits import MAX_DIMENSION, MAX_RECORD, check_cap
 from greybox.rs import read_controller
 
-__all__ = ["ClosedLoopData", "read_closed_loop_csv", "read_state_space_controller"]
+__all__ = ["ClosedLoopData", "OpenLoopData", "read_closed_loop_csv", "read_open_loop_record",
+           "read_state_space_controller"]
 
 
 @dataclass(frozen=True)
@@ -62,35 +63,116 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0, text: str | 
         samples.
     """
     path = Path(path)
-    header, rows = read_csv_table(path, max_rows=MAX_RECORD, text=text)
-    lower = [h.lower() for h in header]
+    layout = {}
 
-    def numbered(prefix):
-        found = sorted((int(h[len(prefix):]), h) for h in lower if h.startswith(prefix) and h[len(prefix):].isdigit())
-        names = [h for _, h in found]
-        if names and [i for i, _ in found] != list(range(1, len(found) + 1)):
-            raise InputError(f"{path}: columns {', '.join(names)} must be numbered 1, 2, … without gaps")
-        return names
+    def select(header):
+        lower = [h.lower() for h in header]
+        mimo = "r" not in lower and "y" not in lower and _numbered(path, lower, "r") and _numbered(path, lower, "y")
+        if mimo:
+            groups = {"r": _numbered(path, lower, "r"), "y": _numbered(path, lower, "y"),
+                      "u": _numbered(path, lower, "u")}
+        else:
+            for name in ("r", "y"):
+                if name not in lower:
+                    raise InputError(f"{path}: missing column {name!r} (or r1.., y1.. for a MIMO record)")
+            groups = {c: [c] for c in ("r", "y", "u") if c in lower}
+        layout.update(mimo=bool(mimo), groups=groups, names=[c for names in groups.values() for c in names])
+        return [header[lower.index(c)] for c in layout["names"]]
 
-    mimo = "r" not in lower and "y" not in lower and numbered("r") and numbered("y")
-    if mimo:
-        groups = {"r": numbered("r"), "y": numbered("y"), "u": numbered("u")}
-    else:
-        for name in ("r", "y"):
-            if name not in lower:
-                raise InputError(f"{path}: missing column {name!r} (or r1.., y1.. for a MIMO record)")
-        groups = {c: [c] for c in ("r", "y", "u") if c in lower}
-    wanted = [c for names in groups.values() for c in names]
-    values = {c: np.empty(len(rows)) for c in wanted}
-    for j, (line, row) in enumerate(rows):
-        if len(row) != len(header):
-            raise InputError(f"{path}: line {line}: {len(row)} fields, the header has {len(header)}")
-        for c in wanted:
-            values[c][j] = csv_number(path, line, c, row[lower.index(c)])
-    if len(rows) < max(min_samples, 2):
-        raise InputError(f"{path}: {len(rows)} samples; at least {max(min_samples, 2)} (10·d0) are needed")
-    stack = lambda key: (np.vstack([values[c] for c in groups[key]]) if mimo else values[key]) if groups.get(key) else None  # noqa: E731,E501
+    header, table = read_numeric_csv(path, select=select, max_rows=MAX_RECORD, text=text)
+    if table.shape[0] < max(min_samples, 2):
+        raise InputError(f"{path}: {table.shape[0]} samples; at least {max(min_samples, 2)} (10·d0) are needed")
+
+    def stack(key):
+        names = layout["groups"].get(key)
+        if not names:
+            return None
+        rows = np.vstack([table[:, layout["names"].index(c)] for c in names])
+        return rows if layout["mimo"] else rows[0]
+
     return ClosedLoopData(stack("r"), stack("y"), stack("u"), str(path))
+
+
+def _numbered(path: Path, lower: list[str], prefix: str) -> list[str]:
+    """Columns prefix1, prefix2, … (in order), refused when numbered with gaps."""
+    found = sorted((int(h[len(prefix):]), h) for h in lower if h.startswith(prefix) and h[len(prefix):].isdigit())
+    names = [h for _, h in found]
+    if names and [i for i, _ in found] != list(range(1, len(found) + 1)):
+        raise InputError(f"{path}: columns {', '.join(names)} must be numbered 1, 2, … without gaps")
+    return names
+
+
+@dataclass(frozen=True)
+class OpenLoopData:
+    """An input–output record: u (m × N) and y (p × N).
+
+    Attributes
+    ----------
+    u, y : numpy.ndarray
+        Inputs and outputs, one row per channel.
+    source : str
+        The file.
+    """
+
+    u: np.ndarray
+    y: np.ndarray
+    source: str = "<data>"
+
+
+def read_open_loop_record(path: str | Path, n_inputs: int, n_outputs: int, *, min_samples: int = 2,
+                          text: str | None = None) -> OpenLoopData:
+    """An open-loop record for output-error fitting: a CSV file with columns ``u``/``u1..um`` and ``y``/``y1..yp``
+    (others ignored), or a whitespace ``.dat`` file (DaISy) whose first m columns are the inputs and next p the
+    outputs.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    n_inputs, n_outputs : int
+        The model's m and p.
+    min_samples : int
+        The least number of samples accepted.
+    text : str, optional
+        A CSV file's content, already read.
+
+    Returns
+    -------
+    OpenLoopData
+
+    Raises
+    ------
+    InputError
+        Naming the file (and line, column): missing or surplus channels, bad cells, too few samples.
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".dat":
+        table = read_whitespace_table(path, max_rows=MAX_RECORD)
+        if table.shape[1] != n_inputs + n_outputs:
+            raise InputError(f"{path}: {table.shape[1]} columns, the model needs {n_inputs} inputs then {n_outputs} "
+                             f"outputs ({n_inputs + n_outputs} columns)")
+        u, y = table[:, :n_inputs].T, table[:, n_inputs:].T
+    else:
+        chosen: dict = {}
+
+        def select(header):
+            lower = [h.lower() for h in header]
+            for prefix, count in (("u", n_inputs), ("y", n_outputs)):
+                names = [prefix] if count == 1 and prefix in lower else _numbered(path, lower, prefix)
+                if len(names) != count:
+                    want = prefix if count == 1 else f"{prefix}1..{prefix}{count}"
+                    kind = "inputs" if prefix == "u" else "outputs"
+                    raise InputError(f"{path}: the model has {count} {kind}: expected column{'s' if count > 1 else ''} "
+                                     f"{want}, found {', '.join(names) or 'none'}")
+                chosen[prefix] = [header[lower.index(c)] for c in names]
+            return chosen["u"] + chosen["y"]
+
+        _, table = read_numeric_csv(path, select=select, example="u, y, ...", max_rows=MAX_RECORD, text=text)
+        columns = {"u": table[:, :n_inputs].T, "y": table[:, n_inputs:].T}
+        u, y = columns["u"], columns["y"]
+    if u.shape[1] < max(min_samples, 2):
+        raise InputError(f"{path}: {u.shape[1]} samples; at least {max(min_samples, 2)} are needed")
+    return OpenLoopData(np.ascontiguousarray(u), np.ascontiguousarray(y), str(path))
 
 
 def read_state_space_controller(path: str | Path, n_outputs: int, n_inputs: int) -> tuple:

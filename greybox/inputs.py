@@ -11,12 +11,14 @@ import tomllib
 from collections.abc import Iterable
 from pathlib import Path
 
+import numpy as np
+
 from .errors import InputError
 from .limits import MAX_CELL, MAX_CSV_BYTES
 from .validate import shorten
 
 __all__ = ["read_bytes", "decode_text", "read_text", "read_toml", "read_json", "read_document", "read_csv_table",
-           "csv_number", "read_state_space", "collect_inputs"]
+           "csv_number", "read_numeric_csv", "read_whitespace_table", "read_state_space", "collect_inputs"]
 
 
 def read_bytes(path: str | Path, *, what: str = "file") -> bytes:
@@ -196,6 +198,115 @@ def read_csv_table(path: str | Path, *, example: str = "r, y, ...", max_rows: in
     if all(_is_number(c) for c in header):
         raise InputError(f"{path}: line {rows[0][0]}: expected a header row ({example}), found numbers")
     return header, rows[1:]
+
+
+def read_numeric_csv(path: str | Path, *, select=None, example: str = "r, y, ...", max_rows: int | None = None,
+                     text: str | None = None) -> tuple[list[str], np.ndarray]:
+    """A CSV file of a header row and numbers: the header and a rows × columns array, every cell a finite number.
+
+    The common path is numpy's C parser (2·10⁶ rows × 3 columns in about a second); when it refuses the file or a
+    cell is not finite, the file is read again cell by cell to name the line and column (:func:`csv_number`'s rules:
+    a non-numeric, NaN or infinite cell, a row with another number of fields).
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file (UTF-8, an optional byte-order mark).
+    select : callable, optional
+        ``select(header) → list of column names`` to read (the others may hold anything); all columns by default.
+        It may raise InputError (a missing column).
+    example : str
+        The header the caller expects, for the message when the first row holds numbers.
+    max_rows : int, optional
+        The most data rows accepted, checked on the line count before parsing.
+    text : str, optional
+        The file's content, already read; ``path`` then only names it.
+
+    Returns
+    -------
+    header : list of str
+    values : numpy.ndarray
+        rows × selected columns, float, in the order ``select`` gave.
+
+    Raises
+    ------
+    InputError
+        Naming the file, line and column.
+    """
+    import io
+
+    path = Path(path)
+    if text is None:
+        text = read_text(path, what="CSV file", encoding="utf-8-sig")
+    if max_rows is not None and text.count("\n") > max_rows + 64:  # blank lines aside, before any allocation
+        nonblank = sum(1 for line in text.splitlines() if line.strip())
+        if nonblank > max_rows + 1:
+            raise InputError(f"{path}: more than {max_rows} data rows (the cap for this file); see greybox.limits")
+    first, _, body = text.lstrip("\r\n").partition("\n")
+    header = [c.strip() for c in next(csv.reader([first]), [])]
+    if header and not all(_is_number(c) for c in header) and '"' not in first:
+        names = header if select is None else select(header)
+        index = [header.index(c) for c in names]
+        try:
+            values = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, comments=None, quotechar='"', dtype=float,
+                                usecols=index) if index else np.empty((0, 0))
+        except ValueError:
+            values = None
+        if values is not None and values.size and np.all(np.isfinite(values)) and _same_width(body, len(header)):
+            return header, values.reshape(-1, len(index))
+    header, rows = read_csv_table(path, example=example, max_rows=max_rows, text=text)
+    names = header if select is None else select(header)
+    index = [header.index(c) for c in names]
+    values = np.empty((len(rows), len(index)))
+    for j, (line, row) in enumerate(rows):
+        if len(row) != len(header):
+            raise InputError(f"{path}: line {line}: {len(row)} fields, the header has {len(header)}")
+        for k, c in enumerate(index):
+            values[j, k] = csv_number(path, line, header[c], row[c])
+    return header, values
+
+
+def _same_width(body: str, width: int) -> bool:
+    """Every non-blank line has ``width`` fields (commas + 1), the check loadtxt skips with ``usecols``."""
+    counts = {line.count(",") for line in body.splitlines() if line.strip()}
+    return counts <= {width - 1}
+
+
+def read_whitespace_table(path: str | Path, *, max_rows: int | None = None) -> np.ndarray:
+    """A whitespace-separated table of numbers without a header (DaISy ``.dat`` files, MATLAB ``-ascii``): rows ×
+    columns, every row the same number of finite values.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    max_rows : int, optional
+        The most rows accepted.
+
+    Returns
+    -------
+    numpy.ndarray
+
+    Raises
+    ------
+    InputError
+        Naming the file and line: a non-numeric or non-finite value, a ragged row, too many rows, no rows.
+    """
+    path = Path(path)
+    text = read_text(path, what="data file", encoding="utf-8-sig")
+    lines = [(k + 1, line.split()) for k, line in enumerate(text.splitlines()) if line.strip()]
+    if not lines:
+        raise InputError(f"{path}: no data rows")
+    if max_rows is not None and len(lines) > max_rows:
+        raise InputError(f"{path}: more than {max_rows} rows (the cap for this file); see greybox.limits")
+    width = len(lines[0][1])
+    values = np.empty((len(lines), width))
+    for j, (number, cells) in enumerate(lines):
+        if len(cells) != width:
+            raise InputError(f"{path}: line {number}: {len(cells)} values, the first row has {width}")
+        for c, cell in enumerate(cells):
+            values[j, c] = csv_number(path, number, str(c + 1), cell)
+    return values
 
 
 def csv_number(path: str | Path, line: int, column: str, text: str) -> float:

@@ -36,11 +36,14 @@ def register(sub) -> None:
     p.add_argument("model", metavar="MODEL.toml")
     p.add_argument("data", metavar="DATA.csv", nargs="+", help="columns r and y (optional u, k, t); several files, a "
                    "folder or a pattern identify one record each (batch mode, SISO)")
-    p.add_argument("--controller", required=True, metavar="CTRL", help="TOML [controller] R, S or design JSON")
-    p.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2", "gm2n", "mimo"), default="rls2",
+    p.add_argument("--controller", required=True, metavar="CTRL", help="TOML [controller] R, S or design JSON; "
+                   "'none' for an open-loop record (--algorithm oe, columns u/u1.. and y/y1.., or a DaISy .dat)")
+    p.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2", "gm2n", "mimo", "oe"), default="rls2",
                    help="the seed's laws (2.26)-(2.29); gm2n: GM-2 normalised like IGM-2 (not in the seed); mimo: the "
-                   "multivariable RLS (2.30), with a state-space controller [controller] A, B, C, D")
-    p.add_argument("--excitation", choices=("reference", "input"), default="reference")
+                   "multivariable RLS (2.30), with a state-space controller [controller] A, B, C, D; oe: offline "
+                   "output-error fit with IPOPT over the whole record (SISO or MIMO, feedthrough allowed)")
+    p.add_argument("--excitation", choices=("reference", "input"), default=None,
+                   help="where r enters the loop (default reference; open loop: the input)")
     p.add_argument("--theta0", nargs="+", action="extend", metavar="NAME=VALUE", help="override θ̂(0)")
     p.add_argument("--schedule", choices=("decreasing", "constant", "variable", "constant_trace"),
                    default="variable", help="RLS-2 / MIMO gain schedule (default variable forgetting)")
@@ -56,6 +59,19 @@ def register(sub) -> None:
     p.add_argument("--passes", type=int, default=1, help="passes over the data")
     p.add_argument("--settle-tol", type=float, default=0.01, metavar="TOL", help="θ̂ has settled when it moves less "
                    "than TOL relative over the last quarter of the last pass (default 0.01)")
+    oe = p.add_argument_group("output-error fit (--algorithm oe) and validation")
+    oe.add_argument("--starts", type=int, default=1, help="IPOPT starts: θ̂(0), then random ones (default 1, at most 100)")
+    oe.add_argument("--seed", type=int, default=0, help="seed of the random starts")
+    oe.add_argument("--estimate-x0", action="store_true", help="estimate the initial state (on validation data too)")
+    oe.add_argument("--weights", choices=("variance", "equal"), default="variance",
+                    help="output weights 1/var(y_i) (default) or 1")
+    oe.add_argument("--max-iter", type=int, default=200, help="IPOPT iterations per start (default 200)")
+    oe.add_argument("--remove-means", action="store_true", help="subtract the training data's means (of the "
+                    "excitation and the outputs) from training and validation data")
+    split = oe.add_mutually_exclusive_group()
+    split.add_argument("--validation", metavar="DATA2", help="validation record (same columns): fit %% by simulation")
+    split.add_argument("--validate", type=float, metavar="FRACTION", help="hold out the last FRACTION (in (0, 1)) of "
+                       "the record for validation, or the last FRACTION samples when it is a whole number ≥ 1")
     add_outputs(p, json_help="write θ̂, Γ(θ̂), the validation and the status as JSON",
                 plot_help="parameter and ε° evolution")
     p.add_argument("--out-dir", metavar="DIR", help="batch mode: folder for <record>.json and summary.csv "
@@ -71,11 +87,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from greybox.errors import InputError
+
+    if args.controller.lower() == "none" and args.excitation == "reference":
+        raise InputError("--controller none (open loop) needs the excitation at the input (--excitation input)")
+    args.excitation = args.excitation or ("input" if args.controller.lower() == "none" else "reference")
     if is_batch(args.data):
         return _run_batch(args)
     if args.out_dir:
-        from greybox.errors import InputError
-
         raise InputError("--out-dir is for batch mode (several records, a folder or a pattern)")
     args.data = args.data[0]
     return _run_one(args)
@@ -148,34 +167,51 @@ def _run_batch(args: argparse.Namespace) -> int:
 
 
 def _run_one(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from fitting.identify import identify, identify_mimo
-    from fitting.io import read_closed_loop_csv, read_state_space_controller
+    from fitting.oe import json_validation, split_record, validate_simulation
+    from greybox.errors import InputError
     from greybox.modelfile import load_model
     from greybox.outputs import save_figure, write_json
-    from greybox.rs import load_controller
 
-    guard([args.model, args.data, args.controller], {"--json": args.json, "--plot": args.plot}, ["--plot"])
+    from .identify_oe import loop_of, record
+
+    inputs = [args.model, args.data] + ([args.controller] if args.controller.lower() != "none" else [])
+    guard(inputs + ([args.validation] if args.validation else []), {"--json": args.json, "--plot": args.plot}, ["--plot"])
     model = load_model(args.model)
     start = _theta0(args, model)
+    if args.algorithm == "oe":
+        from .identify_oe import run_oe
+
+        return _outcome(args.data, run_oe(args, model, start))
+    if args.controller.lower() == "none":
+        raise InputError("--controller none (open loop) is for --algorithm oe; the recursive laws identify in closed "
+                         "loop")
     settings = _settings(args)
-    data = read_closed_loop_csv(args.data, min_samples=10 * model.d0)
-    total = data.y.shape[-1] * args.passes
+    controller = loop_of(args, model, state_space=args.algorithm == "mimo") if args.algorithm == "mimo" or model.is_siso \
+        else None
+    if args.algorithm != "mimo" and not model.is_siso:
+        raise InputError(f"{args.model} has several inputs or outputs: use --algorithm mimo (or oe)")
+    r, y = record(args.data, model, controller, min_samples=10 * model.d0)
+    other = record(args.validation, model, controller, 10) if args.validation else None
+    r, y, rv, yv = split_record(r, y, fraction=args.validate, validation=other, remove_means=args.remove_means)
+    total = y.shape[1] * args.passes
     bar = ProgressBar(total, "identifying") if total > 200_000 else None
     common = dict(excitation=args.excitation, theta0=start, passes=args.passes, model_source=str(args.model),
                   data_source=str(args.data), history=bool(args.plot), progress=bar, settle_tolerance=args.settle_tol)
     if args.algorithm == "mimo":
-        controller = read_state_space_controller(args.controller, model.n_outputs, model.n_inputs)
-        report = identify_mimo(model, controller, np.atleast_2d(data.r), np.atleast_2d(data.y), settings=settings,
-                               **common)
+        report = identify_mimo(model, controller, r, y, settings=settings, **common)
     else:
-        controller = load_controller(args.controller, Ts=model.Ts)  # a controller at another Ts is refused
-        report = identify(model, controller.R, controller.S, data.r, data.y, settings=settings, **common)
+        report = identify(model, *controller, r[0], y[0], settings=settings, **common)
     say(report.text())
     warn(report.warnings)
+    document = report.to_dict()
+    if rv is not None:
+        check = validate_simulation(model, report.result.theta, rv, yv, controller=controller,
+                                    excitation=args.excitation, source=args.validation or f"{args.data} (held out)")
+        say("  validation fit by simulation: " + ", ".join(f"{v:.1f} %" for v in check["fit_percent"]))
+        document["simulation_validation"] = json_validation(check)
     if args.json:
-        write_json(args.json, report.to_dict())
+        write_json(args.json, document)
     if args.plot:
         save_figure(report.plot(), args.plot)
     return _outcome(args.data, report.status)

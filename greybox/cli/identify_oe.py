@@ -1,0 +1,72 @@
+"""``greybox identify --algorithm oe``: the offline output-error fit, and the validation by simulation that any
+identify run can ask for (``--validation``, ``--validate``)."""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import ProgressBar, say, warn
+
+__all__ = ["run_oe", "record", "loop_of"]
+
+
+def loop_of(args: argparse.Namespace, model, *, state_space: bool = False):
+    """The controller of the loop: None (open loop, ``--controller none``), (R, S) or (A_c, B_c, C_c, D_c) (always
+    for a MIMO model or with ``state_space``)."""
+    from fitting.io import read_state_space_controller
+    from greybox.rs import load_controller
+
+    if args.controller.lower() == "none":
+        return None
+    if model.is_siso and not state_space:
+        controller = load_controller(args.controller, Ts=model.Ts)
+        return controller.R, controller.S
+    return read_state_space_controller(args.controller, model.n_outputs, model.n_inputs)
+
+
+def record(path, model, controller, min_samples: int):
+    """(w, y) of a record: the inputs u in open loop, the excitation r in closed loop."""
+    import numpy as np
+
+    from fitting.io import read_closed_loop_csv, read_open_loop_record
+
+    if controller is None:
+        data = read_open_loop_record(path, model.n_inputs, model.n_outputs, min_samples=min_samples)
+        return data.u, data.y
+    data = read_closed_loop_csv(path, min_samples=min_samples)
+    return np.atleast_2d(data.r), np.atleast_2d(data.y)
+
+
+def run_oe(args: argparse.Namespace, model, start) -> str:
+    """Fit, validate, print, write; returns the status."""
+    from fitting.oe import OEReport, fit_output_error, split_record, validate_simulation
+    from greybox.outputs import save_figure, write_json
+
+    if start is not None:
+        model = model.with_parameters(model.parameters.with_theta(start))
+    controller = loop_of(args, model)
+    excitation = args.excitation
+    w, y = record(args.data, model, controller, min_samples=10)
+    other = record(args.validation, model, controller, 10) if args.validation else None
+    w, y, wv, yv = split_record(w, y, fraction=args.validate, validation=other, remove_means=args.remove_means)
+    bar = ProgressBar(args.starts, "fitting") if args.starts > 1 else None
+    result = fit_output_error(model, w, y, controller=controller, excitation=excitation,
+                              estimate_x0=args.estimate_x0, starts=args.starts, seed=args.seed, weights=args.weights,
+                              max_iter=args.max_iter, progress=bar)
+    if wv is not None:
+        source = args.validation or f"{args.data} (last {args.validate:g})"
+        validation = validate_simulation(model, result.theta, wv, yv, controller=controller, excitation=excitation,
+                                         estimate_x0=args.estimate_x0, source=source)
+    else:
+        validation = validate_simulation(model, result.theta, w, y, controller=controller, excitation=excitation,
+                                         estimate_x0=args.estimate_x0, source=f"{args.data} (training)")
+    loop = "open loop" if controller is None else f"closed loop with {args.controller}, excitation at the {excitation}"
+    report = OEReport(model=str(args.model), data=str(args.data), names=model.parameters.free_names, result=result,
+                      loop=loop, validation=validation)
+    say(report.text())
+    warn(result.warnings)
+    if args.json:
+        write_json(args.json, report.to_dict())
+    if args.plot:
+        save_figure(report.plot(), args.plot)
+    return report.status

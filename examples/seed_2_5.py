@@ -15,6 +15,7 @@ import numpy as np
 
 from fitting.paa import ClosedLoopIdentifier, PAASettings
 from greybox.modelfile import load_model
+from greybox.simulation import prbs as _prbs
 from greybox.simulation import simulate_closed_loop
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,12 +24,8 @@ S = np.array([1, -0.6283, -0.3717])
 
 
 def prbs(length, cells=7, divider=2):
-    state = [1] * cells
-    out = []
-    while len(out) < length:
-        out += [1.0 if state[-1] else -1.0] * divider
-        state = [state[6] ^ state[5]] + state[:-1]
-    return np.array(out[:length])
+    """The seed's excitation: a PRBS of 7 cells, each bit held 2 samples (greybox.simulation.prbs)."""
+    return _prbs(length, cells=cells, divider=divider)
 
 
 def main() -> None:

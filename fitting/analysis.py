@@ -24,6 +24,7 @@ from greybox.rs import closed_loop_polynomial, delayed
 from greybox.simulation import simulate_closed_loop
 from greybox.statespace import ParametricStateSpace
 
+CLOSENESS_SAMPLES = 50_000  # the direct closed-loop fit of the closeness check uses at most the last this many
 EXACT_FIT = 1e-9  # rms ε / rms y below which the fit is exact and the uncorrelation test is passed as such
 
 __all__ = ["EXACT_FIT", "convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate", "estimated_closed_loop",
@@ -296,7 +297,8 @@ def closed_loop_comparison(model: ParametricStateSpace, theta: ArrayLike, R: Arr
     orders of q⁻ᵈBR/P, started from least squares) against the closed loop computed from the estimated model — the
     matched pole distances and the largest gap between the two frequency responses (dB). Poles that the data barely
     excite (near z = 0, or nearly cancelled by zeros) are poorly determined by any direct fit: read the response gap
-    first.
+    first. On long records the direct fit uses the last :data:`CLOSENESS_SAMPLES` samples, with the exact Jacobian
+    (filtered regressors).
 
     Parameters
     ----------
@@ -318,6 +320,8 @@ def closed_loop_comparison(model: ParametricStateSpace, theta: ArrayLike, R: Arr
     A_hat, B_hat = model.siso_polynomials(theta)
     num_hat = poly_mul(delayed(B_hat, model.delay), R)
     na, nb = P_hat.size - 1, num_hat.size
+    if y.size > CLOSENESS_SAMPLES:  # the last samples: the direct fit's statistics need no more
+        r, y = r[-CLOSENESS_SAMPLES:], y[-CLOSENESS_SAMPLES:]
     N = y.size
     k0 = max(na, nb)
     cols = [-y[k0 - i : N - i] for i in range(1, na + 1)] + [r[k0 - i : N - i] for i in range(nb)]
@@ -331,9 +335,19 @@ def closed_loop_comparison(model: ParametricStateSpace, theta: ArrayLike, R: Arr
             return np.full(N, 1e3)
         return y - lfilter(c[na:], den, r)
 
+    def jacobian(c):
+        # ŷ = (num/den) r: ∂ŷ/∂b_j = q⁻ʲ r / den, ∂ŷ/∂a_i = −q⁻ⁱ ŷ / den (residual = y − ŷ, so the signs flip)
+        den = np.concatenate([[1.0], c[:na]])
+        if np.max(np.abs(np.roots(den))) >= 1:
+            return np.zeros((N, c.size))
+        y_hat = lfilter(c[na:], den, r)
+        fy, fr = lfilter([1.0], den, y_hat), lfilter([1.0], den, r)
+        shift = lambda v, i: np.concatenate([np.zeros(i), v[: N - i]])  # noqa: E731
+        return np.column_stack([shift(fy, i) for i in range(1, na + 1)] + [-shift(fr, j) for j in range(nb)])
+
     start = coeffs if np.max(np.abs(np.roots(np.concatenate([[1.0], coeffs[:na]])))) < 1 else \
         np.concatenate([P_hat[1:], num_hat])
-    coeffs = least_squares(residual, start, method="lm").x
+    coeffs = least_squares(residual, start, jac=jacobian, method="lm").x
     P_direct = np.concatenate([[1.0], coeffs[:na]])
     num_direct = coeffs[na:]
     poles_hat, poles_direct = poly_roots(P_hat), poly_roots(P_direct)

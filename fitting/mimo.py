@@ -38,7 +38,17 @@ from greybox.polynomials import STABILITY_TOLERANCE
 from greybox.statespace import ParametricStateSpace
 
 from .analysis import EXACT_FIT
-from .paa import PAAResult, PAASettings, RunMonitor, bound_hits, check_record, pinv_step, project
+from .paa import (
+    PAAResult,
+    PAASettings,
+    RunMonitor,
+    accumulators,
+    bound_hits,
+    check_record,
+    fold_record,
+    pinv_step,
+    project,
+)
 
 __all__ = ["MultivariableIdentifier", "closed_loop_matrix", "in_Ds_mimo", "simulate_mimo_closed_loop", "validate_mimo"]
 
@@ -256,8 +266,8 @@ class MultivariableIdentifier:
         Ac, Bc, Cc, Dc = (ca.DM(v) for v in self.controller)
         expandable = self.model.time == "discrete" or self.model.discretization == "euler"
         X = ca.SX if expandable else ca.MX
-        sizes = [("theta", d0), ("F", dim * dim), ("lam", 1), ("hits", d0), ("yh", n * p), ("uh", (n + d) * m),
-                 ("xc", self.nc)]
+        sizes = [("theta", d0), ("F", dim * dim), ("lam", 1), ("hits", d0), ("acc", 3), ("yh", n * p),
+                 ("uh", (n + d) * m), ("xc", self.nc)]
         offsets, pos = {}, 0
         for key, size in sizes:
             offsets[key] = (pos, pos + size)
@@ -303,7 +313,8 @@ class MultivariableIdentifier:
         yh_new = ca.vertcat(y_post.T, yh[:-1, :]) if n > 1 else y_post.T
         uh_new = ca.vertcat(u_new.T, uh[:-1, :]) if n + d > 1 else u_new.T
         lam_next = s.lambda0 * lam[0] + 1 - s.lambda0 if s.schedule == "variable" else lam[0]
-        x_next = ca.vertcat(theta_new, ca.vec(F_new), lam_next, part("hits") + hit, ca.vec(yh_new), ca.vec(uh_new),
+        x_next = ca.vertcat(theta_new, ca.vec(F_new), lam_next, part("hits") + hit,
+                            accumulators(eps_prior, eps_post, theta_new, part("acc")), ca.vec(yh_new), ca.vec(uh_new),
                             xc_new)
         step = ca.Function("mimo_step", [x, z], [x_next, ca.vertcat(eps_prior, eps_post, theta_new)], ["x", "z"],
                            ["x_next", "out"])
@@ -365,25 +376,10 @@ class MultivariableIdentifier:
             raise InputError("r and y must be finite")
         check_record(r, self.d0, self.d + self.n, passes, order=min(self.d0, self._dim))
         x = self.initial_state(theta0)
-        Z = np.vstack([r, y])
         lo, hi = self._offsets["theta"]
         monitor = RunMonitor("mimo", N, passes, self.d0, 1 + np.linalg.norm(x[lo:hi]), self.in_Ds, history)
-        runners = {}
-        p_out = self.p
-        for p in range(passes):
-            x[self._offsets["yh"][0] :] = 0.0
-            for begin in range(0, N, chunk):
-                end = min(begin + chunk, N)
-                k = end - begin
-                if k not in runners:
-                    runners[k] = self.step.fold(k)
-                x_last, O = runners[k](x, Z[:, begin:end])
-                O = np.array(O)
-                monitor.chunk(p, begin, O[:p_out], O[p_out : 2 * p_out], O[2 * p_out :], x[lo:hi])
-                x = np.array(x_last).ravel()
-                if progress is not None:
-                    progress(p * N + end, passes * N)
-            monitor.end_of_pass(p, x[lo:hi])
+        x = fold_record(monitor, self.step, x, np.vstack([r, y]), offsets=self._offsets,
+                        reset=slice(self._offsets["yh"][0], self._size), outputs=self.p, chunk=chunk, progress=progress)
         theta = x[lo:hi]
         rms_prior, rms_post = monitor.rms()
         return PAAResult(algorithm="mimo", theta=theta, gamma=self.model.gamma(theta), samples=N, passes=passes,

@@ -52,7 +52,8 @@ from greybox.validate import shorten
 
 __all__ = ["AdaptationLaw", "RLS2", "IGM1", "IGM2", "GM2", "GM2N", "PAASettings", "PAAResult", "ClosedLoopIdentifier",
            "ALGORITHMS", "SCHEDULES", "run_numpy", "pinv_step", "check_record", "excitation_rank", "project",
-           "bound_hits", "predictor_memory", "RunMonitor", "gain_bound", "SETTLE_FRACTION"]
+           "bound_hits", "predictor_memory", "RunMonitor", "fold_record", "accumulators", "gain_bound",
+           "SETTLE_FRACTION"]
 
 OUTSIDE_DS_CHUNKS = 3  # D_s is checked at every chunk end (8192 samples); three in a row outside is divergence
 PE_TOLERANCE = 1e-9  # relative eigenvalue below which the excitation's autocorrelation matrix is singular
@@ -684,8 +685,8 @@ class RunMonitor:
         self.eps_hist: list = []
         self.theta_hist: list = []
         self.settle: list = []
-        self.sq_prior = self.sq_post = 0.0
-        self.count = 0
+        self.sums = np.zeros(3)  # Σ‖ε°‖², Σ‖ε‖² over the last pass, max ‖θ̂‖² (the step's own accumulators)
+        self.outputs = 1
         self.outside = 0  # consecutive chunk ends with the estimated loop outside D_s
         self.left_at: int | None = None  # first sample of the current run of outside checks
         self.last_inside: np.ndarray | None = None
@@ -700,12 +701,8 @@ class RunMonitor:
             raise ComputationError(f"{self.name}: θ̂ diverged at sample {k} (non-finite or exploding); try a smaller "
                                    "gain (alpha, alpha1, f0) or more forgetting control")
         m = thetas.shape[1]
-        if p == self.passes - 1:
-            self.sq_prior += float(np.sum(eps_prior**2))
-            self.sq_post += float(np.sum(eps_post**2))
-            self.count += eps_prior.size
-            if begin + m > self.N - self.window:
-                self.settle.append(thetas[:, max(self.N - self.window - begin, 0):])
+        if p == self.passes - 1 and begin + m > self.N - self.window:
+            self.settle.append(thetas[:, max(self.N - self.window - begin, 0):])
         if self.history:
             self.eps_hist.append(eps_prior)
             self.theta_hist.append(thetas.T)
@@ -745,8 +742,97 @@ class RunMonitor:
 
     def rms(self) -> tuple[float, float]:
         """rms ε° and ε over the last pass."""
-        n = max(self.count, 1)
-        return math.sqrt(self.sq_prior / n), math.sqrt(self.sq_post / n)
+        n = max(self.N * self.outputs, 1)
+        return math.sqrt(self.sums[0] / n), math.sqrt(self.sums[1] / n)
+
+    def in_window(self, p: int, begin: int, end: int) -> bool:
+        """The chunk overlaps the settle window of the last pass (its θ̂(k) are kept)."""
+        return p == self.passes - 1 and end > self.N - self.window
+
+    def light_ok(self, theta: np.ndarray, peak: float) -> bool:
+        """After a chunk folded without per-sample outputs: True when nothing needs the samples (θ̂ finite, below
+        the divergence bound, inside D_s); False asks for the chunk again with its outputs."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            fine = bool(np.all(np.isfinite(theta)) and peak <= (1e6 * self.start_norm) ** 2)
+        if not fine or not self.in_Ds(theta):
+            return False
+        self.outside, self.left_at = 0, None
+        return True
+
+
+def accumulators(eps_prior, eps_post, theta_new, acc):
+    """The step's running Σ‖ε°‖², Σ‖ε‖² and max ‖θ̂‖² (symbolic), so that a chunk folded without per-sample outputs
+    still gives the last pass's rms and the divergence watch."""
+    return ca.vertcat(acc[0] + ca.sumsqr(eps_prior), acc[1] + ca.sumsqr(eps_post), ca.fmax(acc[2], ca.sumsqr(theta_new)))
+
+
+def fold_record(monitor: RunMonitor, step: ca.Function, x: np.ndarray, Z: np.ndarray, *, offsets: dict, reset: slice,
+                outputs: int, chunk: int, progress=None) -> np.ndarray:
+    """Run ``monitor.passes`` passes of ``step`` over the record Z in chunks: a chunk is folded without its per-sample
+    outputs (no conversion, no stacking) unless the histories are kept, it overlaps the settle window, or its end
+    needs the samples (divergence, D_s), in which case it is folded again from the same state with its outputs.
+
+    Parameters
+    ----------
+    monitor : RunMonitor
+        The run's bookkeeping.
+    step : casadi.Function
+        (x, z) → (x_next, [ε°, ε, θ̂]).
+    x : numpy.ndarray
+        The initial state.
+    Z : numpy.ndarray
+        The record, rows × N.
+    offsets : dict
+        The state layout (``theta`` and ``acc`` are read).
+    reset : slice
+        The predictor's loop state, cleared at each pass.
+    outputs : int
+        ε° rows (outputs of the model).
+    chunk : int
+        Samples per fold.
+    progress : callable, optional
+        ``progress(done, total)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The final state.
+    """
+    theta, acc = slice(*offsets["theta"]), slice(*offsets["acc"])
+    xs, zs = ca.MX.sym("x", step.size1_in(0)), ca.MX.sym("z", step.size1_in(1))
+    light_step = ca.Function("light", [xs, zs], [step(xs, zs)[0]])
+    runners: dict = {}
+
+    def runner(kind: str, m: int) -> ca.Function:
+        if (kind, m) not in runners:
+            runners[kind, m] = (step if kind == "full" else light_step).fold(m)
+        return runners[kind, m]
+
+    N = Z.shape[1]
+    total, done = monitor.passes * N, 0
+    for p in range(monitor.passes):
+        x[reset] = 0.0
+        x[acc] = 0.0
+        for begin in range(0, N, chunk):
+            end = min(begin + chunk, N)
+            m = end - begin
+            full = monitor.history or monitor.in_window(p, begin, end)
+            if not full:
+                x_next = np.array(runner("light", m)(x, Z[:, begin:end])).ravel()
+                full = not monitor.light_ok(x_next[theta], x_next[acc][2])
+                if not full:
+                    x = x_next
+            if full:
+                x_last, O = runner("full", m)(x, Z[:, begin:end])
+                O = np.array(O)
+                monitor.chunk(p, begin, O[:outputs], O[outputs : 2 * outputs], O[2 * outputs :], x[theta])
+                x = np.array(x_last).ravel()
+            done += m
+            if progress is not None:
+                progress(done, total)
+        monitor.end_of_pass(p, x[theta])
+    monitor.sums, monitor.outputs = x[acc].copy(), outputs
+    return x
 
 
 class ClosedLoopIdentifier:
@@ -803,7 +889,7 @@ class ClosedLoopIdentifier:
 
     # -- the symbolic step ------------------------------------------------------------------------------------------
     def _layout(self) -> tuple[dict[str, tuple[int, int]], int]:
-        sizes = {"theta": self.d0, "lam": 1, "yh": self.ny, "uh": self.nu, "rh": self.nr, "hits": self.d0,
+        sizes = {"theta": self.d0, "lam": 1, "yh": self.ny, "uh": self.nu, "rh": self.nr, "hits": self.d0, "acc": 3,
                  **self.law.blocks(self.n, self.d0, self.ny, self.nu)}
         offsets, pos = {}, 0
         for key, size in sizes.items():
@@ -839,7 +925,7 @@ class ClosedLoopIdentifier:
                  - sum(self.S[i] * uh[i - 1] for i in range(1, self.S.size))) / self.S[0]
         uh_new = ca.vertcat(u_new, uh[:-1])
         x_next = ca.vertcat(theta_new, lam_next, yh_new, uh_new, rh_new, part("hits") + hit,
-                            *(own_next[key] for key in own))
+                            accumulators(eps_prior, eps_post, theta_new, part("acc")), *(own_next[key] for key in own))
         step = ca.Function("cloe_step", [x, z], [x_next, ca.vertcat(eps_prior, eps_post, theta_new)], ["x", "z"],
                            ["x_next", "out"])
         self.step = compiled(step, optimize="-O3") if self._expandable() else step
@@ -924,28 +1010,10 @@ class ClosedLoopIdentifier:
         lo, hi = self._offsets["theta"]
         monitor = RunMonitor(self.algorithm, r.size, passes, self.d0, 1 + np.linalg.norm(x[lo:hi]), self._in_Ds,
                              history)
-        Z = np.vstack([r, y])
+        reset = slice(self._offsets["yh"][0], self._offsets["rh"][1])  # each pass restarts the predictor loop
+        x = fold_record(monitor, self.step, x, np.vstack([r, y]), offsets=self._offsets, reset=reset, outputs=1,
+                        chunk=chunk, progress=progress)
         N = r.size
-        runners: dict[int, ca.Function] = {}
-        total = passes * N
-        done = 0
-        for p in range(passes):
-            x[self._offsets["yh"][0] : self._offsets["rh"][1]] = 0.0  # each pass restarts the predictor loop
-            for begin in range(0, N, chunk):
-                end = min(begin + chunk, N)
-                m = end - begin
-                if m not in runners:
-                    # fold: the state is carried through the chunk and only the last one is returned; the per-sample
-                    # outputs (ε°, ε, θ̂) are stacked
-                    runners[m] = self.step.fold(m)
-                x_last, O = runners[m](x, Z[:, begin:end])
-                O = np.array(O)
-                monitor.chunk(p, begin, O[:1], O[1:2], O[2:], x[lo:hi])
-                x = np.array(x_last).ravel()
-                done += m
-                if progress is not None:
-                    progress(done, total)
-            monitor.end_of_pass(p, x[lo:hi])
         theta = x[lo:hi]
         eps = np.concatenate([e.ravel() for e in monitor.eps_hist]) if history else None
         thist = np.vstack(monitor.theta_hist) if history else None
@@ -984,11 +1052,11 @@ def gain_bound(identifier: ClosedLoopIdentifier, r: ArrayLike, y: ArrayLike, the
     dict or None
         ``{"gain": name, "value": the law's gain, "bound": the estimate, "exceeded": bool}``.
     """
-    from scipy.signal import lfilter
-
     law = identifier.law
     if law.name not in ("gm2", "igm1"):
         return None
+    from scipy.signal import lfilter
+
     r = np.asarray(r, dtype=float).ravel()
     y = np.asarray(y, dtype=float).ravel()
     u = lfilter(identifier.T, identifier.S, r) - lfilter(identifier.R, identifier.S, y)

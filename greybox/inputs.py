@@ -204,9 +204,10 @@ def read_numeric_csv(path: str | Path, *, select=None, example: str = "r, y, ...
                      text: str | None = None) -> tuple[list[str], np.ndarray]:
     """A CSV file of a header row and numbers: the header and a rows × columns array, every cell a finite number.
 
-    The common path is numpy's C parser (2·10⁶ rows × 3 columns in about a second); when it refuses the file or a
-    cell is not finite, the file is read again cell by cell to name the line and column (:func:`csv_number`'s rules:
-    a non-numeric, NaN or infinite cell, a row with another number of fields).
+    The common path is numpy's C parser over every column (2·10⁶ rows × 3 columns in under a second); when it
+    refuses the file (a non-numeric cell anywhere, a row of another width) or a selected cell is not finite, the file
+    is read again cell by cell, which checks only the selected columns and names the line and column of a bad cell
+    (:func:`csv_number`'s rules).
 
     Parameters
     ----------
@@ -247,13 +248,14 @@ def read_numeric_csv(path: str | Path, *, select=None, example: str = "r, y, ...
     if header and not all(_is_number(c) for c in header) and '"' not in first:
         names = header if select is None else select(header)
         index = [header.index(c) for c in names]
-        try:
-            values = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, comments=None, quotechar='"', dtype=float,
-                                usecols=index) if index else np.empty((0, 0))
+        try:  # every column, so that a row of another width is refused by the parser itself
+            values = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, comments=None, quotechar='"', dtype=float)
         except ValueError:
             values = None
-        if values is not None and values.size and np.all(np.isfinite(values)) and _same_width(body, len(header)):
-            return header, values.reshape(-1, len(index))
+        if values is not None and values.size and values.shape[1] == len(header):
+            values = values[:, index]
+            if np.all(np.isfinite(values)):
+                return header, np.ascontiguousarray(values)
     header, rows = read_csv_table(path, example=example, max_rows=max_rows, text=text)
     names = header if select is None else select(header)
     index = [header.index(c) for c in names]
@@ -264,12 +266,6 @@ def read_numeric_csv(path: str | Path, *, select=None, example: str = "r, y, ...
         for k, c in enumerate(index):
             values[j, k] = csv_number(path, line, header[c], row[c])
     return header, values
-
-
-def _same_width(body: str, width: int) -> bool:
-    """Every non-blank line has ``width`` fields (commas + 1), the check loadtxt skips with ``usecols``."""
-    counts = {line.count(",") for line in body.splitlines() if line.strip()}
-    return counts <= {width - 1}
 
 
 def read_whitespace_table(path: str | Path, *, max_rows: int | None = None) -> np.ndarray:

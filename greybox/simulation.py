@@ -29,7 +29,7 @@ from .polynomials import as_poly, poly_mul
 from .rs import closed_loop_polynomial, delayed
 from .validate import finite_array
 
-__all__ = ["ClosedLoopResponse", "simulate_closed_loop"]
+__all__ = ["prbs", "ClosedLoopResponse", "simulate_closed_loop"]
 
 
 @dataclass(frozen=True)
@@ -134,3 +134,50 @@ def simulate_closed_loop(
         u = lfilter(AS, P, r) - lfilter(AR, P, p)
     t = np.arange(r.size) * (1.0 if Ts is None else float(Ts))
     return ClosedLoopResponse(t=t, r=r, u=u, y=y, P=P)
+
+
+# feedback taps (1-based cells) of maximum-length shift registers, x^n + … + 1
+_PRBS_TAPS = {3: (3, 2), 4: (4, 3), 5: (5, 3), 6: (6, 5), 7: (7, 6), 8: (8, 6, 5, 4), 9: (9, 5), 10: (10, 7),
+              11: (11, 9)}
+
+
+def prbs(length: int, *, cells: int = 7, divider: int = 1) -> np.ndarray:
+    """A maximum-length pseudo-random binary sequence of ±1 (Landau's identification excitation): an n-cell shift
+    register with feedback taps of a primitive polynomial (x⁷ + x⁶ + 1 for 7 cells), all cells 1 at the start, each
+    bit held ``divider`` samples; the period is (2ⁿ − 1)·divider.
+
+    Parameters
+    ----------
+    length : int
+        Samples.
+    cells : int
+        Register length n, 3 … 11.
+    divider : int
+        Samples per bit (≥ 1).
+
+    Returns
+    -------
+    numpy.ndarray
+
+    Raises
+    ------
+    InputError
+        For an unsupported register length, a divider below 1 or a length beyond the record cap.
+    """
+    from .limits import MAX_RECORD, check_cap
+
+    if cells not in _PRBS_TAPS:
+        raise InputError(f"cells must be one of {sorted(_PRBS_TAPS)}, got {cells!r}")
+    if isinstance(divider, bool) or int(divider) != divider or divider < 1:
+        raise InputError(f"divider must be a whole number of at least 1, got {divider!r}")
+    check_cap(int(length), MAX_RECORD, "PRBS length")
+    taps = _PRBS_TAPS[cells]
+    state = [1] * cells
+    bits = []
+    while len(bits) * divider < length:
+        bits.append(1.0 if state[-1] else -1.0)
+        feedback = 0
+        for t in taps:
+            feedback ^= state[t - 1]
+        state = [feedback] + state[:-1]
+    return np.repeat(np.array(bits), int(divider))[: int(length)]

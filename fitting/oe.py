@@ -28,15 +28,13 @@ from numpy.typing import ArrayLike
 
 from greybox.errors import ComputationError, InputError
 from greybox.interrupt import deferred_interrupt, stop_callback
-from greybox.limits import MAX_RECORD, check_cap
+from greybox.limits import MAX_OE_SAMPLES, MAX_RECORD, MAX_SOLVER_ITERATIONS, MAX_STARTS, check_cap
 from greybox.polynomials import as_poly
 from greybox.statespace import ParametricStateSpace
 
 __all__ = ["LoopSimulator", "OEResult", "OEReport", "OutputErrorFit", "fit_output_error", "fit_percent",
-           "validate_simulation", "json_validation", "compare_figure", "split_record", "MAX_STARTS", "WEIGHTS"]
+           "validate_simulation", "json_validation", "compare_figure", "split_record", "WEIGHTS"]
 
-MAX_STARTS = 100
-MAX_IPOPT_ITERATIONS = 10_000
 WEIGHTS = ("variance", "equal")
 
 
@@ -325,7 +323,7 @@ class OutputErrorFit:
         w, y = np.atleast_2d(np.asarray(w, float)), np.atleast_2d(np.asarray(y, float))
         if weights not in WEIGHTS:
             raise InputError(f"weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
-        check_cap(max_iter, MAX_IPOPT_ITERATIONS, "max_iter")
+        check_cap(max_iter, MAX_SOLVER_ITERATIONS, "max_iter")
         if model.d0 == 0:
             raise InputError("the model has no free parameters to fit")
         if y.shape[0] != model.n_outputs:
@@ -335,6 +333,8 @@ class OutputErrorFit:
         if not (np.all(np.isfinite(w)) and np.all(np.isfinite(y))):
             raise InputError("the record must be finite")
         N = y.shape[1]
+        check_cap(N * y.shape[0], MAX_OE_SAMPLES, "samples × outputs of an output-error fit",
+                  cost="its Jacobian holds that many rows per parameter")
         n_x = model.d0 + (model.n_states if estimate_x0 else 0)
         if N * y.shape[0] <= n_x:
             raise InputError(f"{N} samples × {y.shape[0]} outputs do not determine {n_x} unknowns")
@@ -371,9 +371,11 @@ class OutputErrorFit:
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         self.interrupt = deferred_interrupt()
         self._stop = stop_callback(nx, 0, 0, self.interrupt)  # kept: IPOPT calls it by reference
+        # the bounds are physical and usually inactive: start the barrier small and keep the start where it is
         opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
                 "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": self.max_iter, "hess_lag": hess,
-                "calc_lam_p": False, "ipopt.mu_strategy": "adaptive", "show_eval_warnings": False,
+                "calc_lam_p": False, "ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8,
+                "show_eval_warnings": False,
                 "iteration_callback": self._stop}
         self.solver = ca.nlpsol("oe_fit", "ipopt", {"x": X, "f": f}, opts)
         lower, upper = model.parameters.bounds()
@@ -404,10 +406,20 @@ class OutputErrorFit:
         with self.interrupt:
             sol = self.solver(x0=start, lbx=self.lbx, ubx=self.ubx)
         stats = self.solver.stats()
-        return {"x": np.array(sol["x"]).ravel(), "cost": float(sol["f"]), "status": stats.get("return_status", "?"),
+        x, cost = np.array(sol["x"]).ravel(), float(sol["f"])
+        begin = self._cost(start)
+        if not (cost <= begin):  # IPOPT can end above its start (restoration, iteration limit): keep the start
+            x, cost = start, begin
+        return {"x": x, "cost": cost, "status": stats.get("return_status", "?"),
                 "iterations": int(stats.get("iter_count", 0)),
                 "success": bool(stats.get("success")) or stats.get("return_status") in
                 ("Solve_Succeeded", "Solved_To_Acceptable_Level")}
+
+    def _cost(self, x: np.ndarray) -> float:
+        with np.errstate(all="ignore"):
+            E = np.array(self.residual(x)[0]).ravel()
+            value = 0.5 * float(E @ E)
+        return value if math.isfinite(value) else math.inf
 
     def cost_at(self, theta: np.ndarray) -> float:
         """½ Σ w e² / N at θ (x0 = 0); inf when the simulation overflows.
@@ -421,11 +433,7 @@ class OutputErrorFit:
         -------
         float
         """
-        x = np.concatenate([np.asarray(theta, float) / self.scale, np.zeros(self.nx - self.model.d0)])
-        with np.errstate(all="ignore"):
-            E = np.array(self.residual(x)[0]).ravel()
-            value = 0.5 * float(E @ E)
-        return value if math.isfinite(value) else math.inf
+        return self._cost(np.concatenate([np.asarray(theta, float) / self.scale, np.zeros(self.nx - self.model.d0)]))
 
     def starts(self, count: int, seed: int = 0) -> list[np.ndarray]:
         """θ(0) and ``count − 1`` random starts with a finite cost (the simulated loop does not overflow): uniform
@@ -479,7 +487,7 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
     estimate_x0 : bool
         Estimate the plant's initial state.
     starts : int
-        Number of starts (1 … :data:`MAX_STARTS`).
+        Number of starts (1 … :data:`greybox.limits.MAX_STARTS`).
     seed : int
         Seed of the random starts.
     weights : {"variance", "equal"}

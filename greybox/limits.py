@@ -24,6 +24,9 @@ MAX_MULTIPLICITY            100          multiplicity of a pole, harmonics of an
 MAX_SIMULATION_SAMPLES      20 000 000   duration × fs of one focus-loop simulation (five signals kept per sample)
 MAX_STATE_SPACE             2 000        states of a system given to balanced truncation (O(n³) Lyapunov solves)
 MAX_JOBS                    256          parallel processes
+MAX_OE_SAMPLES              1 000 000    samples × outputs of an output-error fit (its Jacobian is that × parameters)
+MAX_STARTS                  100          starts of an output-error fit
+MAX_SOLVER_ITERATIONS       10 000       IPOPT iterations per start of an output-error fit
 ==========================  ===========  =====================================================================
 """
 
@@ -35,7 +38,7 @@ from .validate import shorten
 __all__ = ["MAX_DELAY", "MAX_DIMENSION", "MAX_PARAMETERS", "MAX_COEFFICIENTS", "MAX_RECORD", "MAX_PASS_SAMPLES",
            "MAX_SCURVE_POINTS", "MAX_CSV_BYTES", "MAX_CELL", "MAX_YOULA_ORDER", "MAX_GRID_POINTS", "MAX_PLANTS",
            "MAX_ITERATIONS", "MAX_MULTIPLICITY", "MAX_SIMULATION_SAMPLES", "MAX_STATE_SPACE", "MAX_JOBS",
-           "check_cap"]
+           "MAX_OE_SAMPLES", "MAX_STARTS", "MAX_SOLVER_ITERATIONS", "check_cap"]
 
 MAX_DELAY = 1_000
 MAX_DIMENSION = 64
@@ -54,6 +57,9 @@ MAX_MULTIPLICITY = 100
 MAX_SIMULATION_SAMPLES = 20_000_000
 MAX_STATE_SPACE = 2_000
 MAX_JOBS = 256
+MAX_OE_SAMPLES = 1_000_000
+MAX_STARTS = 100
+MAX_SOLVER_ITERATIONS = 10_000
 
 
 def check_cap(value: float, cap: float, where: str, *, cost: str = "") -> None:

@@ -159,13 +159,17 @@ def test_identify_mimo_from_csv(tmp_path):
            "[matrices]\nA = [[\"a\", 1], [\"-c\", 0]]\nB = [[1], [0]]\nC = [[\"g1\", 0], [0, \"g2\"]]\n")
     (tmp_path / "two.toml").write_text(doc)
     proc = run("identify", "two.toml", "mimo.csv", "--controller", "K.toml", "--algorithm", "mimo", "--f0", "10",
-               "--schedule", "decreasing", "--passes", "2", "--json", "m.json", cwd=tmp_path)
+               "--schedule", "decreasing", "--passes", "2", "--json", "m.json", "--plot", "m.png", "--validation", "mimo.csv",
+               cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "m.png").read_bytes()[:4] == b"\x89PNG"  # the MIMO plot is drawn, not skipped
     data = json.loads((tmp_path / "m.json").read_text())
     got = np.array([data["theta"][k] for k in ("a", "c", "g1", "g2")])
     assert np.all(np.abs(got - truth) <= 0.05 * truth), got
     assert data["validation"]["in_Ds"] and data["status"] == "converged"
     assert np.array(data["gamma"]["b"]).shape == (2, 1, 2)
+    assert len(data["validation"]["uncorrelation"]["rn"]) == 2  # per output
+    assert min(data["simulation_validation"]["fit_percent"]) > 90 and data["simulation_validation"]["samples"] == 4000
     (tmp_path / "bad.toml").write_text("[controller]\nD = [[0.3]]\n")
     assert_one_line_error(run("identify", "two.toml", "mimo.csv", "--controller", "bad.toml", "--algorithm", "mimo",
                               cwd=tmp_path), 2, "bad.toml", "D is 1×1, expected 1×2")

@@ -1,0 +1,86 @@
+"""`greybox identify --algorithm oe` through the console script: open-loop CSV and DaISy records, validation,
+JSON, plot and the error paths."""
+
+import json
+
+import numpy as np
+import pytest
+from cli_helpers import assert_one_line_error, run
+from conftest import DATA
+from scipy.signal import lfilter
+
+MODEL = """[model]
+time = "continuous"
+Ts = 0.1
+[parameters]
+k = { value = 1.0, min = 0.01, max = 100 }
+a = { value = 1.0, min = 0.001, max = 100 }
+[matrices]
+F = [["-a"]]
+G = [["k*a"]]
+C = [[1]]
+"""
+
+
+@pytest.fixture
+def open_loop(tmp_path):
+    """y = k a/(s + a) u sampled by ZOH at 0.1 s, k = 2, a = 0.3, noise 0.02."""
+    rng = np.random.default_rng(0)
+    u = np.repeat(rng.standard_normal(120), 10)
+    e = np.exp(-0.3 * 0.1)
+    y = lfilter([0, 2 * (1 - e)], [1, -e], u) + 0.02 * rng.standard_normal(u.size)
+    (tmp_path / "lag.toml").write_text(MODEL)
+    (tmp_path / "ol.csv").write_text("t,u,y\n" + "\n".join(f"{0.1 * k:.1f},{a:.10g},{b:.10g}"
+                                                           for k, (a, b) in enumerate(zip(u, y))))
+    (tmp_path / "ol.dat").write_text("\n".join(f"  {a:.7e}\t{b:.7e}" for a, b in zip(u, y)))
+    return tmp_path
+
+
+def test_open_loop_fit_with_validation(open_loop):
+    proc = run("identify", "lag.toml", "ol.csv", "--controller", "none", "--algorithm", "oe", "--validate", "0.25",
+               "--starts", "2", "--estimate-x0", "--json", "oe.json", "--plot", "oe.png", cwd=open_loop)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((open_loop / "oe.json").read_text())
+    assert doc["status"] == "converged" and doc["loop"] == "open loop" and doc["samples"] == 900
+    assert doc["theta"]["k"] == pytest.approx(2.0, rel=0.02) and doc["theta"]["a"] == pytest.approx(0.3, rel=0.05)
+    assert 0 < doc["theta_std"]["k"] < 0.05 and doc["correlation"]["names"] == ["k", "a"]
+    assert doc["validation"]["samples"] == 300 and doc["validation"]["fit_percent"][0] > 95
+    assert len(doc["starts"]) == 2 and "y_hat" not in doc["validation"]
+    assert (open_loop / "oe.png").read_bytes()[:4] == b"\x89PNG"
+    assert "validation fit" in proc.stdout and "±" in proc.stdout
+
+
+def test_daisy_dat_record_and_validation_file(open_loop):
+    proc = run("identify", "lag.toml", "ol.dat", "--controller", "none", "--algorithm", "oe", "--validation",
+               "ol.csv", "--estimate-x0", "--json", "d.json", cwd=open_loop)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((open_loop / "d.json").read_text())
+    assert doc["validation"]["data"] == "ol.csv" and len(doc["x0"]) == 1
+
+
+@pytest.mark.parametrize("args, fragments", [
+    (["ol.csv", "--controller", "none"], ["--controller none (open loop) is for --algorithm oe"]),
+    (["ol.csv", "--controller", "none", "--algorithm", "oe", "--excitation", "reference"],
+     ["needs the excitation at the input"]),
+    (["ol.csv", "--controller", "none", "--algorithm", "oe", "--validate", "1.5"], ["validate must be"]),
+    (["ol.csv", "--controller", "none", "--algorithm", "oe", "--starts", "1000"], ["starts = 1000 exceeds the cap"]),
+    (["bad.dat", "--controller", "none", "--algorithm", "oe"], ["bad.dat", "3 columns", "1 inputs then 1 outputs"]),
+    (["bad.csv", "--controller", "none", "--algorithm", "oe"], ["bad.csv", "line 3, column 'y'", "not a number"]),
+    (["noy.csv", "--controller", "none", "--algorithm", "oe"], ["noy.csv", "expected column y"]),
+])
+def test_oe_bad_input(open_loop, args, fragments):
+    (open_loop / "bad.dat").write_text("1 2 3\n4 5 6\n")
+    (open_loop / "bad.csv").write_text("u,y\n1,2\n3,x\n" + "1,2\n" * 20)
+    (open_loop / "noy.csv").write_text("u,z\n" + "1,2\n" * 20)
+    assert_one_line_error(run("identify", "lag.toml", *args, cwd=open_loop), 2, *fragments)
+
+
+def test_closed_loop_oe_on_the_shipped_seed_record(tmp_path):
+    proc = run("identify", DATA / "seed_plant.toml", DATA / "seed_record.csv", "--controller",
+               DATA / "seed_controller.toml", "--algorithm", "oe", "--theta0", "theta1=0.3", "theta2=1.0", "theta3=0",
+               "theta4=-0.5", "--json", "s.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((tmp_path / "s.json").read_text())
+    theta = np.array([doc["theta"][k] for k in ("theta1", "theta2", "theta3", "theta4")])
+    std = np.array([doc["theta_std"][k] for k in ("theta1", "theta2", "theta3", "theta4")])
+    assert np.all(np.abs(theta - [0.6, 2.1, -0.5, -1.2]) < 4 * std + 1e-3)

@@ -552,8 +552,7 @@ def _result(problem: OutputErrorFit, best: dict, runs: list, seconds: float) -> 
         cov = None
     if cov is None:
         std = np.full(d0, np.nan)
-        corr = np.full((d0, d0), np.nan)
-        warnings.append("JᵀWJ is singular at θ̂: some parameter combinations are not determined by the record")
+        corr = np.full((d0, d0), np.nan)  # the status says why
     else:
         std = np.sqrt(np.clip(np.diag(cov)[:d0], 0, None))
         corr = cov[:d0, :d0] / np.outer(std, std) if np.all(std > 0) else np.full((d0, d0), np.nan)
@@ -721,13 +720,14 @@ class OEReport:
 
     def to_dict(self) -> dict:
         """model, data, algorithm, loop, theta, theta_std, correlation, x0, fit_percent (training), validation,
-        starts, solver_status, iterations, seconds, status, warnings."""
+        starts, solver_status, iterations, seconds, status, warnings (undetermined standard errors are null)."""
         r = self.result
         names = list(self.names)
+        finite = lambda v: float(v) if math.isfinite(v) else None  # noqa: E731 - undetermined: null in the JSON
         return {"model": self.model, "data": self.data, "algorithm": "oe", "loop": self.loop,
                 "samples": int(r.y_hat.shape[1]), "theta": dict(zip(names, map(float, r.theta))),
-                "theta_std": dict(zip(names, map(float, r.theta_std))),
-                "correlation": {"names": names, "matrix": np.asarray(r.correlation).tolist()},
+                "theta_std": dict(zip(names, map(finite, r.theta_std))),
+                "correlation": {"names": names, "matrix": [[finite(v) for v in row] for row in np.asarray(r.correlation)]},
                 "x0": None if r.x0 is None else r.x0.tolist(), "cost": r.cost, "rms": r.rms,
                 "fit_percent": r.fit_percent, "validation": json_validation(self.validation), "starts": r.starts,
                 "solver_status": r.solver_status, "iterations": r.iterations, "seconds": r.seconds,

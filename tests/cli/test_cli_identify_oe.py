@@ -84,3 +84,13 @@ def test_closed_loop_oe_on_the_shipped_seed_record(tmp_path):
     theta = np.array([doc["theta"][k] for k in ("theta1", "theta2", "theta3", "theta4")])
     std = np.array([doc["theta_std"][k] for k in ("theta1", "theta2", "theta3", "theta4")])
     assert np.all(np.abs(theta - [0.6, 2.1, -0.5, -1.2]) < 4 * std + 1e-3)
+
+
+def test_an_undetermined_parameter_is_null_and_not_converged(open_loop):
+    """k does not enter this model (G = a): JᵀWJ is singular, its standard error is null in the JSON, exit 1."""
+    (open_loop / "bad_model.toml").write_text(MODEL.replace('G = [["k*a"]]', 'G = [["a"]]'))
+    proc = run("identify", "bad_model.toml", "ol.csv", "--controller", "none", "--algorithm", "oe", "--json",
+               "n.json", cwd=open_loop)
+    assert_one_line_error(proc, 1, "not converged", "JᵀWJ is singular")
+    doc = json.loads((open_loop / "n.json").read_text())
+    assert doc["theta_std"]["k"] is None and doc["status"].startswith("not converged")

@@ -1,42 +1,57 @@
-"""fitting: closed-loop identification of greybox models (the methods layer; imports the core only).
+"""fitting: identification of greybox models (the methods layer; imports the core only).
 
-Recursive closed-loop output-error parameter adaptation — RLS-2, IGM-1, IGM-2, GM-2 as strategy objects behind one
-interface (:mod:`.paa`), the multivariable law (2.30) (:mod:`.mimo`) — its analysis (convexity, SPR, D_s,
-validation, bias; :mod:`.analysis`), one-call identification with a report (:mod:`.identify`) and closed-loop record
-I/O (:mod:`.io`).
+Recursive closed-loop output-error parameter adaptation — the seed's RLS-2, IGM-1, IGM-2 and GM-2 (2.26–2.29) as
+strategy objects behind one interface, and GM-2N (:mod:`.paa`), the multivariable law (2.30) (:mod:`.mimo`) — its
+analysis (convexity, SPR, D_s, validation, bias; :mod:`.analysis`), one-call identification with a verdict that gates
+on validation (:mod:`.identify`), offline output-error fitting with IPOPT, open or closed loop, SISO or MIMO
+(:mod:`.oe`), and record I/O (closed-loop CSV, open-loop CSV and DaISy ``.dat``; :mod:`.io`).
 """
 
 from .analysis import (
-                       bias_integrand,
-                       closed_loop_comparison,
-                       convexity,
-                       estimated_closed_loop,
-                       in_Ds,
-                       spr_check,
-                       spr_check_mimo,
-                       validate,
+    bias_integrand,
+    closed_loop_comparison,
+    convexity,
+    estimated_closed_loop,
+    in_Ds,
+    spr_check,
+    spr_check_mimo,
+    validate,
 )
-from .identify import IdentificationReport, identify, identify_mimo
-from .io import ClosedLoopData, read_closed_loop_csv, read_state_space_controller
-from .mimo import MultivariableIdentifier, closed_loop_matrix, in_Ds_mimo
+from .identify import IdentificationReport, identify, identify_mimo, verdict
+from .io import ClosedLoopData, OpenLoopData, read_closed_loop_csv, read_open_loop_record, read_state_space_controller
+from .mimo import MultivariableIdentifier, closed_loop_matrix, in_Ds_mimo, simulate_mimo_closed_loop, validate_mimo
+from .oe import (
+    LoopSimulator,
+    OEReport,
+    OEResult,
+    OutputErrorFit,
+    fit_output_error,
+    fit_percent,
+    split_record,
+    validate_simulation,
+)
 from .paa import (
-                       ALGORITHMS,
-                       GM2,
-                       IGM1,
-                       IGM2,
-                       RLS2,
-                       SCHEDULES,
-                       AdaptationLaw,
-                       ClosedLoopIdentifier,
-                       PAAResult,
-                       PAASettings,
-                       run_numpy,
+    ALGORITHMS,
+    GM2,
+    GM2N,
+    IGM1,
+    IGM2,
+    RLS2,
+    SCHEDULES,
+    AdaptationLaw,
+    ClosedLoopIdentifier,
+    PAAResult,
+    PAASettings,
+    gain_bound,
+    run_numpy,
 )
 
 __all__ = [
-    "ALGORITHMS", "AdaptationLaw", "ClosedLoopData", "ClosedLoopIdentifier", "GM2", "IGM1", "IGM2",
-    "IdentificationReport", "MultivariableIdentifier", "PAAResult", "PAASettings", "RLS2", "SCHEDULES",
-    "bias_integrand", "closed_loop_comparison", "closed_loop_matrix", "convexity", "estimated_closed_loop",
-    "identify", "identify_mimo", "in_Ds", "in_Ds_mimo", "read_closed_loop_csv", "read_state_space_controller",
-    "run_numpy", "spr_check", "spr_check_mimo", "validate",
+    "ALGORITHMS", "AdaptationLaw", "ClosedLoopData", "ClosedLoopIdentifier", "GM2", "GM2N", "IGM1", "IGM2",
+    "IdentificationReport", "LoopSimulator", "MultivariableIdentifier", "OEReport", "OEResult", "OpenLoopData",
+    "OutputErrorFit", "PAAResult", "PAASettings", "RLS2", "SCHEDULES", "bias_integrand", "closed_loop_comparison",
+    "closed_loop_matrix", "convexity", "estimated_closed_loop", "fit_output_error", "fit_percent", "gain_bound",
+    "identify", "identify_mimo", "in_Ds", "in_Ds_mimo", "read_closed_loop_csv", "read_open_loop_record",
+    "read_state_space_controller", "run_numpy", "simulate_mimo_closed_loop", "split_record", "spr_check",
+    "spr_check_mimo", "validate", "validate_mimo", "validate_simulation", "verdict",
 ]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -78,7 +79,7 @@ class LoopSimulator:
         When the controller does not fit the model, or open loop is asked with excitation at the reference.
     """
 
-    def __init__(self, model: ParametricStateSpace, controller, excitation: str, samples: int):
+    def __init__(self, model: ParametricStateSpace, controller: tuple | None, excitation: str, samples: int):
         if excitation not in ("input", "reference"):
             raise InputError(f"excitation must be 'input' or 'reference', got {excitation!r}")
         check_cap(samples, MAX_RECORD, "record length")
@@ -318,7 +319,7 @@ class OutputErrorFit:
         When shapes do not fit, the record is too short or not finite, or an option is unknown.
     """
 
-    def __init__(self, model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *, controller=None,
+    def __init__(self, model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *, controller: tuple | None = None,
                  excitation: str = "input", estimate_x0: bool = False, weights: str = "variance", max_iter: int = 200):
         w, y = np.atleast_2d(np.asarray(w, float)), np.atleast_2d(np.asarray(y, float))
         if weights not in WEIGHTS:
@@ -469,9 +470,9 @@ class OutputErrorFit:
         return out
 
 
-def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *, controller=None,
+def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *, controller: tuple | None = None,
                      excitation: str = "input", estimate_x0: bool = False, starts: int = 1, seed: int = 0,
-                     weights: str = "variance", max_iter: int = 200, progress=None) -> OEResult:
+                     weights: str = "variance", max_iter: int = 200, progress: Callable | None = None) -> OEResult:
     """Fit θ (and x0) by output error over the whole record, from ``starts`` starts; the best cost wins.
 
     Parameters
@@ -576,7 +577,7 @@ def _result(problem: OutputErrorFit, best: dict, runs: list, seconds: float) -> 
 
 
 def validate_simulation(model: ParametricStateSpace, theta: ArrayLike, w: ArrayLike, y: ArrayLike, *,
-                        controller=None, excitation: str = "input", estimate_x0: bool = False,
+                        controller: tuple | None = None, excitation: str = "input", estimate_x0: bool = False,
                         source: str = "<validation>") -> dict:
     """Validation by simulation from the excitation alone: NRMSE fit per output, x0 by least squares on these data
     when ``estimate_x0`` (zero otherwise), the residual autocorrelation with its 2.17/√N bound.

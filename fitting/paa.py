@@ -463,8 +463,34 @@ class IGM2(_Gradient):
         return {"algorithm": self.name, "alpha1": self.alpha1}
 
 
+class _FullGradient(_Gradient):
+    """GM-2's direction g = Γ'θᵀφ(k) + (∂φ(k)ᵀ/∂θ̂) Γ, with ∂φ/∂θ̂ (the sensitivities ∂ŷ/∂θ̂ and ∂û/∂θ̂) propagated
+    through the predictor's own closed loop by forward AD."""
+
+    def blocks(self, n: int, d0: int, ny: int, nu: int) -> dict[str, int]:
+        return {"dy": ny * d0, "du": nu * d0}
+
+    def _sensitivities(self, c: StepContext):
+        dy = ca.reshape(c.blocks["dy"], c.ny, c.d0)
+        du = ca.reshape(c.blocks["du"], c.nu, c.d0)
+        return dy, du, ca.vertcat(-dy[:c.n, :], du[c.d:c.d + c.n, :])  # ∂φ/∂θ̂, 2n × d0
+
+    def direction(self, c: StepContext) -> object:
+        return ca.mtimes(c.J.T, c.phi) + ca.mtimes(self._sensitivities(c)[2].T, c.gamma)
+
+    def next_blocks(self, c: StepContext) -> dict:
+        # forward AD of the predictor's own recursion at fixed θ: ŷ(k+1) = Γ(θ)ᵀφ(k), û from the controller
+        dy, du, dphi = self._sensitivities(c)
+        dy_post = ca.mtimes(c.phi.T, c.J) + ca.mtimes(c.gamma.T, dphi)  # 1 × d0
+        dyh = ca.vertcat(dy_post, dy[:-1, :])
+        du_new = -(sum(c.R[i] * dyh[i, :] for i in range(c.R.size))
+                   + sum(c.S[i] * du[i - 1, :] for i in range(1, c.S.size))) / c.S[0]
+        duh = ca.vertcat(du_new, du[:-1, :])
+        return {"dy": ca.vec(dyh), "du": ca.vec(duh)}
+
+
 @dataclass(frozen=True)
-class GM2(_Gradient):
+class GM2(_FullGradient):
     """GM-2 (2.26), as the seed writes it: θ̂(k+1) = θ̂(k) + α (Γ'θᵀφ(k) + ∂φ(k)ᵀ/∂θ̂ Γ) ε°(k+1), not normalised.
 
     ∂φ/∂θ̂ (the sensitivities ∂ŷ/∂θ̂ and ∂û/∂θ̂) is propagated through the predictor's own closed loop by forward AD.
@@ -492,33 +518,12 @@ class GM2(_Gradient):
     def gain(self, c: StepContext, g) -> object:
         return self.alpha
 
-    def blocks(self, n: int, d0: int, ny: int, nu: int) -> dict[str, int]:
-        return {"dy": ny * d0, "du": nu * d0}
-
-    def _sensitivities(self, c: StepContext):
-        dy = ca.reshape(c.blocks["dy"], c.ny, c.d0)
-        du = ca.reshape(c.blocks["du"], c.nu, c.d0)
-        return dy, du, ca.vertcat(-dy[:c.n, :], du[c.d:c.d + c.n, :])  # ∂φ/∂θ̂, 2n × d0
-
-    def direction(self, c: StepContext) -> object:
-        return ca.mtimes(c.J.T, c.phi) + ca.mtimes(self._sensitivities(c)[2].T, c.gamma)
-
-    def next_blocks(self, c: StepContext) -> dict:
-        # forward AD of the predictor's own recursion at fixed θ: ŷ(k+1) = Γ(θ)ᵀφ(k), û from the controller
-        dy, du, dphi = self._sensitivities(c)
-        dy_post = ca.mtimes(c.phi.T, c.J) + ca.mtimes(c.gamma.T, dphi)  # 1 × d0
-        dyh = ca.vertcat(dy_post, dy[:-1, :])
-        du_new = -(sum(c.R[i] * dyh[i, :] for i in range(c.R.size))
-                   + sum(c.S[i] * du[i - 1, :] for i in range(1, c.S.size))) / c.S[0]
-        duh = ca.vertcat(du_new, du[:-1, :])
-        return {"dy": ca.vec(dyh), "du": ca.vec(duh)}
-
     def to_dict(self) -> dict:
         return {"algorithm": self.name, "alpha": self.alpha}
 
 
 @dataclass(frozen=True)
-class GM2N(GM2):
+class GM2N(_FullGradient):
     """GM-2 normalised (not in the seed): the full gradient g of :class:`GM2` with IGM-2's normalisation,
     θ̂(k+1) = θ̂(k) + α1 g ε°(k+1) / (1 + α1 ‖g‖²). Named ``gm2n``; ``gm2`` is the seed's law.
 
@@ -533,7 +538,6 @@ class GM2N(GM2):
         When α1 is not positive.
     """
 
-    alpha: float = 0.0
     alpha1: float = 0.01
     name = "gm2n"
 

@@ -42,6 +42,6 @@ def test_grey_box_beats_n4sid_and_arx_with_fewer_parameters(example):
     baselines = [example.n4sid(ut, yt, uv, yv, 2), example.n4sid(ut, yt, uv, yv, 4), example.arx(ut, yt, uv, yv)]
     np.testing.assert_allclose(baselines[0][0], [70.3, 78.4], atol=0.05)  # the numbers
     np.testing.assert_allclose(baselines[1][0], [71.9, 80.2], atol=0.05)
-    for base_fits, count in baselines:
+    for base_fits, _count in baselines:
         assert all(g > b for g, b in zip(fits, base_fits))
     np.testing.assert_allclose(fits, [76.1, 83.4], atol=0.1)  # docs/cd_arm.md's table

@@ -212,3 +212,20 @@ def test_mimo_spr_reduces_to_the_siso_check_and_closeness():
     assert close["max_pole_distance"] < 0.01 and close["max_response_gap_db"] < 0.1
     wrong = closed_loop_comparison(model, theta * np.array([1.0, 1.0, 1.3, 1.0]), R, S, r, sim.y)
     assert wrong["max_response_gap_db"] > 3.0 and wrong["max_pole_distance"] > 0.1
+
+
+def test_seed_claims_example(tmp_path):
+    """examples/seed_claims.py on a small grid: it runs and finds RLS-2 fastest (docs/identification.md has the full
+    20 × 5 table)."""
+    import json
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    proc = subprocess.run([sys.executable, str(ROOT / "examples" / "seed_claims.py"), "--seeds", "3", "--starts", "2",
+                           "--json", str(tmp_path / "c.json")], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "RLS-2 converges fastest: True" in proc.stdout
+    out = json.loads((tmp_path / "c.json").read_text())
+    assert set(out) == {"rls2", "igm1", "igm2", "gm2"} and all(v["diverged"] == 0 for v in out.values())

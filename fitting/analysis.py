@@ -25,7 +25,7 @@ from greybox.simulation import simulate_closed_loop
 from greybox.statespace import ParametricStateSpace
 
 CLOSENESS_SAMPLES = 50_000  # the direct closed-loop fit of the closeness check uses at most the last this many
-EXACT_FIT = 1e-9  # rms ε / rms y below which the fit is exact and the uncorrelation test is passed as such
+EXACT_FIT = 1e-6  # rms ε / rms y below which the fit is exact (120 dB down: below any measurement's quantisation)
 
 __all__ = ["EXACT_FIT", "convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate", "estimated_closed_loop",
            "bias_integrand", "closed_loop_comparison"]

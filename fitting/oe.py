@@ -324,6 +324,8 @@ class OutputErrorFit:
         w, y = np.atleast_2d(np.asarray(w, float)), np.atleast_2d(np.asarray(y, float))
         if weights not in WEIGHTS:
             raise InputError(f"weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
+        if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 1:
+            raise InputError(f"max_iter must be a whole number of at least 1, got {max_iter!r}")
         check_cap(max_iter, MAX_SOLVER_ITERATIONS, "max_iter")
         if model.d0 == 0:
             raise InputError("the model has no free parameters to fit")

@@ -540,15 +540,9 @@ class GM2N(_FullGradient):
 
     alpha1: float = 0.01
     name = "gm2n"
-
-    def __post_init__(self) -> None:
-        _positive("alpha1", self.alpha1)
-
-    def gain(self, c: StepContext, g) -> object:
-        return self.alpha1 / (1 + self.alpha1 * ca.sumsqr(g))
-
-    def to_dict(self) -> dict:
-        return {"algorithm": self.name, "alpha1": self.alpha1}
+    __post_init__ = IGM2.__post_init__  # IGM-2's gain check, normalisation and report, on GM-2's direction
+    gain = IGM2.gain
+    to_dict = IGM2.to_dict
 
 
 ALGORITHMS = {"rls2": RLS2, "igm1": IGM1, "igm2": IGM2, "gm2": GM2, "gm2n": GM2N}

@@ -23,7 +23,7 @@ __all__ = ["register"]
 
 FLAGS = {"passes": "--passes", "algorithm": "--algorithm", "schedule": "--schedule", "f0": "--f0", "lambda1": "--lambda1",
          "lambda0": "--lambda0", "lambda2": "--lambda2", "alpha": "--alpha", "alpha1": "--alpha1", "alpha2": "--alpha2",
-         "guard": "--guard", "jobs": "--jobs"}
+         "guard": "--guard", "jobs": "--jobs", "max_iter": "--max-iter", "starts": "--starts"}
 
 
 def register(sub) -> None:
@@ -135,8 +135,9 @@ def _run_batch(args: argparse.Namespace) -> int:
 
     if args.json or args.plot:
         raise InputError("in batch mode use --out-dir (one JSON per record and summary.csv), not --json/--plot")
-    if args.algorithm == "mimo":
-        raise InputError("batch mode identifies SISO records; run --algorithm mimo one record at a time")
+    if args.algorithm in ("mimo", "oe") or args.controller.lower() == "none" or args.validation or args.validate:
+        raise InputError("batch mode runs the recursive SISO laws on closed-loop records; run --algorithm mimo or oe, "
+                         "--controller none and --validation/--validate one record at a time")
     records = collect_inputs(args.data)
     out = out_dir(args.out_dir, "identify_runs")
     stems = output_stems(records)

@@ -748,8 +748,8 @@ class RunMonitor:
         return p == self.passes - 1 and end > self.N - self.window
 
     def light_ok(self, theta: np.ndarray, peak: float) -> bool:
-        """After a chunk folded without per-sample outputs: True when nothing needs the samples (θ̂ finite, below
-        the divergence bound, inside D_s); False asks for the chunk again with its outputs."""
+        """After a chunk whose per-sample outputs were not read: True when nothing needs them (θ̂ finite, below the
+        divergence bound, inside D_s); False asks for them."""
         with np.errstate(over="ignore", invalid="ignore"):
             fine = bool(np.all(np.isfinite(theta)) and peak <= (1e6 * self.start_norm) ** 2)
         if not fine or not self.in_Ds(theta):
@@ -766,9 +766,9 @@ def accumulators(eps_prior, eps_post, theta_new, acc):
 
 def fold_record(monitor: RunMonitor, step: ca.Function, x: np.ndarray, Z: np.ndarray, *, offsets: dict, reset: slice,
                 outputs: int, chunk: int, progress=None) -> np.ndarray:
-    """Run ``monitor.passes`` passes of ``step`` over the record Z in chunks: a chunk is folded without its per-sample
-    outputs (no conversion, no stacking) unless the histories are kept, it overlaps the settle window, or its end
-    needs the samples (divergence, D_s), in which case it is folded again from the same state with its outputs.
+    """Run ``monitor.passes`` passes of ``step`` over the record Z in chunks: a chunk's per-sample outputs are read
+    (converted to numpy) only when the histories are kept, it overlaps the settle window, or its end needs the samples
+    (divergence, D_s); otherwise the step's own accumulators (Σε°², Σε², max ‖θ̂‖²) carry what the run reports.
 
     Parameters
     ----------
@@ -797,15 +797,7 @@ def fold_record(monitor: RunMonitor, step: ca.Function, x: np.ndarray, Z: np.nda
         The final state.
     """
     theta, acc = slice(*offsets["theta"]), slice(*offsets["acc"])
-    xs, zs = ca.MX.sym("x", step.size1_in(0)), ca.MX.sym("z", step.size1_in(1))
-    light_step = ca.Function("light", [xs, zs], [step(xs, zs)[0]])
-    runners: dict = {}
-
-    def runner(kind: str, m: int) -> ca.Function:
-        if (kind, m) not in runners:
-            runners[kind, m] = (step if kind == "full" else light_step).fold(m)
-        return runners[kind, m]
-
+    runners: dict[int, ca.Function] = {}
     N = Z.shape[1]
     total, done = monitor.passes * N, 0
     for p in range(monitor.passes):
@@ -814,17 +806,17 @@ def fold_record(monitor: RunMonitor, step: ca.Function, x: np.ndarray, Z: np.nda
         for begin in range(0, N, chunk):
             end = min(begin + chunk, N)
             m = end - begin
-            full = monitor.history or monitor.in_window(p, begin, end)
-            if not full:
-                x_next = np.array(runner("light", m)(x, Z[:, begin:end])).ravel()
-                full = not monitor.light_ok(x_next[theta], x_next[acc][2])
-                if not full:
-                    x = x_next
-            if full:
-                x_last, O = runner("full", m)(x, Z[:, begin:end])
+            if m not in runners:
+                # fold: the state is carried through the chunk and only the last one is returned; the per-sample
+                # outputs (ε°, ε, θ̂) are stacked, and read only when needed
+                runners[m] = step.fold(m)
+            x_last, O = runners[m](x, Z[:, begin:end])
+            x_next = np.array(x_last).ravel()
+            needed = monitor.history or monitor.in_window(p, begin, end)
+            if needed or not monitor.light_ok(x_next[theta], x_next[acc][2]):
                 O = np.array(O)
                 monitor.chunk(p, begin, O[:outputs], O[outputs : 2 * outputs], O[2 * outputs :], x[theta])
-                x = np.array(x_last).ravel()
+            x = x_next
             done += m
             if progress is not None:
                 progress(done, total)

@@ -190,9 +190,18 @@ def project(theta, lower: np.ndarray, upper: np.ndarray):
     -------
     theta, hit : casadi.SX or casadi.MX
     """
-    lo, hi = ca.DM(np.maximum(lower, -1e300)), ca.DM(np.minimum(upper, 1e300))
-    clipped = ca.fmin(ca.fmax(theta, lo), hi)
-    return clipped, (theta < lo) + (theta > hi)
+    parts, hits = [], []
+    for i, (lo, hi) in enumerate(zip(lower, upper)):  # unbounded components cost nothing
+        value, hit = theta[i], 0
+        if np.isfinite(lo):
+            hit = hit + (value < lo)
+            value = ca.fmax(value, lo)
+        if np.isfinite(hi):
+            hit = hit + (value > hi)
+            value = ca.fmin(value, hi)
+        parts.append(value)
+        hits.append(hit)
+    return ca.vertcat(*parts), ca.vertcat(*hits)
 
 
 def bound_hits(model: ParametricStateSpace, counts: np.ndarray) -> dict[str, int]:

@@ -100,12 +100,10 @@ class LoopSimulator:
             self.T = R if excitation == "reference" else S
         elif self.kind == "ss":
             Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(v, dtype=float)) for v in controller)
-            rows = p if excitation == "reference" else m
             if Bc.shape[1] != p or Cc.shape[0] != m or Dc.shape != (m, p) or Ac.shape[0] != Bc.shape[0]:
                 raise InputError(f"controller shapes do not fit a {p}-output, {m}-input model: A {Ac.shape}, "
                                  f"B {Bc.shape}, C {Cc.shape}, D {Dc.shape}")
             self.controller = (Ac, Bc, Cc, Dc)
-            self.rows = rows
         self.w_rows = m if self.kind == "open" or excitation == "input" else p
         self._build()
 
@@ -373,7 +371,8 @@ class OutputErrorFit:
         hess = ca.Function("nlp_hess_l", [X, P, lam_f, lam_g], [ca.triu(lam_f * ca.mtimes(J.T, J))],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         self.interrupt = deferred_interrupt()
-        self._stop = stop_callback(nx, 0, 0, self.interrupt)  # kept: IPOPT calls it by reference
+        self.on_iteration = None  # set per solve for progress reports
+        self._stop = stop_callback(nx, 0, 0, self.interrupt, self._iteration)  # kept: IPOPT calls it by reference
         # the bounds are physical and usually inactive: start the barrier small and keep the start where it is
         opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
                 "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": self.max_iter, "hess_lag": hess,
@@ -386,6 +385,10 @@ class OutputErrorFit:
         self.lbx = np.concatenate([lower / self.scale, -inf])
         self.ubx = np.concatenate([upper / self.scale, inf])
         self.nx = nx
+
+    def _iteration(self) -> None:
+        if self.on_iteration is not None:
+            self.on_iteration()
 
     def solve_from(self, theta0: np.ndarray, x0: np.ndarray | None = None) -> dict:
         """One IPOPT solve from θ(0) (and x0(0)); returns x, cost, status, iterations.
@@ -498,7 +501,8 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
     max_iter : int
         IPOPT iterations per start.
     progress : callable, optional
-        ``progress(done, total)`` after each start.
+        ``progress(done, total)`` at every IPOPT iteration and after each start, on a scale of ``starts × max_iter``
+        (a start that converges early jumps to its end).
 
     Returns
     -------
@@ -521,14 +525,23 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
         raise ComputationError("output-error fit: the model at θ(0) overflows on this record (strongly unstable "
                                "loop); give a θ(0) at which it is stable, or --starts > 1")
     runs, best = [], None
+    total, count = int(starts) * int(max_iter), [0]
+
+    def tick() -> None:
+        count[0] += 1
+        if progress is not None:
+            progress(min(len(runs) * int(max_iter) + count[0], total), total)
+
+    problem.on_iteration = tick
     for i, theta_start in enumerate(problem.starts(int(starts), seed)):
+        count[0] = 0
         out = problem.solve_from(theta_start)
         runs.append({"theta0": theta_start.tolist(), "cost": out["cost"], "status": out["status"],
                      "iterations": out["iterations"]})
         if math.isfinite(out["cost"]) and (best is None or out["cost"] < best["cost"]):
             best = out
         if progress is not None:
-            progress(i + 1, int(starts))
+            progress((i + 1) * int(max_iter), total)
     if best is None:
         raise ComputationError("output-error fit: no start reached a finite cost (the model is unstable on the record "
                                "at every start?); give θ(0) closer to the data or tighter bounds")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Callable
 
 import casadi as ca
 
@@ -50,9 +51,9 @@ class deferred_interrupt:
 
 
 class _StopCallback(ca.Callback):
-    def __init__(self, nx: int, ng: int, np_: int, flag: deferred_interrupt):
+    def __init__(self, nx: int, ng: int, np_: int, flag: deferred_interrupt, on_iteration=None):
         ca.Callback.__init__(self)
-        self.nx, self.ng, self.np, self.flag = nx, ng, np_, flag
+        self.nx, self.ng, self.np, self.flag, self.on_iteration = nx, ng, np_, flag, on_iteration
         self.construct("greybox_interrupt", {})
 
     def get_n_in(self):
@@ -80,10 +81,13 @@ class _StopCallback(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
+        if self.on_iteration is not None and not self.flag.requested:
+            self.on_iteration()
         return [1 if self.flag.requested else 0]
 
 
-def stop_callback(nx: int, ng: int, np_: int, flag: deferred_interrupt) -> ca.Callback:
+def stop_callback(nx: int, ng: int, np_: int, flag: deferred_interrupt,
+                  on_iteration: Callable[[], None] | None = None) -> ca.Callback:
     """An IPOPT ``iteration_callback`` that stops the solve once ``flag.requested`` is set.
 
     Parameters
@@ -92,10 +96,12 @@ def stop_callback(nx: int, ng: int, np_: int, flag: deferred_interrupt) -> ca.Ca
         Sizes of the NLP's variables, constraints and parameters.
     flag : deferred_interrupt
         The interrupt flag of the running context.
+    on_iteration : callable, optional
+        Called at every iteration (progress reports).
 
     Returns
     -------
     casadi.Callback
         Keep a reference to it for the solver's lifetime.
     """
-    return _StopCallback(nx, ng, np_, flag)
+    return _StopCallback(nx, ng, np_, flag, on_iteration)

@@ -13,8 +13,8 @@ from collections.abc import Iterable, Mapping
 
 from greybox.errors import ComputationError, InputError
 
-__all__ = ["Parser", "say", "warn", "ProgressBar", "LazyProgress", "add_outputs", "add_parallel", "batch_outcome",
-           "is_batch", "out_dir", "create_dir", "named_values", "flag_errors", "guard", "run"]
+__all__ = ["Parser", "say", "warn", "ProgressBar", "DelayedProgress", "LazyProgress", "add_outputs", "add_parallel",
+           "batch_outcome", "is_batch", "out_dir", "create_dir", "named_values", "flag_errors", "guard", "run"]
 
 
 class Parser(argparse.ArgumentParser):
@@ -56,6 +56,25 @@ class ProgressBar:
         elif done * 10 // max(total, 1) != self.last_decile or done == total:
             self.last_decile = done * 10 // max(total, 1)
             print(text, file=sys.stderr, flush=True)
+
+
+class DelayedProgress:
+    """A progress bar that stays silent unless the work is still running after ``delay`` seconds (so quick runs print
+    nothing, and a phase longer than about a second shows its progress)."""
+
+    def __init__(self, label: str, delay: float = 1.0):
+        import time
+
+        self.label, self.delay, self.start, self.bar = label, delay, time.monotonic(), None
+
+    def __call__(self, done: int, total: int, row=None) -> None:
+        import time
+
+        if self.bar is None and time.monotonic() - self.start < self.delay:
+            return
+        if self.bar is None:
+            self.bar = ProgressBar(total, self.label)
+        self.bar(done, total, row)
 
 
 class LazyProgress:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import ProgressBar, say, warn
+from .common import DelayedProgress, say, warn
 
 __all__ = ["run_oe", "record", "loop_of"]
 
@@ -49,7 +49,7 @@ def run_oe(args: argparse.Namespace, model, start) -> str:
     w, y = record(args.data, model, controller, min_samples=10)
     other = record(args.validation, model, controller, 10) if args.validation else None
     w, y, wv, yv = split_record(w, y, fraction=args.validate, validation=other, remove_means=args.remove_means)
-    bar = ProgressBar(args.starts, "fitting") if args.starts > 1 else None
+    bar = DelayedProgress("fitting (IPOPT iterations over all starts)")
     result = fit_output_error(model, w, y, controller=controller, excitation=excitation,
                               estimate_x0=args.estimate_x0, starts=args.starts, seed=args.seed, weights=args.weights,
                               max_iter=args.max_iter, progress=bar)

@@ -1,11 +1,16 @@
-"""RLS-2 on the seed's §2.5 plant: samples per second of the compiled CasADi recursion against the numpy per-sample
-loop, measured in the same run, and memory with and without histories.
+"""RLS-2 on the seed's §2.5 plant: samples per second of the compiled CasADi recursion against a hand-written C loop
+of the same law (benchmarks/limits/rls2_seed.c, cc -O2) and the numpy per-sample loop, measured in the same run, and
+memory with and without histories.
 
 The work: Landau's CLID controller around the seed plant, PRBS excitation, output noise; RLS-2 with variable
 forgetting from θ̂(0) = 0. Ours: ``ClosedLoopIdentifier.run`` (one CasADi step compiled to native code, run by
 fold in chunks of 8192). Baseline: ``fitting.paa.run_numpy`` on the first 20 000 samples (it is linear in N).
+The hand-written limit: the same record, law and predictor written plainly in C (Γ = Mθ, J⁺ = M⁻¹), compiled by the
+benchmark itself with the system cc -O2, timed inside the program around the loop alone (reading the record excluded);
+its θ̂ is checked against ours (to 1e-8).
 Memory: the peak of Python-tracked allocations (tracemalloc) during the run, with and without θ̂/ε° histories.
-Goal: ≥ 2 M samples/s and ≥ 20 × the loop.
+Goals: ≥ 50 % of the hand-written C loop's rate at 10⁶ samples (issue 15), ≥ 2 M samples/s and ≥ 20 × the numpy
+loop. A missed goal prints a MISSED line and exits 1.
 
 Run: python benchmarks/bench_paa.py [--repeat N]
 """
@@ -13,6 +18,10 @@ Run: python benchmarks/bench_paa.py [--repeat N]
 from __future__ import annotations
 
 import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
 import tracemalloc
 from pathlib import Path
 
@@ -43,7 +52,23 @@ def peak_memory(fn):
     return peak
 
 
-def main() -> None:
+def c_limit(r, y, tmp: Path):
+    """θ̂ and the loop's seconds of benchmarks/limits/rls2_seed.c on (r, y), or None without a C compiler."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        return None
+    exe = tmp / "rls2_seed"
+    subprocess.run([cc, "-O2", "-o", str(exe), str(ROOT / "benchmarks" / "limits" / "rls2_seed.c")], check=True)
+    record_file = tmp / "record.bin"
+    np.concatenate([r, y]).astype(np.float64).tofile(record_file)
+    s = PAASettings()
+    out = subprocess.run([str(exe), str(record_file), str(r.size), str(s.f0), str(s.lambda1), str(s.lambda0),
+                          str(s.lambda2), str(s.guard), "0", "0", "0", "0"], capture_output=True, text=True, check=True)
+    values = out.stdout.split()
+    return np.array(values[:4], dtype=float), float(values[4])
+
+
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
@@ -52,18 +77,37 @@ def main() -> None:
     ident = ClosedLoopIdentifier(model, R, S, settings=PAASettings(algorithm="rls2"))
     t_loop, _ = median_time(lambda: run_numpy(ident, r, y, theta0=np.zeros(4)), 1)
     loop_rate = r.size / t_loop
-    print(f"{'N':>9} {'ours s':>8} {'ours Ms/s':>10} {'loop Ms/s':>10} {'ratio':>7} {'peak MB hist':>13} {'peak MB none':>13}")
-    for N in (100_000, 1_000_000):
-        model, r, y = record(N)
-        ident.run(r[:5000], y[:5000], theta0=np.zeros(4))  # warm: compiled library loaded, chunk runners built
-        t_ours, res = median_time(lambda: ident.run(r, y, theta0=np.zeros(4), history=False), args.repeat)
-        with_hist = peak_memory(lambda: ident.run(r, y, theta0=np.zeros(4), history=True))
-        without = peak_memory(lambda: ident.run(r, y, theta0=np.zeros(4), history=False))
-        rate = N / t_ours
-        print(f"{N:>9} {t_ours:8.3f} {rate / 1e6:10.2f} {loop_rate / 1e6:10.4f} {rate / loop_rate:7.0f} "
-              f"{with_hist / 2**20:13.1f} {without / 2**20:13.1f}")
-    print("goal: ≥ 2 M samples/s and ≥ 20 × the numpy loop; Γ(θ̂) at the end:", np.round(res.gamma, 4))
+    print(f"{'N':>9} {'ours s':>8} {'ours Ms/s':>10} {'C Ms/s':>8} {'of C':>6} {'loop Ms/s':>10} {'ratio':>7} "
+          f"{'peak MB hist':>13} {'peak MB none':>13}")
+    missed = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for N in (100_000, 1_000_000):
+            model, r, y = record(N)
+            ident.run(r[:5000], y[:5000], theta0=np.zeros(4))  # warm: compiled library loaded, chunk runners built
+            t_ours, res = median_time(lambda: ident.run(r, y, theta0=np.zeros(4), history=False), args.repeat)
+            with_hist = peak_memory(lambda: ident.run(r, y, theta0=np.zeros(4), history=True))
+            without = peak_memory(lambda: ident.run(r, y, theta0=np.zeros(4), history=False))
+            limit = c_limit(r, y, Path(tmp))
+            rate = N / t_ours
+            c_rate = N / limit[1] if limit else float("nan")
+            if limit is not None and not np.allclose(limit[0], res.theta, rtol=1e-8, atol=1e-10):
+                print(f"the C loop's θ̂ {limit[0]} differs from ours {res.theta}")
+                return 1
+            print(f"{N:>9} {t_ours:8.3f} {rate / 1e6:10.2f} {c_rate / 1e6:8.2f} {rate / c_rate:6.1%} "
+                  f"{loop_rate / 1e6:10.4f} {rate / loop_rate:7.0f} {with_hist / 2**20:13.1f} {without / 2**20:13.1f}")
+    print("goals at 10⁶ samples: ≥ 50 % of the hand-written C loop, ≥ 2 M samples/s, ≥ 20 × the numpy loop; "
+          "Γ(θ̂) at the end:", np.round(res.gamma, 4))
+    if limit is not None and rate < 0.5 * c_rate:
+        missed.append(f"RLS-2 runs at {rate / c_rate:.1%} of the hand-written C loop ({rate / 1e6:.2f} against "
+                      f"{c_rate / 1e6:.2f} M samples/s; goal ≥ 50 %)")
+    if rate < 2e6:
+        missed.append(f"RLS-2 runs at {rate / 1e6:.2f} M samples/s (goal ≥ 2)")
+    if rate < 20 * loop_rate:
+        missed.append(f"RLS-2 is {rate / loop_rate:.0f} × the numpy loop (goal ≥ 20)")
+    for line in missed:
+        print(f"MISSED: {line}")
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -217,3 +217,27 @@ def test_excitation_order_is_checked():
     check_record(1 + np.sin(0.2 * k) + np.sin(1.1 * k), 4, 5, 1, order=4)  # order 5: enough
     two = np.vstack([np.sign(np.sin(0.37 * k**1.3)), np.zeros_like(k)])  # a zero channel beside an exciting one
     check_record(two, 4, 5, 1, order=4)
+
+
+def test_rls2_matches_the_hand_written_c_loop(tmp_path):
+    """benchmarks/limits/rls2_seed.c, the same law written plainly in C (Γ = Mθ, J⁺ = M⁻¹), compiled with cc: the
+    final θ̂ agrees with the compiled CasADi recursion (whose J⁺ carries a 1e-8 regularisation)."""
+    import shutil
+    import subprocess
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    exe = tmp_path / "rls2_seed"
+    subprocess.run([cc, "-O2", "-o", str(exe), str(ROOT / "benchmarks" / "limits" / "rls2_seed.c")], check=True)
+    model = load_model(DATA / "seed_plant.toml")
+    rng = np.random.default_rng(8)
+    r = np.repeat(np.sign(rng.standard_normal(10_000)), 2)
+    y = simulate_closed_loop(model, R, S, r, p=0.05 * rng.standard_normal(r.size)).y
+    np.concatenate([r, y]).tofile(tmp_path / "rec.bin")
+    s = PAASettings()
+    out = subprocess.run([str(exe), str(tmp_path / "rec.bin"), str(r.size), str(s.f0), str(s.lambda1), str(s.lambda0),
+                          str(s.lambda2), str(s.guard), *map(str, START)], capture_output=True, text=True, check=True)
+    theta_c = np.array(out.stdout.split()[:4], dtype=float)
+    ours = ClosedLoopIdentifier(model, R, S, settings=s).run(r, y, theta0=START, history=False)
+    np.testing.assert_allclose(ours.theta, theta_c, rtol=1e-8, atol=1e-10)

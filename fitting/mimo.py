@@ -39,6 +39,7 @@ from greybox.statespace import ParametricStateSpace
 
 from .analysis import EXACT_FIT
 from .paa import (
+    ChunkRunners,
     PAAResult,
     PAASettings,
     RunMonitor,
@@ -319,7 +320,15 @@ class MultivariableIdentifier:
         step = ca.Function("mimo_step", [x, z], [x_next, ca.vertcat(eps_prior, eps_post, theta_new)], ["x", "z"],
                            ["x_next", "out"])
         self.step = compiled(step, optimize="-O3") if expandable else step
+        self._runners: dict[int, ChunkRunners] = {}
+        self._sx_step = step if expandable else None
         self._dim = dim
+
+    def _chunk_runners(self, chunk: int) -> ChunkRunners:
+        """The folded step for chunks of ``chunk`` samples, built once per identifier."""
+        if chunk not in self._runners:
+            self._runners[chunk] = ChunkRunners(self.step, self._sx_step, chunk)
+        return self._runners[chunk]
 
     def initial_state(self, theta0=None) -> np.ndarray:
         """The step's state at k = 0: θ̂(0), F(0) = f0·I, λ1(0), empty histories and controller state.
@@ -378,7 +387,7 @@ class MultivariableIdentifier:
         x = self.initial_state(theta0)
         lo, hi = self._offsets["theta"]
         monitor = RunMonitor("mimo", N, passes, self.d0, 1 + np.linalg.norm(x[lo:hi]), self.in_Ds, history)
-        x = fold_record(monitor, self.step, x, np.vstack([r, y]), offsets=self._offsets,
+        x = fold_record(monitor, self._chunk_runners(chunk), x, np.vstack([r, y]), offsets=self._offsets,
                         reset=slice(self._offsets["yh"][0], self._size), outputs=self.p, chunk=chunk, progress=progress)
         theta = x[lo:hi]
         rms_prior, rms_post = monitor.rms()

@@ -13,6 +13,7 @@ Run: python benchmarks/bench_design.py [--repeat N]
 from __future__ import annotations
 
 import argparse
+import sys
 import warnings
 from pathlib import Path
 
@@ -47,7 +48,7 @@ def bench_youla(repeat):
     return rows
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
@@ -61,6 +62,11 @@ def main() -> None:
         print(f"{solver:<10} {t:8.3f} {st:9.3f} {tstar:10.6f} {status:>10}")
     print(f"ratio SCS / clarabel: wall {rows[1][1] / rows[0][1]:.1f}, solver {rows[1][2] / rows[0][2]:.1f} "
           f"(goal ≥ 10, clarabel ≤ 0.3 s)")
+    missed = []
+    if rows[1][1] / rows[0][1] < 10:
+        missed.append(f"Youla program: SCS / clarabel {rows[1][1] / rows[0][1]:.1f} (goal ≥ 10)")
+    if rows[0][1] > 0.3:
+        missed.append(f"Youla program: clarabel {rows[0][1]:.3f} s (goal ≤ 0.3 s)")
 
     print("\n2. Balanced truncation, SLICOT CD player 120 → 20 states")
     if SHARED.exists():
@@ -73,10 +79,12 @@ def main() -> None:
             import control
             import slycot  # noqa: F401
 
-            sys = control.ss(A, B, C, np.zeros((2, 2)))
-            t_ref, _ = median_time(lambda: control.balred(sys, 20), args.repeat)
+            system = control.ss(A, B, C, np.zeros((2, 2)))
+            t_ref, _ = median_time(lambda: control.balred(system, 20), args.repeat)
             print(f"ours {t_ours * 1e3:.1f} ms, balred (slycot) {t_ref * 1e3:.1f} ms, ratio ours/balred "
                   f"{t_ours / t_ref:.2f} (goal ≤ 1.5); error bound {red.error_bound:.4g}")
+            if t_ours / t_ref > 1.5:
+                missed.append(f"balanced truncation: {t_ours / t_ref:.2f} × balred (goal ≤ 1.5)")
         except ImportError as exc:
             print(f"ours {t_ours * 1e3:.1f} ms; balred baseline unavailable ({exc})")
     else:
@@ -91,7 +99,12 @@ def main() -> None:
           f"phase {m.phase_deg:.2f}°, gain {m.gain_db:.2f} dB")
     loop2 = Loop(loop.A, loop.B, loop.d, loop.R, loop.S, loop.Ts)
     assert abs(margins(loop2, w).modulus - m.modulus) < 1e-12
+    if t_m > 5e-3:
+        missed.append(f"margins on 10⁴ frequencies: {t_m * 1e3:.2f} ms (goal ≤ 5 ms)")
+    for line in missed:
+        print(f"MISSED: {line}")
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

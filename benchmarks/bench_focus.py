@@ -31,7 +31,7 @@ from greybox.dvd.optics import SCurveModel
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--no-case-study", action="store_true")
@@ -71,7 +71,8 @@ def main() -> None:
     print(f"{'same step per sample from Python (scaled)':<44}{py_full:>10.3f}{n / py_full / 1e6:>12.3f}"
           f"{py_full / ours:>8.1f}")
     print(f"{'uncompiled mapaccum (CasADi VM)':<44}{vm_time:>10.3f}{n / vm_time / 1e6:>12.3f}{vm_time / ours:>8.1f}")
-    print(f"real time: one second of loop in {ours:.3f} s ({1 / ours:.1f}× faster than real time)")
+    print(f"real time: one second of loop in {ours:.3f} s ({1 / ours:.1f}× faster than real time; goal ≥ 20×, issue 15)")
+    missed = [] if 1 / ours >= 20 else [f"focus loop {1 / ours:.1f}× real time (goal ≥ 20×)"]
 
     if not args.no_case_study:
         with tempfile.TemporaryDirectory() as tmp:
@@ -79,8 +80,14 @@ def main() -> None:
             script = Path(sys.executable).parent / "greybox"
             subprocess.run([str(script), "case-study", "dvd", str(ROOT / "data" / "dvd_focus.toml"), "--out-dir", tmp],
                            check=True, capture_output=True)
-            print(f"full case study (greybox case-study dvd): {time.perf_counter() - t0:.1f} s (goal < 120 s)")
+            elapsed = time.perf_counter() - t0
+            print(f"full case study (greybox case-study dvd): {elapsed:.1f} s (goal < 120 s)")
+            if elapsed >= 120:
+                missed.append(f"case study {elapsed:.0f} s (goal < 120 s)")
+    for line in missed:
+        print(f"MISSED: {line}")
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -15,6 +15,7 @@ Run: python benchmarks/bench_scurve.py [--repeat N]
 from __future__ import annotations
 
 import argparse
+import sys
 import warnings
 from pathlib import Path
 
@@ -76,7 +77,7 @@ def compare(data: SCurveData, repeat: int) -> tuple:
     return t_ours, f_ours, stats["iter_count"], (t_c, f_c, n_c), (t_vm, f_vm, n_vm), t_full
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
     args = parser.parse_args()
@@ -86,13 +87,21 @@ def main() -> None:
               f"{'ratio':>5} {'cost ours':>11} {'cost C':>11} {'cost VM':>11} {'full fit s':>10}")
     print(header)
     print("-" * len(header))
+    missed = []
     for data in (read_scurve_csv(ROOT / "data" / "scurve_example.csv"), synthetic()):
         t_ours, f_ours, iters, (t_c, f_c, n_c), (t_vm, f_vm, _), t_full = compare(data, args.repeat)
         name = Path(data.source).name
         print(f"{name:<21} {t_ours:7.3f} {iters:4d} {t_c:9.3f} {n_c:5d} {t_c / t_ours:5.1f} {t_vm:10.3f} "
               f"{t_vm / t_ours:5.1f} {f_ours:11.6g} {f_c:11.6g} {f_vm:11.6g} {t_full:10.3f}")
+        if t_c / t_ours < 5:
+            missed.append(f"{name}: IPOPT fit {t_c / t_ours:.1f} × faster than scipy with compiled residuals (goal ≥ 5)")
+        if t_full > 1:
+            missed.append(f"{name}: full fit {t_full:.2f} s (goal ≤ 1 s)")
     print("ratio = scipy / ours (goal ≥ 5); evals = residual evaluations incl. finite differences; full fit goal ≤ 1 s.")
+    for line in missed:
+        print(f"MISSED: {line}")
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -241,3 +241,12 @@ def test_rls2_matches_the_hand_written_c_loop(tmp_path):
     theta_c = np.array(out.stdout.split()[:4], dtype=float)
     ours = ClosedLoopIdentifier(model, R, S, settings=s).run(r, y, theta0=START, history=False)
     np.testing.assert_allclose(ours.theta, theta_c, rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("algorithm", ["rls2", "igm1", "igm2", "gm2"])
+def test_every_default_converges_on_the_seed_record(seed_record, algorithm):
+    """The documented defaults (PAASettings) converge on the §2.5 record from the seed's θ̂(0), one pass."""
+    model, r, y = seed_record
+    res = ClosedLoopIdentifier(model, R, S, settings=PAASettings(algorithm=algorithm)).run(r, y, theta0=START,
+                                                                                          theta_true=TRUTH)
+    assert res.distance[-1] < 0.03 and res.distance[-1] < 0.05 * res.distance[0]

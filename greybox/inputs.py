@@ -252,6 +252,8 @@ def read_numeric_csv(path: str | Path, *, select=None, example: str = "r, y, ...
             values = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, comments=None, quotechar='"', dtype=float)
         except ValueError:
             values = None
+        if values is not None and max_rows is not None and values.shape[0] > max_rows:
+            raise InputError(f"{path}: more than {max_rows} data rows (the cap for this file); see greybox.limits")
         if values is not None and values.size and values.shape[1] == len(header):
             values = values[:, index]
             if np.all(np.isfinite(values)):

@@ -64,3 +64,10 @@ def test_unselected_columns_may_hold_text(tmp_path):
     assert values.tolist() == [[1.0, 2.0], [3.0, 4.0]]
     with pytest.raises(InputError, match="more than 1 data rows"):
         read_numeric_csv(tmp_path / "c.csv", text=text, max_rows=1)
+
+
+def test_row_cap_on_the_fast_path(tmp_path):
+    with pytest.raises(InputError, match="more than 2 data rows"):
+        read_numeric_csv(tmp_path / "d.csv", text="r,y\n1,2\n3,4\n5,6\n", max_rows=2)
+    header, values = read_numeric_csv(tmp_path / "d.csv", text="r,y\r\n1,2\r\n3,4\r\n")  # CRLF
+    assert header == ["r", "y"] and values.tolist() == [[1, 2], [3, 4]]

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
+from greybox.errors import ComputationError
 from greybox.statespace import ParametricStateSpace
 
 from .analysis import convexity, estimated_closed_loop, spr_check, spr_check_mimo, validate
@@ -274,7 +275,13 @@ def identify(model: ParametricStateSpace, R: ArrayLike, S: ArrayLike, r: ArrayLi
     check_record(np.asarray(r, dtype=float), model.d0, memory, passes, order=min(model.d0, 2 * model.n_states))
     ident = ClosedLoopIdentifier(model, R, S, excitation=excitation, settings=settings)
     bound = gain_bound(ident, r, y, theta0)
-    result = ident.run(r, y, theta0=theta0, passes=passes, history=history, progress=progress)
+    try:
+        result = ident.run(r, y, theta0=theta0, passes=passes, history=history, progress=progress)
+    except ComputationError as exc:
+        if bound and bound["exceeded"]:
+            raise ComputationError(f"{exc} ({bound['gain']} = {bound['value']:.4g} exceeds the stable-gain estimate "
+                                   f"{bound['bound']:.4g} from the record)") from None
+        raise
     check = validate(model, result.theta, R, S, r, y, excitation=excitation)
     n = model.n_states
     validation = {**check,

@@ -80,6 +80,12 @@ def test_identify_stalled_gm2n_is_not_converged(record):
     assert np.linalg.norm(theta - [0.6, 2.1, -0.5, -1.2]) < 0.02
 
 
+def test_divergence_above_the_gain_bound_says_so(record):
+    proc = run("identify", DATA / "seed_plant.toml", "clid.csv", "--controller", "ctrl.toml", "--algorithm", "gm2",
+               "--alpha", "0.5", cwd=record)
+    assert_one_line_error(proc, 1, "gm2: θ̂ diverged at sample", "alpha = 0.5 exceeds the stable-gain estimate")
+
+
 def test_final_eps_rms_does_not_depend_on_the_plot(record):
     args = ("identify", DATA / "seed_plant.toml", "clid.csv", "--controller", "ctrl.toml")
     run(*args, "--json", "a.json", cwd=record)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from greybox.errors import InputError
-from greybox.inputs import csv_number, read_csv_table
+from greybox.inputs import read_numeric_csv
 from greybox.limits import MAX_SCURVE_POINTS
 
 __all__ = ["SCurveData", "read_scurve_csv", "noise_level", "DZ_UNITS", "MIN_POINTS"]
@@ -83,48 +83,51 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str |
     SCurveData
     """
     path = Path(path)
-    header, data_rows = read_csv_table(path, example="dz_um, e_F, ...", max_rows=MAX_SCURVE_POINTS, text=text)
-    names = [c.lower() for c in header]
-    index = {}
-    for i, name in enumerate(names):
-        if name in index:
-            raise InputError(f"{path}: column {header[i].strip()!r} appears twice in the header")
-        index[name] = i
+    layout: dict = {}
 
-    dz_columns = [n for n in ("dz_um", "dz_µm", "dz_nm", "dz_mm", "dz_m", "dz") if n in index]
-    if not dz_columns:
-        raise InputError(f"{path}: missing Δz column: expected one of dz_um, dz_nm, dz_mm, dz_m, or dz with its unit (dz_unit)")
-    if len(dz_columns) > 1:
-        raise InputError(f"{path}: several Δz columns ({', '.join(dz_columns)}); keep one")
-    dz_name = dz_columns[0]
-    if dz_name == "dz":
-        if dz_unit is None:
-            raise InputError(f"{path}: column 'dz' has no unit: name it dz_um, dz_nm or dz_m, or give its unit (dz_unit)")
-        unit = dz_unit
-    else:
-        unit = dz_name[3:]
-        if dz_unit is not None and DZ_UNITS.get(dz_unit) != DZ_UNITS[unit.replace("µ", "u")]:
-            raise InputError(f"{path}: dz_unit {dz_unit} contradicts the column name {dz_name!r}")
-    unit = unit.replace("µ", "u")
-    if unit not in DZ_UNITS:
-        raise InputError(f"dz_unit {unit!r}: expected one of m, mm, um, nm")
+    def select(header: list[str]) -> list[str]:
+        names = [c.lower() for c in header]
+        index = {}
+        for i, name in enumerate(names):
+            if name in index:
+                raise InputError(f"{path}: column {header[i].strip()!r} appears twice in the header")
+            index[name] = i
 
-    quadrants = ("va", "vb", "vc", "vd")
-    if "e_f" in index or "ef" in index:
-        signal = ["e_f" if "e_f" in index else "ef"]
-    elif all(q in index for q in quadrants):
-        signal = list(quadrants)
-    else:
-        have = [q.upper() for q in quadrants if q in index]
-        hint = f" (found only {', '.join(have)})" if have else ""
-        raise InputError(f"{path}: missing signal column: expected e_F, or the four columns VA, VB, VC, VD{hint}")
-    wanted = [dz_name, *signal]
-    values = np.empty((len(data_rows), len(wanted)))
-    for r, (number, row) in enumerate(data_rows):
-        if len(row) != len(header):
-            raise InputError(f"{path}: line {number}: {len(row)} fields, the header has {len(header)}")
-        for c, name in enumerate(wanted):
-            values[r, c] = csv_number(path, number, header[index[name]], row[index[name]])
+        dz_columns = [n for n in ("dz_um", "dz_µm", "dz_nm", "dz_mm", "dz_m", "dz") if n in index]
+        if not dz_columns:
+            raise InputError(f"{path}: missing Δz column: expected one of dz_um, dz_nm, dz_mm, dz_m, or dz with its unit "
+                             "(dz_unit)")
+        if len(dz_columns) > 1:
+            raise InputError(f"{path}: several Δz columns ({', '.join(dz_columns)}); keep one")
+        dz_name = dz_columns[0]
+        if dz_name == "dz":
+            if dz_unit is None:
+                raise InputError(f"{path}: column 'dz' has no unit: name it dz_um, dz_nm or dz_m, or give its unit "
+                                 "(dz_unit)")
+            unit = dz_unit
+        else:
+            unit = dz_name[3:]
+            if dz_unit is not None and DZ_UNITS.get(dz_unit) != DZ_UNITS[unit.replace("µ", "u")]:
+                raise InputError(f"{path}: dz_unit {dz_unit} contradicts the column name {dz_name!r}")
+        unit = unit.replace("µ", "u")
+        if unit not in DZ_UNITS:
+            raise InputError(f"dz_unit {unit!r}: expected one of m, mm, um, nm")
+
+        quadrants = ("va", "vb", "vc", "vd")
+        if "e_f" in index or "ef" in index:
+            signal = ["e_f" if "e_f" in index else "ef"]
+        elif all(q in index for q in quadrants):
+            signal = list(quadrants)
+        else:
+            have = [q.upper() for q in quadrants if q in index]
+            hint = f" (found only {', '.join(have)})" if have else ""
+            raise InputError(f"{path}: missing signal column: expected e_F, or the four columns VA, VB, VC, VD{hint}")
+        layout.update(unit=unit, signal=signal)
+        return [header[index[name]] for name in (dz_name, *signal)]
+
+    # numpy's parser on the common path, the cell-by-cell reader (naming line and column) for a bad file
+    _, values = read_numeric_csv(path, select=select, example="dz_um, e_F, ...", max_rows=MAX_SCURVE_POINTS, text=text)
+    unit, signal = layout["unit"], layout["signal"]
 
     warnings: list[str] = []
     dz = values[:, 0] * DZ_UNITS[unit]

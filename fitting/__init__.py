@@ -15,11 +15,12 @@ from .analysis import (
     in_Ds,
     spr_check,
     spr_check_mimo,
+    uncorrelation_test,
     validate,
 )
 from .identify import IdentificationReport, identify, identify_mimo, verdict
 from .io import ClosedLoopData, OpenLoopData, read_closed_loop_csv, read_open_loop_record, read_state_space_controller
-from .mimo import MultivariableIdentifier, closed_loop_matrix, in_Ds_mimo, simulate_mimo_closed_loop, validate_mimo
+from .mimo import MultivariableIdentifier, closed_loop_matrix, in_Ds_mimo, validate_mimo
 from .oe import (
     LoopSimulator,
     OEReport,
@@ -52,6 +53,6 @@ __all__ = [
     "OutputErrorFit", "PAAResult", "PAASettings", "RLS2", "SCHEDULES", "bias_integrand", "closed_loop_comparison",
     "closed_loop_matrix", "convexity", "estimated_closed_loop", "fit_output_error", "fit_percent", "gain_bound",
     "identify", "identify_mimo", "in_Ds", "in_Ds_mimo", "read_closed_loop_csv", "read_open_loop_record",
-    "read_state_space_controller", "run_numpy", "simulate_mimo_closed_loop", "split_record", "spr_check",
-    "spr_check_mimo", "validate", "validate_mimo", "validate_simulation", "verdict",
+    "read_state_space_controller", "run_numpy", "split_record", "spr_check",
+    "spr_check_mimo", "uncorrelation_test", "validate", "validate_mimo", "validate_simulation", "verdict",
 ]

@@ -27,8 +27,8 @@ from greybox.statespace import ParametricStateSpace
 CLOSENESS_SAMPLES = 50_000  # the direct closed-loop fit of the closeness check uses at most the last this many
 EXACT_FIT = 1e-6  # rms ε / rms y below which the fit is exact (120 dB down: below any measurement's quantisation)
 
-__all__ = ["EXACT_FIT", "convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate", "estimated_closed_loop",
-           "bias_integrand", "closed_loop_comparison"]
+__all__ = ["EXACT_FIT", "uncorrelation_test", "convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate",
+           "estimated_closed_loop", "bias_integrand", "closed_loop_comparison"]
 
 
 def estimated_closed_loop(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: ArrayLike) -> np.ndarray:
@@ -157,6 +157,35 @@ def spr_check(S: ArrayLike, P: ArrayLike, lambda2: float = 1.0, *, n_freq: int =
             "worst_omega_rad_per_sample": float(w[k]), "lambda2": lambda2}
 
 
+def uncorrelation_test(y: ArrayLike, y_hat: ArrayLike, lags: int) -> dict:
+    """Landau's uncorrelation test, per output: RN_i(j) = Σ ε_i(k) ŷ_i(k−j) / √(Σ ε_i² Σ ŷ_i²), j = 1 … lags, with
+    ε = y − ŷ (the predictor at θ̂ fixed), each |RN| ≤ 2.17/√N. A residual below :data:`EXACT_FIT` times the output's
+    rms (noise-free data, exact model) makes RN a ratio of round-off errors: it is an exact fit and passes.
+
+    Parameters
+    ----------
+    y, y_hat : array_like
+        Measured and predicted outputs, p × N (or N).
+    lags : int
+        n + d.
+
+    Returns
+    -------
+    dict
+        ``rn`` (one list per output), ``threshold``, ``exact_fit`` and ``passed``.
+    """
+    y, y_hat = np.atleast_2d(np.asarray(y, float)), np.atleast_2d(np.asarray(y_hat, float))
+    eps = y - y_hat
+    rn = []
+    for e, p in zip(eps, y_hat):
+        norm = math.sqrt(np.sum(e**2) * np.sum(p**2)) or 1.0
+        rn.append([float(np.sum(e[j:] * p[:-j]) / norm) for j in range(1, lags + 1)])
+    threshold = 2.17 / math.sqrt(y.shape[1])
+    exact = bool(np.all(np.sqrt(np.mean(eps**2, axis=1)) <= EXACT_FIT * np.sqrt(np.mean(y**2, axis=1))))
+    return {"rn": rn, "threshold": threshold, "exact_fit": exact,
+            "passed": bool(exact or np.all(np.abs(np.array(rn)) <= threshold))}
+
+
 def validate(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: ArrayLike, r: ArrayLike, y: ArrayLike, *,
              excitation: str = "reference") -> dict:
     """Landau's closed-loop validation of θ̂.
@@ -187,19 +216,12 @@ def validate(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: Arr
     """
     sim = simulate_closed_loop(model, R, S, r, theta=np.asarray(theta, float), excitation=excitation)
     eps = y - sim.y
-    N = y.size
-    lags = model.n_states + model.delay
-    threshold = 2.17 / math.sqrt(N)
-    norm = math.sqrt(np.sum(eps**2) * np.sum(sim.y**2)) or 1.0
-    rn = [float(np.sum(eps[i:] * sim.y[:-i]) / norm) for i in range(1, lags + 1)]
+    test = uncorrelation_test(y, sim.y, model.n_states + model.delay)
     P = estimated_closed_loop(model, theta, R, S)
     A, B = model.siso_polynomials(theta)
     w = np.logspace(-3, 0, 200) * math.pi
     Syr = freq_response(poly_mul(delayed(B, model.delay), R), w) / freq_response(P, w)
-    # a residual at round-off level (noise-free data, exact model) makes RN a ratio of round-off errors: passed
-    exact = bool(math.sqrt(np.mean(eps**2)) <= EXACT_FIT * math.sqrt(np.mean(np.asarray(y, float) ** 2)))
-    return {"uncorrelation": {"rn": rn, "threshold": threshold, "exact_fit": exact,
-                              "passed": bool(exact or np.all(np.abs(rn) <= threshold))},
+    return {"uncorrelation": {**test, "rn": test["rn"][0]},
             "closed_loop_poles": [[float(z.real), float(z.imag)] for z in poly_roots(P)],
             "closeness": closed_loop_comparison(model, theta, R, S, np.asarray(r, float), np.asarray(y, float)),
             "in_Ds": bool(is_stable(P)), "eps_rms": float(np.sqrt(np.mean(eps**2))),

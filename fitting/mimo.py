@@ -26,8 +26,6 @@ overshoot. θ̂ is projected onto the model file's bounds after every step.
 
 from __future__ import annotations
 
-import math
-
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
@@ -37,7 +35,7 @@ from greybox.errors import ComputationError, InputError
 from greybox.polynomials import STABILITY_TOLERANCE
 from greybox.statespace import ParametricStateSpace
 
-from .analysis import EXACT_FIT
+from .analysis import uncorrelation_test
 from .paa import (
     ChunkRunners,
     PAAResult,
@@ -51,7 +49,7 @@ from .paa import (
     project,
 )
 
-__all__ = ["MultivariableIdentifier", "closed_loop_matrix", "in_Ds_mimo", "simulate_mimo_closed_loop", "validate_mimo"]
+__all__ = ["MultivariableIdentifier", "closed_loop_matrix", "in_Ds_mimo", "validate_mimo"]
 
 
 def closed_loop_matrix(model: ParametricStateSpace, theta: ArrayLike, controller: tuple) -> np.ndarray:
@@ -96,61 +94,10 @@ def closed_loop_matrix(model: ParametricStateSpace, theta: ArrayLike, controller
     return Acl
 
 
-def simulate_mimo_closed_loop(model: ParametricStateSpace, theta: ArrayLike, controller: tuple, r: ArrayLike, *,
-                              excitation: str = "reference") -> np.ndarray:
-    """The outputs of the model at fixed θ̂ in closed loop with the state-space controller (the fixed predictor of
-    (2.34) for the MIMO law): the loop of :func:`closed_loop_matrix` driven by r, each channel through its transfer
-    function (scipy.signal.ss2tf and lfilter, so 10⁶ samples take milliseconds).
-
-    Parameters
-    ----------
-    model : ParametricStateSpace
-        A strictly proper model (p outputs, m inputs).
-    theta : array_like
-        θ̂.
-    controller : tuple of array_like
-        (A_c, B_c, C_c, D_c) of the controller e ↦ u.
-    r : array_like
-        The excitation, (p or m) × N.
-    excitation : {"reference", "input"}
-        e = r − y (r has p rows) or u += r (r has m rows).
-
-    Returns
-    -------
-    numpy.ndarray
-        ŷ, p × N.
-    """
-    from scipy.signal import lfilter, ss2tf
-
-    r = np.atleast_2d(np.asarray(r, dtype=float))
-    mats = model.discrete_matrices(theta)
-    Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(v, dtype=float)) for v in controller)
-    n, d, nu, p = model.n_states, model.delay, model.n_inputs, model.n_outputs
-    nc = Ac.shape[0] if Ac.size else 0
-    Acl = closed_loop_matrix(model, theta, controller)
-    size = Acl.shape[0]
-    Bu = Dc if excitation == "reference" else np.eye(nu)  # how r enters u
-    Bcl = np.zeros((size, r.shape[0]))
-    if d:
-        Bcl[n : n + nu] = Bu
-    else:
-        Bcl[:n] = mats.B @ Bu
-    if nc and excitation == "reference":
-        Bcl[n + d * nu :] = Bc
-    Ccl = np.zeros((p, size))
-    Ccl[:, :n] = mats.C
-    y = np.zeros((p, r.shape[1]))
-    for j in range(r.shape[0]):
-        num, den = ss2tf(Acl, Bcl[:, j : j + 1], Ccl, np.zeros((p, 1)))
-        for i in range(p):
-            y[i] += lfilter(num[i], den, r[j])
-    return y
-
-
 def validate_mimo(model: ParametricStateSpace, theta: ArrayLike, controller: tuple, r: ArrayLike, y: ArrayLike, *,
                   excitation: str = "reference") -> dict:
-    """Landau's uncorrelation test per output for the MIMO law: RN_i(j) between ε_i(k) = y_i(k) − ŷ_i(k) (the
-    predictor at θ̂ fixed) and ŷ_i(k − j), j = 1 … n + d, each below 2.17/√N.
+    """Landau's uncorrelation test per output for the MIMO law (:func:`fitting.analysis.uncorrelation_test`), the
+    predictor at θ̂ fixed simulated by :class:`fitting.oe.LoopSimulator` (the same loop the output-error fit uses).
 
     Parameters
     ----------
@@ -170,19 +117,12 @@ def validate_mimo(model: ParametricStateSpace, theta: ArrayLike, controller: tup
     dict
         ``uncorrelation`` (``rn`` per output, ``threshold``, ``passed``), ``in_Ds`` and ``eps_rms`` per output.
     """
+    from .oe import LoopSimulator
+
     y = np.atleast_2d(np.asarray(y, dtype=float))
-    y_hat = simulate_mimo_closed_loop(model, theta, controller, r, excitation=excitation)
+    y_hat = LoopSimulator(model, controller, excitation, y.shape[1]).simulate_numeric(theta, r)
     eps = y - y_hat
-    N = y.shape[1]
-    lags = model.n_states + model.delay
-    rn = []
-    for i in range(y.shape[0]):
-        norm = math.sqrt(np.sum(eps[i] ** 2) * np.sum(y_hat[i] ** 2)) or 1.0
-        rn.append([float(np.sum(eps[i, j:] * y_hat[i, :-j]) / norm) for j in range(1, lags + 1)])
-    threshold = 2.17 / math.sqrt(N)
-    exact = bool(np.all(np.sqrt(np.mean(eps**2, axis=1)) <= EXACT_FIT * np.sqrt(np.mean(y**2, axis=1))))
-    return {"uncorrelation": {"rn": rn, "threshold": threshold, "exact_fit": exact,
-                              "passed": bool(exact or np.all(np.abs(np.array(rn)) <= threshold))},
+    return {"uncorrelation": uncorrelation_test(y, y_hat, model.n_states + model.delay),
             "in_Ds": in_Ds_mimo(model, theta, controller), "eps_rms": np.sqrt(np.mean(eps**2, axis=1)).tolist()}
 
 

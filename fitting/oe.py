@@ -22,21 +22,26 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
+from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
 from greybox.interrupt import deferred_interrupt, stop_callback
 from greybox.limits import MAX_OE_SAMPLES, MAX_RECORD, MAX_SOLVER_ITERATIONS, MAX_STARTS, check_cap
 from greybox.polynomials import as_poly
 from greybox.statespace import ParametricStateSpace
 
+from .paa import ChunkRunners
+
 __all__ = ["LoopSimulator", "OEResult", "OEReport", "OutputErrorFit", "fit_output_error", "fit_percent",
            "validate_simulation", "json_validation", "compare_figure", "split_record", "WEIGHTS"]
 
 WEIGHTS = ("variance", "equal")
+SIMULATION_CHUNK = 8192  # samples per compiled call of a numeric simulation
 
 
 def fit_percent(y: ArrayLike, y_hat: ArrayLike) -> list[float]:
@@ -125,7 +130,7 @@ class LoopSimulator:
                       (("A", (n, n)), ("B", (n, m)), ("C", (p, n)), ("D", (p, m))))
         x = s[:n]
         reg = ca.reshape(s[n : n + d * m], m, d) if d else None  # column 0 newest
-        c = s[n + d * m :]
+        c = s[n + d * m :] if nc else ca.SX(0, 1)  # (slicing past the end gives 1 × 0, which vertcat counts as a row)
         if self.kind == "open":
             u = w
         if self.kind == "open" or d:
@@ -146,7 +151,12 @@ class LoopSimulator:
         step = ca.Function("oe_step", [s, w, ca.vec(A), ca.vec(B), ca.vec(C), ca.vec(D)],
                            [ca.vertcat(*parts) if parts else s, y])
         self.step = step
-        self.run = step.mapaccum("oe_sim", self.N)
+
+    @cached_property
+    def run(self) -> ca.Function:
+        """The step accumulated over the N samples, for symbolic use (the fit's graph, x0's least squares): built on
+        first use, since its construction grows with N (about 5 s at 10⁶) and numeric simulation does not need it."""
+        return self.step.mapaccum("oe_sim", self.N)
 
     def _control(self, c, w, y, D):
         """u(k), the controller's next memory and y(k); with D given, y = y_free + D u is solved with u (d = 0)."""
@@ -208,8 +218,23 @@ class LoopSimulator:
         numpy.ndarray
             p × N.
         """
-        x0 = None if x0 is None else ca.DM(np.asarray(x0, float))
-        return np.array(self.simulate(ca.DM(np.asarray(theta, float)), ca.DM(np.atleast_2d(w)), x0))
+        w = np.atleast_2d(np.asarray(w, float))
+        if w.shape[1] != self.N:
+            raise InputError(f"the excitation has {w.shape[1]} samples, the simulator {self.N}")
+        mats = [np.array(v).ravel() for v in self.matrices(np.asarray(theta, float))]
+        state = np.zeros(self.size)
+        if x0 is not None:
+            state[: self.n] = np.asarray(x0, float)
+        y = np.empty((self.p, self.N))
+        for begin in range(0, self.N, SIMULATION_CHUNK):  # compiled chunks: the graph's own VM is ~50× slower
+            end = min(begin + SIMULATION_CHUNK, self.N)
+            last, out = self._runners(end - begin)(state, w[:, begin:end], *mats)
+            state, y[:, begin:end] = np.array(last).ravel(), np.array(out)
+        return y
+
+    @cached_property
+    def _runners(self) -> ChunkRunners:
+        return ChunkRunners(compiled(self.step, optimize="-O3"), self.step, SIMULATION_CHUNK)
 
     def initial_state(self, theta: ArrayLike, w: ArrayLike, y: ArrayLike) -> np.ndarray:
         """x0 by least squares: ŷ is affine in x0, ŷ = ŷ(x0 = 0) + O x0.

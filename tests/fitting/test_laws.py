@@ -124,9 +124,9 @@ def test_mimo_a_posteriori_error_is_the_seed_formula():
 
 
 def simulate_mimo(plant, theta, controller, r):
-    from fitting.mimo import simulate_mimo_closed_loop
+    from fitting.oe import LoopSimulator
 
-    return simulate_mimo_closed_loop(plant, theta, controller, r)
+    return LoopSimulator(plant, controller, "reference", r.shape[1]).simulate_numeric(theta, r)
 
 
 @pytest.mark.parametrize("settings", [PAASettings(lambda2=0.5), PAASettings(schedule="constant_trace", f0=0.01),
@@ -250,3 +250,20 @@ def test_every_default_converges_on_the_seed_record(seed_record, algorithm):
     res = ClosedLoopIdentifier(model, R, S, settings=PAASettings(algorithm=algorithm)).run(r, y, theta0=START,
                                                                                           theta_true=TRUTH)
     assert res.distance[-1] < 0.03 and res.distance[-1] < 0.05 * res.distance[0]
+
+
+@pytest.mark.parametrize("excitation", ["reference", "input"])
+def test_fixed_predictor_of_the_mimo_law_is_the_loop_simulator(excitation):
+    """The MIMO identifier with F(0) ≈ 0 keeps θ̂ fixed, so its a priori predictions on y = 0 are −ŷ of the loop at θ:
+    the identifier's own recursion against fitting.oe.LoopSimulator (the validation's predictor)."""
+    from fitting.oe import LoopSimulator
+
+    truth = np.array([-0.7, 1.0, 0.4])
+    plant = linear_two_output_model(truth)
+    controller = (np.array([[0.5]]), np.array([[0.3, -0.2]]), np.array([[0.4]]), np.array([[0.2, 0.1]]))
+    rows = 2 if excitation == "reference" else 1
+    r = np.random.default_rng(6).standard_normal((rows, 400))
+    ident = MultivariableIdentifier(plant, controller, excitation=excitation, settings=PAASettings(f0=1e-300))
+    eps = ident.run(r, np.zeros((2, 400)), theta0=truth).eps_prior
+    y_hat = LoopSimulator(plant, controller, excitation, 400).simulate_numeric(truth, r)
+    np.testing.assert_allclose(-eps, y_hat, atol=1e-12)

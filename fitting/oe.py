@@ -34,6 +34,7 @@ from greybox.interrupt import deferred_interrupt, stop_callback
 from greybox.limits import MAX_OE_SAMPLES, MAX_RECORD, MAX_SOLVER_ITERATIONS, MAX_STARTS, check_cap
 from greybox.polynomials import as_poly
 from greybox.statespace import ParametricStateSpace
+from greybox.validate import whole
 
 from .paa import ChunkRunners
 
@@ -347,8 +348,7 @@ class OutputErrorFit:
         w, y = np.atleast_2d(np.asarray(w, float)), np.atleast_2d(np.asarray(y, float))
         if weights not in WEIGHTS:
             raise InputError(f"weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
-        if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 1:
-            raise InputError(f"max_iter must be a whole number of at least 1, got {max_iter!r}")
+        max_iter = whole(max_iter, "max_iter", minimum=1)
         check_cap(max_iter, MAX_SOLVER_ITERATIONS, "max_iter")
         if model.d0 == 0:
             raise InputError("the model has no free parameters to fit")
@@ -540,9 +540,8 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
     ComputationError
         When no start produced a finite cost.
     """
-    if isinstance(starts, bool) or int(starts) != starts or starts < 1:
-        raise InputError(f"starts must be a whole number of at least 1, got {starts!r}")
-    check_cap(int(starts), MAX_STARTS, "starts")
+    starts = whole(starts, "starts", minimum=1)
+    check_cap(starts, MAX_STARTS, "starts")
     t0 = time.perf_counter()
     problem = OutputErrorFit(model, w, y, controller=controller, excitation=excitation, estimate_x0=estimate_x0,
                              weights=weights, max_iter=max_iter)

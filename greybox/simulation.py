@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike
 from .errors import InputError
 from .polynomials import as_poly, poly_mul
 from .rs import closed_loop_polynomial, delayed
-from .validate import finite_array
+from .validate import finite_array, whole
 
 __all__ = ["prbs", "ClosedLoopResponse", "simulate_closed_loop"]
 
@@ -168,9 +168,9 @@ def prbs(length: int, *, cells: int = 7, divider: int = 1) -> np.ndarray:
 
     if cells not in _PRBS_TAPS:
         raise InputError(f"cells must be one of {sorted(_PRBS_TAPS)}, got {cells!r}")
-    if isinstance(divider, bool) or int(divider) != divider or divider < 1:
-        raise InputError(f"divider must be a whole number of at least 1, got {divider!r}")
-    check_cap(int(length), MAX_RECORD, "PRBS length")
+    divider = whole(divider, "divider", minimum=1)
+    length = whole(length, "length", minimum=0)
+    check_cap(length, MAX_RECORD, "PRBS length")
     taps = _PRBS_TAPS[cells]
     state = [1] * cells
     bits = []
@@ -180,4 +180,4 @@ def prbs(length: int, *, cells: int = 7, divider: int = 1) -> np.ndarray:
         for t in taps:
             feedback ^= state[t - 1]
         state = [feedback] + state[:-1]
-    return np.repeat(np.array(bits), int(divider))[: int(length)]
+    return np.repeat(np.array(bits), divider)[:length]

@@ -328,7 +328,7 @@ class MultivariableIdentifier:
         lo, hi = self._offsets["theta"]
         monitor = RunMonitor("mimo", N, passes, self.d0, 1 + np.linalg.norm(x[lo:hi]), self.in_Ds, history)
         x = fold_record(monitor, self._chunk_runners(chunk), x, np.vstack([r, y]), offsets=self._offsets,
-                        reset=slice(self._offsets["yh"][0], self._size), outputs=self.p, chunk=chunk, progress=progress)
+                        reset=slice(self._offsets["yh"][0], self._size), outputs=self.p, progress=progress)
         theta = x[lo:hi]
         rms_prior, rms_post = monitor.rms()
         return PAAResult(algorithm="mimo", theta=theta, gamma=self.model.gamma(theta), samples=N, passes=passes,

@@ -804,7 +804,7 @@ class ChunkRunners:
 
 
 def fold_record(monitor: RunMonitor, runners: ChunkRunners, x: np.ndarray, Z: np.ndarray, *, offsets: dict,
-                reset: slice, outputs: int, chunk: int, progress=None) -> np.ndarray:
+                reset: slice, outputs: int, progress=None) -> np.ndarray:
     """Run ``monitor.passes`` passes of ``step`` over the record Z in chunks: a chunk's per-sample outputs are read
     (converted to numpy) only when the histories are kept, it overlaps the settle window, or its end needs the samples
     (divergence, D_s); otherwise the step's own accumulators (Σε°², Σε², max ‖θ̂‖²) carry what the run reports.
@@ -825,8 +825,6 @@ def fold_record(monitor: RunMonitor, runners: ChunkRunners, x: np.ndarray, Z: np
         The predictor's loop state, cleared at each pass.
     outputs : int
         ε° rows (outputs of the model).
-    chunk : int
-        Samples per fold.
     progress : callable, optional
         ``progress(done, total)``.
 
@@ -841,8 +839,8 @@ def fold_record(monitor: RunMonitor, runners: ChunkRunners, x: np.ndarray, Z: np
     for p in range(monitor.passes):
         x[reset] = 0.0
         x[acc] = 0.0
-        for begin in range(0, N, chunk):
-            end = min(begin + chunk, N)
+        for begin in range(0, N, runners.chunk):
+            end = min(begin + runners.chunk, N)
             m = end - begin
             # fold: the state is carried through the chunk and only the last one is returned; the per-sample outputs
             # (ε°, ε, θ̂) are stacked, and read only when needed
@@ -1047,7 +1045,7 @@ class ClosedLoopIdentifier:
         reset = slice(self._offsets["yh"][0], self._offsets["rh"][1])  # each pass restarts the predictor loop
         x = fold_record(monitor, self._chunk_runners(chunk), x, np.vstack([r, y]),
                         offsets=self._offsets, reset=reset, outputs=1,
-                        chunk=chunk, progress=progress)
+                        progress=progress)
         N = r.size
         theta = x[lo:hi]
         eps = np.concatenate([e.ravel() for e in monitor.eps_hist]) if history else None

@@ -36,6 +36,7 @@ from greybox.polynomials import STABILITY_TOLERANCE
 from greybox.statespace import ParametricStateSpace
 
 from .analysis import uncorrelation_test
+from .oe import LoopSimulator
 from .paa import (
     ChunkRunners,
     PAAResult,
@@ -117,8 +118,6 @@ def validate_mimo(model: ParametricStateSpace, theta: ArrayLike, controller: tup
     dict
         ``uncorrelation`` (``rn`` per output, ``threshold``, ``passed``), ``in_Ds`` and ``eps_rms`` per output.
     """
-    from .oe import LoopSimulator
-
     y = np.atleast_2d(np.asarray(y, dtype=float))
     y_hat = LoopSimulator(model, controller, excitation, y.shape[1]).simulate_numeric(theta, r)
     eps = y - y_hat

@@ -27,7 +27,7 @@ from greybox.statespace import ParametricStateSpace
 CLOSENESS_SAMPLES = 50_000  # the direct closed-loop fit of the closeness check uses at most the last this many
 EXACT_FIT = 1e-6  # rms ε / rms y below which the fit is exact (120 dB down: below any measurement's quantisation)
 
-__all__ = ["EXACT_FIT", "uncorrelation_test", "convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate",
+__all__ = ["EXACT_FIT", "uncorrelation_test", "whiteness_test", "convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate",
            "estimated_closed_loop", "bias_integrand", "closed_loop_comparison"]
 
 
@@ -184,6 +184,46 @@ def uncorrelation_test(y: ArrayLike, y_hat: ArrayLike, lags: int) -> dict:
     exact = bool(np.all(np.sqrt(np.mean(eps**2, axis=1)) <= EXACT_FIT * np.sqrt(np.mean(y**2, axis=1))))
     return {"rn": rn, "threshold": threshold, "exact_fit": exact,
             "passed": bool(exact or np.all(np.abs(np.array(rn)) <= threshold))}
+
+
+def whiteness_test(residual: ArrayLike, lags: int | None = None, alpha: float = 0.01) -> dict:
+    """Ljung–Box portmanteau test that a residual sequence is white.
+
+    Q = N(N + 2) Σ_{k=1}^{K} ρ̂(k)² / (N − k), with ρ̂(k) the sample autocorrelation of the mean-removed residual, is
+    χ²(K) for white residuals; the test passes when P(χ²(K) > Q) ≥ alpha. Residuals of a model that misses a smooth
+    part of the data are positively correlated over many lags and fail. A zero residual (an exact fit) passes.
+
+    Parameters
+    ----------
+    residual : array_like
+        In the order of the independent variable (time, or Δz).
+    lags : int, optional
+        K; min(10, N // 5) when None.
+    alpha : float
+        Level of the test (0.01: one white sequence in 100 fails).
+
+    Returns
+    -------
+    dict
+        ``name``, ``lags``, ``statistic`` (Q), ``p_value``, ``alpha``, ``autocorrelation`` (ρ̂(1…K)) and ``passed``.
+    """
+    from scipy.special import chdtrc
+
+    r = np.asarray(residual, dtype=float).ravel()
+    n = r.size
+    K = min(10, n // 5) if lags is None else int(lags)
+    if K < 1 or n < K + 2:
+        raise ValueError(f"whiteness test needs more samples than lags + 1 (N = {n}, K = {K})")
+    r = r - r.mean()
+    c0 = float(r @ r)
+    if c0 == 0.0:
+        return {"name": "Ljung-Box", "lags": K, "statistic": 0.0, "p_value": 1.0, "alpha": alpha,
+                "autocorrelation": [0.0] * K, "passed": True}
+    rho = np.array([float(r[k:] @ r[:-k]) / c0 for k in range(1, K + 1)])
+    Q = float(n * (n + 2) * np.sum(rho**2 / (n - np.arange(1, K + 1))))
+    p = float(chdtrc(K, Q))
+    return {"name": "Ljung-Box", "lags": K, "statistic": Q, "p_value": p, "alpha": alpha,
+            "autocorrelation": rho.tolist(), "passed": bool(p >= alpha)}
 
 
 def validate(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: ArrayLike, r: ArrayLike, y: ArrayLike, *,

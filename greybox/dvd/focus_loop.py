@@ -50,7 +50,7 @@ from greybox.rs import RSController
 from greybox.statespace import ParametricStateSpace
 
 from .disc import Disc
-from .optics import SCurveModel
+from .optics import N_PARAMETERS, SCurveModel
 from .scurve_features import scurve_features
 
 __all__ = [
@@ -135,7 +135,7 @@ def _layouts(nx: int, nd: int, nc: int):
     h = nc - 1
     state = _Layout([("x", nx), ("ubuf", nd), ("eh", h), ("uh", h), ("mode", 1), ("timer", 1), ("ramp", 1),
                      ("dir", 1), ("ubase", 1)])
-    const = _Layout([("A0", nx * nx), ("B0", nx), ("C0", nx), ("scurve", 12), ("offset", 1), ("polarity", 1),
+    const = _Layout([("A0", nx * nx), ("B0", nx), ("C0", nx), ("scurve", N_PARAMETERS), ("offset", 1), ("polarity", 1),
                      ("layer_dz", 2), ("rho", 2), ("Rc", nc), ("Sc", nc), ("Rm", nc), ("Sm", nc), ("ramp", 3),
                      ("sigma_thr", 1), ("peak_level", 1), ("n_int", 1), ("u_limit", 1), ("kick", 1),
                      ("n_kick", 1), ("n_coast", 1), ("n_brake", 1)])
@@ -151,7 +151,7 @@ def _step(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
     A0 = ca.reshape(P["A0"], nx, nx)
     z = ca.dot(P["C0"], X["x"])
     if kind == "linear":  # the linear-gain stand-in: e = k_s (dz − dz_zc), Σ constant (p[0] = k_s V/m, p[1] = Σ, p[2] = dz_zc)
-        dz_, p_ = ca.SX.sym("dz"), ca.SX.sym("p", 12)
+        dz_, p_ = ca.SX.sym("dz"), ca.SX.sym("p", N_PARAMETERS)
         scurve = ca.Function("linear_scurve", [dz_, p_], [p_[0] * (dz_ - p_[2]), p_[1]])
     else:
         scurve = SCurveModel(kind).function
@@ -382,7 +382,7 @@ class FocusLoop:
         n_int = max(1, int(round(seq.integrator_delay_s / self.Ts)))
         if self.linear:
             f = self._features
-            scurve, offset = np.r_[f.slope_at_zero, self._sigma_focus, f.zero_crossing, np.zeros(9)], 0.0
+            scurve, offset = np.r_[f.slope_at_zero, self._sigma_focus, f.zero_crossing, np.zeros(N_PARAMETERS - 3)], 0.0
         else:
             scurve, offset = self._p_no_offset, self._offset
         return const.pack(

@@ -49,25 +49,31 @@ against scipy's dblquad).
 
 Output
 ------
-e_F(Δz) = gain·(P_AC − P_BD)(Δz − Δz0) + offset, the sum Σ = P_AC + P_BD (the fraction of the beam on the detector)
-and the normalised FES e_F/Σ.
+e_F(Δz) = gain·[(1 + κ)P_AC − (1 − κ)P_BD](Δz − Δz0) + offset, with κ (``imbalance``) the gain mismatch of the A+C and
+B+D channels; the fraction of the beam on the detector P_AC + P_BD; the normalised FES e_F/Σ; and the sum signal in
+volts, Σ = sum_gain·|gain|·[(1 + κ)P_AC + (1 − κ)P_BD] + sum_offset, which is VA + VB + VC + VD when the quadrants are
+measured (sum_gain = 1: the same channel gains as e_F) or a separately amplified sum (sum_gain free). Per-quadrant gains
+enter e_F and Σ only through the pair sums A+C and B+D (P_A = P_C and P_B = P_D by point symmetry), that is through
+gain and κ; the split inside a pair shows only in the single channels.
 
 Parameters (typical DVD values) and identifiability
 --------------------------------------------------
 ``wavelength_nm`` 650, ``NA`` 0.6, ``f_objective_mm`` 3, ``f_servo_mm`` 20, ``gap_mm`` 20 (objective to servo lens),
 ``astigmatism_mm`` 1 (Δ_a), ``detector_half_um`` 50 (h; a 100 µm detector), ``detector_shift_um`` 0 (δ_L),
-``beam_quality`` 1 (M²), ``gain`` 1 (V), ``offset`` 0 (V), ``dz0_um`` 0 (Δz0).
+``beam_quality`` 1 (M²), ``gain`` 1 (V), ``offset`` 0 (V), ``dz0_um`` 0 (Δz0), ``imbalance`` 0 (κ), ``sum_gain`` 1,
+``sum_offset`` 0 (V).
 
 e_F(Δz) alone cannot tell these apart. To first order the curve depends on the Δz scale Δ_a f_o²/f_s², on the ratio of
-the spot to the detector, NA f_o Δ_a/(f_s h), on the waist ratio w0/h, and on gain, offset and Δz0; δ_L is almost a
-shift of Δz0. (f_o, f_s, g and NA enter the exact formula also through small nonlinear terms that noise hides.) The
-default free set is therefore ``astigmatism_mm``, ``detector_half_um``, ``gain``, ``offset`` and ``dz0_um`` — one
-parameter per identifiable combination — with the optics held at their nominal values, for both models. The waist
-ratio (``beam_quality``) only rounds the peaks; it is strongly correlated with the detector size and the gain
-(|ρ| ≈ 0.7–0.9 on the test curves), and on some curves the cost has a nearly flat valley towards large M² and small h
-where IPOPT crawls for hundreds of iterations, so it is fixed by default: with it
-fixed, curves made with waists from 1 µm to 8 µm still fit to within 1.11 × the noise (tested). Free it (``--free``)
-when dense, low-noise data resolve the peak shape. Any parameter can be freed or fixed.
+the spot to the detector, NA f_o Δ_a/(f_s h), on the waist ratio w0/h, on the imbalance, and on gain, offset and Δz0;
+δ_L is almost a shift of Δz0. (f_o, f_s, g and NA enter the exact formula also through small nonlinear terms that noise
+hides.) The identifiable core set is therefore ``astigmatism_mm``, ``detector_half_um``, ``gain``, ``offset`` and
+``dz0_um`` — one parameter per combination that every curve shows — with the optics held at their nominal values, for
+both models (with Σ: also ``sum_offset``, and ``sum_gain`` for a separately amplified sum). The waist ratio
+(``beam_quality``), the detector shift and the imbalance are optional: whether a curve resolves them depends on the
+curve (the waist only rounds the peaks and is correlated with the detector size and the gain, |ρ| ≈ 0.7–0.9; on some
+curves the cost has a nearly flat valley towards large M² and small h). ``greybox.dvd.scurve_fit`` therefore chooses
+them from the data, as nested models kept by an F-test (``free="auto"``, the default). Any parameter can be freed or
+fixed explicitly.
 """
 
 from __future__ import annotations
@@ -84,6 +90,7 @@ from greybox.parameters import Parameter, ParameterSet
 
 __all__ = [
     "PICKUP_PARAMETERS",
+    "N_PARAMETERS",
     "SCurveModel",
     "default_parameters",
     "spot_half_widths",
@@ -105,7 +112,12 @@ PICKUP_PARAMETERS = (
     ("gain", 1.0, -1e6, 1e6, "V", "gain from the power difference to e_F", True, True),
     ("offset", 0.0, -1e6, 1e6, "V", "electrical offset of e_F", True, True),
     ("dz0_um", 0.0, -1000.0, 1000.0, "µm", "offset Δz0 of the disc position", True, True),
+    ("imbalance", 0.0, -0.5, 0.5, "", "gain mismatch κ of the A+C and B+D channels: gain·(1 ± κ)", False, False),
+    ("sum_gain", 1.0, 1e-3, 1e3, "", "gain of the Σ channel relative to |gain| (1 when Σ = VA + VB + VC + VD)",
+     False, False),
+    ("sum_offset", 0.0, -1e6, 1e6, "V", "electrical offset of the Σ signal", False, False),
 )
+N_PARAMETERS = len(PICKUP_PARAMETERS)
 MODELS = ("analytical", "gaussian")
 
 # Gauss–Legendre panels on [0, 1], shrinking geometrically towards both ends, where the erf terms step at every spot
@@ -226,8 +238,12 @@ def _fast(kind: str, what: str) -> ca.Function:
     if what == "values":
         f = ca.Function(f"scurve_{kind}", [graph.dz, graph.p], [graph.e, graph.sigma], ["dz", "p"], ["e", "sigma"])
         return compiled(f, with_jacobian=True)
-    f = ca.Function(f"scurve_{kind}_gradient", [graph.dz, graph.p], [graph.e, ca.gradient(graph.e, graph.p)],
-                    ["dz", "p"], ["e", "e_p"])
+    if what == "signals":
+        f = ca.Function(f"scurve_{kind}_signals", [graph.dz, graph.p], [graph.e, graph.s], ["dz", "p"], ["e", "s"])
+        return compiled(f, with_jacobian=True)
+    f = ca.Function(f"scurve_{kind}_gradients", [graph.dz, graph.p],
+                    [graph.e, graph.s, ca.gradient(graph.e, graph.p), ca.gradient(graph.s, graph.p)],
+                    ["dz", "p"], ["e", "s", "e_p", "s_p"])
     return compiled(f)
 
 
@@ -237,6 +253,7 @@ class _Graph:
     p: ca.SX
     e: ca.SX
     sigma: ca.SX
+    s: ca.SX
 
 
 class SCurveModel:
@@ -289,8 +306,10 @@ class SCurveModel:
         wx, wy = ca.sqrt(yx**2 + w0**2), ca.sqrt(yy**2 + w0**2)
         fraction = uniform_quadrant_fraction if self.kind == "analytical" else gaussian_quadrant_fraction
         f_ac, f_bd = 2 * fraction(wx, wy, h), 2 * fraction(wy, wx, h)
-        e = named["gain"] * (f_ac - f_bd) + named["offset"]
-        return _Graph(dz=dz, p=p, e=e, sigma=f_ac + f_bd)
+        kappa = named["imbalance"]
+        e = named["gain"] * ((1 + kappa) * f_ac - (1 - kappa) * f_bd) + named["offset"]
+        s = named["sum_gain"] * ca.fabs(named["gain"]) * ((1 + kappa) * f_ac + (1 - kappa) * f_bd) + named["sum_offset"]
+        return _Graph(dz=dz, p=p, e=e, sigma=f_ac + f_bd, s=s)
 
     @cached_property
     def function(self) -> ca.Function:
@@ -299,13 +318,25 @@ class SCurveModel:
         return ca.Function(f"scurve_{self.kind}", [g.dz, g.p], [g.e, g.sigma], ["dz", "p"], ["e", "sigma"])
 
     @cached_property
+    def signals(self) -> ca.Function:
+        """CasADi Function (dz [m], p) ↦ (e_F, Σ signal): Σ = sum_gain·|gain|·[(1 + κ)P_AC + (1 − κ)P_BD] + sum_offset,
+        the signal VA + VB + VC + VD (or a measured sum) in volts, for one point."""
+        g = self._graph
+        return ca.Function(f"scurve_{self.kind}_signals", [g.dz, g.p], [g.e, g.s], ["dz", "p"], ["e", "s"])
+
+    @cached_property
+    def fast_signals(self) -> ca.Function:
+        """:attr:`signals`, natively compiled when possible; numeric only."""
+        return _fast(self.kind, "signals")
+
+    @cached_property
     def fast_function(self) -> ca.Function:
         """:attr:`function`, natively compiled when a C compiler is available (:mod:`greybox.compiled`); numeric only."""
         return _fast(self.kind, "values")
 
     @cached_property
     def fast_gradient(self) -> ca.Function:
-        """(dz, p) ↦ (e_F, ∂e_F/∂p) for one point, natively compiled when possible; numeric only."""
+        """(dz, p) ↦ (e_F, Σ signal, ∂e_F/∂p, ∂Σ/∂p) for one point, natively compiled when possible; numeric only."""
         return _fast(self.kind, "gradient")
 
     @cached_property
@@ -313,7 +344,7 @@ class SCurveModel:
         return {}
 
     def mapped(self, n: int) -> ca.Function:
-        """:attr:`fast_function` mapped over n points (cached): (dz 1×n, p 12×n) ↦ (e 1×n, Σ 1×n)."""
+        """:attr:`fast_function` mapped over n points (cached): (dz 1×n, p N_PARAMETERS×n) ↦ (e 1×n, Σ 1×n)."""
         if n not in self._mapped_cache:
             self._mapped_cache[n] = self.fast_function.map(n, "serial")
         return self._mapped_cache[n]
@@ -328,8 +359,16 @@ class SCurveModel:
         """e_F at the displacements dz (metres), for parameter ``values`` (a dict by name, a free vector, or None)."""
         return self.evaluate_all(dz, values)[0]
 
+    def evaluate_signals(self, dz, values=None) -> tuple[np.ndarray, np.ndarray]:
+        """(e_F, Σ signal) in volts at dz (metres): what a CSV's e_F and VA + VB + VC + VD columns hold."""
+        dz = np.atleast_1d(np.asarray(dz, dtype=float))
+        p = self.full_parameters(values)
+        e, s = self.fast_signals.map(dz.size, "serial")(dz[None, :], np.repeat(p[:, None], dz.size, axis=1))
+        return np.array(e).ravel(), np.array(s).ravel()
+
     def evaluate_all(self, dz, values=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(e_F, Σ, e_F/Σ) at dz (metres); e_F/Σ uses the offset-free difference."""
+        """(e_F, Σ, e_F/Σ) at dz (metres), Σ = P_AC + P_BD the fraction of the beam on the detector; e_F/Σ uses the
+        offset-free difference (1 + κ)P_AC − (1 − κ)P_BD."""
         dz = np.atleast_1d(np.asarray(dz, dtype=float))
         p = self.full_parameters(values)
         e, sigma = self.mapped(dz.size)(dz[None, :], np.repeat(p[:, None], dz.size, axis=1))

@@ -24,7 +24,9 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from scipy.special import fdtrc
 
+from fitting.analysis import EXACT_FIT, whiteness_test
 from greybox.errors import ComputationError, InputError
 from greybox.interrupt import deferred_interrupt, stop_callback
 from greybox.parameters import ParameterSet
@@ -38,12 +40,20 @@ from .scurve_features import (
 )
 from .scurve_io import SCurveData, noise_level
 
-__all__ = ["SCurveFit", "fit_scurve", "start_values", "variable_scales"]
+__all__ = ["SCurveFit", "fit_scurve", "start_values", "variable_scales", "OPTIONAL", "SELECTION_ALPHA",
+           "CORRELATION_BOUND"]
 
 HESSIANS = ("exact", "gauss-newton")
 SUBSAMPLE = 120
 COARSE_MAX_ITER = 60
 MARQUARDT = 1e-4
+# the optional parameters of free="auto", tried as nested models in this order (ties: the smallest p-value wins)
+OPTIONAL = ("beam_quality", "detector_shift_um", "imbalance")
+SELECTION_ALPHA = 0.01  # F-test level: an absent parameter is kept in about 1 % of noise draws
+CORRELATION_BOUND = 0.99  # a kept parameter's largest |ρ| with the other free parameters stays below this
+NESTED_MAX_ITER = 60
+# variable scales of parameters whose nominal value is 0 (the optimiser works on x = θ / scale)
+TYPICAL_SCALE = {"detector_shift_um": 25.0, "imbalance": 0.05}
 
 
 @dataclass
@@ -79,13 +89,27 @@ class SCurveFit:
     fitted : numpy.ndarray
         The model at the data's Δz.
     noise_estimate : float
-        The data's noise level from second differences.
+        The noise level of e_F (:func:`~greybox.dvd.scurve_io.noise_level` of the residual).
     hessian : str
         "gauss-newton" or "exact".
     starts : list of dict
         Every multi-start candidate and its outcome.
     warnings : list of str
         Everything worth a look.
+    structure : list of dict
+        With ``free="auto"``: every optional parameter tried, ``{parameter, kept, statistic (F), p_value,
+        max_correlation, correlated_with, reason}``.
+    fit_quality : dict
+        ``verdict`` ("at the noise floor" or "structured residuals: the model misses something"), ``rms_over_noise``
+        and ``residual_test`` of e_F, and ``signals`` with the same per fitted signal.
+    sum_fitted : numpy.ndarray or None
+        The model's Σ at the data's Δz, when Σ was fitted.
+    sum_rms_residual : float or None
+        Its rms residual.
+    weights : (float, float) or None
+        1/σ of e_F and Σ in the joint fit.
+    quadrant_gains : dict or None
+        Per-quadrant gain, offset and relative gain when the data give VA..VD.
     """
 
     kind: str
@@ -107,6 +131,17 @@ class SCurveFit:
     hessian: str = "gauss-newton"
     starts: list[dict] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    structure: list[dict] = field(default_factory=list)
+    fit_quality: dict = field(default_factory=dict)
+    sum_fitted: np.ndarray | None = None
+    sum_rms_residual: float | None = None
+    weights: tuple[float, float] | None = None
+    quadrant_gains: dict | None = None
+
+    @property
+    def verdict(self) -> str:
+        """"at the noise floor" or "structured residuals: the model misses something"."""
+        return self.fit_quality.get("verdict", "")
 
     @property
     def free_names(self) -> tuple[str, ...]:
@@ -135,6 +170,13 @@ class SCurveFit:
             "noise_estimate": self.noise_estimate,
             "r2": self.r2,
             "points": int(self.data.dz.size),
+            "signals": ["e_F"] + ([] if self.sum_fitted is None else ["sum"]),
+            "sum": None if self.sum_fitted is None else {
+                "source": self.data.sum_kind, "rms_residual": self.sum_rms_residual,
+                "weights": {"e_F": self.weights[0], "sum": self.weights[1]}},
+            "structure": self.structure,
+            "fit_quality": _jsonable(self.fit_quality),
+            "quadrant_gains": self.quadrant_gains,
             "features": {
                 **feats,
                 "linear_range_width": None if lin is None else lin[1] - lin[0],
@@ -166,6 +208,20 @@ class SCurveFit:
         lines = [f"{self.data.source}: {self.kind} S-curve fit, {self.data.dz.size} points, IPOPT {self.status} "
                  f"({self.iterations} iterations, {self.time_s:.3f} s, {len(self.starts)} starts)"]
         lines.append(f"  rms residual {self.rms_residual:.4g} (noise estimate {self.noise_estimate:.4g}), R² = {self.r2:.6f}")
+        if self.sum_fitted is not None:
+            lines.append(f"  fitted together with Σ ({'VA + VB + VC + VD' if self.data.sum_kind == 'quadrants' else 'sum column'}"
+                         f"): rms residual {self.sum_rms_residual:.4g}, weights 1/σ = {self.weights[0]:.4g}, "
+                         f"{self.weights[1]:.4g} per V")
+        if self.structure:
+            lines.append(f"  free set chosen from the data (F-test, α = {SELECTION_ALPHA}, |ρ| < {CORRELATION_BOUND}):")
+            for d in self.structure:
+                stat = "" if d["statistic"] is None else f"F = {d['statistic']:.4g}, p = {d['p_value']:.3g}; "
+                lines.append(f"    {d['parameter']:<18} {'kept' if d['kept'] else 'not kept':<9} {stat}{d['reason']}")
+        q = self.fit_quality
+        if q:
+            parts = [f"{name} rms/noise {v['rms_over_noise']:.3f} (≤ {v['rms_bound']:.3f}), Ljung–Box p = "
+                     f"{v['residual_test']['p_value']:.3g}" for name, v in q["signals"].items()]
+            lines.append(f"  fit quality: {q['verdict']} ({'; '.join(parts)})")
         lines.append("  parameter                 value         std error   unit")
         for p in self.parameters:
             se = self.std_errors.get(p.name)
@@ -181,6 +237,9 @@ class SCurveFit:
         if f["linear_range"] is not None:
             a, b = f["linear_range"]
             lines.append(f"    linear range (10%) [{a:.5g}, {b:.5g}] {unit} (width {b - a:.5g})")
+        if self.quadrant_gains:
+            lines.append("  quadrant gains (V per unit beam power, relative to their mean): " + ", ".join(
+                f"{q} {v['gain']:.4g} ({v['relative']:.4f})" for q, v in self.quadrant_gains.items()))
         lines.append("  relative sensitivities (p/F_ref)·∂F/∂p of the features (positions: F_ref = lock-on width):")
         names = [n for n in self.parameters.names if any((r.get(n) or 0) != 0 for r in self.relative_sensitivities.values())]
         lines.append("    " + " " * 15 + "".join(f"{n[:13]:>14}" for n in names))
@@ -191,23 +250,28 @@ class SCurveFit:
         return "\n".join(lines)
 
     def plot(self, axes=None):
-        """Data and fit, the linear-gain line and the lock-on range (top); residuals (bottom). Returns the figure."""
+        """Data and fit, the linear-gain line and the lock-on range (top); Σ and its fit when fitted (middle);
+        residuals with the ±noise band and the fit-quality verdict (bottom). Returns the figure."""
         import matplotlib
 
+        joint = self.sum_fitted is not None
         if axes is None:
             matplotlib.use("Agg", force=False)
             import matplotlib.pyplot as plt
 
-            fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6), gridspec_kw={"height_ratios": [3, 1]})
+            rows, ratios = (3, [3, 2, 1.4]) if joint else (2, [3, 1.2])
+            fig, axes = plt.subplots(rows, 1, sharex=True, figsize=(8, 7.5 if joint else 6),
+                                     gridspec_kw={"height_ratios": ratios})
         else:
             fig = axes[0].figure
         unit, scale = self.data.unit, self.data.scale
         x = self.data.dz / scale
         dense = np.linspace(self.data.dz[0], self.data.dz[-1], 1500)
         model = SCurveModel(self.kind, self.parameters)
-        top, bottom = axes
+        top, bottom = axes[0], axes[-1]
+        curve_e, curve_s = model.evaluate_signals(dense)
         top.plot(x, self.data.e, ".", ms=3, color="0.45", label="data")
-        top.plot(dense / scale, model.evaluate(dense), color="C0", lw=1.6, label=f"{self.kind} fit")
+        top.plot(dense / scale, curve_e, color="C0", lw=1.6, label=f"{self.kind} fit")
         f = self.features
         lo, hi = (v / scale for v in f.lock_on_range)
         top.axvspan(lo, hi, color="C2", alpha=0.10, label="lock-on range")
@@ -220,16 +284,46 @@ class SCurveFit:
                     top.axvline(v / scale, color="C3", lw=0.6, ls=":")
         top.plot([f.dz_max / scale, f.dz_min / scale], [f.e_max, f.e_min], "v", color="C1", ms=6, label="peaks")
         top.set_ylabel("e_F (V)")
-        top.set_title(f"{self.data.source}: rms residual {self.rms_residual:.3g}, R² {self.r2:.5f}")
-        top.legend(fontsize="small")
+        kept = [d["parameter"] for d in self.structure if d["kept"]]
+        extra = f"; auto free set added {', '.join(kept)}" if kept else ""
+        top.set_title(f"{self.data.source}: rms residual {self.rms_residual:.3g}, R² {self.r2:.5f}{extra}",
+                      fontsize="medium")
+        top.legend(fontsize="small", loc="upper left")
         top.grid(alpha=0.3)
-        bottom.plot(x, self.data.e - self.fitted, ".", ms=3, color="C0")
+        if joint:
+            mid = axes[1]
+            mid.plot(x, self.data.sigma, ".", ms=3, color="0.45", label="Σ data")
+            mid.plot(dense / scale, curve_s, color="C4", lw=1.6, label="Σ fit")
+            mid.set_ylabel("Σ (V)")
+            mid.legend(fontsize="small", loc="upper left")
+            mid.grid(alpha=0.3)
+        noise = self.noise_estimate
+        bottom.axhspan(-noise, noise, color="C0", alpha=0.12, label="± noise estimate (e_F)")
+        bottom.plot(x, self.data.e - self.fitted, ".", ms=3, color="C0", label="e_F")
+        if joint:
+            bottom.plot(x, self.data.sigma - self.sum_fitted, ".", ms=2, color="C4", alpha=0.7, label="Σ")
         bottom.axhline(0, color="black", lw=0.8)
         bottom.set_xlabel(f"Δz ({unit})")
         bottom.set_ylabel("residual (V)")
+        q = self.fit_quality
+        if q:
+            bottom.set_title(f"{q['verdict']}: rms/noise {q['rms_over_noise']:.3f}, Ljung–Box p = "
+                             f"{q['residual_test']['p_value']:.2g}", fontsize="small")
+        bottom.legend(fontsize="x-small", loc="upper right", ncol=3)
         bottom.grid(alpha=0.3)
         fig.tight_layout()
         return fig
+
+
+def _jsonable(value):
+    """numpy scalars and arrays to plain JSON types, recursively."""
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 @lru_cache(maxsize=64)
@@ -288,32 +382,53 @@ def start_values(data: SCurveData, kind: str, parameters: ParameterSet, count: i
         start["gain"] = sign * height / nominal_height
         start["offset"] = baseline
         start["dz0_um"] = (centre - 0.5 * (dz_max + dz_min) * spacing / nominal_spacing) / 1e-6
+        if data.sigma is not None and not (parameters["sum_offset"].fixed and parameters["sum_gain"].fixed):
+            _sum_start(start, data, kind, parameters)
         starts.append(start)
     return starts
 
 
+def _sum_start(start: dict, data: SCurveData, kind: str, parameters: ParameterSet) -> None:
+    """sum_offset (and a free sum_gain) by linear least squares of Σ on the start's beam fraction on the detector."""
+    sub = np.unique(np.linspace(0, data.dz.size - 1, min(SUBSAMPLE, data.dz.size)).round().astype(int))
+    fraction = SCurveModel(kind, parameters.with_values({**start, "imbalance": 0.0})).evaluate_all(data.dz[sub])[1]
+    basis = abs(start["gain"]) * fraction
+    y = data.sigma[sub]
+    if not parameters["sum_gain"].fixed:
+        coef, *_ = np.linalg.lstsq(np.column_stack([basis, np.ones_like(basis)]), y, rcond=None)
+        lo, hi = parameters["sum_gain"].min, parameters["sum_gain"].max
+        start["sum_gain"] = float(np.clip(coef[0], lo, hi))
+    start["sum_offset"] = float(np.mean(y - start["sum_gain"] * basis))
+
+
 def variable_scales(free_names, start: dict, data: SCurveData) -> np.ndarray:
-    """Scales that make every optimisation variable O(1): |start value|, except the offset (the signal's span) and Δz0
-    (the data's peak spacing, in µm), which may start at 0."""
+    """Scales that make every optimisation variable O(1): |start value|, except the offsets (the signal's span), Δz0
+    (the data's peak spacing, in µm), and the detector shift and imbalance (typical values), which may start at 0."""
     out = []
     for name in free_names:
         if name == "offset":
             out.append(max(float(np.ptp(data.e)), 1e-12))
+        elif name == "sum_offset":
+            out.append(max(float(np.ptp(data.sigma)) if data.sigma is not None else 1.0, 1e-12))
         elif name == "dz0_um":
             out.append(max(abs(data.dz[np.argmax(data.e)] - data.dz[np.argmin(data.e)]) / 1e-6, 1e-3))
         else:
-            out.append(max(abs(start[name]), 1e-12))
+            out.append(max(abs(start[name]), TYPICAL_SCALE.get(name, 1e-12)))
     return np.array(out)
 
 
 class _Residuals:
-    """r = e_F(Δz; θ(x)) − e and J = ∂r/∂x at the last x asked for, shared by the gradient and the Hessian callbacks
-    (IPOPT asks for both at the same point, and J is the expensive part)."""
+    """The stacked weighted residual r = [w_e(e_F(Δz; θ(x)) − e); w_Σ(Σ(Δz; θ(x)) − Σ)] and J = ∂r/∂x at the last x
+    asked for, shared by the gradient and the Hessian callbacks (IPOPT asks for both at the same point, and J is the
+    expensive part). Without a Σ signal only the e_F block is present."""
 
-    def __init__(self, model: SCurveModel, dz: np.ndarray, e: np.ndarray, scale: np.ndarray):
+    def __init__(self, model: SCurveModel, dz: np.ndarray, e: np.ndarray, s: np.ndarray | None, weights, scale):
         self.free = [int(i) for i in model.parameters.free_index]
-        self.scale, self.e, self.N = scale, e, dz.size
-        self.weight = 1.0 / max(dz.size * float(np.var(e)), 1e-300)
+        self.scale, self.N = scale, dz.size
+        self.w_e, self.w_s = float(weights[0]), float(weights[1])
+        self.target = np.concatenate([self.w_e * e] + ([] if s is None else [self.w_s * s]))
+        self.joint = s is not None
+        self.weight = 1.0 / max(_spread(self.w_e * e) + (0.0 if s is None else _spread(self.w_s * s)), 1e-300)
         self._gradient = model.fast_gradient.map(dz.size, "serial")
         self._dz = dz[None, :]
         self._key: bytes | None = None
@@ -324,11 +439,21 @@ class _Residuals:
         if key != self._key:
             full = p.copy()
             full[self.free] = x * self.scale
-            value, grad = self._gradient(self._dz, np.repeat(full[:, None], self.N, axis=1))
-            r = np.array(value).ravel() - self.e
-            J = np.array(grad)[self.free, :].T * self.scale[None, :]
+            e, s, e_p, s_p = self._gradient(self._dz, np.repeat(full[:, None], self.N, axis=1))
+            blocks = [self.w_e * np.array(e).ravel()]
+            jac = [self.w_e * np.array(e_p)[self.free, :].T]
+            if self.joint:
+                blocks.append(self.w_s * np.array(s).ravel())
+                jac.append(self.w_s * np.array(s_p)[self.free, :].T)
+            r = np.concatenate(blocks) - self.target
+            J = np.vstack(jac) * self.scale[None, :]
             self._key, self._value = key, (r, J)
         return self._value
+
+
+def _spread(y: np.ndarray) -> float:
+    """N·var(y): the objective's normalisation, so that ½w‖r‖² is O(1) whatever the signal's units."""
+    return y.size * float(np.var(y))
 
 
 class _GradF(ca.Callback):
@@ -398,14 +523,15 @@ class _HessGN(ca.Callback):
 class _Problem:
     """The NLP for one data set and free set, built once and solved from several starts.
 
-    e_F and its gradient ∂e_F/∂p at one point are natively compiled (:mod:`greybox.compiled`, with the VM as the
-    fallback) and mapped over the data. IPOPT gets the objective ½w Σ r_i², its gradient w Jᵀr and the Hessian of the
-    Lagrangian directly — Gauss–Newton w JᵀJ (with Marquardt's diagonal damping; J is computed once per iterate and
-    shared), or the exact w (JᵀJ + Σ r_i ∇²r_i) — so no AD runs through the map at solve time.
+    e_F, Σ and their gradients ∂/∂p at one point are natively compiled (:mod:`greybox.compiled`, with the VM as the
+    fallback) and mapped over the data. IPOPT gets the objective ½w‖r‖² of the stacked weighted residual, its gradient
+    w Jᵀr and the Hessian of the Lagrangian directly — Gauss–Newton w JᵀJ (with Marquardt's diagonal damping; J is
+    computed once per iterate and shared), or the exact w (JᵀJ + Σ r_i ∇²r_i) — so no AD runs through the map at
+    solve time.
     """
 
-    def __init__(self, model: SCurveModel, dz: np.ndarray, e: np.ndarray, scale: np.ndarray, hessian: str,
-                 max_iter: int = 100):
+    def __init__(self, model: SCurveModel, dz: np.ndarray, e: np.ndarray, s: np.ndarray | None, weights,
+                 scale: np.ndarray, hessian: str, max_iter: int = 100):
         params = model.parameters
         free = [int(i) for i in params.free_index]
         n_free, n_all, N = len(free), len(params), dz.size
@@ -415,23 +541,33 @@ class _Problem:
         for k, i in enumerate(free):
             entries[i] = X[k] * float(scale[k])
         full = ca.repmat(ca.vertcat(*entries), 1, N)
-        DZ, Y = ca.DM(dz).T, ca.DM(e).T
-        self.residuals = _Residuals(model, dz, e, scale)
-        weight = self.residuals.weight
-        R = (model.fast_function.map(N, "serial")(DZ, full)[0] - Y).T  # N×1
-        f = 0.5 * weight * ca.sumsqr(R)
+        DZ = ca.DM(dz).T
+        self.residuals = _Residuals(model, dz, e, s, weights, scale)
+        weight, (w_e, w_s) = self.residuals.weight, (float(weights[0]), float(weights[1]))
+        E, S = model.fast_signals.map(N, "serial")(DZ, full)
+        f = 0.5 * weight * w_e**2 * ca.sumsqr(E - ca.DM(e).T)
+        if s is not None:
+            f += 0.5 * weight * w_s**2 * ca.sumsqr(S - ca.DM(s).T)
         self._callbacks = [_GradF(self.residuals, n_free, n_all)]
         if hessian == "gauss-newton":
             self._callbacks.append(_HessGN(self.residuals, n_free, n_all))
         else:
-            value, gradient = model.fast_gradient.map(N, "serial")(DZ, full)
-            J = ca.mtimes(gradient[free, :].T, ca.diag(ca.DM(scale)))
-            xs, ps, d, y = ca.SX.sym("x", n_free), ca.SX.sym("p", n_all), ca.SX.sym("dz"), ca.SX.sym("y")
+            gradients = model.fast_gradient.map(N, "serial")(DZ, full)
+            J = ca.mtimes(w_e * gradients[2][free, :].T, ca.diag(ca.DM(scale)))
+            if s is not None:
+                J = ca.vertcat(J, ca.mtimes(w_s * gradients[3][free, :].T, ca.diag(ca.DM(scale))))
+            xs, ps, d, y = ca.SX.sym("x", n_free), ca.SX.sym("p", n_all), ca.SX.sym("dz"), ca.SX.sym("y", 2)
             sx_entries = [ps[i] for i in range(n_all)]
             for k, i in enumerate(free):
                 sx_entries[i] = xs[k] * float(scale[k])
-            r = model.function(d, ca.vertcat(*sx_entries))[0] - y
-            point_h = ca.Function("h", [xs, ps, d, y], [r * ca.hessian(r, xs)[0]]).map(N, "serial")
+            e_sx, s_sx = model.signals(d, ca.vertcat(*sx_entries))
+            r_e = w_e * (e_sx - y[0])
+            point = r_e * ca.hessian(r_e, xs)[0]
+            if s is not None:
+                r_s = w_s * (s_sx - y[1])
+                point += r_s * ca.hessian(r_s, xs)[0]
+            point_h = ca.Function("h", [xs, ps, d, y], [point]).map(N, "serial")
+            Y = ca.DM(np.vstack([e, e if s is None else s]))
             lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
             H = ca.mtimes(J.T, J) + _sum_blocks(point_h(ca.repmat(X, 1, N), ca.repmat(P, 1, N), DZ, Y), n_free, N)
             self._callbacks.append(ca.Function("nlp_hess_l", [X, P, lam_f, lam_g], [ca.triu(lam_f * weight * H)],
@@ -461,7 +597,7 @@ class _Problem:
         self.solver = ca.nlpsol("scurve_fit", "ipopt", {"x": X, "p": P, "f": f}, opts)
 
     def residual(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """r (N) and J = ∂r/∂x (N × d0) at x."""
+        """r (N, or 2N with Σ) and J = ∂r/∂x (× d0) at x."""
         r, J = self.residuals.at(np.asarray(x, dtype=float).ravel(), np.asarray(p, dtype=float).ravel())
         return r.copy(), J.copy()
 
@@ -483,32 +619,261 @@ def _sum_blocks(blocks: ca.MX, n: int, N: int) -> ca.MX:
     return ca.mtimes(blocks, ca.repmat(ca.DM.eye(n), N, 1))
 
 
+def _sum_channel(data: SCurveData, use_sum: bool) -> tuple[np.ndarray | None, tuple[str, ...]]:
+    """The Σ signal to fit with e_F and its nuisance parameters (sum_offset, and sum_gain for a separate sum column)."""
+    if not use_sum or data.sigma is None:
+        return None, ()
+    return data.sigma, ("sum_offset", "sum_gain") if data.sum_kind == "column" else ("sum_offset",)
+
+
+def _weights(data: SCurveData, s: np.ndarray | None) -> tuple[float, float]:
+    """1/σ per signal from :func:`noise_level` (1 for e_F alone, which leaves the cost in V²)."""
+    if s is None:
+        return 1.0, 1.0
+
+    def noise(y):
+        return max(noise_level(y, data.dz), 1e-9 * max(float(np.ptp(y)), 1e-300))
+
+    return 1.0 / noise(data.e), 1.0 / noise(s)
+
+
+@dataclass
+class _Solution:
+    params: ParameterSet  # the fitted values, the free set of this fit
+    x: np.ndarray  # scaled free variables
+    scale: np.ndarray
+    stats: dict
+    iterations: int
+    problem: _Problem
+    hessian: str
+    ssr: float = 0.0  # ‖r‖² of the stacked weighted residual
+    records: list = field(default_factory=list)
+
+    @property
+    def converged(self) -> bool:
+        return _converged(self.stats)
+
+
+def _finish(sol: _Solution, full: np.ndarray) -> _Solution:
+    r, _ = sol.problem.residual(sol.x, full)
+    sol.ssr = float(r @ r)
+    lb, ub = sol.params.bounds()
+    sol.params = sol.params.with_theta(np.clip(sol.x * sol.scale, lb, ub))
+    return sol
+
+
+def _fit_free_set(params, model, data, s, weights, hessian, starts, candidates=None, warm=None,
+                  max_iter: int = 100) -> _Solution:
+    """Fit one free set: from the multi-start ``candidates`` (coarse subsample, then all the data), or from ``warm``
+    (a dict of values: a nested fit from the previous optimum, all the data, at most ``max_iter`` iterations)."""
+    free_names = params.free_names
+    start = candidates[0] if warm is None else warm
+    scale = variable_scales(free_names, start, data)
+    lb, ub = params.bounds()
+    lbx, ubx = lb / scale, ub / scale
+    base_model = SCurveModel(model, params)
+    full = params.values()
+    fine = _Problem(base_model, data.dz, data.e, s, weights, scale, hessian, max_iter=max_iter)
+    if warm is not None:
+        x0 = np.clip(np.array([warm[n] for n in free_names]) / scale, lbx, ubx)
+        x, _, stats, _ = fine.solve(x0, lbx, ubx, full)
+        if not np.all(np.isfinite(x)):
+            raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({stats['return_status']})")
+        return _finish(_Solution(params, x, scale, stats, int(stats["iter_count"]), fine, hessian), full)
+    sub = np.unique(np.linspace(0, data.dz.size - 1, min(SUBSAMPLE, data.dz.size)).round().astype(int))
+    coarse = (_Problem(base_model, data.dz[sub], data.e[sub], None if s is None else s[sub], weights, scale, hessian,
+                       max_iter=COARSE_MAX_ITER) if sub.size < data.dz.size else None)
+    records = []
+    best = None
+    for cand in candidates[:starts]:
+        x0 = np.clip(np.array([cand[n] for n in free_names]) / scale, lbx, ubx)
+        x, cost, stats, _ = (coarse or fine).solve(x0, lbx, ubx, full)
+        records.append({"start": {n: float(cand[n]) for n in free_names}, "cost": cost,
+                        "status": stats["return_status"], "iterations": int(stats["iter_count"])})
+        if np.isfinite(cost) and np.all(np.isfinite(x)) and (best is None or cost < best[1]):
+            best = (x, cost, stats)
+    if best is None:
+        raise ComputationError(f"{data.source}: IPOPT failed from every start ({records[-1]['status']})")
+    x, cost, stats = fine.solve(best[0], lbx, ubx, full)[:3] if coarse is not None else best
+    if not np.all(np.isfinite(x)):
+        raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({stats['return_status']})")
+    sol = _Solution(params, x, scale, stats, int(stats["iter_count"]), fine, hessian, records=records)
+    return _finish(sol, full)
+
+
+def _exact_finish(sol: _Solution, model: str, data, s, weights) -> _Solution:
+    """Gauss–Newton converges slowly along a valley of nearly collinear parameters: finish with the exact Hessian."""
+    if sol.converged or sol.hessian != "gauss-newton":
+        return sol
+    full = sol.params.values()
+    lb, ub = sol.params.bounds()
+    problem = _Problem(SCurveModel(model, sol.params), data.dz, data.e, s, weights, sol.scale, "exact")
+    x2, _, stats2, _ = problem.solve(sol.x, lb / sol.scale, ub / sol.scale, full)
+    if not np.all(np.isfinite(x2)):
+        return sol
+    r2, _ = problem.residual(x2, full)
+    if float(r2 @ r2) > sol.ssr:
+        return sol
+    out = _Solution(sol.params, x2, sol.scale, stats2, sol.iterations + int(stats2["iter_count"]), problem,
+                    "gauss-newton, then exact", records=sol.records)
+    return _finish(out, full)
+
+
+def _covariance(sol: _Solution) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """Residual r, σ²(JᵀJ)⁻¹ in parameter units (σ² = ‖r‖²/(N − d0)) and whether JᵀJ was singular."""
+    full = sol.params.values()
+    r, jac_x = sol.problem.residual(sol.x, full)
+    J = jac_x / sol.scale[None, :]
+    sigma2 = float(r @ r) / max(r.size - sol.params.d0, 1)
+    JTJ = J.T @ J
+    singular = False
+    try:
+        cov = sigma2 * np.linalg.inv(JTJ)
+        if not np.all(np.isfinite(cov)) or np.linalg.cond(JTJ) > 1e14:
+            raise np.linalg.LinAlgError
+    except np.linalg.LinAlgError:
+        cov, singular = sigma2 * np.linalg.pinv(JTJ), True
+    return r, cov, J, singular
+
+
+def _correlation(cov: np.ndarray) -> np.ndarray:
+    std = np.sqrt(np.clip(np.diag(cov), 0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(std, std)
+    return np.where(np.isfinite(corr), corr, 0.0)
+
+
+def _select(core: _Solution, candidates, model, data, s, weights, hessian, full_size):
+    """Forward selection of the optional parameters as nested models (:data:`SELECTION_ALPHA`, F-test).
+
+    Every round frees each remaining candidate in turn from the current optimum (the candidate at its nominal value,
+    which is the current model exactly), and keeps the one with the smallest p-value when p < α and its largest
+    correlation with the other free parameters stays below :data:`CORRELATION_BOUND`. F = (SSR₀ − SSR₁)/(SSR₁/(N − d₁))
+    with 1 and N − d₁ degrees of freedom (N residuals, d₁ free parameters of the larger model).
+    """
+    current = core
+    remaining = list(candidates)
+    decisions: dict[str, dict] = {}
+    while remaining:
+        trials = []
+        for name in remaining:
+            params = current.params.with_fixed({name: False})
+            warm = params.as_dict()
+            try:
+                trial = _fit_free_set(params, model, data, s, weights, hessian, 1, warm=warm, max_iter=NESTED_MAX_ITER)
+            except ComputationError as exc:
+                decisions[name] = {"parameter": name, "kept": False, "statistic": None, "p_value": None,
+                                   "reason": str(exc)}
+                continue
+            dof = full_size - trial.params.d0
+            F = max(current.ssr - trial.ssr, 0.0) / max(trial.ssr / max(dof, 1), 1e-300)
+            p_value = float(fdtrc(1, max(dof, 1), F))
+            corr = _correlation(_covariance(trial)[1])
+            k = trial.params.free_names.index(name)
+            others = [j for j in range(trial.params.d0) if j != k]
+            j_max = max(others, key=lambda j: abs(corr[k, j])) if others else None
+            rho = float(abs(corr[k, j_max])) if j_max is not None else 0.0
+            decision = {"parameter": name, "kept": False, "statistic": float(F), "p_value": p_value,
+                        "max_correlation": rho,
+                        "correlated_with": trial.params.free_names[j_max] if j_max is not None else None,
+                        "value": float(trial.params[name].value), "iterations": trial.iterations,
+                        "status": trial.stats["return_status"]}
+            if p_value >= SELECTION_ALPHA:
+                decision["reason"] = f"not significant (p = {p_value:.3g} ≥ {SELECTION_ALPHA})"
+            elif rho >= CORRELATION_BOUND:
+                decision["reason"] = (f"significant but correlated {rho:.4f} ≥ {CORRELATION_BOUND} with "
+                                      f"{decision['correlated_with']}")
+            else:
+                decision["reason"] = f"significant (p = {p_value:.3g} < {SELECTION_ALPHA})"
+            decisions[name] = decision
+            trials.append((p_value, rho, name, trial))
+        eligible = [t for t in trials if t[0] < SELECTION_ALPHA and t[1] < CORRELATION_BOUND]
+        if not eligible:
+            break
+        _, _, name, trial = min(eligible, key=lambda t: t[0])
+        decisions[name]["kept"] = True
+        current = trial
+        remaining.remove(name)
+    order = [c for c in candidates if c in decisions]
+    return current, [decisions[c] for c in order]
+
+
+def _quality(residual: np.ndarray, dz: np.ndarray, d_share: float, signal: np.ndarray) -> dict:
+    """The lack-of-fit check of one signal: the rms residual (N − d0 degrees of freedom) over :func:`noise_level` of
+    the residual (what a cubic cannot follow over 9 points: the noise, not a smooth misfit), which must stay below
+    1 + max(0.1, 2.25/√N) (three spreads of the ratio for white noise, at least the 10 % of the goal), and the
+    Ljung–Box test of the residuals in Δz order (:func:`fitting.analysis.whiteness_test`, α = 0.01). A residual below
+    :data:`~fitting.analysis.EXACT_FIT` of the signal's rms is an exact fit and passes."""
+    N = residual.size
+    noise = noise_level(residual, dz)
+    rms = float(np.sqrt(residual @ residual / max(N - d_share, 1)))
+    exact = rms <= EXACT_FIT * float(np.sqrt(np.mean(signal**2)))
+    ratio = 1.0 if exact else (rms / noise if noise > 0 else float("inf"))
+    test = whiteness_test(residual)
+    if exact:
+        test["passed"] = True
+    bound = 1.0 + max(0.1, 2.25 / np.sqrt(N))
+    ok = bool(test["passed"] and ratio <= bound)
+    return {"rms_dof": rms, "noise_estimate": noise, "rms_over_noise": float(ratio), "rms_bound": float(bound),
+            "residual_test": test, "at_noise_floor": ok}
+
+
+def _quadrant_gains(data: SCurveData, model: str, params: ParameterSet) -> dict | None:
+    """Per-quadrant gain and offset, V_q ≈ g_q P_q + o_q by linear least squares against the fitted model's quadrant
+    powers (P_A = P_C = P_AC/2, P_B = P_D = P_BD/2; the pairs swap when the fitted gain is negative)."""
+    if data.quadrants is None:
+        return None
+    unit = params.with_values({"gain": 1.0, "offset": 0.0, "imbalance": 0.0})
+    diff, frac, _ = SCurveModel(model, unit).evaluate_all(data.dz)
+    p_ac, p_bd = (frac + diff) / 4, (frac - diff) / 4
+    if params["gain"].value < 0:
+        p_ac, p_bd = p_bd, p_ac
+    out = {}
+    for q, column, power in zip("ABCD", data.quadrants.T, (p_ac, p_bd, p_ac, p_bd)):
+        X = np.column_stack([power, np.ones_like(power)])
+        coef, *_ = np.linalg.lstsq(X, column, rcond=None)
+        r = column - X @ coef
+        cov = float(r @ r) / max(column.size - 2, 1) * np.linalg.inv(X.T @ X)
+        out[q] = {"gain": float(coef[0]), "gain_std_error": float(np.sqrt(cov[0, 0])), "offset": float(coef[1]),
+                  "rms_residual": float(np.sqrt(np.mean(r**2)))}
+    mean = np.mean([v["gain"] for v in out.values()])
+    for v in out.values():
+        v["relative"] = float(v["gain"] / mean) if mean else float("nan")
+    return out
+
+
 def fit_scurve(
     data: SCurveData,
     *,
     model: str = "gaussian",
-    free: list[str] | None = None,
+    free: list[str] | str | None = "auto",
     fix: dict[str, float] | None = None,
     starts: int = 4,
     hessian: str = "gauss-newton",
     parameters: ParameterSet | None = None,
+    use_sum: bool = True,
 ) -> SCurveFit:
-    """Fit the pick-up model to a measured S-curve.
+    """Fit the pick-up model to a measured S-curve (e_F, and Σ when the data have it).
 
     Parameters
     ----------
     data : SCurveData
         From :func:`greybox.dvd.scurve_io.read_scurve_csv`.
     model : {"gaussian", "analytical"}
-    free : list of str, optional
-        The parameters to fit (replaces the default free set of the model).
+    free : "auto", list of str or None
+        "auto" (or None): the identifiable core set (the model's default free set), then each optional parameter of
+        :data:`OPTIONAL` kept only when an F-test of the nested models says so (:func:`_select`). A list: exactly
+        those parameters, no selection. With a Σ signal, ``sum_offset`` (and ``sum_gain`` for a separate sum column)
+        are freed too unless fixed.
     fix : dict, optional
-        Parameters to fix, with their values (applied after ``free``).
+        Parameters to fix, with their values (applied after ``free``; never candidates).
     starts : int
-        Number of multi-start candidates (1–7).
+        Number of multi-start candidates (1–7) of the core fit.
     hessian : {"exact", "gauss-newton"}
     parameters : ParameterSet, optional
         Nominal values, bounds and free set; :func:`greybox.dvd.optics.default_parameters` when None.
+    use_sum : bool
+        Fit Σ together with e_F when the data have it (weights 1/σ from each signal's noise estimate).
 
     Returns
     -------
@@ -524,13 +889,21 @@ def fit_scurve(
     """
     if hessian not in HESSIANS:
         raise InputError(f"hessian must be one of {', '.join(HESSIANS)}, got {hessian!r}")
-    if not isinstance(starts, int) or not 1 <= starts <= 7:
+    if not isinstance(starts, int) or isinstance(starts, bool) or not 1 <= starts <= 7:
         raise InputError(f"starts must be a whole number from 1 to 7, got {starts!r}")
+    auto = free is None or (isinstance(free, str) and free == "auto")
+    if isinstance(free, str) and not auto:
+        raise InputError(f"free must be 'auto' or a list of parameter names, got {free!r}")
     params = default_parameters(model) if parameters is None else parameters
-    if free is not None:
-        for name in free:
-            params[name]  # raises InputError naming an unknown parameter
-        params = params.with_fixed({n: n not in free for n in params.names})
+    s, nuisance = _sum_channel(data, use_sum)
+    fix = dict(fix or {})
+    for name in fix:
+        params[name]  # raises InputError naming an unknown parameter
+    chosen = list(params.free_names) if auto else list(free)
+    for name in chosen:
+        params[name]
+    chosen += [n for n in nuisance if n not in chosen]
+    params = params.with_fixed({n: n not in chosen for n in params.names})
     if fix:
         params = params.with_values(fix).with_fixed({n: True for n in fix})
     if params.d0 == 0:
@@ -540,73 +913,60 @@ def fit_scurve(
         raise InputError(f"{data.source}: {data.dz.size} points for {d0} free parameters")
     warnings = list(data.warnings)
     t_start = time.perf_counter()
+    weights = _weights(data, s)
+    full_size = data.dz.size * (1 if s is None else 2)
 
     candidates = start_values(data, model, params, starts)
-    free_names = params.free_names
-    scale = variable_scales(free_names, candidates[0], data)
-    lb, ub = params.bounds()
-    lbx, ubx = lb / scale, ub / scale
-    sub = np.unique(np.linspace(0, data.dz.size - 1, min(SUBSAMPLE, data.dz.size)).round().astype(int))
-    base_model = SCurveModel(model, params)
-    coarse = (_Problem(base_model, data.dz[sub], data.e[sub], scale, hessian, max_iter=COARSE_MAX_ITER)
-              if sub.size < data.dz.size else None)
-    fine = _Problem(base_model, data.dz, data.e, scale, hessian)
-    full = params.values()
-
-    records = []
-    best = None
-    for start in candidates:
-        x0 = np.clip(np.array([start[n] for n in free_names]) / scale, lbx, ubx)
-        x, cost, stats, _ = (coarse or fine).solve(x0, lbx, ubx, full)
-        records.append({"start": {n: float(start[n]) for n in free_names}, "cost": cost,
-                        "status": stats["return_status"], "iterations": int(stats["iter_count"])})
-        if np.isfinite(cost) and np.all(np.isfinite(x)) and (best is None or cost < best[1]):
-            best = (x, cost, stats)
-    if best is None:
-        raise ComputationError(f"{data.source}: IPOPT failed from every start ({records[-1]['status']})")
-    x, cost, stats = fine.solve(best[0], lbx, ubx, full)[:3] if coarse is not None else best
-    iterations = int(stats["iter_count"])
-    hessian_used = hessian
-    if not _converged(stats) and hessian == "gauss-newton":
-        # Gauss–Newton converges slowly along a valley of nearly collinear parameters: finish with the exact Hessian
-        x2, cost2, stats2, _ = _Problem(base_model, data.dz, data.e, scale, "exact").solve(x, lbx, ubx, full)
-        if np.all(np.isfinite(x2)) and cost2 <= cost:
-            x, cost, stats = x2, cost2, stats2
-            iterations += int(stats2["iter_count"])
-            hessian_used = "gauss-newton, then exact"
-    status = stats["return_status"]
-    success = _converged(stats)
-    if not np.all(np.isfinite(x)):
-        raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({status})")
+    sol = _fit_free_set(params, model, data, s, weights, hessian, starts, candidates=candidates)
+    records = sol.records
+    structure: list[dict] = []
+    if auto:
+        optional = [n for n in OPTIONAL if n not in sol.params.free_names and n not in fix]
+        if optional and full_size > d0 + 1:
+            sol, structure = _select(sol, optional, model, data, s, weights, hessian, full_size)
+            sol.records = records
+    sol = _exact_finish(sol, model, data, s, weights)
+    status, success = sol.stats["return_status"], sol.converged
     if not success:
         warnings.append(f"IPOPT did not converge: {status}")
 
-    theta = x * scale
-    fitted_params = params.with_theta(np.clip(theta, lb, ub))
-    residual, jac_x = fine.residual(x, full)
-    J = jac_x / scale[None, :]  # ∂r/∂θ in parameter units
-    N = data.dz.size
-    ssr = float(residual @ residual)
-    sigma2 = ssr / max(N - d0, 1)
-    JTJ = J.T @ J
-    try:
-        cov = sigma2 * np.linalg.inv(JTJ)
-        if not np.all(np.isfinite(cov)) or np.linalg.cond(JTJ) > 1e14:
-            raise np.linalg.LinAlgError
-    except np.linalg.LinAlgError:
-        cov = sigma2 * np.linalg.pinv(JTJ)
+    fitted_params = sol.params
+    free_names = fitted_params.free_names
+    d0 = fitted_params.d0
+    r, cov, _, singular = _covariance(sol)
+    if singular:
         warnings.append("JᵀJ is singular at the optimum: the free parameters are not all identifiable from this curve "
                         "(standard errors use the pseudo-inverse)")
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(std, std)
-    corr = np.where(np.isfinite(corr), corr, 0.0)
+    corr = _correlation(cov)
     for i in range(d0):
         for j in range(i + 1, d0):
             if abs(corr[i, j]) > 0.99:
                 warnings.append(f"{free_names[i]} and {free_names[j]} are nearly collinear on this curve "
                                 f"(correlation {corr[i, j]:+.4f}); consider fixing one of them")
-    fitted = data.e + residual  # residual = prediction − data
+    N = data.dz.size
+    w_e, w_s = weights
+    residual = r[:N] / w_e  # prediction − data, in volts
+    fitted = data.e + residual
+    share = d0 if s is None else d0 / 2
+    quality = {"e_F": _quality(residual, data.dz, share, data.e)}
+    sum_fitted = sum_residual = None
+    if s is not None:
+        sum_residual = r[N:] / w_s
+        sum_fitted = s + sum_residual
+        quality["sum"] = _quality(sum_residual, data.dz, share, s)
+    floor = all(q["at_noise_floor"] for q in quality.values())
+    fit_quality = {
+        "verdict": "at the noise floor" if floor else "structured residuals: the model misses something",
+        "rms_over_noise": quality["e_F"]["rms_over_noise"],
+        "residual_test": quality["e_F"]["residual_test"],
+        "signals": quality,
+    }
+    if not floor:
+        bad = [f"{name} rms/noise {q['rms_over_noise']:.3g} (bound {q['rms_bound']:.3g}), "
+               f"Ljung–Box p = {q['residual_test']['p_value']:.2g}" for name, q in quality.items() if not q["at_noise_floor"]]
+        warnings.append("structured residuals: the model misses something (" + "; ".join(bad) + ")")
+    ssr_e = float(residual @ residual)
     sst = float(np.sum((data.e - data.e.mean()) ** 2))
     fit_model = SCurveModel(model, fitted_params)
     features = scurve_features(fit_model, None, (data.dz[0], data.dz[-1]))
@@ -617,21 +977,27 @@ def fit_scurve(
     return SCurveFit(
         kind=model,
         parameters=fitted_params,
-        std_errors={n: float(s) for n, s in zip(free_names, std)},
+        std_errors={n: float(v) for n, v in zip(free_names, std)},
         correlation=corr,
-        rms_residual=float(np.sqrt(ssr / N)),
-        r2=1.0 - ssr / sst if sst > 0 else float("nan"),
+        rms_residual=float(np.sqrt(ssr_e / N)),
+        r2=1.0 - ssr_e / sst if sst > 0 else float("nan"),
         status=status,
         success=success,
-        iterations=iterations,
-        hessian=hessian_used,
+        iterations=sol.iterations,
+        hessian=sol.hessian,
         time_s=time.perf_counter() - t_start,
         features=features,
         sensitivities=sens,
         relative_sensitivities=rel,
         data=data,
         fitted=fitted,
-        noise_estimate=noise_level(data.e),
+        noise_estimate=quality["e_F"]["noise_estimate"],
         starts=records,
         warnings=warnings,
+        structure=structure,
+        fit_quality=fit_quality,
+        sum_fitted=sum_fitted,
+        sum_rms_residual=None if sum_residual is None else float(np.sqrt(np.mean(sum_residual**2))),
+        weights=(w_e, w_s) if s is not None else None,
+        quadrant_gains=_quadrant_gains(data, model, fitted_params),
     )

@@ -210,20 +210,22 @@ def test_compiled_and_virtual_machine_agree(monkeypatch, tmp_path):
     import greybox.dvd.optics as optics
 
     dz = np.linspace(-20e-6, 20e-6, 57)
-    p = SCurveModel("gaussian").full_parameters()
+    p = SCurveModel("gaussian").parameters.with_values({"imbalance": 0.03, "sum_offset": 0.1}).values()
     monkeypatch.setenv("GREYBOX_CACHE_DIR", str(tmp_path))
     optics._fast.cache_clear()
     fast = optics._fast("gaussian", "gradient")
-    vm_graph = SCurveModel("gaussian")._graph
-    vm = ca.Function("vm", [vm_graph.dz, vm_graph.p], [vm_graph.e, ca.gradient(vm_graph.e, vm_graph.p)])
+    g = SCurveModel("gaussian")._graph
+    vm = ca.Function("vm", [g.dz, g.p], [g.e, g.s, ca.gradient(g.e, g.p), ca.gradient(g.s, g.p)])
     for z in dz:
         a, b = fast(z, p), vm(z, p)
-        assert float(a[0]) == pytest.approx(float(b[0]), rel=1e-12, abs=1e-15)
-        np.testing.assert_allclose(np.array(a[1]), np.array(b[1]), rtol=1e-10, atol=1e-12)
+        for k in (0, 1):
+            assert float(a[k]) == pytest.approx(float(b[k]), rel=1e-12, abs=1e-15)
+        for k in (2, 3):
+            np.testing.assert_allclose(np.array(a[k]), np.array(b[k]), rtol=1e-10, atol=1e-12)
     from greybox.compiled import compiler
 
     if compiler() is not None:
-        assert list(tmp_path.glob("scurve_gaussian_gradient_*.so")), "a C compiler exists but nothing was compiled"
+        assert list(tmp_path.glob("scurve_gaussian_gradients_*.so")), "a C compiler exists but nothing was compiled"
     monkeypatch.setenv("GREYBOX_NO_COMPILE", "1")
     optics._fast.cache_clear()
     assert optics._fast("gaussian", "gradient").class_name() == "SXFunction"

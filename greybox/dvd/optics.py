@@ -241,6 +241,10 @@ def _fast(kind: str, what: str) -> ca.Function:
     if what == "signals":
         f = ca.Function(f"scurve_{kind}_signals", [graph.dz, graph.p], [graph.e, graph.s], ["dz", "p"], ["e", "s"])
         return compiled(f, with_jacobian=True)
+    if what == "gradient":
+        f = ca.Function(f"scurve_{kind}_gradient", [graph.dz, graph.p], [graph.e, ca.gradient(graph.e, graph.p)],
+                        ["dz", "p"], ["e", "e_p"])
+        return compiled(f)
     f = ca.Function(f"scurve_{kind}_gradients", [graph.dz, graph.p],
                     [graph.e, graph.s, ca.gradient(graph.e, graph.p), ca.gradient(graph.s, graph.p)],
                     ["dz", "p"], ["e", "s", "e_p", "s_p"])
@@ -336,8 +340,13 @@ class SCurveModel:
 
     @cached_property
     def fast_gradient(self) -> ca.Function:
-        """(dz, p) ↦ (e_F, Σ signal, ∂e_F/∂p, ∂Σ/∂p) for one point, natively compiled when possible; numeric only."""
+        """(dz, p) ↦ (e_F, ∂e_F/∂p) for one point, natively compiled when possible; numeric only."""
         return _fast(self.kind, "gradient")
+
+    @cached_property
+    def fast_gradients(self) -> ca.Function:
+        """(dz, p) ↦ (e_F, Σ signal, ∂e_F/∂p, ∂Σ/∂p) for one point, natively compiled when possible; numeric only."""
+        return _fast(self.kind, "gradients")
 
     @cached_property
     def _mapped_cache(self) -> dict:

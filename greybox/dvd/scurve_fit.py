@@ -48,12 +48,14 @@ SUBSAMPLE = 120
 COARSE_MAX_ITER = 60
 MARQUARDT = 1e-4
 # the optional parameters of free="auto", tried as nested models in this order (ties: the smallest p-value wins)
-OPTIONAL = ("beam_quality", "detector_shift_um", "imbalance")
+# (gap_mm sets the slope asymmetry of the two focal lines' spot widths, g(1 − L/f) in greybox.dvd.optics)
+OPTIONAL = ("beam_quality", "imbalance", "gap_mm", "detector_shift_um")
 SELECTION_ALPHA = 0.01  # F-test level: an absent parameter is kept in about 1 % of noise draws
-CORRELATION_BOUND = 0.99  # a kept parameter's largest |ρ| with the other free parameters stays below this
-NESTED_MAX_ITER = 60
+CORRELATION_BOUND = 0.995  # a kept parameter's largest |ρ| with the other free parameters stays below this
+NESTED_MAX_ITER = 30  # a nested fit stopped early only understates its cost reduction (a conservative F)
 # variable scales of parameters whose nominal value is 0 (the optimiser works on x = θ / scale)
-TYPICAL_SCALE = {"detector_shift_um": 25.0, "imbalance": 0.05}
+# or that may end near 0 (the gap, on its bound 0 for equal spot-width slopes)
+TYPICAL_SCALE = {"detector_shift_um": 25.0, "imbalance": 0.05, "gap_mm": 20.0}
 
 
 @dataclass
@@ -429,7 +431,7 @@ class _Residuals:
         self.target = np.concatenate([self.w_e * e] + ([] if s is None else [self.w_s * s]))
         self.joint = s is not None
         self.weight = 1.0 / max(_spread(self.w_e * e) + (0.0 if s is None else _spread(self.w_s * s)), 1e-300)
-        self._gradient = model.fast_gradient.map(dz.size, "serial")
+        self._gradient = (model.fast_gradients if self.joint else model.fast_gradient).map(dz.size, "serial")
         self._dz = dz[None, :]
         self._key: bytes | None = None
         self._value: tuple[np.ndarray, np.ndarray] | None = None
@@ -439,12 +441,13 @@ class _Residuals:
         if key != self._key:
             full = p.copy()
             full[self.free] = x * self.scale
-            e, s, e_p, s_p = self._gradient(self._dz, np.repeat(full[:, None], self.N, axis=1))
+            out = self._gradient(self._dz, np.repeat(full[:, None], self.N, axis=1))
+            e, e_p = (out[0], out[2]) if self.joint else out
             blocks = [self.w_e * np.array(e).ravel()]
             jac = [self.w_e * np.array(e_p)[self.free, :].T]
             if self.joint:
-                blocks.append(self.w_s * np.array(s).ravel())
-                jac.append(self.w_s * np.array(s_p)[self.free, :].T)
+                blocks.append(self.w_s * np.array(out[1]).ravel())
+                jac.append(self.w_s * np.array(out[3])[self.free, :].T)
             r = np.concatenate(blocks) - self.target
             J = np.vstack(jac) * self.scale[None, :]
             self._key, self._value = key, (r, J)
@@ -552,7 +555,7 @@ class _Problem:
         if hessian == "gauss-newton":
             self._callbacks.append(_HessGN(self.residuals, n_free, n_all))
         else:
-            gradients = model.fast_gradient.map(N, "serial")(DZ, full)
+            gradients = model.fast_gradients.map(N, "serial")(DZ, full)
             J = ca.mtimes(w_e * gradients[2][free, :].T, ca.diag(ca.DM(scale)))
             if s is not None:
                 J = ca.vertcat(J, ca.mtimes(w_s * gradients[3][free, :].T, ca.diag(ca.DM(scale))))
@@ -744,36 +747,51 @@ def _correlation(cov: np.ndarray) -> np.ndarray:
 
 
 def _select(core: _Solution, candidates, model, data, s, weights, hessian, full_size):
-    """Forward selection of the optional parameters as nested models (:data:`SELECTION_ALPHA`, F-test).
+    """Forward selection of the optional parameters as nested models (F-test at :data:`SELECTION_ALPHA`).
 
-    Every round frees each remaining candidate in turn from the current optimum (the candidate at its nominal value,
-    which is the current model exactly), and keeps the one with the smallest p-value when p < α and its largest
-    correlation with the other free parameters stays below :data:`CORRELATION_BOUND`. F = (SSR₀ − SSR₁)/(SSR₁/(N − d₁))
-    with 1 and N − d₁ degrees of freedom (N residuals, d₁ free parameters of the larger model).
+    Every round linearises at the current optimum: each remaining candidate, freed at its current value (which is the
+    current model exactly), gets its largest correlation with the other free parameters from JᵀJ and the Gauss–Newton
+    prediction of the cost reduction ‖J δ‖² (δ the least-squares step; a score test). A candidate already collinear
+    (|ρ| ≥ :data:`CORRELATION_BOUND`) is not fitted. The others are fitted, warm-started, in the order of their
+    predicted reduction, and the first one with p < α whose correlation at its optimum stays below the bound is kept;
+    F = (SSR₀ − SSR₁)/(SSR₁/(N − d₁)) with 1 and N − d₁ degrees of freedom (N residuals, d₁ free parameters of the
+    larger model). The selection stops in the first round that keeps nothing, so every candidate left out is
+    reported with its F-test against the final model.
     """
     current = core
     remaining = list(candidates)
     decisions: dict[str, dict] = {}
     while remaining:
-        trials = []
+        ranked = []
         for name in remaining:
             params = current.params.with_fixed({name: False})
-            warm = params.as_dict()
+            rho, partner, predicted = _linearised(params, name, model, data, s, weights)
+            if rho >= CORRELATION_BOUND:  # collinear already at the current optimum: not worth a fit
+                decisions[name] = {"parameter": name, "kept": False, "statistic": None, "p_value": None,
+                                   "max_correlation": rho, "correlated_with": partner,
+                                   "reason": f"collinear with {partner} (|ρ| = {rho:.4f} ≥ {CORRELATION_BOUND} at the "
+                                             "current optimum); not fitted"}
+                continue
+            ranked.append((predicted, name, params))
+        kept = None
+        for predicted, name, params in sorted(ranked, key=lambda t: -t[0]):
             try:
-                trial = _fit_free_set(params, model, data, s, weights, hessian, 1, warm=warm, max_iter=NESTED_MAX_ITER)
+                trial = _fit_free_set(params, model, data, s, weights, hessian, 1, warm=params.as_dict(),
+                                      max_iter=NESTED_MAX_ITER)
             except ComputationError as exc:
                 decisions[name] = {"parameter": name, "kept": False, "statistic": None, "p_value": None,
                                    "reason": str(exc)}
                 continue
-            dof = full_size - trial.params.d0
-            F = max(current.ssr - trial.ssr, 0.0) / max(trial.ssr / max(dof, 1), 1e-300)
-            p_value = float(fdtrc(1, max(dof, 1), F))
+            dof = max(full_size - trial.params.d0, 1)
+            F = max(current.ssr - trial.ssr, 0.0) / max(trial.ssr / dof, 1e-300)
+            p_value = float(fdtrc(1, dof, F))
             corr = _correlation(_covariance(trial)[1])
             k = trial.params.free_names.index(name)
             others = [j for j in range(trial.params.d0) if j != k]
             j_max = max(others, key=lambda j: abs(corr[k, j])) if others else None
             rho = float(abs(corr[k, j_max])) if j_max is not None else 0.0
             decision = {"parameter": name, "kept": False, "statistic": float(F), "p_value": p_value,
+                        "predicted_reduction": float(predicted), "reduction": float(current.ssr - trial.ssr),
                         "max_correlation": rho,
                         "correlated_with": trial.params.free_names[j_max] if j_max is not None else None,
                         "value": float(trial.params[name].value), "iterations": trial.iterations,
@@ -785,17 +803,34 @@ def _select(core: _Solution, candidates, model, data, s, weights, hessian, full_
                                       f"{decision['correlated_with']}")
             else:
                 decision["reason"] = f"significant (p = {p_value:.3g} < {SELECTION_ALPHA})"
+                decision["kept"] = True
             decisions[name] = decision
-            trials.append((p_value, rho, name, trial))
-        eligible = [t for t in trials if t[0] < SELECTION_ALPHA and t[1] < CORRELATION_BOUND]
-        if not eligible:
+            if decision["kept"]:
+                kept = (name, trial)
+                break
+        if kept is None:
             break
-        _, _, name, trial = min(eligible, key=lambda t: t[0])
-        decisions[name]["kept"] = True
-        current = trial
-        remaining.remove(name)
-    order = [c for c in candidates if c in decisions]
-    return current, [decisions[c] for c in order]
+        current = kept[1]
+        remaining.remove(kept[0])
+    return current, [decisions[c] for c in candidates if c in decisions]
+
+
+def _linearised(params: ParameterSet, name: str, model: str, data, s, weights) -> tuple[float, str | None, float]:
+    """At the current values, with ``name`` freed: its largest |ρ| with the other free parameters (from JᵀJ), that
+    parameter, and the Gauss–Newton predicted cost reduction ‖J δ‖², δ = argmin ‖r + J δ‖."""
+    free_names = params.free_names
+    scale = variable_scales(free_names, params.as_dict(), data)
+    residuals = _Residuals(SCurveModel(model, params), data.dz, data.e, s, weights, scale)
+    r, J = residuals.at(params.theta() / scale, params.values())
+    corr = _correlation(np.linalg.pinv(J.T @ J))
+    step = np.linalg.lstsq(J, -r, rcond=None)[0]
+    predicted = float(np.sum((J @ step) ** 2))
+    k = free_names.index(name)
+    others = [j for j in range(len(free_names)) if j != k]
+    if not others:
+        return 0.0, None, predicted
+    j = max(others, key=lambda i: abs(corr[k, i]))
+    return float(abs(corr[k, j])), free_names[j], predicted
 
 
 def _quality(residual: np.ndarray, dz: np.ndarray, d_share: float, signal: np.ndarray) -> dict:
@@ -939,9 +974,14 @@ def fit_scurve(
                         "(standard errors use the pseudo-inverse)")
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     corr = _correlation(cov)
+    lb, ub = fitted_params.bounds()
+    for name, value, lo, hi in zip(free_names, fitted_params.theta(), lb, ub):
+        if min(value - lo, hi - value) <= 1e-6 * max(hi - lo, 1.0):
+            warnings.append(f"{name} ends on its bound [{lo:g}, {hi:g}] at {value:.6g}: its standard error is not "
+                            "meaningful there")
     for i in range(d0):
         for j in range(i + 1, d0):
-            if abs(corr[i, j]) > 0.99:
+            if abs(corr[i, j]) > CORRELATION_BOUND:
                 warnings.append(f"{free_names[i]} and {free_names[j]} are nearly collinear on this curve "
                                 f"(correlation {corr[i, j]:+.4f}); consider fixing one of them")
     N = data.dz.size

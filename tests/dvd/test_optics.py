@@ -213,7 +213,7 @@ def test_compiled_and_virtual_machine_agree(monkeypatch, tmp_path):
     p = SCurveModel("gaussian").parameters.with_values({"imbalance": 0.03, "sum_offset": 0.1}).values()
     monkeypatch.setenv("GREYBOX_CACHE_DIR", str(tmp_path))
     optics._fast.cache_clear()
-    fast = optics._fast("gaussian", "gradient")
+    fast = optics._fast("gaussian", "gradients")
     g = SCurveModel("gaussian")._graph
     vm = ca.Function("vm", [g.dz, g.p], [g.e, g.s, ca.gradient(g.e, g.p), ca.gradient(g.s, g.p)])
     for z in dz:

@@ -27,7 +27,8 @@ from greybox.statespace import ParametricStateSpace
 CLOSENESS_SAMPLES = 50_000  # the direct closed-loop fit of the closeness check uses at most the last this many
 EXACT_FIT = 1e-6  # rms ε / rms y below which the fit is exact (120 dB down: below any measurement's quantisation)
 
-__all__ = ["EXACT_FIT", "uncorrelation_test", "whiteness_test", "convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate",
+__all__ = ["EXACT_FIT", "uncorrelation_test", "whiteness_test", "positive_correlation_test",
+           "convexity", "spr_check", "spr_check_mimo", "in_Ds", "validate",
            "estimated_closed_loop", "bias_integrand", "closed_loop_comparison"]
 
 
@@ -224,6 +225,51 @@ def whiteness_test(residual: ArrayLike, lags: int | None = None, alpha: float = 
     p = float(chdtrc(K, Q))
     return {"name": "Ljung-Box", "lags": K, "statistic": Q, "p_value": p, "alpha": alpha,
             "autocorrelation": rho.tolist(), "passed": bool(p >= alpha)}
+
+
+def positive_correlation_test(residual: ArrayLike, lags: int | None = None, alpha: float = 0.01) -> dict:
+    """One-sided test for the positive autocorrelation that a missing smooth term leaves in a residual.
+
+    S = Σ_{k=1}^{K} ρ̂(k); for white residuals E S ≈ −K/N and var S ≈ Σ_k (N − k)/(N(N + 2)) (Bartlett), so
+    z = (S + K/N)/√var is N(0, 1) and the test fails when P(Z > z) < alpha. A model that misses a smooth part of
+    the data makes every ρ̂(k) at small lags positive, and the sum is the most powerful direction for that; negative
+    autocorrelation (which a smooth misfit cannot cause, and a chance noise draw can) passes. A zero residual (an exact
+    fit) passes. The sum of sample autocorrelations is slightly skewed: at alpha = 0.01 the measured level on white
+    noise is 1.7 % at N = 100 and 1.35 % at N = 400 to 2000 (4000 draws each).
+
+    Parameters
+    ----------
+    residual : array_like
+        In the order of the independent variable (time, or Δz).
+    lags : int, optional
+        K; min(10, N // 5) when None.
+    alpha : float
+        Level of the test.
+
+    Returns
+    -------
+    dict
+        ``name``, ``lags``, ``statistic`` (z), ``p_value``, ``alpha``, ``autocorrelation`` (ρ̂(1…K)) and ``passed``.
+    """
+    from scipy.special import ndtr
+
+    r = np.asarray(residual, dtype=float).ravel()
+    n = r.size
+    K = min(10, n // 5) if lags is None else int(lags)
+    if K < 1 or n < K + 2:
+        raise ValueError(f"autocorrelation test needs more samples than lags + 1 (N = {n}, K = {K})")
+    r = r - r.mean()
+    c0 = float(r @ r)
+    name = "summed autocorrelation (one-sided)"
+    if c0 == 0.0:
+        return {"name": name, "lags": K, "statistic": 0.0, "p_value": 1.0, "alpha": alpha,
+                "autocorrelation": [0.0] * K, "passed": True}
+    rho = np.array([float(r[k:] @ r[:-k]) / c0 for k in range(1, K + 1)])
+    k = np.arange(1, K + 1)
+    z = float((rho.sum() + K / n) / np.sqrt(np.sum((n - k) / (n * (n + 2.0)))))
+    p = float(1.0 - ndtr(z))
+    return {"name": name, "lags": K, "statistic": z, "p_value": p, "alpha": alpha, "autocorrelation": rho.tolist(),
+            "passed": bool(p >= alpha)}
 
 
 def validate(model: ParametricStateSpace, theta: ArrayLike, R: ArrayLike, S: ArrayLike, r: ArrayLike, y: ArrayLike, *,

@@ -33,7 +33,12 @@ def register(sub) -> None:
     p.add_argument("inputs", nargs="+", metavar="DATA.csv", help="CSV file(s), folder(s) or glob pattern(s)")
     p.add_argument("--model", choices=("gaussian", "analytical"), default="gaussian",
                    help="Gaussian beam (numerical) or uniform ellipse (closed form); default gaussian")
-    p.add_argument("--free", metavar="P1,P2", help="comma-separated parameters to fit (replaces the default set)")
+    p.add_argument("--free", metavar="auto|P1,P2", default="auto",
+                   help="'auto' (default): the identifiable core set, plus each of beam_quality, imbalance, gap_mm and "
+                   "detector_shift_um kept only when an F-test of the nested fits says so; or a comma-separated list "
+                   "of the parameters to fit (no selection)")
+    p.add_argument("--no-sum", action="store_true",
+                   help="fit e_F alone even when the file gives VA..VD or a sum column (default: e_F and Σ jointly)")
     p.add_argument("--fix", nargs="+", action="extend", metavar="NAME=VALUE", help="fix parameters at values")
     p.add_argument("--starts", type=int, default=4, help="multi-start candidates, 1 to 7 (default 4)")
     p.add_argument("--hessian", choices=("gauss-newton", "exact"), default="gauss-newton",
@@ -64,9 +69,12 @@ def _run(args: argparse.Namespace) -> int:
     from greybox.outputs import save_figure, write_json
     from greybox.parallel import open_executor
 
-    free = [n.strip() for n in args.free.split(",") if n.strip()] if args.free else None
+    free = "auto" if args.free.strip() == "auto" else [n.strip() for n in args.free.split(",") if n.strip()]
+    if not free:
+        raise InputError("--free: give 'auto' or at least one parameter name")
     fix = named_values(args.fix, "--fix")
-    options = dict(model=args.model, free=free, fix=fix or None, starts=args.starts, hessian=args.hessian)
+    options = dict(model=args.model, free=free, fix=fix or None, starts=args.starts, hessian=args.hessian,
+                   use_sum=not args.no_sum)
     if not is_batch(args.inputs):
         if args.plots or args.out_dir:
             raise InputError("--plots and --out-dir are for batch mode (several files, a folder or a pattern)")

@@ -27,8 +27,8 @@ __all__ = ["fit_files", "collect_inputs", "output_stems", "summary_csv", "SUMMAR
 SUMMARY_NAME = "summary.csv"  # reserved in the output folder
 
 SUMMARY_FIELDS = (
-    "file", "status", "message", "model", "rms_residual", "r2", "zero_crossing", "slope_at_zero", "dz_max", "e_max",
-    "dz_min", "e_min", "dz_unit", "iterations", "time_s", "json",
+    "file", "status", "message", "model", "rms_residual", "r2", "verdict", "rms_over_noise", "free", "zero_crossing",
+    "slope_at_zero", "dz_max", "e_max", "dz_min", "e_min", "dz_unit", "iterations", "time_s", "json",
 )
 
 
@@ -39,8 +39,8 @@ def _fit_one(path: str, content: bytes, options: dict, stem: str) -> tuple[dict,
     row["file"] = path
     try:
         data = read_scurve_csv(path, dz_unit=options.get("dz_unit"), text=decode_text(path, content, encoding="utf-8-sig"))
-        fit = fit_scurve(data, model=options["model"], free=options.get("free"), fix=options.get("fix"),
-                         starts=options["starts"], hessian=options["hessian"])
+        fit = fit_scurve(data, model=options["model"], free=options.get("free") or "auto", fix=options.get("fix"),
+                         starts=options["starts"], hessian=options["hessian"], use_sum=options.get("use_sum", True))
         document = fit.to_dict()
         png = None
         if options.get("plots"):
@@ -55,7 +55,9 @@ def _fit_one(path: str, content: bytes, options: dict, stem: str) -> tuple[dict,
             png = buffer.getvalue()
         feats = document["features"]
         row.update(status="ok", message="; ".join(fit.warnings), model=fit.kind, rms_residual=fit.rms_residual,
-                   r2=fit.r2, dz_unit=data.unit, iterations=fit.iterations, time_s=round(fit.time_s, 4))
+                   r2=fit.r2, dz_unit=data.unit, iterations=fit.iterations, time_s=round(fit.time_s, 4),
+                   verdict=fit.verdict, rms_over_noise=fit.fit_quality["rms_over_noise"],
+                   free=" ".join(fit.free_names))
         row.update({k: feats[k] for k in ("zero_crossing", "slope_at_zero", "dz_max", "e_max", "dz_min", "e_min")})
         for name in fit.free_names:
             row[name] = fit.parameters[name].value
@@ -74,10 +76,11 @@ def fit_files(
     *,
     out_dir: str | Path,
     model: str = "gaussian",
-    free: list[str] | None = None,
+    free: list[str] | str | None = "auto",
     fix: dict[str, float] | None = None,
     starts: int = 4,
     hessian: str = "gauss-newton",
+    use_sum: bool = True,
     dz_unit: str | None = None,
     plots: bool = False,
     jobs: int = 1,
@@ -93,7 +96,7 @@ def fit_files(
         The CSV files.
     out_dir : str or Path
         An existing folder for ``<file>.json`` (and ``<file>.png``).
-    model, free, fix, starts, hessian : see :func:`~greybox.dvd.scurve_fit.fit_scurve`
+    model, free, fix, starts, hessian, use_sum : see :func:`~greybox.dvd.scurve_fit.fit_scurve`
         The fit's options, the same for every file.
     dz_unit : str, optional
         The unit of a plain ``dz`` column.
@@ -132,7 +135,7 @@ def fit_files(
     planned[str(out / SUMMARY_NAME)] = out / SUMMARY_NAME
     check_outputs({f"output {label}": path for label, path in planned.items()}, paths)
     options = {"model": model, "free": free, "fix": fix, "starts": starts, "hessian": hessian, "dz_unit": dz_unit,
-               "plots": plots}
+               "plots": plots, "use_sum": use_sum}
     arguments = []
     for path, stem in zip(paths, stems):
         arguments.append((path, read_bytes(path, what="CSV file"), options, stem))

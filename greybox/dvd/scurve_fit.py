@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 from scipy.special import fdtrc
 
-from fitting.analysis import EXACT_FIT, whiteness_test
+from fitting.analysis import EXACT_FIT, positive_correlation_test
 from greybox.errors import ComputationError, InputError
 from greybox.interrupt import deferred_interrupt, stop_callback
 from greybox.parameters import ParameterSet
@@ -221,7 +221,7 @@ class SCurveFit:
                 lines.append(f"    {d['parameter']:<18} {'kept' if d['kept'] else 'not kept':<9} {stat}{d['reason']}")
         q = self.fit_quality
         if q:
-            parts = [f"{name} rms/noise {v['rms_over_noise']:.3f} (≤ {v['rms_bound']:.3f}), Ljung–Box p = "
+            parts = [f"{name} rms/noise {v['rms_over_noise']:.3f} (≤ {v['rms_bound']:.3f}), autocorrelation p = "
                      f"{v['residual_test']['p_value']:.3g}" for name, v in q["signals"].items()]
             lines.append(f"  fit quality: {q['verdict']} ({'; '.join(parts)})")
         lines.append("  parameter                 value         std error   unit")
@@ -309,7 +309,7 @@ class SCurveFit:
         bottom.set_ylabel("residual (V)")
         q = self.fit_quality
         if q:
-            bottom.set_title(f"{q['verdict']}: rms/noise {q['rms_over_noise']:.3f}, Ljung–Box p = "
+            bottom.set_title(f"{q['verdict']}: rms/noise {q['rms_over_noise']:.3f}, residual autocorrelation p = "
                              f"{q['residual_test']['p_value']:.2g}", fontsize="small")
         bottom.legend(fontsize="x-small", loc="upper right", ncol=3)
         bottom.grid(alpha=0.3)
@@ -837,14 +837,15 @@ def _quality(residual: np.ndarray, dz: np.ndarray, d_share: float, signal: np.nd
     """The lack-of-fit check of one signal: the rms residual (N − d0 degrees of freedom) over :func:`noise_level` of
     the residual (what a cubic cannot follow over 9 points: the noise, not a smooth misfit), which must stay below
     1 + max(0.1, 2.25/√N) (three spreads of the ratio for white noise, at least the 10 % of the goal), and the
-    Ljung–Box test of the residuals in Δz order (:func:`fitting.analysis.whiteness_test`, α = 0.01). A residual below
+    one-sided autocorrelation test of the residuals in Δz order (:func:`fitting.analysis.positive_correlation_test`,
+    α = 0.01: a missing smooth term correlates neighbouring residuals positively). A residual below
     :data:`~fitting.analysis.EXACT_FIT` of the signal's rms is an exact fit and passes."""
     N = residual.size
     noise = noise_level(residual, dz)
     rms = float(np.sqrt(residual @ residual / max(N - d_share, 1)))
     exact = rms <= EXACT_FIT * float(np.sqrt(np.mean(signal**2)))
     ratio = 1.0 if exact else (rms / noise if noise > 0 else float("inf"))
-    test = whiteness_test(residual)
+    test = positive_correlation_test(residual)
     if exact:
         test["passed"] = True
     bound = 1.0 + max(0.1, 2.25 / np.sqrt(N))
@@ -1004,7 +1005,8 @@ def fit_scurve(
     }
     if not floor:
         bad = [f"{name} rms/noise {q['rms_over_noise']:.3g} (bound {q['rms_bound']:.3g}), "
-               f"Ljung–Box p = {q['residual_test']['p_value']:.2g}" for name, q in quality.items() if not q["at_noise_floor"]]
+               f"autocorrelation p = {q['residual_test']['p_value']:.2g}"
+               for name, q in quality.items() if not q["at_noise_floor"]]
         warnings.append("structured residuals: the model misses something (" + "; ".join(bad) + ")")
     ssr_e = float(residual @ residual)
     sst = float(np.sum((data.e - data.e.mean()) ** 2))

@@ -33,11 +33,16 @@ def test_shipped_example(tmp_path):
     for key in ("zero_crossing", "slope_at_zero", "dz_max", "e_max", "dz_min", "e_min"):
         assert isinstance(f[key], float)
     assert data["solver"]["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-    # the generator's truth (data/make_scurve_example.py): astigmatic distance 1.1 mm, h = 45 µm, 8 mV noise; the fit
-    # model has no channel mismatch, so the residual is a little above the noise
+    # the generator's truth (data/make_scurve_example.py): astigmatic distance 1.1 mm, h = 45 µm, a 4 % channel
+    # mismatch, 8 mV noise; the automatic free set finds the mismatch and the fit reaches the noise
     assert data["parameters"]["astigmatism_mm"] == pytest.approx(1.1, rel=0.03)
     assert data["parameters"]["detector_half_um"] == pytest.approx(45.0, rel=0.05)
-    assert 0.008 * 0.9 < data["rms_residual"] < 0.008 * 1.5
+    assert "imbalance" in data["free"] and data["parameters"]["imbalance"] == pytest.approx(0.04, abs=0.006)
+    assert 0.008 * 0.9 < data["rms_residual"] < 0.008 * 1.1
+    assert data["fit_quality"]["verdict"] == "at the noise floor"
+    assert "at the noise floor" in proc.stdout and "structured residuals" not in proc.stderr
+    kept = {d["parameter"]: d["kept"] for d in data["structure"]}
+    assert kept == {"beam_quality": False, "imbalance": True, "gap_mm": False, "detector_shift_um": False}
     assert 5.0 < f["dz_max"] < 7.0 and -7.0 < f["dz_min"] < -5.0  # µm, the CSV's unit
     for name in ("fit.png", "sens.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -69,8 +74,40 @@ def test_bad_csv_exits_2(tmp_path, content, fragments):
     assert_one_line_error(run("fit-scurve", "bad.csv", cwd=tmp_path), 2, "bad.csv", *fragments)
 
 
+def test_quadrant_file_joint_fit_and_the_structured_residuals_warning(tmp_path):
+    """VA..VD: e_F and Σ fitted together, per-quadrant gains reported; --no-sum fits e_F alone; a free list that
+    leaves out the imbalance gets the lack-of-fit warning (and still exits 0: the fit itself worked)."""
+    params = default_parameters().with_values({"imbalance": 0.05, "gain": 0.9})
+    model = SCurveModel("gaussian", params)
+    dz = np.linspace(-20, 20, 300)
+    unit = SCurveModel("gaussian", params.with_values({"gain": 1.0, "imbalance": 0.0}))
+    diff, frac, _ = unit.evaluate_all(dz * 1e-6)
+    p_ac, p_bd = (frac + diff) / 4, (frac - diff) / 4
+    rng = np.random.default_rng(2)
+    g_ac, g_bd = 0.9 * 1.05, 0.9 * 0.95
+    quad = np.column_stack([g_ac * p_ac, g_bd * p_bd, g_ac * p_ac, g_bd * p_bd]) + 0.01
+    quad += 0.003 * rng.standard_normal(quad.shape)
+    assert np.allclose(quad[:, 0] + quad[:, 2] - quad[:, 1] - quad[:, 3], model.evaluate(dz * 1e-6), atol=0.02)
+    (tmp_path / "q.csv").write_text("dz_um,VA,VB,VC,VD\n" + "\n".join(
+        f"{z:.4f}," + ",".join(f"{v:.6g}" for v in row) for z, row in zip(dz, quad)) + "\n")
+    proc = run("fit-scurve", "q.csv", "--json", "q.json", "--plot", "q.png", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "q.json").read_text())
+    assert data["signals"] == ["e_F", "sum"] and data["sum"]["source"] == "quadrants"
+    assert "sum_offset" in data["free"] and "imbalance" in data["free"]
+    assert set(data["quadrant_gains"]) == {"A", "B", "C", "D"}
+    assert data["quadrant_gains"]["A"]["gain"] == pytest.approx(g_ac, rel=0.03)
+    assert "fitted together with Σ" in proc.stdout and "quadrant gains" in proc.stdout
+    proc = run("fit-scurve", "q.csv", "--no-sum", "--json", "e.json", cwd=tmp_path)
+    assert proc.returncode == 0 and json.loads((tmp_path / "e.json").read_text())["signals"] == ["e_F"]
+    proc = run("fit-scurve", "q.csv", "--free", "astigmatism_mm,detector_half_um,gain,offset,dz0_um", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "warning: structured residuals: the model misses something" in proc.stderr
+
+
 def test_bad_options_exit_2(tmp_path):
     assert_one_line_error(run("fit-scurve", EXAMPLE, "--free", "focus", cwd=tmp_path), 2, "unknown parameter 'focus'")
+    assert_one_line_error(run("fit-scurve", EXAMPLE, "--free", " , ", cwd=tmp_path), 2, "--free", "'auto'")
     assert_one_line_error(run("fit-scurve", EXAMPLE, "--fix", "gain", cwd=tmp_path), 2, "--fix 'gain'", "name=value")
     assert_one_line_error(run("fit-scurve", EXAMPLE, "--starts", "9", cwd=tmp_path), 2, "--starts")
     assert_one_line_error(run("fit-scurve", EXAMPLE, "--model", "ray", cwd=tmp_path), 2, "invalid choice")

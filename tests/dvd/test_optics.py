@@ -230,3 +230,26 @@ def test_compiled_and_virtual_machine_agree(monkeypatch, tmp_path):
     optics._fast.cache_clear()
     assert optics._fast("gaussian", "gradient").class_name() == "SXFunction"
     optics._fast.cache_clear()
+
+
+@pytest.mark.parametrize("kappa, gain", [(0.0, 0.8), (0.04, 0.8), (-0.05, -1.3)])
+def test_imbalance_and_sum_signal_against_the_unbounded_detector_closed_form(kappa, gain):
+    """With the whole spot on the detector (h = 2 mm), the uniform model's P_AC = (2/π) atan(w_x/w_y), P_BD = 1 − P_AC,
+    so e_F = g[(1 + κ)P_AC − (1 − κ)P_BD] + offset = g[(4/π) atan(w_x/w_y) − 1 + κ] + offset and
+    Σ = sum_gain·|g|[1 + κ((4/π) atan(w_x/w_y) − 1)] + sum_offset; w from the geometry and the waist."""
+    values = {"detector_half_um": 2000.0, "imbalance": kappa, "gain": gain, "offset": 0.02, "sum_gain": 1.7,
+              "sum_offset": -0.1}
+    params = default_parameters("analytical").with_values(values)
+    model = SCurveModel("analytical", params)
+    dz = np.linspace(-15e-6, 15e-6, 31)
+    e, s = model.evaluate_signals(dz)
+    p = params.as_dict()
+    yx, yy, L, a = spot_half_widths(dz, p)
+    w0 = p["beam_quality"] * p["wavelength_nm"] * 1e-9 * L / (math.pi * a)
+    ratio = (4 / math.pi) * np.arctan(np.sqrt(yx**2 + w0**2) / np.sqrt(yy**2 + w0**2)) - 1
+    np.testing.assert_allclose(e, gain * (ratio + kappa) + 0.02, atol=1e-9)
+    np.testing.assert_allclose(s, 1.7 * abs(gain) * (1 + kappa * ratio) - 0.1, atol=1e-9)
+    # the beam fraction on the detector and the offset-free normalised FES do not depend on the channel gains
+    _, fraction, normalised = model.evaluate_all(dz)
+    np.testing.assert_allclose(fraction, 1.0, atol=1e-9)
+    np.testing.assert_allclose(normalised, ratio + kappa, atol=1e-9)

@@ -5,7 +5,7 @@ import pytest
 
 from greybox import InputError
 from greybox.dvd.optics import SCurveModel
-from greybox.dvd.scurve_io import read_scurve_csv
+from greybox.dvd.scurve_io import noise_level, read_scurve_csv
 
 
 def curve(n=60):
@@ -109,3 +109,50 @@ def test_input_file_is_not_modified(tmp_path):
     before = path.read_bytes()
     read_scurve_csv(path)
     assert path.read_bytes() == before
+
+
+def test_sum_column_and_quadrants_are_kept(tmp_path):
+    dz, e = curve()
+    data = read_scurve_csv(write(tmp_path, "dz_um,e_F,sum", zip(dz, e, 1 + 0 * dz)))
+    assert data.sum_kind == "column" and data.quadrants is None
+    np.testing.assert_allclose(data.sigma, 1.0)
+    va, vb, vc, vd = 0.3 + e / 4, 0.31 - e / 4, 0.29 + e / 4, 0.3 - e / 4
+    rows = list(zip(dz, va, vb, vc, vd))[::-1] + [(dz[3], va[3] + 0.02, vb[3], vc[3], vd[3])]
+    data = read_scurve_csv(write(tmp_path, "dz_um,VA,VB,VC,VD", rows))
+    assert data.sum_kind == "quadrants"
+    quad = np.column_stack([va, vb, vc, vd])
+    quad[3, 0] += 0.01  # the duplicate row is averaged in every channel
+    np.testing.assert_allclose(data.quadrants, quad, atol=1e-12)
+    np.testing.assert_allclose(data.sigma, quad.sum(axis=1), atol=1e-12)
+    with pytest.raises(InputError, match="both VA..VD and a sum column"):
+        read_scurve_csv(write(tmp_path, "dz_um,VA,VB,VC,VD,sum", zip(dz, va, vb, vc, vd, va)))
+
+
+@pytest.mark.parametrize("n, tolerance", [(400, 0.02), (2000, 0.01)])
+def test_noise_level_against_known_noise(n, tolerance):
+    """The local-polynomial estimate against the noise put on S-curves (three shapes, 40 draws): unbiased within
+    tolerance on average, and with about half the spread of the MAD of second differences it replaces."""
+    from independent_scurve import independent_scurve
+
+    rng = np.random.default_rng(5)
+    dz = np.linspace(-20, 20, n)
+    for kwargs in ({}, {"w0": 8.0, "slope": 6.0}, {"w0": 1.0, "slope": 12.0, "z_a": 3.0}):
+        clean = independent_scurve(dz, **kwargs, grid=60)
+        sigma = 0.01
+        ratios, mad = [], []
+        for _ in range(40):
+            noise = sigma * rng.standard_normal(n)
+            ratios.append(noise_level(clean + noise, dz * 1e-6) / sigma)
+            d = np.diff(clean + noise, 2)
+            mad.append(np.median(np.abs(d - np.median(d))) / 0.6745 / np.sqrt(6) / sigma)
+        assert np.mean(ratios) == pytest.approx(1.0, abs=tolerance), kwargs
+        assert np.std(ratios) < 0.75 * np.std(mad), kwargs
+
+
+def test_noise_level_on_uneven_spacing_and_small_inputs():
+    rng = np.random.default_rng(2)
+    x = np.sort(rng.uniform(-20, 20, 3000))
+    y = np.sin(x / 3) + 0.02 * rng.standard_normal(x.size)
+    assert noise_level(y, x) == pytest.approx(0.02, rel=0.05)
+    assert noise_level(np.arange(9.0)) == 0.0  # fewer than 2m + 2 points
+    assert noise_level(3 * np.arange(50.0) ** 3 - np.arange(50.0)) == pytest.approx(0.0, abs=1e-6)  # a cubic: no noise

@@ -6,8 +6,9 @@ same scaled variables and the same start (the first automatic start value); the 
 reach the final cost, which must agree. Ours is one IPOPT solve with the compiled residual and its AD gradient
 (Gauss–Newton Hessian). Two baselines: least_squares on the same natively compiled residual ("scipy C"), and on the
 residual run by CasADi's virtual machine, as one gets it without code generation ("scipy VM"). "full fit" is the
-complete ``fit_scurve`` call (start values, 4 starts on a subsample, refinement, standard errors, features and
-sensitivities), against the 1 s goal.
+complete ``fit_scurve`` call with the automatic free set (start values, 4 starts on a subsample, refinement, the F-test
+selection of the optional parameters by nested warm-started fits, standard errors, the lack-of-fit verdict, features
+and sensitivities), against the 0.5 s goal; "core" is the same call with the core free set given (no selection).
 
 Run: python benchmarks/bench_scurve.py [--repeat N]
 """
@@ -50,7 +51,7 @@ def compare(data: SCurveData, repeat: int) -> tuple:
     x0 = np.array([start[n] for n in free]) / scale
     lb, ub = params.bounds()
     full = params.values()
-    problem = _Problem(model, data.dz, data.e, scale, "gauss-newton")
+    problem = _Problem(model, data.dz, data.e, None, (1.0, 1.0), scale, "gauss-newton")
     t_ours, (x_ours, f_ours, stats, _) = median_time(lambda: problem.solve(x0, lb / scale, ub / scale, full), repeat)
     weight = 1.0 / (data.dz.size * np.var(data.e))
     free_index = params.free_index
@@ -74,7 +75,8 @@ def compare(data: SCurveData, repeat: int) -> tuple:
     t_c, f_c, n_c = baseline(model.fast_function)
     t_vm, f_vm, n_vm = baseline(model.function)
     t_full, fit = median_time(lambda: fit_scurve(data), repeat)
-    return t_ours, f_ours, stats["iter_count"], (t_c, f_c, n_c), (t_vm, f_vm, n_vm), t_full
+    t_core, _ = median_time(lambda: fit_scurve(data, free=list(free)), repeat)
+    return t_ours, f_ours, stats["iter_count"], (t_c, f_c, n_c), (t_vm, f_vm, n_vm), (t_full, t_core)
 
 
 def main() -> int:
@@ -84,20 +86,21 @@ def main() -> int:
     warnings.simplefilter("ignore")
     print(__doc__.split("\n\n")[0])
     header = (f"{'data':<21} {'ours s':>7} {'iter':>4} {'scipy C s':>9} {'evals':>5} {'ratio':>5} {'scipy VM s':>10} "
-              f"{'ratio':>5} {'cost ours':>11} {'cost C':>11} {'cost VM':>11} {'full fit s':>10}")
+              f"{'ratio':>5} {'cost ours':>11} {'cost C':>11} {'cost VM':>11} {'full fit s':>10} {'core s':>6}")
     print(header)
     print("-" * len(header))
     missed = []
     for data in (read_scurve_csv(ROOT / "data" / "scurve_example.csv"), synthetic()):
-        t_ours, f_ours, iters, (t_c, f_c, n_c), (t_vm, f_vm, _), t_full = compare(data, args.repeat)
+        t_ours, f_ours, iters, (t_c, f_c, n_c), (t_vm, f_vm, _), (t_full, t_core) = compare(data, args.repeat)
         name = Path(data.source).name
         print(f"{name:<21} {t_ours:7.3f} {iters:4d} {t_c:9.3f} {n_c:5d} {t_c / t_ours:5.1f} {t_vm:10.3f} "
-              f"{t_vm / t_ours:5.1f} {f_ours:11.6g} {f_c:11.6g} {f_vm:11.6g} {t_full:10.3f}")
+              f"{t_vm / t_ours:5.1f} {f_ours:11.6g} {f_c:11.6g} {f_vm:11.6g} {t_full:10.3f} {t_core:6.3f}")
         if t_c / t_ours < 5:
             missed.append(f"{name}: IPOPT fit {t_c / t_ours:.1f} × faster than scipy with compiled residuals (goal ≥ 5)")
-        if t_full > 1:
-            missed.append(f"{name}: full fit {t_full:.2f} s (goal ≤ 1 s)")
-    print("ratio = scipy / ours (goal ≥ 5); evals = residual evaluations incl. finite differences; full fit goal ≤ 1 s.")
+        if t_full > 0.5:
+            missed.append(f"{name}: full fit with the automatic free set {t_full:.2f} s (goal ≤ 0.5 s)")
+    print("ratio = scipy / ours (goal ≥ 5); evals = residual evaluations incl. finite differences; full fit (automatic "
+          "free set) goal ≤ 0.5 s.")
     for line in missed:
         print(f"MISSED: {line}")
     return 1 if missed else 0

@@ -1,7 +1,8 @@
 """Generate data/scurve_example.csv, the shipped example of a measured focus-error S-curve.
 
 The curve comes from greybox's numerical (Gaussian-beam) pick-up model at realistic DVD values, then gets what a real
-measurement has and the fitted model does not:
+measurement has and the core free set of the fit does not (``--free auto`` finds the channel mismatch; the beam
+quality and the detector position are not resolved at this noise: docs/scurve_fit.md):
 
 - optics: λ = 650 nm, NA 0.6, f_o = 3 mm, f_s = 20 mm, astigmatic distance 1.1 mm, detector 90 µm (h = 45 µm),
   beam quality M² = 1.4, the detector 25 µm behind the circle of least confusion;

@@ -52,6 +52,7 @@ MARQUARDT = 1e-4
 OPTIONAL = ("beam_quality", "imbalance", "gap_mm", "detector_shift_um")
 SELECTION_ALPHA = 0.01  # F-test level: an absent parameter is kept in about 1 % of noise draws
 CORRELATION_BOUND = 0.995  # a kept parameter's largest |ρ| with the other free parameters stays below this
+SELECTION_POINTS = 4000  # larger curves choose their free set on this many evenly spaced points
 NESTED_MAX_ITER = 30  # a nested fit stopped early only understates its cost reduction (a conservative F)
 # variable scales of parameters whose nominal value is 0 (the optimiser works on x = θ / scale)
 # or that may end near 0 (the gap, on its bound 0 for equal spot-width slopes)
@@ -898,7 +899,9 @@ def fit_scurve(
     model : {"gaussian", "analytical"}
     free : "auto", list of str or None
         "auto" (or None): the identifiable core set (the model's default free set), then each optional parameter of
-        :data:`OPTIONAL` kept only when an F-test of the nested models says so (:func:`_select`). A list: exactly
+        :data:`OPTIONAL` kept only when an F-test of the nested models says so (:func:`_select`; on more than
+        :data:`SELECTION_POINTS` points the core fit and the selection run on that many evenly spaced points and the
+        chosen set is then fitted to all of them). A list: exactly
         those parameters, no selection. With a Σ signal, ``sum_offset`` (and ``sum_gain`` for a separate sum column)
         are freed too unless fixed.
     fix : dict, optional
@@ -953,14 +956,23 @@ def fit_scurve(
     full_size = data.dz.size * (1 if s is None else 2)
 
     candidates = start_values(data, model, params, starts)
-    sol = _fit_free_set(params, model, data, s, weights, hessian, starts, candidates=candidates)
+    optional = [n for n in OPTIONAL if n not in params.free_names and n not in fix] if auto else []
+    big = bool(optional) and data.dz.size > SELECTION_POINTS
+    fit_data, s_fit, size = data, s, full_size
+    if big:  # the core fit and the selection on evenly spaced points, then the chosen set on all the data
+        keep = np.unique(np.linspace(0, data.dz.size - 1, SELECTION_POINTS).round().astype(int))
+        s_fit = None if s is None else s[keep]
+        fit_data = SCurveData(dz=data.dz[keep], e=data.e[keep], sigma=s_fit, unit=data.unit, source=data.source,
+                              sum_kind=data.sum_kind if s is not None else None)
+        size = keep.size * (1 if s is None else 2)
+    sol = _fit_free_set(params, model, fit_data, s_fit, weights, hessian, starts, candidates=candidates)
     records = sol.records
     structure: list[dict] = []
-    if auto:
-        optional = [n for n in OPTIONAL if n not in sol.params.free_names and n not in fix]
-        if optional and full_size > d0 + 1:
-            sol, structure = _select(sol, optional, model, data, s, weights, hessian, full_size)
-            sol.records = records
+    if optional and size > d0 + 1:
+        sol, structure = _select(sol, optional, model, fit_data, s_fit, weights, hessian, size)
+    if big:
+        sol = _fit_free_set(sol.params, model, data, s, weights, hessian, 1, warm=sol.params.as_dict())
+    sol.records = records
     sol = _exact_finish(sol, model, data, s, weights)
     status, success = sol.stats["return_status"], sol.converged
     if not success:

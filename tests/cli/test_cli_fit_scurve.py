@@ -48,6 +48,22 @@ def test_shipped_example(tmp_path):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_readme_excerpt_is_the_shipped_example_output(tmp_path):
+    """Every line of the README's excerpt but the first (it has the wall time) is in today's output."""
+    import re
+
+    from conftest import ROOT
+
+    readme = (ROOT / "README.md").read_text()
+    excerpt = re.search(r"On the shipped example \(excerpt\):\n\n```text\n(.*?)```", readme, flags=re.S).group(1)
+    proc = run("fit-scurve", EXAMPLE, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    lines = excerpt.strip("\n").splitlines()
+    assert lines[0].split(" (")[0] in proc.stdout
+    for line in lines[1:]:
+        assert line in proc.stdout, line
+
+
 def test_analytical_model_free_and_fix(tmp_path):
     proc = run("fit-scurve", EXAMPLE, "--model", "analytical", "--free", "astigmatism_mm,gain,offset,dz0_um",
                "--fix", "detector_half_um=45", "--starts", "2", "--json", "a.json", cwd=tmp_path)

@@ -210,21 +210,32 @@ def whiteness_test(residual: ArrayLike, lags: int | None = None, alpha: float = 
     """
     from scipy.special import chdtrc
 
-    r = np.asarray(residual, dtype=float).ravel()
-    n = r.size
-    K = min(10, n // 5) if lags is None else int(lags)
-    if K < 1 or n < K + 2:
-        raise ValueError(f"whiteness test needs more samples than lags + 1 (N = {n}, K = {K})")
-    r = r - r.mean()
-    c0 = float(r @ r)
-    if c0 == 0.0:
-        return {"name": "Ljung-Box", "lags": K, "statistic": 0.0, "p_value": 1.0, "alpha": alpha,
-                "autocorrelation": [0.0] * K, "passed": True}
-    rho = np.array([float(r[k:] @ r[:-k]) / c0 for k in range(1, K + 1)])
+    n, K, rho = _autocorrelation(residual, lags)
+    if rho is None:
+        return _exact_fit_result("Ljung-Box", K, alpha)
     Q = float(n * (n + 2) * np.sum(rho**2 / (n - np.arange(1, K + 1))))
     p = float(chdtrc(K, Q))
     return {"name": "Ljung-Box", "lags": K, "statistic": Q, "p_value": p, "alpha": alpha,
             "autocorrelation": rho.tolist(), "passed": bool(p >= alpha)}
+
+
+def _autocorrelation(residual: ArrayLike, lags: int | None) -> tuple[int, int, np.ndarray | None]:
+    """(N, K, ρ̂(1…K)) of the mean-removed sequence, ρ̂(k) = Σ r(t)r(t−k)/Σ r(t)²; ρ̂ None for a zero sequence."""
+    r = np.asarray(residual, dtype=float).ravel()
+    n = r.size
+    K = min(10, n // 5) if lags is None else int(lags)
+    if K < 1 or n < K + 2:
+        raise ValueError(f"autocorrelation test needs more samples than lags + 1 (N = {n}, K = {K})")
+    r = r - r.mean()
+    c0 = float(r @ r)
+    if c0 == 0.0:
+        return n, K, None
+    return n, K, np.array([float(r[k:] @ r[:-k]) / c0 for k in range(1, K + 1)])
+
+
+def _exact_fit_result(name: str, K: int, alpha: float) -> dict:
+    return {"name": name, "lags": K, "statistic": 0.0, "p_value": 1.0, "alpha": alpha, "autocorrelation": [0.0] * K,
+            "passed": True}
 
 
 def positive_correlation_test(residual: ArrayLike, lags: int | None = None, alpha: float = 0.01) -> dict:
@@ -253,18 +264,10 @@ def positive_correlation_test(residual: ArrayLike, lags: int | None = None, alph
     """
     from scipy.special import ndtr
 
-    r = np.asarray(residual, dtype=float).ravel()
-    n = r.size
-    K = min(10, n // 5) if lags is None else int(lags)
-    if K < 1 or n < K + 2:
-        raise ValueError(f"autocorrelation test needs more samples than lags + 1 (N = {n}, K = {K})")
-    r = r - r.mean()
-    c0 = float(r @ r)
     name = "summed autocorrelation (one-sided)"
-    if c0 == 0.0:
-        return {"name": name, "lags": K, "statistic": 0.0, "p_value": 1.0, "alpha": alpha,
-                "autocorrelation": [0.0] * K, "passed": True}
-    rho = np.array([float(r[k:] @ r[:-k]) / c0 for k in range(1, K + 1)])
+    n, K, rho = _autocorrelation(residual, lags)
+    if rho is None:
+        return _exact_fit_result(name, K, alpha)
     k = np.arange(1, K + 1)
     z = float((rho.sum() + K / n) / np.sqrt(np.sum((n - k) / (n * (n + 2.0)))))
     p = float(1.0 - ndtr(z))

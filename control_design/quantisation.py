@@ -1,0 +1,255 @@
+"""What an implementation's word length does to an RS controller: quantised R and S, moved poles and zeros, closed-loop
+stability and margins against the design, round-off noise, and the shortest word that keeps every margin within 5 %.
+
+The realisation is :func:`control_design.codegen.realise`'s (DF2T or second-order sections, one Q format per
+section). Margins come from :func:`control_design.sensitivity.margins` on the nominal plant and on every plant given
+(an uncertainty box). Round-off: each section's output rounding ε_k (uniform, ±½ LSB) reaches u through
+T_k = U_FS·Π_{j>k} b_j · A · Π_{j<k} a_j / P in closed loop (see :mod:`control_design.codegen`); the worst-case
+|Δu| is Σ_k ½ LSB ‖T_k‖₁ and the noise variance Σ_k (LSB²/12) ‖T_k‖₂².
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from greybox.polynomials import poly_roots
+from greybox.rs import closed_loop_polynomial
+
+from .codegen import Realisation, quantise, realise
+from .sensitivity import Loop, margins
+
+__all__ = ["Plant", "MARGIN_TOLERANCE", "analyse", "roundoff_transfers", "roundoff_bound", "roundoff_noise_gain",
+           "quantised_polynomials", "smallest_word", "plants_from_design", "WORD_RANGE"]
+
+MARGIN_TOLERANCE = 0.05
+WORD_RANGE = (6, 32)
+IMPULSE_SAMPLES = 1 << 16
+
+
+@dataclass(frozen=True)
+class Plant:
+    """q⁻ᵈ B/A, q⁰ term first.
+
+    Attributes
+    ----------
+    name : str
+    A, B : numpy.ndarray
+    d : int
+    """
+
+    name: str
+    A: np.ndarray
+    B: np.ndarray
+    d: int
+
+
+def quantised_polynomials(real: Realisation) -> tuple[np.ndarray, np.ndarray]:
+    """R and S as the arithmetic implements them (s0 = 1): fixed-point coefficients, float32 ones for ``float``."""
+    if real.numeric != "float":
+        return real.polynomials()
+    num, den = np.array([1.0]), np.array([1.0])
+    for sec in real.sections:
+        num = np.convolve(num, sec.b.astype(np.float32).astype(float))
+        den = np.convolve(den, sec.a.astype(np.float32).astype(float))
+    e_fs, u_fs = real.full_scale
+    return num * u_fs / e_fs, den
+
+
+def roundoff_transfers(real: Realisation, plant: Plant) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(numerator, P) of T_k, from section k's output rounding (normalised units) to u, in closed loop."""
+    R, S = quantised_polynomials(real)
+    P = closed_loop_polynomial(plant.A, plant.B, plant.d, R, S)
+    u_fs = real.full_scale[1]
+    out = []
+    for k in range(len(real.sections)):
+        num = np.array([u_fs])
+        for j, sec in enumerate(real.sections):
+            b, a = sec.values()
+            if j > k:
+                num = np.convolve(num, b)
+            elif j < k:
+                num = np.convolve(num, a)
+        out.append((np.convolve(num, plant.A), P))
+    return out
+
+
+def _impulse(num: np.ndarray, den: np.ndarray, n: int = IMPULSE_SAMPLES) -> np.ndarray:
+    from scipy.signal import lfilter
+
+    x = np.zeros(n)
+    x[0] = 1.0
+    return lfilter(num, den, x)
+
+
+def roundoff_bound(real: Realisation, plant: Plant) -> float:
+    """Worst-case |Δu| (u's units) from the output rounding of every section, in closed loop with ``plant``."""
+    lsb = 2.0 ** -(real.word_bits - 1)
+    return float(sum(0.5 * lsb * np.sum(np.abs(_impulse(n, d))) for n, d in roundoff_transfers(real, plant)))
+
+
+def roundoff_noise_gain(real: Realisation, plant: Plant) -> float:
+    """Σ_k ‖T_k / U_FS‖₂²: the variance of u's round-off noise in units of one output rounding's (LSB²/12)."""
+    u_fs = real.full_scale[1]
+    return float(sum(np.sum((_impulse(n, d) / u_fs) ** 2) for n, d in roundoff_transfers(real, plant)))
+
+
+def _open_loop_noise_gain(real: Realisation) -> float:
+    """Σ_k ‖(1/A_k) Π_{j>k} H_j‖₂² of the controller alone (inf when it integrates)."""
+    total = 0.0
+    for k, sec in enumerate(real.sections):
+        b_k, a_k = sec.values()
+        if abs(np.sum(a_k)) < 1e-12 or np.max(np.abs(poly_roots(a_k)), initial=0.0) >= 1.0 - 1e-12:
+            return math.inf
+        num, den = np.array([1.0]), a_k
+        for sec2 in real.sections[k + 1 :]:
+            b, a = sec2.values()
+            num, den = np.convolve(num, b), np.convolve(den, a)
+        if np.max(np.abs(poly_roots(den)), initial=0.0) >= 1.0 - 1e-12:
+            return math.inf
+        total += float(np.sum(_impulse(num, den) ** 2))
+    return total
+
+
+def _margin_values(m) -> dict:
+    return {"stable": m.stable, "modulus": m.modulus, "delay_s": m.delay_s, "phase_deg": m.phase_deg,
+            "gain_db": m.gain_db}
+
+
+def _within(reference: dict, value: dict, tol: float) -> bool:
+    if not value["stable"]:
+        return False
+    for key in ("modulus", "delay_s", "phase_deg", "gain_db"):
+        a, b = reference[key], value[key]
+        if math.isinf(a) or math.isinf(b):
+            if a != b:
+                return False
+        elif abs(b - a) > tol * abs(a):
+            return False
+    return True
+
+
+def _displacement(reference: np.ndarray, moved: np.ndarray) -> dict:
+    """Roots of both, matched one to one (minimum total distance), and the largest move."""
+    from scipy.optimize import linear_sum_assignment
+
+    r0, r1 = poly_roots(reference), poly_roots(moved)
+    if r0.size == 0 or r1.size == 0:
+        return {"roots": [[float(z.real), float(z.imag)] for z in r0], "largest": 0.0}
+    n = min(r0.size, r1.size)
+    cost = np.abs(r0[:, None] - r1[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    moves = cost[rows, cols]
+    return {"roots": [[float(r0[i].real), float(r0[i].imag)] for i in rows[:n]],
+            "moved_to": [[float(r1[j].real), float(r1[j].imag)] for j in cols[:n]],
+            "distances": [float(v) for v in moves], "largest": float(np.max(moves)) if moves.size else 0.0}
+
+
+def _evaluate(real: Realisation, plants: list[Plant], Ts: float) -> dict:
+    R, S = quantised_polynomials(real)
+    return {p.name: _margin_values(margins(Loop(p.A, p.B, p.d, R, S, Ts, p.name))) for p in plants}
+
+
+def analyse(R: ArrayLike, S: ArrayLike, Ts: float, plants: list[Plant], *, numeric: str = "q15", form: str = "df2t",
+            full_scale: tuple[float, float] = (1.0, 1.0), saturate: tuple[float, float] | None = None,
+            forms: tuple[str, ...] = ("df2t", "sos")) -> dict:
+    """The quantisation report of ``greybox codegen --report``.
+
+    Parameters
+    ----------
+    R, S : array_like
+        The float design.
+    Ts : float
+        Sampling period.
+    plants : list of Plant
+        The nominal plant first, then any others (an uncertainty box).
+    numeric, form, full_scale, saturate
+        The chosen implementation (:func:`control_design.codegen.realise`).
+    forms : tuple of str
+        The forms whose shortest word length is searched.
+
+    Returns
+    -------
+    dict
+        ``numeric``, ``form``, ``R_quantised``, ``S_quantised``, ``poles``/``zeros`` displacement, ``margins``
+        ({plant: {float, quantised, within_5_percent}}), ``stable``, ``roundoff`` (closed-loop noise gain, worst-case
+        |Δu|, open-loop noise gain), and ``word_length`` {form: smallest W with every margin of every plant within
+        5 % of the float design, for it and every longer word up to 32; None if none}.
+    """
+    real = realise(R, S, Ts, form=form, numeric=numeric, full_scale=full_scale, saturate=saturate)
+    R0 = np.asarray(R, dtype=float) / float(S[0])
+    S0 = np.asarray(S, dtype=float) / float(S[0])
+    Rq, Sq = quantised_polynomials(real)
+    reference = {p.name: _margin_values(margins(Loop(p.A, p.B, p.d, R0, S0, Ts, p.name))) for p in plants}
+    quantised = _evaluate(real, plants, Ts)
+    per_plant = {name: {"float": reference[name], "quantised": quantised[name],
+                        "within_5_percent": _within(reference[name], quantised[name], MARGIN_TOLERANCE)}
+                 for name in reference}
+    report = {
+        "numeric": real.numeric,
+        "form": form,
+        "word_bits": real.word_bits,
+        "sections": [{"b": sec.values()[0].tolist(), "a": sec.values()[1].tolist(), "shift": sec.shift}
+                     for sec in real.sections],
+        "R_quantised": Rq.tolist(),
+        "S_quantised": Sq.tolist(),
+        "poles": _displacement(S0, Sq),
+        "zeros": _displacement(R0, Rq),
+        "margins": per_plant,
+        "stable": all(v["quantised"]["stable"] for v in per_plant.values()),
+        "all_within_5_percent": all(v["within_5_percent"] for v in per_plant.values()),
+        "word_length": {f: smallest_word(R, S, Ts, plants, form=f, full_scale=full_scale, saturate=saturate,
+                                         reference=reference) for f in forms},
+    }
+    nominal = plants[0]
+    roundoff = {"open_loop_noise_gain": _open_loop_noise_gain(real)}
+    if real.word_bits is not None:
+        gain = roundoff_noise_gain(real, nominal)
+        lsb = 2.0 ** -(real.word_bits - 1)
+        roundoff.update(closed_loop_noise_gain=gain,
+                        u_noise_rms=float(math.sqrt(gain / 12.0) * lsb * real.full_scale[1]),
+                        u_worst_case=roundoff_bound(real, nominal), plant=nominal.name)
+    report["roundoff"] = roundoff
+    return report
+
+
+def smallest_word(R, S, Ts, plants: list[Plant], *, form: str, full_scale=(1.0, 1.0), saturate=None,
+                  reference: dict | None = None) -> int | None:
+    """The smallest W in :data:`WORD_RANGE` for which W and every longer word keep every plant stable with every
+    margin within 5 % of the float design (one Q format per section, as generated)."""
+    if reference is None:
+        R0, S0 = np.asarray(R, float) / float(S[0]), np.asarray(S, float) / float(S[0])
+        reference = {p.name: _margin_values(margins(Loop(p.A, p.B, p.d, R0, S0, Ts, p.name))) for p in plants}
+    base = realise(R, S, Ts, form=form, numeric="double", full_scale=full_scale, saturate=saturate)
+    best = None
+    for W in range(WORD_RANGE[1], WORD_RANGE[0] - 1, -1):  # from long words down: the first failure ends the run
+        try:
+            real = quantise(base, W)
+        except Exception:  # noqa: BLE001 - the coefficients do not fit this word at all
+            break
+        values = _evaluate(real, plants, Ts)
+        if not all(_within(reference[name], values[name], MARGIN_TOLERANCE) for name in reference):
+            break
+        best = W
+    return best
+
+
+def plants_from_design(document: dict) -> list[Plant]:
+    """The nominal plant and the checked plants of a ``greybox design`` JSON (or a controller file's ``plants``)."""
+    out = []
+    if "plant" in document and isinstance(document["plant"], dict):
+        p = document["plant"]
+        out.append(Plant("nominal", np.asarray(p["A"], float), np.asarray(p["B"], float), int(p.get("delay", 0))))
+    for i, c in enumerate(document.get("checks", []) or []):
+        if isinstance(c, dict) and isinstance(c.get("plant"), dict):
+            p = c["plant"]
+            out.append(Plant(str(c.get("name", f"check {i + 1}")), np.asarray(p["A"], float),
+                             np.asarray(p["B"], float), int(p.get("delay", 0))))
+    for i, p in enumerate(document.get("plants", []) or []):
+        out.append(Plant(str(p.get("name", f"plant {i + 1}")), np.asarray(p["A"], float), np.asarray(p["B"], float),
+                         int(p.get("delay", 0))))
+    return out
+

@@ -51,7 +51,7 @@ from greybox.errors import InputError
 from greybox.polynomials import as_poly
 
 __all__ = ["NUMERICS", "FORMS", "WORD_BITS", "Section", "Realisation", "realise", "quantise", "FixedPointController",
-           "FloatController", "c_source", "to_word", "from_word"]
+           "FloatController", "c_source", "c_identifier", "to_word", "from_word"]
 
 NUMERICS = ("double", "float", "q15", "q31")
 FORMS = ("df2t", "sos")
@@ -175,7 +175,7 @@ def _sections(b: np.ndarray, a: np.ndarray, form: str) -> tuple[list[tuple[np.nd
     from scipy.signal import freqz, tf2sos
 
     sos = tf2sos(b, a, pairing="nearest")
-    sections = [(row[:3].copy(), row[3:].copy()) for row in sos]
+    sections = [(_exact_roots(row[:3].copy(), -1), _exact_roots(row[3:].copy(), 1)) for row in sos]
     scaling = []
     w = np.linspace(0, np.pi, 4097)
     cumulative = np.ones(w.size, dtype=complex)
@@ -213,6 +213,16 @@ def _keep_root(real: np.ndarray, ints: list[int], z: int, shift: int, implicit_f
     for i in order[: abs(residual)]:
         out[i] -= int(signs[i] * np.sign(residual))
     return out
+
+
+def _exact_roots(c: np.ndarray, z: int) -> np.ndarray:
+    """A section polynomial whose numerically computed root sits within 1e-9 of z = ±1, with that root made exact
+    (the factorisation's round-off would otherwise move an integrator by ~1e-15 and let it drift)."""
+    value = c[0] + z * c[1] + c[2]
+    if c.size == 3 and abs(value) <= 1e-9 * max(float(np.sum(np.abs(c))), 1e-300) and (c[1] != 0 or c[2] != 0):
+        c = c.copy()
+        c[1] = -(c[0] + c[2]) * z  # c0 + z c1 + c2 = 0 exactly (z² = 1)
+    return c
 
 
 def _fixed_section(b: np.ndarray, a: np.ndarray, bits: int, where: str) -> Section:
@@ -273,7 +283,7 @@ def realise(R: ArrayLike, S: ArrayLike, Ts: float = 1.0, *, form: str = "df2t", 
         raise InputError("S must start with a non-zero s0")
     e_fs, u_fs = (float(v) for v in full_scale)
     if not (math.isfinite(e_fs) and math.isfinite(u_fs) and e_fs > 0 and u_fs > 0):
-        raise InputError(f"full scale (E_FS, U_FS) must be two positive numbers, got {full_scale!r}")
+        raise InputError(f"full_scale (E_FS, U_FS) must be two positive numbers, got {full_scale!r}")
     if saturate is not None:
         lo, hi = (float(v) for v in saturate)
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
@@ -401,7 +411,7 @@ class FloatController:
         return np.array([self.step(float(v)) for v in np.asarray(e).ravel()])
 
 
-def _c_name(prefix: str) -> str:
+def c_identifier(prefix: str) -> str:
     if not prefix or not (prefix[0].isalpha() or prefix[0] == "_") or not all(c.isalnum() or c == "_" for c in prefix):
         raise InputError(f"name must be a C identifier (letters, digits, _; not starting with a digit), got {prefix!r}")
     if len(prefix) > 40:
@@ -431,7 +441,7 @@ def c_source(real: Realisation, name: str = "rs") -> tuple[str, str]:
     (str, str)
         ``<name>_controller.h`` and ``<name>_controller.c``.
     """
-    p = _c_name(name)
+    p = c_identifier(name)
     P = p.upper()
     numeric, secs = real.numeric, real.sections
     fixed = real.word_bits is not None

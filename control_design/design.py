@@ -86,11 +86,12 @@ class PlantCheck:
     loop: Loop
 
     def to_dict(self) -> dict:
-        """name, stable, margins and templates, JSON-ready.
+        """name, stable, margins, templates and the plant (A, B, delay), JSON-ready.
 
         """
         return {"name": self.name, "stable": self.stable, "margins": self.margins.to_dict(),
-                "templates": [t.to_dict(self.loop.Ts) for t in self.templates]}
+                "templates": [t.to_dict(self.loop.Ts) for t in self.templates],
+                "plant": {"A": self.loop.A.tolist(), "B": self.loop.B.tolist(), "delay": int(self.loop.d)}}
 
 
 @dataclass

@@ -177,7 +177,8 @@ def analyse(R: ArrayLike, S: ArrayLike, Ts: float, plants: list[Plant], *, numer
         ``numeric``, ``form``, ``R_quantised``, ``S_quantised``, ``poles``/``zeros`` displacement, ``margins``
         ({plant: {float, quantised, within_5_percent}}), ``stable``, ``roundoff`` (closed-loop noise gain, worst-case
         |Δu|, open-loop noise gain), and ``word_length`` {form: smallest W with every margin of every plant within
-        5 % of the float design, for it and every longer word up to 32; None if none}.
+        5 % of the float design, for it and every longer word up to 32; None if none}. Infinite values (a delay
+        margin without crossover, the noise gain of an integrating controller alone) are None.
     """
     real = realise(R, S, Ts, form=form, numeric=numeric, full_scale=full_scale, saturate=saturate)
     R0 = np.asarray(R, dtype=float) / float(S[0])
@@ -213,7 +214,20 @@ def analyse(R: ArrayLike, S: ArrayLike, Ts: float, plants: list[Plant], *, numer
                         u_noise_rms=float(math.sqrt(gain / 12.0) * lsb * real.full_scale[1]),
                         u_worst_case=roundoff_bound(real, nominal), plant=nominal.name)
     report["roundoff"] = roundoff
-    return report
+    return _finite(report)
+
+
+def _finite(value):
+    """JSON-ready: an infinite margin or noise gain (no crossover, an integrating controller alone) becomes None."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
 
 
 def smallest_word(R, S, Ts, plants: list[Plant], *, form: str, full_scale=(1.0, 1.0), saturate=None,

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import sys
 
-from . import design, fit_scurve, focus, identify, model, reduce
+from . import codegen, design, fit_scurve, focus, identify, model, reduce
 from .common import Parser, run
 
 __all__ = ["main", "build_parser"]
 
-SUBCOMMANDS = (model, fit_scurve, identify, design, reduce, focus)
+SUBCOMMANDS = (model, fit_scurve, identify, design, reduce, codegen, focus)
 
 
 def build_parser() -> Parser:

@@ -49,6 +49,7 @@ from numpy.typing import ArrayLike
 
 from greybox.errors import InputError
 from greybox.polynomials import as_poly
+from greybox.validate import c_identifier
 
 __all__ = ["NUMERICS", "FORMS", "WORD_BITS", "Section", "Realisation", "realise", "quantise", "FixedPointController",
            "FloatController", "c_source", "c_identifier", "to_word", "from_word"]
@@ -409,14 +410,6 @@ class FloatController:
     def run(self, e: ArrayLike) -> np.ndarray:
         """step over a sequence (from the current state)."""
         return np.array([self.step(float(v)) for v in np.asarray(e).ravel()])
-
-
-def c_identifier(prefix: str) -> str:
-    if not prefix or not (prefix[0].isalpha() or prefix[0] == "_") or not all(c.isalnum() or c == "_" for c in prefix):
-        raise InputError(f"name must be a C identifier (letters, digits, _; not starting with a digit), got {prefix!r}")
-    if len(prefix) > 40:
-        raise InputError(f"name must be at most 40 characters, got {len(prefix)}")
-    return prefix
 
 
 def _literal(v: float, numeric: str) -> str:

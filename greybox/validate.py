@@ -15,7 +15,7 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["is_real", "real", "whole", "flag", "table", "check_keys", "real_list", "polynomial", "as_poly",
-           "finite_array", "shorten"]
+           "finite_array", "shorten", "c_identifier"]
 
 
 def shorten(value: object, limit: int = 60) -> str:
@@ -346,3 +346,39 @@ def finite_array(x: object, where: str, *, ndim: int | None = None, shape: tuple
         at = bad[0] if len(bad) == 1 else bad
         raise InputError(f"{where} is not finite at {index} {at} ({arr[bad]})")
     return arr
+
+
+def c_identifier(value: object, where: str = "name", *, max_length: int = 40) -> str:
+    """A prefix for generated C symbols and files: letters, digits and _, not starting with a digit.
+
+    Parameters
+    ----------
+    value : object
+        The candidate.
+    where : str
+        What to name in the error.
+    max_length : int
+        The longest accepted.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    InputError
+        When ``value`` is not such a string.
+
+    Examples
+    --------
+    >>> c_identifier("focus_rs3")
+    'focus_rs3'
+    """
+    text = value if isinstance(value, str) else ""
+    if not text or not (text[0].isascii() and (text[0].isalpha() or text[0] == "_")) or not all(
+            c.isascii() and (c.isalnum() or c == "_") for c in text):
+        raise InputError(f"{where} must be a C identifier (letters, digits, _; not starting with a digit), got "
+                         f"{shorten(value)}")
+    if len(text) > max_length:
+        raise InputError(f"{where} must be at most {max_length} characters, got {len(text)}")
+    return text

@@ -64,17 +64,18 @@ def _run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from control_design.codegen import c_identifier, c_source, realise
+    from control_design.codegen import c_source, realise
     from control_design.quantisation import Plant, analyse, plants_from_design
     from greybox.errors import InputError
     from greybox.inputs import read_document
     from greybox.outputs import write_bytes, write_json, write_text
     from greybox.rs import load_controller
+    from greybox.validate import c_identifier
 
     folder = Path(args.output)
     if folder.exists() and not folder.is_dir():
         raise InputError(f"--output {folder}: exists and is not a folder")
-    name = c_identifier(args.name)
+    name = c_identifier(args.name, "--name")
     numeric = args.numeric
     files = {"mat": [f"{name}_controller.mat"], "python": [f"{name}_controller.py"]}.get(
         numeric, [f"{name}_controller.h", f"{name}_controller.c"])

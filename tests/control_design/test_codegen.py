@@ -134,7 +134,7 @@ def test_quantisation_report_for_the_dvd_controllers():
     assert rep["stable"] and rep["all_within_5_percent"]
     Sq = np.array(rep["S_quantised"])
     assert abs(np.sum(Sq)) < 1e-15  # the integrator survives exactly
-    assert rep["roundoff"]["open_loop_noise_gain"] == float("inf")  # an integrating controller alone: unbounded
+    assert rep["roundoff"]["open_loop_noise_gain"] is None  # an integrating controller alone: unbounded (inf)
     assert 0 < rep["roundoff"]["closed_loop_noise_gain"] < 1e6
     for form in ("df2t", "sos"):
         w = rep["word_length"][form]

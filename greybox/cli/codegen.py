@@ -25,7 +25,7 @@ def register(sub) -> None:
     p.add_argument("--numeric", choices=TARGETS, required=True, help="arithmetic of the C code, or an export format")
     p.add_argument("--form", choices=("df2t", "sos"), default="df2t",
                    help="one transposed direct-form-II section (default) or scaled second-order sections")
-    p.add_argument("--name", default="rs", help="prefix of the files and symbols (a C identifier; default rs)")
+    p.add_argument("--name", help="prefix of the files and symbols (a C identifier; default rs, or paa with --paa)")
     p.add_argument("--output", required=True, metavar="DIR", help="folder for the generated files (created)")
     p.add_argument("--report", metavar="OUT.json", help="write the quantisation analysis as JSON (text on stdout)")
     p.add_argument("--saturate", metavar="LO,HI", help="saturate u to [LO, HI], the history holding the applied u "
@@ -34,6 +34,10 @@ def register(sub) -> None:
                    help="the e and u a full-scale fixed-point word stands for (default 1,1); also the normalisation")
     p.add_argument("--plant", metavar="SPEC.toml", help="design spec whose [plant] and [[plant.check]] the report "
                    "checks the margins on (default: the plant and checks in a greybox design JSON)")
+    p.add_argument("--paa", metavar="MODEL.toml", help="instead of the controller: the on-line identification step "
+                   "of MODEL in closed loop with CONTROLLER as C (paa_reset, paa_step, paa_theta; --numeric double)")
+    p.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2", "gm2n"), default="rls2",
+                   help="adaptation law of --paa, at its default gains (default rls2)")
     p.set_defaults(func=run)
 
 
@@ -75,8 +79,10 @@ def _run(args: argparse.Namespace) -> int:
     folder = Path(args.output)
     if folder.exists() and not folder.is_dir():
         raise InputError(f"--output {folder}: exists and is not a folder")
-    name = c_identifier(args.name, "--name")
+    name = c_identifier(args.name or ("paa" if args.paa else "rs"), "--name")
     numeric = args.numeric
+    if args.paa:
+        return _paa(args, folder, name)
     files = {"mat": [f"{name}_controller.mat"], "python": [f"{name}_controller.py"]}.get(
         numeric, [f"{name}_controller.h", f"{name}_controller.c"])
     outputs = {f"--output {folder / f}": folder / f for f in files}
@@ -133,6 +139,32 @@ def _run(args: argparse.Namespace) -> int:
         report["controller"] = {"name": controller.name, "R": R.tolist(), "S": S.tolist(), "Ts": Ts}
         write_json(args.report, json.loads(json.dumps(report, default=float)))
         say(_report_text(report))
+    return 0
+
+
+def _paa(args: argparse.Namespace, folder, name: str) -> int:
+    from fitting.export import paa_c_source
+    from fitting.paa import ClosedLoopIdentifier, PAASettings
+    from greybox.errors import InputError
+    from greybox.modelfile import load_model
+    from greybox.outputs import write_text
+    from greybox.rs import load_controller
+
+    if args.numeric != "double" or args.report or args.saturate or args.form != "df2t":
+        raise InputError("--paa writes the identification step in double: use --numeric double, without --report, "
+                         "--saturate or --form")
+    names = [f"{name}.h", f"{name}.c", f"{name}_step.h", f"{name}_step.c"]
+    guard([args.controller, args.paa], {f"--output {folder / f}": folder / f for f in names})
+    model = load_model(args.paa)
+    controller = load_controller(args.controller)
+    ident = ClosedLoopIdentifier(model, controller.R, controller.S, settings=PAASettings(algorithm=args.algorithm))
+    files = paa_c_source(ident, name)
+    create_dir(folder, "--output")
+    for file_name, text in files.items():
+        write_text(folder / file_name, text)
+    say(f"wrote {', '.join(str(folder / f) for f in files)}")
+    say(f"  {ident.algorithm} step of {args.paa} (d0 = {ident.d0}: {', '.join(model.parameters.free_names)}) in closed "
+        f"loop with {args.controller}; compile {name}.c and {name}_step.c with -lm")
     return 0
 
 

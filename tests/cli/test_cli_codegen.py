@@ -105,3 +105,13 @@ def test_bad_input_exits_2(tmp_path, design_json):
                           "--output", "not a folder")
     assert_one_line_error(run("codegen", design_json, "--numeric", "q15", "--output", ".", "--report", design_json,
                               cwd=tmp_path), 2, "--report")
+
+
+def test_paa_export(tmp_path):
+    proc = run("codegen", DATA / "seed_controller.toml", "--numeric", "double", "--paa", DATA / "seed_plant.toml",
+               "--output", "p", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert {f.name for f in (tmp_path / "p").iterdir()} == {"paa.h", "paa.c", "paa_step.h", "paa_step.c"}
+    assert "double paa_step(double r, double y);" in (tmp_path / "p" / "paa.h").read_text()
+    assert_one_line_error(run("codegen", DATA / "seed_controller.toml", "--numeric", "q15", "--paa",
+                              DATA / "seed_plant.toml", "--output", "p", cwd=tmp_path), 2, "--paa", "--numeric double")

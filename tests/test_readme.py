@@ -47,3 +47,24 @@ def test_shipped_seed_record_is_what_its_generator_writes(tmp_path):
                    capture_output=True, timeout=120)
     for name in ("seed_record.csv", "seed_controller.toml"):
         assert (tmp_path / name).read_bytes() == (ROOT / "data" / name).read_bytes()
+
+
+def test_readme_codegen_example_runs_as_written(tmp_path):
+    """The codegen shell example (design, generate Q15 sos, compile a main with cc, run): from a copy of data/."""
+    import shutil
+    import subprocess
+    import sys
+
+    if shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("### `greybox codegen"):]
+    block = re.search(r"```sh\n(.*?)```", section, flags=re.S).group(1)
+    shutil.copytree(ROOT / "data", tmp_path / "data")
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    proc = subprocess.run(["bash", "-e", "-c", block], cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                          env=env)
+    assert proc.returncode == 0, proc.stderr
+    values = [int(v) for v in proc.stdout.split()]
+    assert len(values) == 5 and values[0] != 0
+    assert (tmp_path / "q.json").exists() and (tmp_path / "gen" / "rs_controller.c").exists()

@@ -26,7 +26,15 @@ from .focus_loop import FocusLoop
 from .optics import SCurveModel, default_parameters
 from .procedures import JumpResult, StartupResult, run_jump, run_startup
 from .report import case_study_markdown
-from .study import ControllerComparison, compare_psd, plot_psd, plot_sup, plot_syp, robustness_over_actuator
+from .study import (
+    ControllerComparison,
+    compare_psd,
+    fixed_point_study,
+    plot_psd,
+    plot_sup,
+    plot_syp,
+    robustness_over_actuator,
+)
 
 __all__ = ["FocusSetup", "PSDStudy", "CaseStudy", "setup_focus", "run_case_study", "case_study_outputs", "PROCEDURES"]
 
@@ -144,7 +152,10 @@ class FocusSetup:
                                  depth_of_focus_um=cfg["accuracy"]["depth_of_focus_um"], progress=progress)
         robustness = robustness_over_actuator(self.loop, controllers, cfg.uncertainty_box,
                                               points=cfg["robustness"]["points"])
-        return PSDStudy(self, comparison, robustness)
+        full = [self.designed.full] if self.designed is not None else []
+        fixed = fixed_point_study(self.loop, controllers + full, cfg.uncertainty_box,
+                                  points=cfg["robustness"]["points"])
+        return PSDStudy(self, comparison, robustness, fixed)
 
 
 @dataclass
@@ -164,12 +175,13 @@ class PSDStudy:
     setup: FocusSetup
     comparison: ControllerComparison
     robustness: dict
+    fixed_point: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        """Controllers (margins, rms error, harmonics), robustness, and both designs."""
+        """Controllers (margins, rms error, harmonics), robustness, the 16-bit study, and both designs."""
         designed = self.setup.designed
         return {**self.comparison.to_dict(), "robustness": self.robustness, "standard": self.setup.standard.to_dict(),
-                "designed": designed.to_dict() if designed else None}
+                "designed": designed.to_dict() if designed else None, "fixed_point": self.fixed_point}
 
     def text(self) -> str:
         """Margins, PSD at the harmonics and robustness, one line per controller and case."""
@@ -327,6 +339,7 @@ class CaseStudy:
                 "startup_no_disc": self.startup_no_disc.to_dict(), "startup_fast_ramp": self.startup_fast_ramp.to_dict(),
                 "startup_fast_ramp_linear_scurve": self.startup_fast_ramp_linear.to_dict(), "jump": self.jump.to_dict(),
                 "psd": self.psd.comparison.to_dict(), "robustness": self.psd.robustness,
+                "fixed_point": self.psd.fixed_point,
                 "figures": self.figure_names(), "elapsed_s": self.elapsed_s}
 
     def markdown(self, *, figure_dir: str = ".") -> str:

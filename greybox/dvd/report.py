@@ -114,6 +114,25 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
         theta = ", ".join(f"{k} = {v:.3g}" for k, v in r["worst_modulus_theta"].items())
         lines.append(f"| {r['name']} | {'yes' if r['all_stable'] else 'NO'} | {r['min_modulus']:.3f} | "
                      f"{_fmt(r['min_phase_deg'], '.1f')}° | {_fmt(r['min_gain_db'], '.1f')} dB | {theta} |")
+    fixed = data.get("fixed_point") or []
+    if fixed:
+        bits = fixed[0]["bits"]
+        lines += ["", f"## On a {bits}-bit fixed-point DSP", "",
+                  f"`control_design.quantisation` on each controller as `greybox codegen --numeric q15` writes it (e_F "
+                  f"full scale {fixed[0]['e_full_scale_V']:g} V, u full scale the DAC's ±{fixed[0]['u_full_scale_V']:g} V;"
+                  " one Q format per section, "
+                  "64-bit accumulators, the integrator kept exact). \"implementable\": the coefficients fit, the "
+                  "loop is stable on the nominal plant and on every plant of the uncertainty grid, and every nominal "
+                  "margin stays within 5 % of the float design.", "",
+                  "| controller | order | form | fits | stable on the grid | margins within 5 % | implementable | "
+                  "shortest word (margins within 5 %) |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for r in fixed:
+            ok = r["fits"] and r["stable_on_box"] and r["nominal_within_5_percent"]
+            word = "—" if r["word_length"] is None else f"{r['word_length']} bits"
+            lines.append(f"| {r['name']} | {r['order']} | {r['form']} | {'yes' if r['fits'] else 'no'} | "
+                         f"{'yes' if r['stable_on_box'] else 'no'} | {'yes' if r['nominal_within_5_percent'] else 'no'}"
+                         f" | {'**yes**' if ok else 'no'} | {word} |")
     su, nd, fr, fl, jp = (data[k] for k in ("startup", "startup_no_disc", "startup_fast_ramp",
                                              "startup_fast_ramp_linear_scurve", "jump"))
     lines += ["", "## Start-up (Fig. 3.4) and focus jump", "",

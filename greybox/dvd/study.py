@@ -26,8 +26,8 @@ from .controllers import loop_margins
 from .disc import Disc
 from .focus_loop import LOCKED, FocusLoop, psd_at, segment_length, smooth_start, welch_psd
 
-__all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "plot_syp", "plot_sup",
-           "plot_psd", "syp_db"]
+__all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "fixed_point_study",
+           "plot_syp", "plot_sup", "plot_psd", "syp_db"]
 
 HARMONICS = 4  # f_rot and its first three harmonics
 
@@ -279,3 +279,48 @@ def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax=None, f_max: 
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def fixed_point_study(loop: FocusLoop, controllers: list[RSController], relative: dict, *, points: int = 3,
+                      bits: int = 16, e_full_scale_V: float = 1.0) -> list[dict]:
+    """Which controllers and forms a ``bits``-bit fixed-point DSP can run (the seed's point about the 4th-order
+    controller), by :mod:`control_design.quantisation`.
+
+    For every controller and form (``df2t``, ``sos``): the ``bits``-bit realisation (e_F full scale
+    ``e_full_scale_V``, u full scale the DAC limit) — stable on the nominal plant and on every plant of the actuator's
+    uncertainty grid, with every nominal margin within 5 % of the float design — and the shortest word with every
+    nominal margin within 5 %. Coefficients that fit no Q format of the word are reported as such.
+
+    Returns
+    -------
+    list of dict
+        ``{name, order, form, bits, e_full_scale_V, u_full_scale_V, fits, stable_on_box, nominal_within_5_percent,
+        word_length, margins, poles_moved}``.
+    """
+    from control_design.codegen import realise
+    from control_design.quantisation import Plant, analyse, quantised_polynomials, smallest_word
+
+    A, B, d = loop.design_plant()
+    nominal = Plant("nominal", A, B, d)
+    box = [Plant(f"box {k}", *loop.design_plant(theta)) for k, theta in
+           enumerate(uncertainty_set(loop.actuator, relative, points=points))]
+    scale = (e_full_scale_V, loop.u_limit_V)
+    out = []
+    for c in controllers:
+        for form in ("df2t", "sos"):
+            row = {"name": c.name, "order": int(max(c.R.size, c.S.size) - 1), "form": form, "bits": bits,
+                   "e_full_scale_V": scale[0], "u_full_scale_V": scale[1]}
+            try:
+                rep = analyse(c.R, c.S, c.Ts, [nominal], numeric="q15", form=form, full_scale=scale, forms=())
+                real = realise(c.R, c.S, c.Ts, form=form, numeric="q15", full_scale=scale)
+            except InputError as exc:
+                out.append({**row, "fits": False, "reason": str(exc), "stable_on_box": False,
+                            "nominal_within_5_percent": False, "word_length": None})
+                continue
+            R, S = quantised_polynomials(real)
+            stable = all(Loop(p.A, p.B, p.d, R, S, c.Ts).is_stable() for p in [nominal, *box])
+            word = smallest_word(c.R, c.S, c.Ts, [nominal], form=form, full_scale=scale)
+            out.append({**row, "fits": True, "stable_on_box": bool(stable),
+                        "nominal_within_5_percent": rep["all_within_5_percent"], "word_length": word,
+                        "margins": rep["margins"]["nominal"], "poles_moved": rep["poles"]["largest"]})
+    return out

@@ -65,6 +65,6 @@ def test_readme_codegen_example_runs_as_written(tmp_path):
     proc = subprocess.run(["bash", "-e", "-c", block], cwd=tmp_path, capture_output=True, text=True, timeout=300,
                           env=env)
     assert proc.returncode == 0, proc.stderr
-    values = [int(v) for v in proc.stdout.split()]
+    values = [int(v) for v in proc.stdout.split()[-5:]]  # the program's output follows the commands' reports
     assert len(values) == 5 and values[0] != 0
     assert (tmp_path / "q.json").exists() and (tmp_path / "gen" / "rs_controller.c").exists()

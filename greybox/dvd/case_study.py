@@ -170,6 +170,8 @@ class PSDStudy:
         Margins and e_F PSD cases.
     robustness : dict
         Stability and margins over the actuator's uncertainty box.
+    fixed_point : list of dict
+        Which controllers and forms a 16-bit DSP can run (:func:`greybox.dvd.study.fixed_point_study`).
     """
 
     setup: FocusSetup

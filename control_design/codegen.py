@@ -420,6 +420,12 @@ def _literal(v: float, numeric: str) -> str:
     return text if any(c in text for c in ".eEn") else text + ".0"
 
 
+def _c_reset(p: str, P: str) -> list[str]:
+    """The C of <p>_reset: every state to zero."""
+    return [f"void {p}_reset(void)", "{", "    int k, i;", f"    for (k = 0; k < {P}_SECTIONS; ++k) {{",
+            f"        for (i = 0; i < {P}_ORDER; ++i) {{", f"            {p}_z[k][i] = 0;", "        }", "    }", "}", ""]
+
+
 def c_source(real: Realisation, name: str = "rs") -> tuple[str, str]:
     """The header and the source of the generated controller.
 
@@ -530,16 +536,7 @@ def c_source(real: Realisation, name: str = "rs") -> tuple[str, str]:
                 "    return v < lo ? lo : (v > hi ? hi : v);",
                 "}",
                 "",
-                f"void {p}_reset(void)",
-                "{",
-                "    int k, i;",
-                f"    for (k = 0; k < {P}_SECTIONS; ++k) {{",
-                f"        for (i = 0; i < {P}_ORDER; ++i) {{",
-                f"            {p}_z[k][i] = 0;",
-                "        }",
-                "    }",
-                "}",
-                "",
+                *_c_reset(p, P),
                 f"{ctype} {p}_step({ctype} e)",
                 "{",
                 "    int64_t x = e;",
@@ -577,16 +574,7 @@ def c_source(real: Realisation, name: str = "rs") -> tuple[str, str]:
         if real.saturate is not None:
             lo, hi = (v / u_fs for v in real.saturate)
             src += [f"#define {P}_U_LO {_literal(lo, numeric)}", f"#define {P}_U_HI {_literal(hi, numeric)}", ""]
-        src += [f"void {p}_reset(void)",
-                "{",
-                "    int k, i;",
-                f"    for (k = 0; k < {P}_SECTIONS; ++k) {{",
-                f"        for (i = 0; i < {P}_ORDER; ++i) {{",
-                f"            {p}_z[k][i] = 0;",
-                "        }",
-                "    }",
-                "}",
-                "",
+        src += [*_c_reset(p, P),
                 f"{ctype} {p}_step({ctype} e)",
                 "{",
                 f"    {ctype} x = e{scale_in};",

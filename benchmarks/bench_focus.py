@@ -2,7 +2,8 @@
 step called once per sample from Python and against CasADi's virtual machine, measured in the same run.
 
 The work: one second of the locked focus loop at fs = 88.2 kHz (88 200 samples) with K_act, the worst-case disc at
-33 Hz, FE noise and the Gaussian S-curve (60-node quadrature) evaluated every sample (the PSD run of the case study).
+33 Hz, FE noise and the Gaussian S-curve evaluated every sample (the PSD run of the case study): from its cubic Hermite
+table (the default), and with the exact model (60-node quadrature).
 Ours: ``FocusLoop.simulate`` (chunks of 4096 samples, compiled). Baselines: ``run_python_loop`` (the step called per
 sample; on the first 10 000 samples, it is linear in N) and the uncompiled mapaccum in CasADi's VM.
 Also: the wall time of a full ``greybox case-study dvd`` (goal: under 2 minutes).
@@ -53,9 +54,15 @@ def main() -> int:
     assert np.allclose(ref.e, run.e[:m], rtol=1e-10, atol=1e-12)
     py_full = py * n / m
 
-    key = (loop.scurve.kind, loop.matrices()[0].shape[0], loop.delay, max(kact.R.size, kact.S.size, 2), 1)
+    exact_loop = loop.exact()
+    exact_loop.simulate(zd[:100], main=kact, disc=disc)
+    exact_time, exact_run = median_time(lambda: exact_loop.simulate(zd, main=kact, disc=disc, noise=noise), args.repeat)
+    ptp = float(np.ptp(loop.scurve.evaluate(np.linspace(-20e-6, 20e-6, 2001))))
+    table_error = float(np.max(np.abs(exact_run.e - run.e)) / ptp)
+
+    key = (loop.step_kind, loop.matrices()[0].shape[0], loop.delay, max(kact.R.size, kact.S.size, 2), 1)
     compiled_runner = fl._chunk_runner(key[0], *key[1:])
-    vm = fl._step(*key).mapaccum("focus_run_vm", fl.CHUNK)
+    vm = fl._chunk_function(*key)
     fl._chunk_runner.cache_clear()
     original = fl._chunk_runner
     fl._chunk_runner = lambda *a: vm  # noqa: E731
@@ -68,10 +75,14 @@ def main() -> int:
 
     print(f"\n{'work':<44}{'median s':>10}{'Msamples/s':>12}{'ratio':>8}")
     print(f"{'compiled mapaccum, 88 200 samples (ours)':<44}{ours:>10.3f}{n / ours / 1e6:>12.3f}{1.0:>8.1f}")
+    print(f"{'  the same with the exact S-curve model':<44}{exact_time:>10.3f}{n / exact_time / 1e6:>12.3f}"
+          f"{exact_time / ours:>8.1f}")
     print(f"{'same step per sample from Python (scaled)':<44}{py_full:>10.3f}{n / py_full / 1e6:>12.3f}"
           f"{py_full / ours:>8.1f}")
     print(f"{'uncompiled mapaccum (CasADi VM)':<44}{vm_time:>10.3f}{n / vm_time / 1e6:>12.3f}{vm_time / ours:>8.1f}")
-    print(f"real time: one second of loop in {ours:.3f} s ({1 / ours:.1f}× faster than real time; goal ≥ 20×, issue 15)")
+    print(f"real time: one second of loop in {ours:.3f} s with the Hermite table ({1 / ours:.1f}× faster than real time; "
+          f"goal ≥ 20×, issue 15), {exact_time:.3f} s with the exact model ({1 / exact_time:.1f}×); the table's e_F "
+          f"differs from the exact run's by {table_error:.2g} of the curve's peak-to-peak")
     missed = [] if 1 / ours >= 20 else [f"focus loop {1 / ours:.1f}× real time (goal ≥ 20×)"]
 
     if not args.no_case_study:

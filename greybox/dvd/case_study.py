@@ -270,7 +270,7 @@ def setup_focus(config_path: str | Path, controller_path: str | Path | None = No
                 raise InputError(f"{cfg.source}: [scurve] parameters: unknown S-curve parameter {key!r}")
         scurve = SCurveModel(sc["model"], default_parameters(sc["model"]).with_values(sc["parameters"]))
         source = f"given parameters ({sc['model']})"
-    loop = FocusLoop(actuator, scurve, lp["dac_limit_V"])
+    loop = FocusLoop(actuator, scurve, lp["dac_limit_V"], scurve_table=sc["evaluation"] == "table")
     A, B, d = loop.design_plant()
     standard = standard_controller(A, B, d, loop.Ts, **cfg["standard"])
     designed, chosen = None, None

@@ -35,7 +35,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     "loop": {"actuator": (None, "str"), "actuator_theta": ({}, "table"), "fs_hz": (88200.0, "pos"),
              "computation_delay": (1, "int"), "dac_limit_V": (2.0, "pos")},
     "scurve": {"csv": (None, "str"), "dz_unit": (None, "str"), "model": ("gaussian", "choice:gaussian|analytical"),
-               "parameters": ({}, "table")},
+               "parameters": ({}, "table"), "evaluation": ("table", "choice:table|exact")},
     "disc": {"deviation_um": (500.0, "nonneg"), "harmonics": ([1.0, 0.10, 0.05, 0.025], "list"),
              "noise_rms_V": (0.002, "nonneg"), "eccentricity_um": (50.0, "nonneg"), "layer_spacing_um": (55.0, "pos"),
              "reflectivity": ([1.0, 1.0], "pair"), "seed": (0, "int")},

@@ -52,6 +52,7 @@ from greybox.statespace import ParametricStateSpace
 from .disc import Disc
 from .optics import N_PARAMETERS, SCurveModel
 from .scurve_features import scurve_features
+from .scurve_table import build_table, table_by_key, table_function
 
 __all__ = [
     "MODES", "FocusLoop", "Sequence", "SimulationResult", "run_python_loop", "CHUNK",
@@ -153,6 +154,10 @@ def _step(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
     if kind == "linear":  # the linear-gain stand-in: e = k_s (dz − dz_zc), Σ constant (p[0] = k_s V/m, p[1] = Σ, p[2] = dz_zc)
         dz_, p_ = ca.SX.sym("dz"), ca.SX.sym("p", N_PARAMETERS)
         scurve = ca.Function("linear_scurve", [dz_, p_], [p_[0] * (dz_ - p_[2]), p_[1]])
+    elif kind.startswith("table:"):  # the fitted curve's cubic Hermite table (greybox.dvd.scurve_table)
+        table = table_function(table_by_key(kind[6:]))
+        dz_, p_ = ca.SX.sym("dz"), ca.SX.sym("p", N_PARAMETERS)
+        scurve = ca.Function("tabled_scurve", [dz_, p_], table(dz_))
     else:
         scurve = SCurveModel(kind).function
     e, sigma = P["offset"], 0
@@ -203,14 +208,25 @@ def _step(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
     nxt = ca.vertcat(x_next, ubuf, e_all[:-1], ca.vertcat(uc_applied, X["uh"])[:-1], new_mode,
                      ca.if_else(new_mode == mode, timer + 1, 0), ramp_next, direction, ubase)
     y = ca.vertcat(e_meas, sigma, z, u, new_mode)
-    name = f"{kind}_{nx}_{nd}_{nc}_{layers}"
+    name = f"{kind.replace(':', '_')[:20]}_{nx}_{nd}_{nc}_{layers}"
     return ca.Function(f"focus_step_{name}", [xs, w, ps], [nxt, y], ["x", "w", "p"], ["x_next", "y"])
+
+
+def _chunk_function(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
+    """(x, w[3×CHUNK], p) ↦ (the state after the chunk, y[5×CHUNK]): the constants p go in once (not one column per
+    sample) and only the last state comes back, so a call converts no more than the chunk's signals."""
+    step = _step(kind, nx, nd, nc, layers)
+    name = f"focus_run_{kind.replace(':', '_')[:20]}_{nx}_{nd}_{nc}_{layers}"
+    acc = step.mapaccum(f"{name}_acc", CHUNK)
+    x, w, p = ca.MX.sym("x", step.nnz_in(0)), ca.MX.sym("w", 3, CHUNK), ca.MX.sym("p", step.nnz_in(2))
+    X, Y = acc(x, w, ca.repmat(p, 1, CHUNK))
+    return ca.Function(name, [x, w, p], [X[:, -1], Y], ["x", "w", "p"], ["x_last", "y"])
 
 
 @cache
 def _chunk_runner(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
-    step = _step(kind, nx, nd, nc, layers)
-    return compiled(step.mapaccum(f"focus_run_{kind}_{nx}_{nd}_{nc}_{layers}", CHUNK), optimize="-O2")
+    """:func:`_chunk_function`, natively compiled."""
+    return compiled(_chunk_function(kind, nx, nd, nc, layers), optimize="-O2")
 
 
 @dataclass(frozen=True)
@@ -279,6 +295,10 @@ class FocusLoop:
         DAC saturation.
     linear : bool
         Replace the S-curve by its tangent at the zero crossing (and Σ by its in-focus value).
+    scurve_table : bool
+        Evaluate the S-curve from its cubic Hermite table (:mod:`greybox.dvd.scurve_table`: error below 1e-6 of the
+        curve's peak-to-peak, several times faster); False runs the exact model (the Gaussian model's quadrature)
+        in every step. A curve the table cannot follow to 1e-6 (the analytical model's kinks) runs exactly.
 
     Raises
     ------
@@ -290,6 +310,7 @@ class FocusLoop:
     scurve: SCurveModel
     u_limit_V: float = 2.0
     linear: bool = False  # replace the S-curve by its tangent at the zero crossing (and Σ by its in-focus value)
+    scurve_table: bool = True  # evaluate the S-curve from its cubic Hermite table (False: the exact model)
 
     def __post_init__(self):
         if not self.actuator.is_siso:
@@ -343,7 +364,27 @@ class FocusLoop:
 
     def linearised(self) -> FocusLoop:
         """The same loop with the S-curve replaced by a linear gain (its slope at the zero crossing)."""
-        return FocusLoop(self.actuator, self.scurve, self.u_limit_V, True)
+        return FocusLoop(self.actuator, self.scurve, self.u_limit_V, True, self.scurve_table)
+
+    def exact(self) -> FocusLoop:
+        """The same loop evaluating the exact S-curve model in every step (no table)."""
+        return FocusLoop(self.actuator, self.scurve, self.u_limit_V, self.linear, False)
+
+    @property
+    def step_kind(self) -> str:
+        """How the step evaluates the S-curve: "linear", "table:<digest>", or the model's kind (exact)."""
+        if self.linear:
+            return "linear"
+        return f"table:{self.table.key}" if self.scurve_table and self.table is not None else self.scurve.kind
+
+    @cached_property
+    def table(self):
+        """The S-curve's Hermite table (built once per curve; :mod:`greybox.dvd.scurve_table`), or None when the
+        curve is not smooth enough for it (the uniform-ellipse model's kinks): the loop then runs the exact model."""
+        try:
+            return build_table(self.scurve, self._p_no_offset)
+        except ComputationError:
+            return None
 
     @cached_property
     def _sampled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -383,7 +424,7 @@ class FocusLoop:
         if self.linear:
             f = self._features
             scurve, offset = np.r_[f.slope_at_zero, self._sigma_focus, f.zero_crossing, np.zeros(N_PARAMETERS - 3)], 0.0
-        else:
+        else:  # the table, when used, is inside the compiled step; the parameters are passed either way
             scurve, offset = self._p_no_offset, self._offset
         return const.pack(
             A0=A0.ravel(order="F"), B0=B0, C0=C0, scurve=scurve, offset=offset, polarity=self.polarity,
@@ -443,7 +484,7 @@ class FocusLoop:
         W = np.vstack([zd + focus_offset_um, noise, commands])
         A0 = self.matrices()[0]
         layers = 2 if disc.layer_reflectivities()[1] != 0 else 1
-        args = ("linear" if self.linear else self.scurve.kind, A0.shape[0], self.delay, nc, layers)
+        args = (self.step_kind, A0.shape[0], self.delay, nc, layers)
         Y = run_python_loop(_step(*args), x0, W, p) if python_loop else _run_chunks(_chunk_runner(*args), x0, W, p)
         if not np.all(np.isfinite(Y)):
             raise ComputationError("the focus-loop simulation diverged (non-finite signals)")
@@ -464,7 +505,7 @@ def _run_chunks(runner: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarra
             block = np.hstack([block, np.repeat(block[:, -1:], CHUNK - m, axis=1)])
         X, Y = runner(x, block, p)
         out[:, start:start + m] = np.asarray(Y)[:, :m]
-        x = np.asarray(X)[:, m - 1]
+        x = np.asarray(X).ravel()  # a partial chunk is the last one: its padded state is not used
     return out
 
 

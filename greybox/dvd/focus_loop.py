@@ -226,7 +226,7 @@ def _chunk_function(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca
 @cache
 def _chunk_runner(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
     """:func:`_chunk_function`, natively compiled."""
-    return compiled(_chunk_function(kind, nx, nd, nc, layers), optimize="-O2")
+    return compiled(_chunk_function(kind, nx, nd, nc, layers), optimize="-O3")
 
 
 @dataclass(frozen=True)
@@ -495,17 +495,36 @@ class FocusLoop:
 
 
 def _run_chunks(runner: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Run the compiled chunk function over W. CasADi's buffer interface binds numpy memory to the function's inputs
+    and outputs (no DM conversion, which otherwise costs more than the loop itself); plain calls where it is missing."""
     n = W.shape[1]
     out = np.empty((len(_OUTPUTS), n))
-    x = x0
+    x = np.array(x0, dtype=float)
+    x_next = np.empty_like(x)
+    block = np.empty((3, CHUNK), order="F")
+    y = np.empty((CHUNK, len(_OUTPUTS)))  # row-major CHUNK × 5 is CasADi's column-major 5 × CHUNK
+    p = np.ascontiguousarray(p, dtype=float)
+    buffered = hasattr(runner, "buffer")
+    if buffered:
+        buf, evaluate = runner.buffer()
+        buf.set_arg(0, memoryview(x))
+        buf.set_arg(1, memoryview(block.reshape(-1, order="F")))
+        buf.set_arg(2, memoryview(p))
+        buf.set_res(0, memoryview(x_next))
+        buf.set_res(1, memoryview(y.reshape(-1)))
     for start in range(0, n, CHUNK):
-        block = W[:, start:start + CHUNK]
-        m = block.shape[1]
+        m = min(CHUNK, n - start)
+        block[:, :m] = W[:, start:start + m]
         if m < CHUNK:
-            block = np.hstack([block, np.repeat(block[:, -1:], CHUNK - m, axis=1)])
-        X, Y = runner(x, block, p)
-        out[:, start:start + m] = np.asarray(Y)[:, :m]
-        x = np.asarray(X).ravel()  # a partial chunk is the last one: its padded state is not used
+            block[:, m:] = W[:, start + m - 1 : start + m]
+        if buffered:
+            evaluate()
+            out[:, start:start + m] = y[:m].T
+            x[:] = x_next  # a partial chunk is the last one: its padded state is not used
+        else:
+            X, Y = runner(x, block, p)
+            out[:, start:start + m] = np.asarray(Y)[:, :m]
+            x = np.asarray(X).ravel()
     return out
 
 

@@ -433,22 +433,44 @@ class _Residuals:
         self.joint = s is not None
         self.weight = 1.0 / max(_spread(self.w_e * e) + (0.0 if s is None else _spread(self.w_s * s)), 1e-300)
         self._gradient = (model.fast_gradients if self.joint else model.fast_gradient).map(dz.size, "serial")
-        self._dz = dz[None, :]
+        self._dz = np.ascontiguousarray(dz, dtype=float)
         self._key: bytes | None = None
         self._value: tuple[np.ndarray, np.ndarray] | None = None
+        # numpy memory bound to the mapped function (CasADi's buffer interface): no DM conversion per evaluation.
+        # Row-major N × n arrays are CasADi's column-major n × N matrices.
+        n_all, N = len(model.parameters), dz.size
+        self._P = np.empty((N, n_all))
+        self._out = [np.empty(N), np.empty(N), np.empty((N, n_all)), np.empty((N, n_all))] if self.joint else [
+            np.empty(N), np.empty((N, n_all))]
+        self._buffer = None
+        if hasattr(self._gradient, "buffer"):
+            buf, self._evaluate = self._gradient.buffer()
+            buf.set_arg(0, memoryview(self._dz))
+            buf.set_arg(1, memoryview(self._P.reshape(-1)))
+            for k, array in enumerate(self._out):
+                buf.set_res(k, memoryview(array.reshape(-1)))
+            self._buffer = buf
+
+    def _evaluate_all(self, full: np.ndarray) -> list[np.ndarray]:
+        if self._buffer is not None:
+            self._P[:] = full[None, :]
+            self._evaluate()
+            return self._out
+        out = self._gradient(self._dz[None, :], np.repeat(full[:, None], self.N, axis=1))
+        return [np.array(v).ravel() if v.shape[0] == 1 else np.array(v).T for v in out]
 
     def at(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         key = x.tobytes() + p.tobytes()
         if key != self._key:
             full = p.copy()
             full[self.free] = x * self.scale
-            out = self._gradient(self._dz, np.repeat(full[:, None], self.N, axis=1))
+            out = self._evaluate_all(full)
             e, e_p = (out[0], out[2]) if self.joint else out
-            blocks = [self.w_e * np.array(e).ravel()]
-            jac = [self.w_e * np.array(e_p)[self.free, :].T]
+            blocks = [self.w_e * e]
+            jac = [self.w_e * e_p[:, self.free]]
             if self.joint:
-                blocks.append(self.w_s * np.array(out[1]).ravel())
-                jac.append(self.w_s * np.array(out[3])[self.free, :].T)
+                blocks.append(self.w_s * out[1])
+                jac.append(self.w_s * out[3][:, self.free])
             r = np.concatenate(blocks) - self.target
             J = np.vstack(jac) * self.scale[None, :]
             self._key, self._value = key, (r, J)

@@ -482,6 +482,95 @@ def _spread(y: np.ndarray) -> float:
     return y.size * float(np.var(y))
 
 
+class _ObjF(ca.Callback):
+    """½w‖r‖² alone (IPOPT's line search asks for it at trial points): e_F (and Σ) by the compiled values function
+    mapped over the data through CasADi's buffer interface, no Jacobian."""
+
+    def __init__(self, model: SCurveModel, dz, e, s, weights, scale, weight: float, n_free: int, n_all: int,
+                 residuals: _Residuals):
+        ca.Callback.__init__(self)
+        self.n_free, self.n_all, self.scale, self.weight = n_free, n_all, scale, weight
+        self.residuals = residuals
+        self.free = [int(i) for i in model.parameters.free_index]
+        self.w_e, self.w_s = float(weights[0]), float(weights[1])
+        self.e, self.s = np.asarray(e, float), None if s is None else np.asarray(s, float)
+        N = dz.size
+        self._map = model.fast_signals.map(N, "serial")
+        self._dz = np.ascontiguousarray(dz, dtype=float)
+        self._P = np.empty((N, n_all))
+        self._out = [np.empty(N), np.empty(N)]
+        self._buffer = None
+        if hasattr(self._map, "buffer"):
+            buf, self._evaluate = self._map.buffer()
+            buf.set_arg(0, memoryview(self._dz))
+            buf.set_arg(1, memoryview(self._P.reshape(-1)))
+            for k, array in enumerate(self._out):
+                buf.set_res(k, memoryview(array.reshape(-1)))
+            self._buffer = buf
+        self.construct("nlp_f", {"enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense((self.n_free, self.n_all)[i], 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1, 1)
+
+    def eval(self, args):
+        full = np.array(args[1]).ravel().copy()
+        full[self.free] = np.array(args[0]).ravel() * self.scale
+        if self._buffer is not None:
+            self._P[:] = full[None, :]
+            self._evaluate()
+            values, sums = self._out[0], self._out[1]
+        else:
+            out = self._map(self._dz[None, :], np.repeat(full[:, None], self._dz.size, axis=1))
+            values, sums = np.array(out[0]).ravel(), np.array(out[1]).ravel()
+        r = self.w_e * (values - self.e)
+        cost = float(r @ r)
+        if self.s is not None:
+            q = self.w_s * (sums - self.s)
+            cost += float(q @ q)
+        return [0.5 * self.weight * cost]
+
+    # nlpsol builds the objective's gradient graph at construction (for the multipliers of p, which are off:
+    # calc_lam_p = False); the gradient in x is the shared w Jᵀr, the one in p is NaN so that nothing can use it
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jacobian = _ObjJac(name, self.residuals, self.n_free, self.n_all, opts)
+        return self._jacobian
+
+
+class _ObjJac(ca.Callback):
+    def __init__(self, name, residuals: _Residuals, n_free: int, n_all: int, opts):
+        ca.Callback.__init__(self)
+        self.residuals, self.n_free, self.n_all = residuals, n_free, n_all
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self):
+        return 3
+
+    def get_n_out(self):
+        return 2
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense((self.n_free, self.n_all, 1)[i], 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1, (self.n_free, self.n_all)[i])
+
+    def eval(self, args):
+        r, J = self.residuals.at(np.array(args[0]).ravel(), np.array(args[1]).ravel())
+        return [(self.residuals.weight * (J.T @ r))[None, :], np.full((1, self.n_all), np.nan)]
+
+
 class _GradF(ca.Callback):
     def __init__(self, residuals: _Residuals, n_free: int, n_all: int):
         ca.Callback.__init__(self)
@@ -566,18 +655,16 @@ class _Problem:
         entries = [P[i] for i in range(n_all)]
         for k, i in enumerate(free):
             entries[i] = X[k] * float(scale[k])
-        full = ca.repmat(ca.vertcat(*entries), 1, N)
         DZ = ca.DM(dz).T
         self.residuals = _Residuals(model, dz, e, s, weights, scale)
         weight, (w_e, w_s) = self.residuals.weight, (float(weights[0]), float(weights[1]))
-        E, S = model.fast_signals.map(N, "serial")(DZ, full)
-        f = 0.5 * weight * w_e**2 * ca.sumsqr(E - ca.DM(e).T)
-        if s is not None:
-            f += 0.5 * weight * w_s**2 * ca.sumsqr(S - ca.DM(s).T)
+        self._objective = _ObjF(model, dz, e, s, weights, scale, self.residuals.weight, n_free, n_all, self.residuals)
+        f = self._objective(X, P)
         self._callbacks = [_GradF(self.residuals, n_free, n_all)]
         if hessian == "gauss-newton":
             self._callbacks.append(_HessGN(self.residuals, n_free, n_all))
         else:
+            full = ca.repmat(ca.vertcat(*entries), 1, N)
             gradients = model.fast_gradients.map(N, "serial")(DZ, full)
             J = ca.mtimes(w_e * gradients[2][free, :].T, ca.diag(ca.DM(scale)))
             if s is not None:

@@ -792,6 +792,30 @@ class ChunkRunners:
     def __init__(self, step: ca.Function, sx_step: ca.Function | None, chunk: int):
         self.step, self.sx_step, self.chunk = step, sx_step, int(chunk)
         self._runners: dict[int, ca.Function] = {}
+        self._bound: dict[int, tuple] = {}
+
+    def run(self, m: int, x: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fold ``m`` samples from state x over Z (rows × m): (the last state, the per-sample outputs). Through
+        CasADi's buffer interface (numpy memory bound to the function: no DM conversion of the chunk in or out)
+        where the function has it; the returned arrays are reused by the next call of the same length."""
+        f = self(m)
+        if not hasattr(f, "buffer"):
+            x_last, O = f(x, Z)
+            return np.array(x_last).ravel(), np.array(O)
+        if m not in self._bound:
+            buf, evaluate = f.buffer()
+            xin, zin = np.empty(f.nnz_in(0)), np.empty((f.size2_in(1), f.size1_in(1)))
+            xout, out = np.empty(f.nnz_out(0)), np.empty((f.size2_out(1), f.size1_out(1)))
+            buf.set_arg(0, memoryview(xin))
+            buf.set_arg(1, memoryview(zin.reshape(-1)))
+            buf.set_res(0, memoryview(xout))
+            buf.set_res(1, memoryview(out.reshape(-1)))
+            self._bound[m] = (buf, evaluate, xin, zin, xout, out)
+        _, evaluate, xin, zin, xout, out = self._bound[m]
+        xin[:] = x
+        zin[:] = Z.T  # row-major m × rows is CasADi's column-major rows × m
+        evaluate()
+        return xout.copy(), out.T
 
     def __call__(self, m: int) -> ca.Function:
         """The function folding ``m`` samples."""
@@ -844,11 +868,10 @@ def fold_record(monitor: RunMonitor, runners: ChunkRunners, x: np.ndarray, Z: np
             m = end - begin
             # fold: the state is carried through the chunk and only the last one is returned; the per-sample outputs
             # (ε°, ε, θ̂) are stacked, and read only when needed
-            x_last, O = runners(m)(x, Z[:, begin:end])
-            x_next = np.array(x_last).ravel()
+            x_next, O = runners.run(m, x, Z[:, begin:end])
             needed = monitor.history or monitor.in_window(p, begin, end)
             if needed or not monitor.light_ok(x_next[theta], x_next[acc][2]):
-                O = np.array(O)
+                O = np.array(O)  # a copy: the bound buffer is reused by the next chunk
                 monitor.chunk(p, begin, O[:outputs], O[outputs : 2 * outputs], O[2 * outputs :], x[theta])
             x = x_next
             done += m

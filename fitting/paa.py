@@ -42,7 +42,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from greybox.compiled import compiled
+from greybox.compiled import bind, compiled
 from greybox.errors import ComputationError, InputError
 from greybox.limits import MAX_PASS_SAMPLES, check_cap
 from greybox.polynomials import as_poly, is_stable
@@ -799,19 +799,14 @@ class ChunkRunners:
         CasADi's buffer interface (numpy memory bound to the function: no DM conversion of the chunk in or out)
         where the function has it; the returned arrays are reused by the next call of the same length."""
         f = self(m)
-        if not hasattr(f, "buffer"):
-            x_last, O = f(x, Z)
-            return np.array(x_last).ravel(), np.array(O)
         if m not in self._bound:
-            buf, evaluate = f.buffer()
             xin, zin = np.empty(f.nnz_in(0)), np.empty((f.size2_in(1), f.size1_in(1)))
             xout, out = np.empty(f.nnz_out(0)), np.empty((f.size2_out(1), f.size1_out(1)))
-            buf.set_arg(0, memoryview(xin))
-            buf.set_arg(1, memoryview(zin.reshape(-1)))
-            buf.set_res(0, memoryview(xout))
-            buf.set_res(1, memoryview(out.reshape(-1)))
-            self._bound[m] = (buf, evaluate, xin, zin, xout, out)
-        _, evaluate, xin, zin, xout, out = self._bound[m]
+            self._bound[m] = (bind(f, [xin, zin], [xout, out]), xin, zin, xout, out)
+        evaluate, xin, zin, xout, out = self._bound[m]
+        if evaluate is None:
+            x_last, O = f(x, Z)
+            return np.array(x_last).ravel(), np.array(O)
         xin[:] = x
         zin[:] = Z.T  # row-major m × rows is CasADi's column-major rows × m
         evaluate()

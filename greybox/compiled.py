@@ -19,7 +19,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["compiled", "cache_dir", "compiler", "FLAGS"]
+__all__ = ["compiled", "cache_dir", "compiler", "FLAGS", "bind"]
 
 FLAGS = ("-O1", "-fPIC", "-shared")
 COMPILE_TIMEOUT_S = 120
@@ -130,3 +130,45 @@ def compiled(function: ca.Function, *, with_jacobian: bool = False, optimize: st
         return function
     _loaded[str(library)] = external
     return external
+
+
+class _Bound:
+    """A CasADi function with numpy memory bound to its inputs and outputs; calling it evaluates in place."""
+
+    def __init__(self, buffer, evaluate, arrays):
+        self._buffer, self._evaluate, self._arrays = buffer, evaluate, arrays  # the buffer and arrays must outlive it
+
+    def __call__(self) -> None:
+        self._evaluate()
+
+
+def bind(function: ca.Function, inputs: list, outputs: list):
+    """Bind numpy arrays to every input and output of ``function`` through CasADi's buffer interface, so that
+    evaluating reads and writes them in place (no conversion to and from DM, which for a compiled chunk of samples
+    costs more than the computation). Each array must be contiguous float64 holding the matrix in CasADi's
+    column-major order: a row-major N × n array is the n × N matrix. Returns a callable that evaluates, or None when
+    the function has no buffer interface (the caller then calls it plainly).
+
+    Parameters
+    ----------
+    function : casadi.Function
+    inputs, outputs : list of numpy.ndarray
+        One array per input and per output, each of the nonzero count of its slot.
+
+    Returns
+    -------
+    callable or None
+    """
+    if not hasattr(function, "buffer"):
+        return None
+    import numpy as np
+
+    buf, evaluate = function.buffer()
+    arrays = list(inputs) + list(outputs)
+    for k, array in enumerate(arrays):
+        flat = np.ravel(array, order="K")
+        if flat.dtype != np.float64 or not np.shares_memory(flat, array) or flat.size != (
+                function.nnz_in(k) if k < len(inputs) else function.nnz_out(k - len(inputs))):
+            raise ValueError(f"bind: array {k} must be contiguous float64 with the slot's {flat.size} entries")
+        (buf.set_arg if k < len(inputs) else buf.set_res)(k if k < len(inputs) else k - len(inputs), memoryview(flat))
+    return _Bound(buf, evaluate, arrays)

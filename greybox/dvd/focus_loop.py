@@ -44,7 +44,7 @@ from functools import cache, cached_property
 import casadi as ca
 import numpy as np
 
-from greybox.compiled import compiled
+from greybox.compiled import bind, compiled
 from greybox.errors import ComputationError, InputError
 from greybox.rs import RSController
 from greybox.statespace import ParametricStateSpace
@@ -504,20 +504,13 @@ def _run_chunks(runner: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarra
     block = np.empty((3, CHUNK), order="F")
     y = np.empty((CHUNK, len(_OUTPUTS)))  # row-major CHUNK × 5 is CasADi's column-major 5 × CHUNK
     p = np.ascontiguousarray(p, dtype=float)
-    buffered = hasattr(runner, "buffer")
-    if buffered:
-        buf, evaluate = runner.buffer()
-        buf.set_arg(0, memoryview(x))
-        buf.set_arg(1, memoryview(block.reshape(-1, order="F")))
-        buf.set_arg(2, memoryview(p))
-        buf.set_res(0, memoryview(x_next))
-        buf.set_res(1, memoryview(y.reshape(-1)))
+    evaluate = bind(runner, [x, block, p], [x_next, y])
     for start in range(0, n, CHUNK):
         m = min(CHUNK, n - start)
         block[:, :m] = W[:, start:start + m]
         if m < CHUNK:
             block[:, m:] = W[:, start + m - 1 : start + m]
-        if buffered:
+        if evaluate is not None:
             evaluate()
             out[:, start:start + m] = y[:m].T
             x[:] = x_next  # a partial chunk is the last one: its padded state is not used

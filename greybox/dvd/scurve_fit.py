@@ -27,6 +27,7 @@ import numpy as np
 from scipy.special import fdtrc
 
 from fitting.analysis import EXACT_FIT, positive_correlation_test
+from greybox.compiled import bind
 from greybox.errors import ComputationError, InputError
 from greybox.interrupt import deferred_interrupt, stop_callback
 from greybox.parameters import ParameterSet
@@ -442,19 +443,12 @@ class _Residuals:
         self._P = np.empty((N, n_all))
         self._out = [np.empty(N), np.empty(N), np.empty((N, n_all)), np.empty((N, n_all))] if self.joint else [
             np.empty(N), np.empty((N, n_all))]
-        self._buffer = None
-        if hasattr(self._gradient, "buffer"):
-            buf, self._evaluate = self._gradient.buffer()
-            buf.set_arg(0, memoryview(self._dz))
-            buf.set_arg(1, memoryview(self._P.reshape(-1)))
-            for k, array in enumerate(self._out):
-                buf.set_res(k, memoryview(array.reshape(-1)))
-            self._buffer = buf
+        self._bound = bind(self._gradient, [self._dz, self._P], self._out)
 
     def _evaluate_all(self, full: np.ndarray) -> list[np.ndarray]:
-        if self._buffer is not None:
+        if self._bound is not None:
             self._P[:] = full[None, :]
-            self._evaluate()
+            self._bound()
             return self._out
         out = self._gradient(self._dz[None, :], np.repeat(full[:, None], self.N, axis=1))
         return [np.array(v).ravel() if v.shape[0] == 1 else np.array(v).T for v in out]
@@ -499,14 +493,7 @@ class _ObjF(ca.Callback):
         self._dz = np.ascontiguousarray(dz, dtype=float)
         self._P = np.empty((N, n_all))
         self._out = [np.empty(N), np.empty(N)]
-        self._buffer = None
-        if hasattr(self._map, "buffer"):
-            buf, self._evaluate = self._map.buffer()
-            buf.set_arg(0, memoryview(self._dz))
-            buf.set_arg(1, memoryview(self._P.reshape(-1)))
-            for k, array in enumerate(self._out):
-                buf.set_res(k, memoryview(array.reshape(-1)))
-            self._buffer = buf
+        self._bound = bind(self._map, [self._dz, self._P], self._out)
         self.construct("nlp_f", {"enable_fd": False})
 
     def get_n_in(self):
@@ -524,9 +511,9 @@ class _ObjF(ca.Callback):
     def eval(self, args):
         full = np.array(args[1]).ravel().copy()
         full[self.free] = np.array(args[0]).ravel() * self.scale
-        if self._buffer is not None:
+        if self._bound is not None:
             self._P[:] = full[None, :]
-            self._evaluate()
+            self._bound()
             values, sums = self._out[0], self._out[1]
         else:
             out = self._map(self._dz[None, :], np.repeat(full[:, None], self._dz.size, axis=1))

@@ -185,8 +185,11 @@ class DesignResult:
         if self.youla is not None:
             y = self.youla
             t = "" if y.t is None else f", t = {y.t:.4f}"
+            how = (f"cutting planes: {y.cones} cones of {y.grid_points} frequencies, {y.rounds} programs"
+                   if y.method == "cutting" else f"{y.cones} cones")
+            how = f" ({how})" if y.cones else ""
             lines.append(f"  Youla: order {y.Q.size - 1}, objective {y.objective}{t}, {y.status} in {y.solve_time_s:.3f} s"
-                         f"; binding: {y.binding}")
+                         f"{how}; binding: {y.binding}")
         for c in [self.nominal, *self.checks]:
             lines.append(f"  {c.name}: {'stable' if c.stable else 'UNSTABLE'}, modulus {c.margins.modulus:.4f}, "
                          f"delay {c.margins.delay_s:.4g} s")
@@ -290,8 +293,10 @@ def design(spec: DesignSpec, *, executor: Executor | None = None, progress: Call
                                         omega=grid, iterations=spec.robust_iterations)
             warnings += notes
         else:
+            if spec.youla_method == "cutting":  # the bounds hold on the verification grid itself
+                grid = np.union1d(verification_grid(), grid)
             youla = youla_shape(central, spec.templates, order=spec.youla_order, objective=spec.objective,
-                                band_hz=spec.objective_band_hz, omega=grid)
+                                band_hz=spec.objective_band_hz, omega=grid, method=spec.youla_method)
         R, S = youla.R, youla.S
         if youla.t is not None and youla.t > 1 + 1e-6:
             warnings.append(f"the templates cannot all be met with youla_order = {spec.youla_order}: slack "

@@ -31,7 +31,7 @@ from greybox.errors import InputError
 from greybox.polynomials import as_poly, freq_response, is_stable, poly_mul, poly_roots
 from greybox.rs import closed_loop_polynomial, delayed, frequency_grid
 
-__all__ = ["Loop", "Margins", "margins", "sensitivity", "FUNCTIONS"]
+__all__ = ["Loop", "Margins", "margins", "modulus_margins", "sensitivity", "FUNCTIONS"]
 
 FUNCTIONS = ("Syp", "Sup", "Syv", "Syr", "Syb")
 
@@ -261,3 +261,37 @@ def margins(loop: Loop, omega: ArrayLike = None) -> Margins:
         phase_crossovers_hz=[float(x * to_hz) for x in kept],
         stable=loop.is_stable(),
     )
+
+
+def modulus_margins(plants, R: ArrayLike, S: ArrayLike, omega: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Stability and the modulus margin ΔM = min|1 + L| of many plants with one controller, the value
+    :func:`margins` reports on the same grid, at the cost of two polynomial evaluations per plant (R and S are
+    evaluated once; no crossovers are refined).
+
+    Parameters
+    ----------
+    plants : iterable of (A, B, d)
+        The plants q⁻ᵈB/A.
+    R, S : array_like
+        The controller.
+    omega : array_like
+        Frequencies in rad/sample.
+
+    Returns
+    -------
+    stable : numpy.ndarray of bool
+        Every closed-loop pole of each plant inside the unit circle.
+    modulus : numpy.ndarray
+        ΔM of each plant on ``omega``.
+    """
+    zinv = np.exp(-1j * np.asarray(omega, dtype=float))  # p(e^{−jω}) = Σ p_k zinv^k, for every polynomial
+    R, S = as_poly(R, name="R"), as_poly(S, name="S")
+    rs = np.polyval(R[::-1], zinv) / np.polyval(S[::-1], zinv)
+    stable, modulus = [], []
+    for A, B, d in plants:
+        qB = delayed(as_poly(B, name="B"), d)
+        A = as_poly(A, name="A")
+        L = np.polyval(qB[::-1], zinv) / np.polyval(A[::-1], zinv) * rs
+        modulus.append(float(np.min(np.abs(1 + L))))
+        stable.append(is_stable(closed_loop_polynomial(A, B, d, R, S)))
+    return np.array(stable, dtype=bool), np.array(modulus)

@@ -24,7 +24,9 @@
     robust = false
     objective = "slack"            # slack, min_sup, min_syp (with objective_band_hz = [f1, f2]) or min_q
     reduce_to = 3                  # optional
-    grid_points = 400              # optional: design grid size
+    grid_points = 400              # optional: design grid size (dense program)
+    youla_method = "dense"         # optional: "cutting" holds the templates on the 20 000-point verification grid
+                                   #   by cutting planes instead (not with robust = true)
 
     [margins]
     modulus = 0.5
@@ -78,7 +80,8 @@ _TOP = {"plant", "design", "margins", "template", "robustness"}
 _PLANT = {"Ts", "delay", "A", "B", "model", "theta", "name", "check"}
 _CHECK = {"delay", "A", "B", "model", "theta", "name"}
 _DESIGN = {"HS", "HR", "integrator", "internal_model", "nyquist_opening", "notches", "poles", "youla_order", "robust",
-           "objective", "objective_band_hz", "reduce_to", "grid_points", "robust_iterations"}
+           "objective", "objective_band_hz", "reduce_to", "grid_points", "robust_iterations",
+           "youla_method"}
 _TEMPLATE = {"function", "upper_db", "f_min_hz", "f_max_hz", "name"}
 _ROBUST = {"method", "points", "samples", "seed", "parameters"}
 
@@ -161,6 +164,8 @@ class DesignSpec:
         nS after reduction.
     grid_points : int
         Design grid size.
+    youla_method : str
+        ``dense`` (one cone per design-grid point) or ``cutting`` (cutting planes on the verification grid).
     templates : list of Template
         Margins and band templates.
     robustness : RobustnessSpec or None
@@ -185,6 +190,7 @@ class DesignSpec:
     templates: list[Template]
     robustness: RobustnessSpec | None = None
     robust_iterations: int = 8
+    youla_method: str = "dense"
     warnings: list[str] = field(default_factory=list)
 
 
@@ -355,6 +361,14 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
                         maximum=MAX_GRID_POINTS)
     robust_iterations = whole(design.get("robust_iterations", 8), f"{source}: [design].robust_iterations",
                               minimum=1, maximum=MAX_ITERATIONS)
+    from .youla import METHODS
+
+    youla_method = design.get("youla_method", "dense")
+    if youla_method not in METHODS:
+        raise InputError(f"{source}: [design].youla_method must be one of {', '.join(METHODS)}, got {youla_method!r}")
+    if youla_method == "cutting" and robust:
+        raise InputError(f"{source}: [design].youla_method = \"cutting\" is not available with robust = true (the "
+                         "multi-model iteration holds the dense design grid)")
 
     templates = []
     margins = doc.get("margins", {})
@@ -395,7 +409,7 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
     return DesignSpec(source=source, plant=plant, checks=checks, HS=HS, HR=HR, poles=poles, youla_order=youla_order,
                       robust=robust, objective=objective, objective_band_hz=band, reduce_to=reduce_to,
                       grid_points=grid_points, templates=templates, robustness=robustness,
-                      robust_iterations=robust_iterations)
+                      robust_iterations=robust_iterations, youla_method=youla_method)
 
 
 def _robustness(table, source, plant) -> RobustnessSpec:

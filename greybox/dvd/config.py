@@ -43,7 +43,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                  "rolloff_ratio": (10.0, "pos")},
     "designed": {"band_hz": ([12.0, 140.0], "pair"), "modulus_margin": (0.5, "frac"), "sup_max_db": (36.0, "num"),
                  "youla_order": (60, "int"), "order": (3, "int"), "fast_pole": (0.3, "frac"),
-                 "robust_modulus_margin": (0.29, "nonneg")},
+                 "robust_modulus_margin": (0.29, "nonneg"), "youla_method": ("cutting", "choice:cutting|dense")},
     "startup": {"controller": ("designed", "choice:designed|standard"), "f_rot_hz": (5.0, "nonneg"),
                 "deviation_um": (100.0, "nonneg"), "focus_offset_um": (300.0, "num"), "ramp_V": ([0.0, 0.6], "pair"),
                 "ramp_rate_V_per_s": (10.0, "pos"), "integrator_delay_s": (0.002, "nonneg"),

@@ -36,8 +36,9 @@ import numpy as np
 import scipy.signal as sig
 from numpy.typing import ArrayLike
 
+from control_design.design import verification_grid
 from control_design.reduction import reduce_controller
-from control_design.sensitivity import Loop, Margins, margins
+from control_design.sensitivity import Loop, Margins, margins, modulus_margins
 from control_design.templates import Template, modulus_template
 from control_design.youla import CentralSolution, youla_shape
 from greybox.errors import ComputationError, InputError
@@ -49,8 +50,6 @@ __all__ = ["StandardDesign", "RSDesign", "standard_controller", "designed_contro
 
 def loop_margins(A, B, d: int, R, S, Ts: float) -> Margins:
     """Margins on the 20 000-point verification grid of :func:`control_design.design.verification_grid`."""
-    from control_design.design import verification_grid
-
     return margins(Loop(A, B, d, R, S, Ts), verification_grid())
 
 
@@ -261,7 +260,8 @@ def designed_controller(A: ArrayLike, B: ArrayLike, d: int, Ts: float, standard:
                         band_hz: tuple[float, float] = (12.0, 140.0), modulus_margin: float = 0.5,
                         sup_max_db: float = 36.0, youla_order: int = 60, order: int = 3, fast_pole: float = 0.3,
                         max_iterations: int = 10, check_plants: Sequence[tuple] = (),
-                        robust_modulus_margin: float = 0.0, margin_step: float = 0.03) -> RSDesign:
+                        robust_modulus_margin: float = 0.0, margin_step: float = 0.03,
+                        youla_method: str = "cutting") -> RSDesign:
     """K_RS3: Youla shaping around the standard loop's poles, then weighted balanced reduction to ``order``.
     ``check_plants`` are further (A, B, d) — the actuator's uncertainty set — on which the reduced controller must be
     stable with a modulus margin of at least ``robust_modulus_margin`` (0: stability only); if not, the Youla margin is
@@ -297,6 +297,9 @@ def designed_controller(A: ArrayLike, B: ArrayLike, d: int, Ts: float, standard:
         The modulus margin required on every check plant (0: stability only).
     margin_step : float
         The Youla margin's increase per iteration.
+    youla_method : {"cutting", "dense"}
+        How the Youla program holds the design grid (:func:`~control_design.youla.youla_shape`): cutting planes,
+        each margin step seeded with the previous step's binding frequencies, or one cone per grid point.
 
     Returns
     -------
@@ -314,16 +317,18 @@ def designed_controller(A: ArrayLike, B: ArrayLike, d: int, Ts: float, standard:
     omega = design_grid_hz(Ts, band_hz)
     target = modulus_margin + 0.06
     warnings = list(bez.warnings)
+    working, solve_time = None, 0.0
     for iteration in range(1, max_iterations + 1):  # noqa: B007 (reported after the loop)
         templates = [modulus_template(target), Template("Sup", sup_max_db, name=f"|S_up| ≤ {sup_max_db:g} dB")]
+        # with cutting planes, each margin step starts from the last step's binding frequencies
         youla = youla_shape(central, templates, order=youla_order, objective="min_syp", band_hz=tuple(band_hz),
-                            omega=omega)
+                            omega=omega, method=youla_method, working=working)
+        working, solve_time = youla.working, solve_time + youla.solve_time_s
         red = reduce_controller(youla.R, youla.S, Ts, order, HS=HS, HR=HR, plant=(A, B, d))
         m = loop_margins(A, B, d, red.R, red.S, Ts)
         if m.stable and m.modulus >= modulus_margin:
-            worst = min((loop_margins(*plant, red.R, red.S, Ts) for plant in check_plants),
-                        key=lambda x: (x.stable, x.modulus), default=None)
-            if worst is None or (worst.stable and worst.modulus >= robust_modulus_margin):
+            stable, modulus = modulus_margins(check_plants, red.R, red.S, verification_grid())
+            if stable.all() and (modulus.size == 0 or modulus.min() >= robust_modulus_margin):
                 break
         target += margin_step
     else:
@@ -334,12 +339,13 @@ def designed_controller(A: ArrayLike, B: ArrayLike, d: int, Ts: float, standard:
     full_margins = loop_margins(A, B, d, youla.R, youla.S, Ts)
     return RSDesign(
         controller=RSController(f"K_RS{order}", red.R, red.S, Ts,
-                                f"Youla (order {youla_order}, modulus ≥ {target:.2f}, |S_up| ≤ {sup_max_db:g} dB, "
+                                f"Youla (order {youla_order}, {youla_method} on {omega.size} frequencies, modulus ≥ "
+                                f"{target:.2f}, |S_up| ≤ {sup_max_db:g} dB, "
                                 f"min max|S_yp| on {band_hz[0]:g}–{band_hz[1]:g} Hz), balanced reduction to "
                                 f"nR = nS = {order}" + (f"; stable with modulus margin ≥ {robust_modulus_margin:g} on "
                                                         f"{len(check_plants)} check plants" if check_plants else "")),
         full=RSController("K_RS_full", youla.R, youla.S, Ts), margins=m, full_margins=full_margins,
-        youla_order=youla_order, youla_modulus=target, solve_time_s=youla.solve_time_s,
+        youla_order=youla_order, youla_modulus=target, solve_time_s=solve_time,
         stability_measure=red.stability_measure, hsv=list(red.hsv), iterations=iteration,
         checked_plants=len(check_plants),
         warnings=warnings + list(red.warnings))

@@ -57,6 +57,20 @@ def test_youla_design_meets_templates_and_keeps_P():
     assert abs(np.polyval(result.R[::-1], -1.0)) < 1e-10
 
 
+def test_cutting_planes_hold_the_templates_on_the_verification_grid_itself():
+    dense, cut = design(spec()), design(spec(design__youla_method="cutting"))
+    assert cut.youla.method == "cutting" and cut.youla.grid_points >= verification_grid().size
+    assert cut.templates_met and cut.youla.cones < dense.youla.cones
+    # the dense 400-point program is a relaxation of the 20 000-point one: t can only rise, and only a little
+    assert dense.youla.t * (1 - 1e-7) <= cut.youla.t <= dense.youla.t * 1.01
+    loop, w = cut.nominal.loop, verification_grid()
+    for t in cut.spec.templates:
+        b = t.bound(w, loop.Ts)
+        m = np.isfinite(b)
+        assert np.max(np.abs(loop.response(t.function, w[m])) / b[m]) <= cut.youla.t * (1 + 1e-9), t.label
+    assert "cutting planes:" in cut.text() and cut.to_dict()["youla"]["method"] == "cutting"
+
+
 def test_pole_placement_alone_is_the_bezout_solution():
     result = design(spec(design__youla_order=0))
     d = EXAMPLE["design"]
@@ -160,6 +174,8 @@ def test_robustness_analysis_is_reproducible_and_parallel():
         (lambda d: d["margins"].update(modulus=2.0), "[margins] modulus must be in (0, 1.5)"),
         (lambda d: d["design"].update(poles=[{"frequency_hz": 1.0}]), "[design].poles[0]: unknown keys"),
         (lambda d: d["design"].update(objective="fastest"), "[design].objective must be one of"),
+        (lambda d: d["design"].update(youla_method="sparse"), "[design].youla_method must be one of dense, cutting"),
+        (lambda d: d["design"].update(youla_method="cutting", robust=True), "not available with robust = true"),
         (lambda d: d["design"].update(internal_model=[{"frequency_hz": 30.0}]), "must lie between 0 and the Nyquist"),
         (lambda d: d["plant"].update(model="missing.toml"), "give either model or A and B"),
         (lambda d: d.update(robustness={"method": "grid", "parameters": {"x": {"min": 0, "max": 1}}}),

@@ -10,6 +10,11 @@ complete ``fit_scurve`` call with the automatic free set (start values, 4 starts
 selection of the optional parameters by nested warm-started fits, standard errors, the lack-of-fit verdict, features
 and sensitivities), against the 0.5 s goal; "core" is the same call with the core free set given (no selection).
 
+Long curves: ``greybox fit-scurve`` on a seeded 10⁶-row CSV in a fresh process (reading, selection on 4000 points,
+the final fit on Hermite knots, covariance, verdict, JSON), against the 10 s goal; and, in process on 2·10⁵ rows, the
+fit on knots against the same fit with every point through the compiled model (parameters compared in standard
+errors).
+
 Run: python benchmarks/bench_scurve.py [--repeat N]
 """
 
@@ -79,6 +84,65 @@ def compare(data: SCurveData, repeat: int) -> tuple:
     return t_ours, f_ours, stats["iter_count"], (t_c, f_c, n_c), (t_vm, f_vm, n_vm), (t_full, t_core)
 
 
+def long_curve(n: int, seed: int = 1):
+    truth = {"astigmatism_mm": 1.1, "detector_half_um": 45.0, "beam_quality": 1.4, "dz0_um": 0.35, "gain": 0.85,
+             "offset": 0.025, "imbalance": 0.04}
+    model = SCurveModel("gaussian", default_parameters("gaussian").with_values(truth))
+    rng = np.random.default_rng(seed)
+    dz_um = np.sort(rng.uniform(-20.0, 20.0, n))
+    return dz_um, model.evaluate(dz_um * 1e-6) + 0.008 * rng.standard_normal(n)
+
+
+def long_curves(repeat: int) -> list[str]:
+    import subprocess
+    import tempfile
+    import time
+
+    import greybox.dvd.scurve_fit as F
+
+    missed = []
+    print("\nLong curves (Gaussian model, automatic free set)")
+    dz_um, e = long_curve(200_000)
+    data = SCurveData(dz=dz_um * 1e-6, e=e, sigma=None, unit="um", source="2e5 rows")
+    t_knots, on_knots = median_time(lambda: fit_scurve(data), max(1, repeat // 3))
+    saved = F.KNOTS_ABOVE
+    F.KNOTS_ABOVE = 10**12
+    try:
+        t_points, per_point = median_time(lambda: fit_scurve(data), 1)
+    finally:
+        F.KNOTS_ABOVE = saved
+    worst = max(abs(on_knots.parameters[n].value - per_point.parameters[n].value) / per_point.std_errors[n]
+                for n in per_point.free_names)
+    print(f"2·10⁵ rows in process: on {on_knots.tabulation['knots']} knots {t_knots:.2f} s, every point "
+          f"{t_points:.2f} s, ratio {t_points / t_knots:.1f}; parameters differ by at most {worst:.1e} standard errors")
+    if worst > 1e-3:
+        missed.append(f"fit on knots differs from the per-point fit by {worst:.1e} standard errors (goal ≤ 1e-3)")
+    with tempfile.TemporaryDirectory() as tmp:
+        csv = Path(tmp) / "scurve_1e6.csv"
+        dz_um, e = long_curve(1_000_000)
+        np.savetxt(csv, np.column_stack([dz_um, e]), delimiter=",", header="dz_um,e_F", comments="", fmt="%.9f")
+        times = []
+        for _ in range(max(1, repeat // 3)):
+            t0 = time.perf_counter()
+            script = Path(sys.executable).parent / "greybox"  # the console script, as a user runs it
+            command = [str(script)] if script.exists() else [sys.executable, "-c",
+                                                             "import sys; from greybox.cli import main; sys.exit(main())"]
+            proc = subprocess.run([*command, "fit-scurve", str(csv), "--json", str(Path(tmp) / "fit.json")],
+                                  capture_output=True, text=True)
+            times.append(time.perf_counter() - t0)
+            if proc.returncode != 0:
+                missed.append(f"fit-scurve on 10⁶ rows failed: {proc.stderr.strip()[-200:]}")
+                return missed
+        t_cli = float(np.median(times))
+        head = proc.stdout.splitlines()[:3]
+    print(f"greybox fit-scurve, 10⁶ rows, fresh process: {t_cli:.2f} s (goal ≤ 10 s)")
+    for line in head:
+        print("   " + line)
+    if t_cli > 10:
+        missed.append(f"fit-scurve on 10⁶ rows {t_cli:.1f} s (goal ≤ 10 s)")
+    return missed
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
@@ -101,6 +165,7 @@ def main() -> int:
             missed.append(f"{name}: full fit with the automatic free set {t_full:.2f} s (goal ≤ 0.5 s)")
     print("ratio = scipy / ours (goal ≥ 5); evals = residual evaluations incl. finite differences; full fit (automatic "
           "free set) goal ≤ 0.5 s.")
+    missed += long_curves(args.repeat)
     for line in missed:
         print(f"MISSED: {line}")
     return 1 if missed else 0

@@ -245,6 +245,12 @@ def _fast(kind: str, what: str) -> ca.Function:
         f = ca.Function(f"scurve_{kind}_gradient", [graph.dz, graph.p], [graph.e, ca.gradient(graph.e, graph.p)],
                         ["dz", "p"], ["e", "e_p"])
         return compiled(f)
+    if what in ("knots", "knot_values"):  # e_F, ∂e_F/∂Δz, Σ signal, ∂Σ/∂Δz (and their ∂/∂p): a Hermite knot
+        v = ca.vertcat(graph.e, ca.jacobian(graph.e, graph.dz), graph.s, ca.jacobian(graph.s, graph.dz))
+        if what == "knot_values":
+            return compiled(ca.Function(f"scurve_{kind}_knot_values", [graph.dz, graph.p], [v], ["dz", "p"], ["v"]))
+        return compiled(ca.Function(f"scurve_{kind}_knots", [graph.dz, graph.p], [v, ca.densify(ca.jacobian(v, graph.p))],
+                                    ["dz", "p"], ["v", "v_p"]))
     f = ca.Function(f"scurve_{kind}_gradients", [graph.dz, graph.p],
                     [graph.e, graph.s, ca.gradient(graph.e, graph.p), ca.gradient(graph.s, graph.p)],
                     ["dz", "p"], ["e", "s", "e_p", "s_p"])
@@ -347,6 +353,17 @@ class SCurveModel:
     def fast_gradients(self) -> ca.Function:
         """(dz, p) ↦ (e_F, Σ signal, ∂e_F/∂p, ∂Σ/∂p) for one point, natively compiled when possible; numeric only."""
         return _fast(self.kind, "gradients")
+
+    @cached_property
+    def fast_knots(self) -> ca.Function:
+        """(dz, p) ↦ (v, ∂v/∂p) with v = (e_F, ∂e_F/∂Δz, Σ signal, ∂Σ/∂Δz) at one point: the values and slopes a
+        cubic Hermite knot holds, and their parameter Jacobian (4 × N_PARAMETERS); natively compiled when possible."""
+        return _fast(self.kind, "knots")
+
+    @cached_property
+    def fast_knot_values(self) -> ca.Function:
+        """(dz, p) ↦ v of :attr:`fast_knots` alone, natively compiled when possible."""
+        return _fast(self.kind, "knot_values")
 
     @cached_property
     def _mapped_cache(self) -> dict:

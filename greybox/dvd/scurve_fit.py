@@ -54,6 +54,10 @@ OPTIONAL = ("beam_quality", "imbalance", "gap_mm", "detector_shift_um")
 SELECTION_ALPHA = 0.01  # F-test level: an absent parameter is kept in about 1 % of noise draws
 CORRELATION_BOUND = 0.995  # a kept parameter's largest |ρ| with the other free parameters stays below this
 SELECTION_POINTS = 4000  # larger curves choose their free set on this many evenly spaced points
+KNOTS_ABOVE = 20_000  # Gauss–Newton fits on more rows evaluate the model on Hermite knots (_KnotResiduals)
+FIT_KNOTS = 2048  # the first knot count; refined (×4) until the interpolants are within KNOT_TOLERANCE
+MAX_FIT_KNOTS = 131_072
+KNOT_TOLERANCE = 1e-7  # of each signal's peak-to-peak, measured between the knots
 NESTED_MAX_ITER = 30  # a nested fit stopped early only understates its cost reduction (a conservative F)
 # variable scales of parameters whose nominal value is 0 (the optimiser works on x = θ / scale)
 # or that may end near 0 (the gap, on its bound 0 for equal spot-width slopes)
@@ -114,6 +118,9 @@ class SCurveFit:
         1/σ of e_F and Σ in the joint fit.
     quadrant_gains : dict or None
         Per-quadrant gain, offset and relative gain when the data give VA..VD.
+    tabulation : dict or None
+        For a curve of more than :data:`KNOTS_ABOVE` rows: ``{knots, max_relative_error}`` of the Hermite knots the
+        final fit evaluated the model on (the error relative to the peak-to-peak, between knots, at the optimum).
     """
 
     kind: str
@@ -141,6 +148,7 @@ class SCurveFit:
     sum_rms_residual: float | None = None
     weights: tuple[float, float] | None = None
     quadrant_gains: dict | None = None
+    tabulation: dict | None = None
 
     @property
     def verdict(self) -> str:
@@ -199,6 +207,7 @@ class SCurveFit:
                 "hessian": self.hessian,
                 "time_s": self.time_s,
                 "starts": self.starts,
+                "tabulation": self.tabulation,
             },
             "warnings": list(self.warnings),
         }
@@ -212,6 +221,9 @@ class SCurveFit:
         lines = [f"{self.data.source}: {self.kind} S-curve fit, {self.data.dz.size} points, IPOPT {self.status} "
                  f"({self.iterations} iterations, {self.time_s:.3f} s, {len(self.starts)} starts)"]
         lines.append(f"  rms residual {self.rms_residual:.4g} (noise estimate {self.noise_estimate:.4g}), R² = {self.r2:.6f}")
+        if self.tabulation:
+            lines.append(f"  model evaluated on {self.tabulation['knots']} Hermite knots (max error "
+                         f"{self.tabulation['max_relative_error']:.2g} of the peak-to-peak between knots)")
         if self.sum_fitted is not None:
             lines.append(f"  fitted together with Σ ({'VA + VB + VC + VD' if self.data.sum_kind == 'quadrants' else 'sum column'}"
                          f"): rms residual {self.sum_rms_residual:.4g}, weights 1/σ = {self.weights[0]:.4g}, "
@@ -444,6 +456,44 @@ class _Residuals:
         self._out = [np.empty(N), np.empty(N), np.empty((N, n_all)), np.empty((N, n_all))] if self.joint else [
             np.empty(N), np.empty((N, n_all))]
         self._bound = bind(self._gradient, [self._dz, self._P], self._out)
+        # the values alone, for IPOPT's line-search trial points
+        self.e, self.s = np.asarray(e, float), None if s is None else np.asarray(s, float)
+        self._values = model.fast_signals.map(N, "serial")
+        self._values_out = [np.empty(N), np.empty(N)]
+        self._values_bound = bind(self._values, [self._dz, self._P], self._values_out)
+
+    def full(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The full parameter vector: p with the free entries x · scale."""
+        full = np.array(p, dtype=float).ravel().copy()
+        full[self.free] = np.asarray(x, dtype=float).ravel() * self.scale
+        return full
+
+    def cost(self, x: np.ndarray, p: np.ndarray) -> float:
+        """½w‖r‖², from the values alone."""
+        full = self.full(x, p)
+        if self._values_bound is not None:
+            self._P[:] = full[None, :]
+            self._values_bound()
+            values, sums = self._values_out
+        else:
+            out = self._values(self._dz[None, :], np.repeat(full[:, None], self.N, axis=1))
+            values, sums = np.array(out[0]).ravel(), np.array(out[1]).ravel()
+        r = self.w_e * (values - self.e)
+        total = float(r @ r)
+        if self.s is not None:
+            q = self.w_s * (sums - self.s)
+            total += float(q @ q)
+        return 0.5 * self.weight * total
+
+    def value_gradient(self, x: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
+        """½w‖r‖² and its gradient w Jᵀr in x."""
+        r, J = self.at(x, p)
+        return 0.5 * self.weight * float(r @ r), self.weight * (J.T @ r)
+
+    def gauss_newton(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """w JᵀJ in x."""
+        _, J = self.at(x, p)
+        return self.weight * (J.T @ J)
 
     def _evaluate_all(self, full: np.ndarray) -> list[np.ndarray]:
         if self._bound is not None:
@@ -471,29 +521,147 @@ class _Residuals:
         return self._value
 
 
+class _KnotResiduals:
+    """The same residual, its gradient and Gauss–Newton matrix for long curves, in time nearly independent of the rows.
+
+    e_F(Δz; θ) and Σ(Δz; θ) depend on Δz alone, so on K knots Δz_k spread evenly over the data's range the model's
+    values and Δz-slopes v = (e_k, e'_k, Σ_k, Σ'_k) and their Jacobian ∂v/∂p (AD, natively compiled) define cubic
+    Hermite interpolants; at the data points the prediction is W v with a fixed sparse N × 2K matrix W (four
+    entries per row: the Hermite basis at the point). Then
+
+        r = w (W v − y),   Jᵀr = w (∂v/∂x)ᵀ (Wᵀ r),   JᵀJ = w² (∂v/∂x)ᵀ (WᵀW) (∂v/∂x),
+
+    with WᵀW (banded) formed once: a model evaluation costs K points instead of N and each iteration O(N) sparse
+    work. :meth:`table_error` measures the interpolants against the exact model on a grid eight times finer than the
+    knots; the fit refines the knots until it is below :data:`KNOT_TOLERANCE` of each signal's peak-to-peak.
+    """
+
+    def __init__(self, model: SCurveModel, dz: np.ndarray, e: np.ndarray, s: np.ndarray | None, weights, scale,
+                 knots: int):
+        from scipy import sparse
+
+        self.model = model
+        self.free = [int(i) for i in model.parameters.free_index]
+        self.scale, self.N, self.K = scale, dz.size, int(knots)
+        self.w_e, self.w_s = float(weights[0]), float(weights[1])
+        self.e, self.s = np.asarray(e, float), None if s is None else np.asarray(s, float)
+        self.joint = s is not None
+        self.target = np.concatenate([self.w_e * self.e] + ([] if s is None else [self.w_s * self.s]))
+        self.weight = 1.0 / max(_spread(self.w_e * e) + (0.0 if s is None else _spread(self.w_s * s)), 1e-300)
+        lo, hi = float(np.min(dz)), float(np.max(dz))
+        self.nodes = np.linspace(lo, hi, self.K)
+        h = (hi - lo) / (self.K - 1)
+        u = (np.asarray(dz, float) - lo) / h
+        i = np.clip(np.floor(u).astype(np.int64), 0, self.K - 2)
+        t = u - i
+        basis = np.column_stack([2 * t**3 - 3 * t**2 + 1, (t**3 - 2 * t**2 + t) * h, -2 * t**3 + 3 * t**2,
+                                 (t**3 - t**2) * h])
+        cols = (2 * i)[:, None] + np.arange(4)[None, :]  # [v_i, v'_i, v_{i+1}, v'_{i+1}] in the interleaved vector
+        self.W = sparse.csr_matrix((basis.ravel(), cols.ravel(), np.arange(0, 4 * self.N + 1, 4)),
+                                   shape=(self.N, 2 * self.K))
+        self.WT = self.W.T.tocsr()
+        self.G = (self.WT @ self.W).tocsr()  # banded: seven diagonals
+        n_all = len(model.parameters)
+        self._nodes_in = np.ascontiguousarray(self.nodes)
+        self._P = np.empty((self.K, n_all))
+        self._v = np.empty((self.K, 4))
+        self._v_p = np.empty((self.K, n_all, 4))
+        self._map = model.fast_knots.map(self.K, "serial")
+        self._bound = bind(self._map, [self._nodes_in, self._P], [self._v, self._v_p])
+        self._values_map = model.fast_knot_values.map(self.K, "serial")
+        self._values_bound = bind(self._values_map, [self._nodes_in, self._P], [self._v])
+        self._key: bytes | None = None
+        self._state = None
+
+    full = _Residuals.full
+
+    def _knots(self, full: np.ndarray, with_jacobian: bool):
+        self._P[:] = full[None, :]
+        if with_jacobian:
+            if self._bound is not None:
+                self._bound()
+            else:
+                out = self._map(self._nodes_in[None, :], self._P.T)
+                self._v[:] = np.array(out[0]).T
+                self._v_p[:] = np.array(out[1]).T.reshape(self.K, -1, 4)
+        elif self._values_bound is not None:
+            self._values_bound()
+        else:
+            self._v[:] = np.array(self._values_map(self._nodes_in[None, :], self._P.T)).T
+        return self._v
+
+    def _residual(self, v: np.ndarray) -> np.ndarray:
+        blocks = [self.w_e * (self.W @ v[:, :2].ravel())]
+        if self.joint:
+            blocks.append(self.w_s * (self.W @ v[:, 2:].ravel()))
+        return np.concatenate(blocks) - self.target
+
+    def _jacobians(self) -> list[np.ndarray]:
+        """∂v/∂x of the e_F (and Σ) knot vectors, 2K × n_free each, weighted."""
+        vp = self._v_p[:, self.free, :] * self.scale[None, :, None]  # K × n_free × 4
+        out = [self.w_e * vp[:, :, :2].transpose(0, 2, 1).reshape(2 * self.K, -1)]
+        if self.joint:
+            out.append(self.w_s * vp[:, :, 2:].transpose(0, 2, 1).reshape(2 * self.K, -1))
+        return out
+
+    def _at_point(self, x, p):
+        key = np.asarray(x, float).tobytes() + np.asarray(p, float).tobytes()
+        if key != self._key:
+            v = self._knots(self.full(x, p), True)
+            self._key, self._state = key, (self._residual(v), self._jacobians())
+        return self._state
+
+    def cost(self, x: np.ndarray, p: np.ndarray) -> float:
+        r = self._residual(self._knots(self.full(x, p), False))  # the cached state holds copies, not _v
+        return 0.5 * self.weight * float(r @ r)
+
+    def value_gradient(self, x: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
+        r, jac = self._at_point(x, p)
+        g = jac[0].T @ (self.WT @ r[: self.N])
+        if self.joint:
+            g = g + jac[1].T @ (self.WT @ r[self.N:])
+        return 0.5 * self.weight * float(r @ r), self.weight * g
+
+    def gauss_newton(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        _, jac = self._at_point(x, p)
+        return self.weight * sum(D.T @ (self.G @ D) for D in jac)
+
+    def at(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """r and J = ∂r/∂x at all N points (J formed as W ∂v/∂x: for the covariance and the report)."""
+        r, jac = self._at_point(x, p)
+        return r, np.vstack([self.W @ D for D in jac])
+
+    def table_error(self, full: np.ndarray) -> float:
+        """max |interpolant − exact| over a grid eight times finer than the knots, relative to each signal's
+        peak-to-peak (the larger of e_F and Σ)."""
+        fine = np.linspace(self.nodes[0], self.nodes[-1], 8 * (self.K - 1) + 1)[1::2]  # between the knots
+        v = self._knots(full, False).copy()
+        h = self.nodes[1] - self.nodes[0]
+        u = (fine - self.nodes[0]) / h
+        i = np.clip(np.floor(u).astype(np.int64), 0, self.K - 2)
+        t = u - i
+        b = [2 * t**3 - 3 * t**2 + 1, (t**3 - 2 * t**2 + t) * h, -2 * t**3 + 3 * t**2, (t**3 - t**2) * h]
+        exact_e, exact_s = self.model.evaluate_signals(fine, full)
+        worst = 0.0
+        for col, exact in ((0, exact_e), (2, exact_s)):
+            approx = b[0] * v[i, col] + b[1] * v[i, col + 1] + b[2] * v[i + 1, col] + b[3] * v[i + 1, col + 1]
+            worst = max(worst, float(np.max(np.abs(approx - exact)) / max(float(np.ptp(exact)), 1e-300)))
+        return worst
+
+
 def _spread(y: np.ndarray) -> float:
     """N·var(y): the objective's normalisation, so that ½w‖r‖² is O(1) whatever the signal's units."""
     return y.size * float(np.var(y))
 
 
 class _ObjF(ca.Callback):
-    """½w‖r‖² alone (IPOPT's line search asks for it at trial points): e_F (and Σ) by the compiled values function
-    mapped over the data through CasADi's buffer interface, no Jacobian."""
+    """½w‖r‖² alone (IPOPT's line search asks for it at trial points): the residual object's ``cost``, from the
+    values only (no Jacobian)."""
 
-    def __init__(self, model: SCurveModel, dz, e, s, weights, scale, weight: float, n_free: int, n_all: int,
-                 residuals: _Residuals):
+    def __init__(self, residuals, n_free: int, n_all: int):
         ca.Callback.__init__(self)
-        self.n_free, self.n_all, self.scale, self.weight = n_free, n_all, scale, weight
+        self.n_free, self.n_all = n_free, n_all
         self.residuals = residuals
-        self.free = [int(i) for i in model.parameters.free_index]
-        self.w_e, self.w_s = float(weights[0]), float(weights[1])
-        self.e, self.s = np.asarray(e, float), None if s is None else np.asarray(s, float)
-        N = dz.size
-        self._map = model.fast_signals.map(N, "serial")
-        self._dz = np.ascontiguousarray(dz, dtype=float)
-        self._P = np.empty((N, n_all))
-        self._out = [np.empty(N), np.empty(N)]
-        self._bound = bind(self._map, [self._dz, self._P], self._out)
         self.construct("nlp_f", {"enable_fd": False})
 
     def get_n_in(self):
@@ -509,21 +677,7 @@ class _ObjF(ca.Callback):
         return ca.Sparsity.dense(1, 1)
 
     def eval(self, args):
-        full = np.array(args[1]).ravel().copy()
-        full[self.free] = np.array(args[0]).ravel() * self.scale
-        if self._bound is not None:
-            self._P[:] = full[None, :]
-            self._bound()
-            values, sums = self._out[0], self._out[1]
-        else:
-            out = self._map(self._dz[None, :], np.repeat(full[:, None], self._dz.size, axis=1))
-            values, sums = np.array(out[0]).ravel(), np.array(out[1]).ravel()
-        r = self.w_e * (values - self.e)
-        cost = float(r @ r)
-        if self.s is not None:
-            q = self.w_s * (sums - self.s)
-            cost += float(q @ q)
-        return [0.5 * self.weight * cost]
+        return [self.residuals.cost(np.array(args[0]).ravel(), np.array(args[1]).ravel())]
 
     # nlpsol builds the objective's gradient graph at construction (for the multipliers of p, which are off:
     # calc_lam_p = False); the gradient in x is the shared w Jᵀr, the one in p is NaN so that nothing can use it
@@ -554,8 +708,8 @@ class _ObjJac(ca.Callback):
         return ca.Sparsity.dense(1, (self.n_free, self.n_all)[i])
 
     def eval(self, args):
-        r, J = self.residuals.at(np.array(args[0]).ravel(), np.array(args[1]).ravel())
-        return [(self.residuals.weight * (J.T @ r))[None, :], np.full((1, self.n_all), np.nan)]
+        _, g = self.residuals.value_gradient(np.array(args[0]).ravel(), np.array(args[1]).ravel())
+        return [g[None, :], np.full((1, self.n_all), np.nan)]
 
 
 class _GradF(ca.Callback):
@@ -583,9 +737,8 @@ class _GradF(ca.Callback):
         return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(self.n_free, 1)
 
     def eval(self, args):
-        r, J = self.residuals.at(np.array(args[0]).ravel(), np.array(args[1]).ravel())
-        w = self.residuals.weight
-        return [0.5 * w * float(r @ r), w * (J.T @ r)]
+        f, g = self.residuals.value_gradient(np.array(args[0]).ravel(), np.array(args[1]).ravel())
+        return [f, g]
 
 
 class _HessGN(ca.Callback):
@@ -615,10 +768,8 @@ class _HessGN(ca.Callback):
         return ca.Sparsity.upper(self.n_free)
 
     def eval(self, args):
-        _, J = self.residuals.at(np.array(args[0]).ravel(), np.array(args[1]).ravel())
-        H = J.T @ J
-        H += MARQUARDT * np.diag(np.diag(H))
-        H *= float(args[2]) * self.residuals.weight
+        H = self.residuals.gauss_newton(np.array(args[0]).ravel(), np.array(args[1]).ravel())
+        H = (H + MARQUARDT * np.diag(np.diag(H))) * float(args[2])
         return [ca.triu(ca.DM(H))]
 
 
@@ -629,11 +780,14 @@ class _Problem:
     fallback) and mapped over the data. IPOPT gets the objective ½w‖r‖² of the stacked weighted residual, its gradient
     w Jᵀr and the Hessian of the Lagrangian directly — Gauss–Newton w JᵀJ (with Marquardt's diagonal damping; J is
     computed once per iterate and shared), or the exact w (JᵀJ + Σ r_i ∇²r_i) — so no AD runs through the map at
-    solve time.
+    solve time. With ``knots`` (Gauss–Newton only) the model is evaluated on that many Hermite knots instead of at
+    every point (:class:`_KnotResiduals`).
     """
 
     def __init__(self, model: SCurveModel, dz: np.ndarray, e: np.ndarray, s: np.ndarray | None, weights,
-                 scale: np.ndarray, hessian: str, max_iter: int = 100):
+                 scale: np.ndarray, hessian: str, max_iter: int = 100, knots: int | None = None):
+        if knots is not None and hessian != "gauss-newton":
+            raise ValueError("Hermite knots serve the Gauss–Newton Hessian only")
         params = model.parameters
         free = [int(i) for i in params.free_index]
         n_free, n_all, N = len(free), len(params), dz.size
@@ -643,9 +797,11 @@ class _Problem:
         for k, i in enumerate(free):
             entries[i] = X[k] * float(scale[k])
         DZ = ca.DM(dz).T
-        self.residuals = _Residuals(model, dz, e, s, weights, scale)
+        self.knots = knots
+        self.residuals = (_Residuals(model, dz, e, s, weights, scale) if knots is None else
+                          _KnotResiduals(model, dz, e, s, weights, scale, knots))
         weight, (w_e, w_s) = self.residuals.weight, (float(weights[0]), float(weights[1]))
-        self._objective = _ObjF(model, dz, e, s, weights, scale, self.residuals.weight, n_free, n_all, self.residuals)
+        self._objective = _ObjF(self.residuals, n_free, n_all)
         f = self._objective(X, P)
         self._callbacks = [_GradF(self.residuals, n_free, n_all)]
         if hessian == "gauss-newton":
@@ -748,6 +904,7 @@ class _Solution:
     hessian: str
     ssr: float = 0.0  # ‖r‖² of the stacked weighted residual
     records: list = field(default_factory=list)
+    tabulation: dict | None = None  # {knots, max_relative_error} of a fit on Hermite knots
 
     @property
     def converged(self) -> bool:
@@ -773,13 +930,15 @@ def _fit_free_set(params, model, data, s, weights, hessian, starts, candidates=N
     lbx, ubx = lb / scale, ub / scale
     base_model = SCurveModel(model, params)
     full = params.values()
-    fine = _Problem(base_model, data.dz, data.e, s, weights, scale, hessian, max_iter=max_iter)
+    knots = FIT_KNOTS if hessian == "gauss-newton" and data.dz.size > KNOTS_ABOVE else None
+    fine = _Problem(base_model, data.dz, data.e, s, weights, scale, hessian, max_iter=max_iter, knots=knots)
     if warm is not None:
         x0 = np.clip(np.array([warm[n] for n in free_names]) / scale, lbx, ubx)
         x, _, stats, _ = fine.solve(x0, lbx, ubx, full)
         if not np.all(np.isfinite(x)):
             raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({stats['return_status']})")
-        return _finish(_Solution(params, x, scale, stats, int(stats["iter_count"]), fine, hessian), full)
+        sol = _Solution(params, x, scale, stats, int(stats["iter_count"]), fine, hessian)
+        return _finish(_refine_knots(sol, base_model, data, s, weights, max_iter), full)
     sub = np.unique(np.linspace(0, data.dz.size - 1, min(SUBSAMPLE, data.dz.size)).round().astype(int))
     coarse = (_Problem(base_model, data.dz[sub], data.e[sub], None if s is None else s[sub], weights, scale, hessian,
                        max_iter=COARSE_MAX_ITER) if sub.size < data.dz.size else None)
@@ -798,12 +957,35 @@ def _fit_free_set(params, model, data, s, weights, hessian, starts, candidates=N
     if not np.all(np.isfinite(x)):
         raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({stats['return_status']})")
     sol = _Solution(params, x, scale, stats, int(stats["iter_count"]), fine, hessian, records=records)
-    return _finish(sol, full)
+    return _finish(_refine_knots(sol, base_model, data, s, weights, max_iter), full)
+
+
+def _refine_knots(sol: _Solution, model: SCurveModel, data, s, weights, max_iter: int) -> _Solution:
+    """A fit on Hermite knots is kept when the interpolants at its optimum are within :data:`KNOT_TOLERANCE` of the
+    exact model; otherwise the knots are multiplied by 4 and the fit resumes from the optimum, up to
+    :data:`MAX_FIT_KNOTS`, after which the exact per-point evaluation finishes the fit."""
+    full = sol.params.values()
+    lb, ub = sol.params.bounds()
+    while sol.problem.knots is not None:
+        residuals = sol.problem.residuals
+        error = residuals.table_error(residuals.full(sol.x, full))
+        sol.tabulation = {"knots": sol.problem.knots, "max_relative_error": error}
+        if error <= KNOT_TOLERANCE:
+            return sol
+        knots = sol.problem.knots * 4 if sol.problem.knots * 4 <= min(MAX_FIT_KNOTS, data.dz.size) else None
+        problem = _Problem(model, data.dz, data.e, s, weights, sol.scale, sol.hessian, max_iter=max_iter, knots=knots)
+        x, _, stats, _ = problem.solve(sol.x, lb / sol.scale, ub / sol.scale, full)
+        if not np.all(np.isfinite(x)):
+            raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({stats['return_status']})")
+        sol = _Solution(sol.params, x, sol.scale, stats, sol.iterations + int(stats["iter_count"]), problem,
+                        sol.hessian, records=sol.records)
+    return sol
 
 
 def _exact_finish(sol: _Solution, model: str, data, s, weights) -> _Solution:
-    """Gauss–Newton converges slowly along a valley of nearly collinear parameters: finish with the exact Hessian."""
-    if sol.converged or sol.hessian != "gauss-newton":
+    """Gauss–Newton converges slowly along a valley of nearly collinear parameters: finish with the exact Hessian
+    (not after a fit on Hermite knots: the exact Hessian needs the per-point graph that the knots avoid)."""
+    if sol.converged or sol.hessian != "gauss-newton" or sol.problem.knots is not None:
         return sol
     full = sol.params.values()
     lb, ub = sol.params.bounds()
@@ -1150,4 +1332,5 @@ def fit_scurve(
         sum_rms_residual=None if sum_residual is None else float(np.sqrt(np.mean(sum_residual**2))),
         weights=(w_e, w_s) if s is not None else None,
         quadrant_gains=_quadrant_gains(data, model, fitted_params),
+        tabulation=sol.tabulation,
     )

@@ -42,7 +42,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from greybox.compiled import bind, compiled
+from greybox.compiled import bind, compiled, compiled_loop
 from greybox.errors import ComputationError, InputError
 from greybox.limits import MAX_PASS_SAMPLES, check_cap
 from greybox.polynomials import as_poly, is_stable
@@ -241,6 +241,12 @@ def pinv_step(J, step_gamma, rcond: float):
     casadi.SX or casadi.MX
         The step in θ̂, d0 × 1.
     """
+    if isinstance(J, ca.SX) and J.is_constant():  # Γ linear in θ: J⁺ is one numeric matrix, a product per sample
+        Jn = np.array(ca.DM(J))
+        c = np.sqrt(np.sum(Jn * Jn, axis=0)) + 1e-300
+        Jsn = Jn / c[None, :]
+        plus = np.linalg.solve(Jsn.T @ Jsn + rcond * np.eye(Jn.shape[1]), Jsn.T) / c[:, None]
+        return ca.mtimes(ca.DM(plus), step_gamma)
     col = ca.sqrt(ca.sum1(J * J)).T + 1e-300
     Js = J / ca.repmat(col.T, J.shape[0], 1)
     return ca.solve(ca.mtimes(Js.T, Js) + rcond * ca.DM.eye(J.shape[1]), ca.mtimes(Js.T, step_gamma)) / col
@@ -376,10 +382,20 @@ class RLS2(AdaptationLaw):
         else:
             lam1 = {"decreasing": ca.DM(1.0), "constant": ca.DM(self.lambda1)}.get(self.schedule, c.lam)
             lam2 = ca.DM(self.lambda2)
-        F_new = (F - lam2 * ca.mtimes(Fphi, Fphi.T) / (lam1 + lam2 * pFp)) / lam1
+        # F(k+1) = [F − λ2 FφφᵀF/(λ1 + λ2 φᵀFφ)]/λ1, and the guard's F − λ2 FφφᵀF/(1 + λ2 φᵀFφ): F stays symmetric,
+        # so each is built from its upper triangle (mirrored), with one division per matrix instead of one per entry
+        m = 2 * n
+        # (CasADi rewrites x·(1/y) as x/y, one division per entry again; a numerator other than 1 keeps the
+        # reciprocals computed once, and 2/(2y) = 1/y exactly in floating point)
+        gain_new, inv_lam1 = 2 * lam2 / (2 * (lam1 + lam2 * pFp)), 2 / (2 * lam1)
+        gain_plain = 2 * lam2 / (2 * (1 + lam2 * pFp))
+        upper = [(i, j) for j in range(m) for i in range(j + 1)]
+        new = {(i, j): (F[i, j] - gain_new * Fphi[i] * Fphi[j]) * inv_lam1 for i, j in upper}
+        plain = {(i, j): F[i, j] - gain_plain * Fphi[i] * Fphi[j] for i, j in upper}
         # guard F(k)⁻¹ > αF(0)⁻¹: where tr F would pass 2n·f0/α, stop forgetting (λ1 = 1)
-        F_plain = F - lam2 * ca.mtimes(Fphi, Fphi.T) / (1 + lam2 * pFp)
-        F_new = ca.if_else(ca.trace(F_new) > 2 * n * self.f0 / self.guard, F_plain, F_new)
+        guarded = sum(new[i, i] for i in range(m)) > 2 * n * self.f0 / self.guard
+        chosen = {key: ca.if_else(guarded, plain[key], new[key]) for key in upper}
+        F_new = ca.vertcat(*[ca.horzcat(*[chosen[min(i, j), max(i, j)] for j in range(m)]) for i in range(m)])
         theta_new = c.theta + pinv_step(c.J, ca.mtimes(F_new, phi) * c.eps_prior, self.rcond)
         lam_next = self.lambda0 * c.lam + 1 - self.lambda0 if self.schedule == "variable" else c.lam
         return theta_new, lam_next, {"F": ca.vec(F_new)}
@@ -774,10 +790,11 @@ def accumulators(eps_prior, eps_post, theta_new, acc):
 
 
 class ChunkRunners:
-    """The folded functions that run a chunk of samples. For a step built in SX, a full chunk is one generated C
-    function with the loop over its samples inside (``fold`` generated and compiled as a whole: one call per chunk
-    instead of one call of the compiled step per sample, about 1.8× faster); the shorter last chunk of a record folds
-    the compiled step (so a new record length never costs a compile).
+    """The functions that run a chunk of samples. For a step built in SX, a full chunk is one generated C function
+    with the loop over its samples inside (:func:`greybox.compiled.compiled_loop`: the step called in a plain C loop
+    on two swapped state buffers, reading and writing each sample in place — 1.7× faster than compiling CasADi's
+    ``fold``, which copies the state out at every sample); the shorter last chunk of a record folds the compiled step
+    (so a new record length never costs a compile).
 
     Parameters
     ----------
@@ -815,10 +832,8 @@ class ChunkRunners:
     def __call__(self, m: int) -> ca.Function:
         """The function folding ``m`` samples."""
         if m not in self._runners:
-            if m == self.chunk and self.sx_step is not None:
-                self._runners[m] = compiled(self.sx_step.fold(m), optimize="-O3")
-            else:
-                self._runners[m] = self.step.fold(m)
+            loop = compiled_loop(self.sx_step, m) if m == self.chunk and self.sx_step is not None else None
+            self._runners[m] = loop if loop is not None else self.step.fold(m)
         return self._runners[m]
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["compiled", "cache_dir", "compiler", "FLAGS", "bind"]
+__all__ = ["compiled", "compiled_loop", "cache_dir", "compiler", "FLAGS", "bind"]
 
 FLAGS = ("-O1", "-fPIC", "-shared")
 COMPILE_TIMEOUT_S = 120
@@ -99,19 +99,24 @@ def compiled(function: ca.Function, *, with_jacobian: bool = False, optimize: st
     """
     if os.environ.get("GREYBOX_NO_COMPILE", "") not in ("", "0"):
         return function
-    cc = compiler()
-    if cc is None:
-        _failures[function.name()] = "no C compiler found"
-        return function
     generator = ca.CodeGenerator(f"{function.name()}.c", {"with_header": False})
     generator.add(function)
     if with_jacobian:
         generator.add(function.jacobian())
-    source = generator.dump()
+    return _build(function.name(), generator.dump(), optimize) or function
+
+
+def _build(name: str, source: str, optimize: str) -> ca.Function | None:
+    """Compile C ``source`` defining the external function ``name`` (cached by a hash of the source, the compiler and
+    its flags) and load it; None when there is no compiler or the build fails (the reason is kept in _failures)."""
+    cc = compiler()
+    if cc is None:
+        _failures[name] = "no C compiler found"
+        return None
     flags = (optimize, *FLAGS[1:])
     key = hashlib.sha256("\0".join([source, cc, *flags, ca.__version__]).encode()).hexdigest()[:20]
     folder = cache_dir()
-    library = folder / f"{function.name()}_{key}.so"
+    library = folder / f"{name}_{key}.so"
     if str(library) in _loaded and library.exists():
         return _loaded[str(library)]
     try:
@@ -119,17 +124,90 @@ def compiled(function: ca.Function, *, with_jacobian: bool = False, optimize: st
             folder.mkdir(parents=True, exist_ok=True)
             _remove_stale(folder)
             with tempfile.TemporaryDirectory(dir=folder) as tmp:
-                src = Path(tmp) / f"{function.name()}.c"
+                src = Path(tmp) / f"{name}.c"
                 src.write_text(source)
                 out = Path(tmp) / "lib.so"
                 _run_compiler([cc, *flags, str(src), "-o", str(out), "-lm"])
                 os.replace(out, library)
-        external = ca.external(function.name(), str(library))
+        external = ca.external(name, str(library))
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
-        _failures[function.name()] = f"{type(exc).__name__}: {exc}"
-        return function
+        _failures[name] = f"{type(exc).__name__}: {exc}"
+        return None
     _loaded[str(library)] = external
     return external
+
+
+def compiled_loop(step: ca.Function, m: int, *, optimize: str = "-O3") -> ca.Function | None:
+    """One native function that runs ``step`` over m samples: (x, Z) ↦ (x after the m-th step, [o(1) … o(m)]).
+
+    ``step`` is an SX Function (x, z) ↦ (x_next, o) of dense column vectors. CasADi's ``fold`` does the same through
+    nested accumulator functions that copy the whole state out at every sample; here the generated step is called in a
+    plain C loop that swaps two state buffers and reads z(k), writes o(k) in place, so a step costs its own arithmetic
+    and a call. The library is built and cached like :func:`compiled`; None without a compiler (or with
+    ``GREYBOX_NO_COMPILE``), so the caller folds instead.
+    """
+    if step.n_in() != 2 or step.n_out() != 2 or not all(
+            sp.is_dense() and sp.size2() == 1 for sp in (step.sparsity_in(0), step.sparsity_in(1), step.sparsity_out(0),
+                                                         step.sparsity_out(1))):
+        raise ValueError("compiled_loop needs a step (x, z) -> (x_next, o) of dense column vectors")
+    if os.environ.get("GREYBOX_NO_COMPILE", "") not in ("", "0"):
+        return None
+    m = int(m)
+    name = f"{step.name()}_loop{m}"
+    inner = ca.Function(f"{name}_step", step.sx_in(), step.call(step.sx_in()))  # a name of its own in the library
+    generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    generator.add(inner)
+    nx, nz, no = step.nnz_in(0), step.nnz_in(1), step.nnz_out(1)
+    sz_arg, sz_res, sz_iw, sz_w = inner.sz_arg(), inner.sz_res(), inner.sz_iw(), inner.sz_w()
+    names = ", ".join(f'"{step.name_in(i)}"' for i in range(2)), ", ".join(f'"{step.name_out(i)}"' for i in range(2))
+    driver = f"""
+static const casadi_int {name}_sx[3] = {{{nx}, 1, 1}};
+static const casadi_int {name}_sz[3] = {{{nz}, {m}, 1}};
+static const casadi_int {name}_so[3] = {{{no}, {m}, 1}};
+static const char* {name}_in_names[2] = {{{names[0]}}};
+static const char* {name}_out_names[2] = {{{names[1]}}};
+
+CASADI_SYMBOL_EXPORT int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {{
+  const casadi_real** arg1 = arg + 2;
+  casadi_real** res1 = res + 2;
+  casadi_real *xa = w + {sz_w}, *xb = xa + {nx}, *t;
+  casadi_int i, k;
+  for (i = 0; i < {nx}; ++i) xa[i] = arg[0] ? arg[0][i] : 0;
+  for (k = 0; k < {m}; ++k) {{
+    arg1[0] = xa;
+    arg1[1] = arg[1] ? arg[1] + k * {nz} : 0;
+    res1[0] = xb;
+    res1[1] = res[1] ? res[1] + k * {no} : 0;
+    if ({name}_step(arg1, res1, iw, w, 0)) return 1;
+    t = xa; xa = xb; xb = t;
+  }}
+  if (res[0]) for (i = 0; i < {nx}; ++i) res[0][i] = xa[i];
+  return 0;
+}}
+CASADI_SYMBOL_EXPORT int {name}_checkout(void) {{ return 0; }}
+CASADI_SYMBOL_EXPORT void {name}_release(int mem) {{ }}
+CASADI_SYMBOL_EXPORT void {name}_incref(void) {{ }}
+CASADI_SYMBOL_EXPORT void {name}_decref(void) {{ }}
+CASADI_SYMBOL_EXPORT casadi_int {name}_n_in(void) {{ return 2; }}
+CASADI_SYMBOL_EXPORT casadi_int {name}_n_out(void) {{ return 2; }}
+CASADI_SYMBOL_EXPORT casadi_real {name}_default_in(casadi_int i) {{ return 0; }}
+CASADI_SYMBOL_EXPORT const char* {name}_name_in(casadi_int i) {{ return i >= 0 && i < 2 ? {name}_in_names[i] : 0; }}
+CASADI_SYMBOL_EXPORT const char* {name}_name_out(casadi_int i) {{ return i >= 0 && i < 2 ? {name}_out_names[i] : 0; }}
+CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_in(casadi_int i) {{
+  return i == 0 ? {name}_sx : i == 1 ? {name}_sz : 0;
+}}
+CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{
+  return i == 0 ? {name}_sx : i == 1 ? {name}_so : 0;
+}}
+CASADI_SYMBOL_EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {{
+  if (sz_arg) *sz_arg = {sz_arg + 2};
+  if (sz_res) *sz_res = {sz_res + 2};
+  if (sz_iw) *sz_iw = {sz_iw};
+  if (sz_w) *sz_w = {sz_w + 2 * nx};
+  return 0;
+}}
+"""
+    return _build(name, generator.dump() + driver, optimize)
 
 
 class _Bound:

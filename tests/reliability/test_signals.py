@@ -23,7 +23,8 @@ def greybox() -> str:
 
 @pytest.fixture(scope="module")
 def slow_scurve(tmp_path_factory):
-    """An S-curve of 200 000 points: IPOPT takes several seconds over all starts."""
+    """An S-curve of 200 000 points: with the exact Hessian (the per-point evaluation; Gauss–Newton on Hermite knots
+    fits it in about a second) IPOPT takes well over ten seconds."""
     from greybox.dvd.optics import SCurveModel
 
     folder = tmp_path_factory.mktemp("slow")
@@ -47,9 +48,10 @@ def interrupt_after(argv, cwd, delay_s: float):
 
 @pytest.mark.slow
 def test_ctrl_c_stops_an_ipopt_fit(slow_scurve, tmp_path):
-    code, err, waited = interrupt_after(["fit-scurve", slow_scurve, "--starts", "7", "--json", "o.json"], tmp_path, 4.0)
+    code, err, waited = interrupt_after(["fit-scurve", slow_scurve, "--starts", "7", "--hessian", "exact", "--json",
+                                         "o.json"], tmp_path, 4.0)
     assert code == 130 and err.strip().splitlines()[-1] == "greybox: interrupted", err
-    assert waited < 5.0  # one IPOPT iteration over 200 000 points at most
+    assert waited < 5.0  # one IPOPT iteration (of the free-set selection on 4000 points) at most
     assert not (tmp_path / "o.json").exists()
 
 

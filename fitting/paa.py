@@ -58,6 +58,9 @@ __all__ = ["AdaptationLaw", "RLS2", "IGM1", "IGM2", "GM2", "GM2N", "PAASettings"
 OUTSIDE_DS_CHUNKS = 3  # D_s is checked at every chunk end (8192 samples); three in a row outside is divergence
 PE_TOLERANCE = 1e-9  # relative eigenvalue below which the excitation's autocorrelation matrix is singular
 SETTLE_FRACTION = 0.25  # θ̂ has settled when it moves little over this last part of the last pass
+# an MX step (exact ZOH) is compiled for runs of at least this many samples (passes × N): its compile takes 10–30 s
+# once per machine, the virtual machine runs ~25 k samples/s against ~100–200 k compiled
+MX_COMPILE_SAMPLES = 1_000_000
 SCHEDULES = ("decreasing", "constant", "variable", "constant_trace")
 
 
@@ -794,7 +797,9 @@ class ChunkRunners:
     with the loop over its samples inside (:func:`greybox.compiled.compiled_loop`: the step called in a plain C loop
     on two swapped state buffers, reading and writing each sample in place — 1.7× faster than compiling CasADi's
     ``fold``, which copies the state out at every sample); the shorter last chunk of a record folds the compiled step
-    (so a new record length never costs a compile).
+    (so a new record length never costs a compile). An MX step (a model sampled exactly: the matrix exponential is
+    not expanded to SX) runs in CasADi's virtual machine unless ``compile_mx`` (a long run:
+    :data:`MX_COMPILE_SAMPLES`) or its loop library is already in the cache, then natively like an SX step.
 
     Parameters
     ----------
@@ -806,8 +811,9 @@ class ChunkRunners:
         The full chunk length.
     """
 
-    def __init__(self, step: ca.Function, sx_step: ca.Function | None, chunk: int):
+    def __init__(self, step: ca.Function, sx_step: ca.Function | None, chunk: int, *, compile_mx: bool = False):
         self.step, self.sx_step, self.chunk = step, sx_step, int(chunk)
+        self.compile_mx = compile_mx
         self._runners: dict[int, ca.Function] = {}
         self._bound: dict[int, tuple] = {}
 
@@ -832,7 +838,11 @@ class ChunkRunners:
     def __call__(self, m: int) -> ca.Function:
         """The function folding ``m`` samples."""
         if m not in self._runners:
-            loop = compiled_loop(self.sx_step, m) if m == self.chunk and self.sx_step is not None else None
+            loop = None
+            if m == self.chunk and self.sx_step is not None:
+                loop = compiled_loop(self.sx_step, m)
+            elif m == self.chunk:  # an MX step (exact ZOH): compiling costs 10–30 s, so only when it pays or is cached
+                loop = compiled_loop(self.step, m, cached_only=not self.compile_mx)
             self._runners[m] = loop if loop is not None else self.step.fold(m)
         return self._runners[m]
 
@@ -1011,11 +1021,14 @@ class ClosedLoopIdentifier:
         B_hat = np.concatenate([[0.0], gamma[self.n :]])
         return is_stable(closed_loop_polynomial(A_hat, B_hat, self.d, self.R, self.S))
 
-    def _chunk_runners(self, chunk: int) -> ChunkRunners:
-        """The folded step for chunks of ``chunk`` samples, built once per identifier."""
-        if chunk not in self._runners:
-            self._runners[chunk] = ChunkRunners(self.step, self._sx_step, chunk)
-        return self._runners[chunk]
+    def _chunk_runners(self, chunk: int, samples: int = 0) -> ChunkRunners:
+        """The folded step for chunks of ``chunk`` samples, built once per identifier (an MX step is compiled when a
+        run of ``samples`` reaches :data:`MX_COMPILE_SAMPLES`)."""
+        runners = self._runners.get(chunk)
+        if runners is None or (samples >= MX_COMPILE_SAMPLES and not runners.compile_mx and self._sx_step is None):
+            runners = self._runners[chunk] = ChunkRunners(self.step, self._sx_step, chunk,
+                                                          compile_mx=samples >= MX_COMPILE_SAMPLES)
+        return runners
 
     def initial_state(self, theta0=None) -> np.ndarray:
         """The step's state at k = 0: θ̂(0) (the model's values by default), λ1(0), empty histories, the law's own
@@ -1076,7 +1089,7 @@ class ClosedLoopIdentifier:
         monitor = RunMonitor(self.algorithm, r.size, passes, self.d0, 1 + np.linalg.norm(x[lo:hi]), self._in_Ds,
                              history)
         reset = slice(self._offsets["yh"][0], self._offsets["rh"][1])  # each pass restarts the predictor loop
-        x = fold_record(monitor, self._chunk_runners(chunk), x, np.vstack([r, y]),
+        x = fold_record(monitor, self._chunk_runners(chunk, passes * r.size), x, np.vstack([r, y]),
                         offsets=self._offsets, reset=reset, outputs=1,
                         progress=progress)
         N = r.size

@@ -106,9 +106,10 @@ def compiled(function: ca.Function, *, with_jacobian: bool = False, optimize: st
     return _build(function.name(), generator.dump(), optimize) or function
 
 
-def _build(name: str, source: str, optimize: str) -> ca.Function | None:
+def _build(name: str, source: str, optimize: str, cached_only: bool = False) -> ca.Function | None:
     """Compile C ``source`` defining the external function ``name`` (cached by a hash of the source, the compiler and
-    its flags) and load it; None when there is no compiler or the build fails (the reason is kept in _failures)."""
+    its flags) and load it; None when there is no compiler or the build fails (the reason is kept in _failures), or
+    with ``cached_only`` when the library is not built yet."""
     cc = compiler()
     if cc is None:
         _failures[name] = "no C compiler found"
@@ -119,6 +120,8 @@ def _build(name: str, source: str, optimize: str) -> ca.Function | None:
     library = folder / f"{name}_{key}.so"
     if str(library) in _loaded and library.exists():
         return _loaded[str(library)]
+    if cached_only and not library.exists():
+        return None
     try:
         if not library.exists():
             folder.mkdir(parents=True, exist_ok=True)
@@ -137,14 +140,15 @@ def _build(name: str, source: str, optimize: str) -> ca.Function | None:
     return external
 
 
-def compiled_loop(step: ca.Function, m: int, *, optimize: str = "-O3") -> ca.Function | None:
+def compiled_loop(step: ca.Function, m: int, *, optimize: str = "-O3", cached_only: bool = False) -> ca.Function | None:
     """One native function that runs ``step`` over m samples: (x, Z) ↦ (x after the m-th step, [o(1) … o(m)]).
 
-    ``step`` is an SX Function (x, z) ↦ (x_next, o) of dense column vectors. CasADi's ``fold`` does the same through
+    ``step`` is an SX or MX Function (x, z) ↦ (x_next, o) of dense column vectors. CasADi's ``fold`` does the same through
     nested accumulator functions that copy the whole state out at every sample; here the generated step is called in a
     plain C loop that swaps two state buffers and reads z(k), writes o(k) in place, so a step costs its own arithmetic
     and a call. The library is built and cached like :func:`compiled`; None without a compiler (or with
-    ``GREYBOX_NO_COMPILE``), so the caller folds instead.
+    ``GREYBOX_NO_COMPILE``), so the caller folds instead. ``cached_only``: return the library only when it is
+    already built (no compile), else None.
     """
     if step.n_in() != 2 or step.n_out() != 2 or not all(
             sp.is_dense() and sp.size2() == 1 for sp in (step.sparsity_in(0), step.sparsity_in(1), step.sparsity_out(0),
@@ -154,7 +158,8 @@ def compiled_loop(step: ca.Function, m: int, *, optimize: str = "-O3") -> ca.Fun
         return None
     m = int(m)
     name = f"{step.name()}_loop{m}"
-    inner = ca.Function(f"{name}_step", step.sx_in(), step.call(step.sx_in()))  # a name of its own in the library
+    symbols = step.sx_in() if step.is_a("SXFunction") else step.mx_in()
+    inner = ca.Function(f"{name}_step", symbols, step.call(symbols))  # a name of its own in the library
     generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     generator.add(inner)
     nx, nz, no = step.nnz_in(0), step.nnz_in(1), step.nnz_out(1)
@@ -207,7 +212,7 @@ CASADI_SYMBOL_EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, cas
   return 0;
 }}
 """
-    return _build(name, generator.dump() + driver, optimize)
+    return _build(name, generator.dump() + driver, optimize, cached_only=cached_only)
 
 
 class _Bound:

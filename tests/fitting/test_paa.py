@@ -114,6 +114,31 @@ def test_continuous_grey_box_actuator_from_50_percent_off():
     assert not conv["linear"] and len(conv["hessian_eigenvalues"]) == 3
 
 
+@pytest.mark.slow
+def test_an_exactly_sampled_model_runs_natively_on_long_records(monkeypatch):
+    """The MX step of a ZOH model (the matrix exponential is not expanded) is compiled into the native chunk loop for
+    long runs: θ̂ as the numpy per-sample loop gives it (first compile ~20 s per machine, then cached)."""
+    import fitting.paa as paa
+
+    monkeypatch.setattr(paa, "MX_COMPILE_SAMPLES", 10_000)
+    truth = np.array([(2 * np.pi * 2.0) ** 2, 2 * 0.3 * 2 * np.pi * 2.0, (2 * np.pi * 2.0) ** 2])
+    plant = actuator_model(truth)
+    from control_design.bezout import solve_bezout
+    from control_design.poles import desired_polynomial
+
+    A, B = plant.siso_polynomials()
+    sol = solve_bezout(A, B, 0, desired_polynomial([{"frequency_hz": 3.0, "damping": 0.8}], 0.01), HS=[1, -1])
+    N = 20_000  # two full chunks of 8192 and a shorter last one
+    r = prbs(length=N, divider=4)
+    y = simulate_closed_loop(plant, sol.R, sol.S, r, p=0.005 * np.random.default_rng(3).standard_normal(N)).y
+    ident = ClosedLoopIdentifier(actuator_model(truth * np.array([1.5, 0.5, 1.5])), sol.R, sol.S)
+    res = ident.run(r, y)
+    (runners,) = ident._runners.values()
+    assert runners.compile_mx and "_loop" in runners(runners.chunk).name()
+    thetas, _ = run_numpy(ident, r, y)
+    np.testing.assert_allclose(res.theta, thetas[-1], rtol=1e-8)
+
+
 def test_closed_loop_output_error_is_unbiased_where_least_squares_is_not():
     model, r, sim = seed_record(noise=0.1, N=6000, coloured=True)
     truth = np.array([-1.5, 0.7, 1.0, 0.5])

@@ -82,6 +82,16 @@ class RSController:
         return {"name": self.name, "order": self.order, "R": self.R.tolist(), "S": self.S.tolist(), "Ts": self.Ts,
                 "description": self.description}
 
+    def to_toml(self) -> str:
+        """The controller file :func:`load_controller` reads: ``[controller]`` with name, R, S, Ts (every coefficient
+        with 17 significant digits, so the file reads back exactly) and the description as a comment."""
+        import json
+
+        fmt = lambda p: "[" + ", ".join(repr(float(v)) for v in p) + "]"  # noqa: E731
+        comment = "".join(f"# {line}\n" for line in self.description.splitlines()) if self.description else ""
+        return (f"{comment}[controller]\nname = {json.dumps(self.name)}\nR = {fmt(self.R)}\nS = {fmt(self.S)}\n"
+                f"Ts = {float(self.Ts)!r}\n")
+
     def to_transfer_function(self) -> control.TransferFunction:
         """This controller R/S as a discrete python-control ``TransferFunction`` (see :mod:`greybox.interop`)."""
         from .interop import controller_to_tf
@@ -269,6 +279,9 @@ def read_controller(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 def _coefficients(doc: dict, key: str, path: Path) -> list[float]:
     if key not in doc:
+        if "procedure" in doc or "controllers" in doc:  # a simulate / case-study / design-dvd result
+            raise InputError(f"{path}: missing {key}: this is a results file, not a controller file (write those with "
+                             "greybox design-dvd CONFIG --save-controllers DIR, or greybox design --json)")
         raise InputError(f"{path}: missing {key}")
     values = doc[key]
     if isinstance(values, list):

@@ -1,5 +1,5 @@
-"""``greybox simulate {startup,jump,psd} CONFIG.toml`` and ``greybox case-study dvd CONFIG.toml``: the DVD focus
-loop."""
+"""``greybox simulate {startup,jump,psd} CONFIG.toml``, ``greybox design-dvd CONFIG.toml`` and ``greybox case-study
+dvd CONFIG.toml``: the DVD focus loop."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import os
 import time
 from pathlib import Path
 
-from .common import LazyProgress, add_outputs, create_dir, guard, say, warn
+from .common import DelayedProgress, LazyProgress, add_outputs, create_dir, guard, say, warn
 
 __all__ = ["register"]
 
@@ -20,10 +20,19 @@ def register(sub) -> None:
                          "controller, DAC, computation delay) from a configuration file such as data/dvd_focus.toml.")
     sim.add_argument("procedure", choices=("startup", "jump", "psd"))
     sim.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration")
-    sim.add_argument("--controller", metavar="CTRL.json", help="use this RS controller (R, S) instead of the designed "
-                     "K_RS3 (TOML [controller] or the JSON of greybox design)")
+    sim.add_argument("--controller", metavar="CTRL", help="use this RS controller (R, S) instead of designing K_RS3: a "
+                     "file of greybox design-dvd --save-controllers, TOML [controller], or the JSON of greybox design")
     add_outputs(sim, plot_help="FE trace (startup, jump) or |S_yp| and PSD plots (psd)")
     sim.set_defaults(func=simulate)
+
+    dd = sub.add_parser("design-dvd", help="design the DVD focus controllers once and save them for simulate",
+                        description="Design K_act (the standard lead-lag) and K_RS3 (Youla shaping, reduction, margins "
+                        "over the uncertainty box) for a focus-loop configuration, and save each as a controller file "
+                        "that simulate --controller and case-study --controller read, so later runs skip the design.")
+    dd.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration")
+    dd.add_argument("--save-controllers", metavar="DIR", help="write K_act.toml, K_capture.toml and K_RS3.toml here")
+    add_outputs(dd, json_help="write the designs (controllers, margins, K_RS3's iterations) as JSON")
+    dd.set_defaults(func=design_dvd)
 
     case = sub.add_parser("case-study", help="the DVD focus-loop case study: figures, JSON and a Markdown report",
                           description="Run the whole DVD focus case study (start-up, failure modes, focus jump, PSD "
@@ -59,6 +68,44 @@ def simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+CONTROLLER_FILES = ("K_act", "K_capture", "K_RS3")
+
+
+def design_dvd(args: argparse.Namespace) -> int:
+    """Design K_act and K_RS3, print their margins, save the controller files and the JSON."""
+    from greybox.dvd.case_study import setup_focus
+    from greybox.outputs import write_json, write_text
+
+    folder = Path(args.save_controllers) if args.save_controllers else None
+    files = {f"--save-controllers {folder}": folder / f"{name}.toml" for name in CONTROLLER_FILES} if folder else {}
+    guard(_inputs(args), {**files, "--json": args.json})
+    if folder is not None:
+        create_dir(folder, "--save-controllers")
+    t0 = time.perf_counter()
+    setup = setup_focus(args.config, procedure="psd", progress=DelayedProgress("designing K_RS3 (margin iterations)"))
+    elapsed = time.perf_counter() - t0
+    warn(setup.warnings)
+    say(setup.describe())
+    std, des = setup.standard, setup.designed
+    m = std.margins
+    say(f"{std.controller.name}: {std.controller.description}; modulus margin {m.modulus:.4f}, phase "
+        f"{m.phase_deg:.1f}°, gain {m.gain_db:.2f} dB")
+    say(des.text())
+    say(f"designed in {elapsed:.1f} s (S-curve fit included)")
+    controllers = {"K_act": std.controller, "K_capture": std.capture, "K_RS3": des.controller}
+    if folder is not None:
+        for name, controller in controllers.items():
+            write_text(folder / f"{name}.toml", controller.to_toml())
+        say(f"controllers written to {folder}: " + ", ".join(f"{n}.toml" for n in controllers)
+            + f" (simulate --controller {folder / 'K_RS3.toml'} uses K_RS3 without designing it)")
+    if args.json:
+        write_json(args.json, {"config": str(args.config), "controllers": {n: c.to_dict() for n, c in
+                                                                           controllers.items()},
+                               "standard": {"margins": m.to_dict(), "continuous": std.continuous},
+                               "designed": des.to_dict(), "time_s": elapsed, "warnings": list(setup.warnings)})
+    return 0
+
+
 def case_study(args: argparse.Namespace) -> int:
     """Run the case study and write its figures, case_study.json and the report."""
     from greybox.dvd.case_study import case_study_outputs, run_case_study
@@ -88,4 +135,4 @@ def _inputs(args: argparse.Namespace) -> list:
     from greybox.dvd.config import load_focus_config
 
     cfg = load_focus_config(args.config)
-    return [args.config, args.controller, cfg.actuator_path, cfg.scurve_csv]
+    return [args.config, getattr(args, "controller", None), cfg.actuator_path, cfg.scurve_csv]

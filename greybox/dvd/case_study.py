@@ -221,7 +221,7 @@ class PSDStudy:
 
 
 def setup_focus(config_path: str | Path, controller_path: str | Path | None = None, *,
-                procedure: str = "psd") -> FocusSetup:
+                procedure: str = "psd", progress=None) -> FocusSetup:
     """Read a focus configuration and build the loop and its controllers.
 
     K_RS3 is designed unless a controller file replaces it or ``procedure`` runs the standard controller
@@ -236,6 +236,8 @@ def setup_focus(config_path: str | Path, controller_path: str | Path | None = No
         Ts is refused.
     procedure : {"startup", "jump", "psd"}
         What will be run.
+    progress : callable, optional
+        ``progress(iteration, max_iterations)`` of K_RS3's margin iterations.
 
     Returns
     -------
@@ -279,7 +281,8 @@ def setup_focus(config_path: str | Path, controller_path: str | Path | None = No
     elif procedure == "psd" or cfg[procedure]["controller"] == "designed":
         thetas = uncertainty_set(actuator, cfg.uncertainty_box, points=cfg["robustness"]["points"])
         designed = designed_controller(A, B, d, loop.Ts, standard.controller,
-                                       check_plants=[loop.design_plant(t) for t in thetas[1:]], **cfg["designed"])
+                                       check_plants=[loop.design_plant(t) for t in thetas[1:]], progress=progress,
+                                       **cfg["designed"])
         warnings += designed.warnings
         chosen = designed.controller
     return FocusSetup(cfg, loop, source, standard, designed, chosen, from_file=controller_path is not None,

@@ -109,7 +109,7 @@ class RSDesign:
     youla_modulus : float
         The modulus margin the final Youla program was asked for.
     solve_time_s : float
-        The last Youla solve's time.
+        The Youla solver's time over all margin iterations.
     stability_measure : float or None
         The weighted-reduction stability measure (< 1: stable).
     hsv : list of float
@@ -145,6 +145,16 @@ class RSDesign:
                 "hankel_singular_values": [float(v) for v in self.hsv], "iterations": self.iterations,
                 "checked_plants": self.checked_plants,
                 "warnings": list(self.warnings)}
+
+    def text(self) -> str:
+        """Two lines: the reduced controller's margins and how the design got there."""
+        m, c = self.margins, self.controller
+        return (f"{c.name}: nR = {c.R.size - 1}, nS = {c.S.size - 1}, modulus margin {m.modulus:.4f}, delay "
+                f"{m.delay_s * 1e6:.1f} µs, phase {m.phase_deg:.1f}°, gain {m.gain_db:.2f} dB\n"
+                f"  {self.iterations} margin iteration(s) (Youla order {self.youla_order}, modulus ≥ "
+                f"{self.youla_modulus:.2f}, solver {self.solve_time_s:.2f} s), reduced from order {self.full.order}"
+                + (f"; stable with its robust margin on {self.checked_plants} check plants" if self.checked_plants
+                   else ""))
 
 
 def _tustin(num, den, wc: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -261,7 +271,7 @@ def designed_controller(A: ArrayLike, B: ArrayLike, d: int, Ts: float, standard:
                         sup_max_db: float = 36.0, youla_order: int = 60, order: int = 3, fast_pole: float = 0.3,
                         max_iterations: int = 10, check_plants: Sequence[tuple] = (),
                         robust_modulus_margin: float = 0.0, margin_step: float = 0.03,
-                        youla_method: str = "cutting") -> RSDesign:
+                        youla_method: str = "cutting", progress=None) -> RSDesign:
     """K_RS3: Youla shaping around the standard loop's poles, then weighted balanced reduction to ``order``.
     ``check_plants`` are further (A, B, d) — the actuator's uncertainty set — on which the reduced controller must be
     stable with a modulus margin of at least ``robust_modulus_margin`` (0: stability only); if not, the Youla margin is
@@ -300,6 +310,8 @@ def designed_controller(A: ArrayLike, B: ArrayLike, d: int, Ts: float, standard:
     youla_method : {"cutting", "dense"}
         How the Youla program holds the design grid (:func:`~control_design.youla.youla_shape`): cutting planes,
         each margin step seeded with the previous step's binding frequencies, or one cone per grid point.
+    progress : callable, optional
+        ``progress(iteration, max_iterations)`` before each margin iteration.
 
     Returns
     -------
@@ -319,6 +331,8 @@ def designed_controller(A: ArrayLike, B: ArrayLike, d: int, Ts: float, standard:
     warnings = list(bez.warnings)
     working, solve_time = None, 0.0
     for iteration in range(1, max_iterations + 1):  # noqa: B007 (reported after the loop)
+        if progress is not None:
+            progress(iteration, max_iterations)
         templates = [modulus_template(target), Template("Sup", sup_max_db, name=f"|S_up| ≤ {sup_max_db:g} dB")]
         # with cutting planes, each margin step starts from the last step's binding frequencies
         youla = youla_shape(central, templates, order=youla_order, objective="min_syp", band_hz=tuple(band_hz),
@@ -332,10 +346,14 @@ def designed_controller(A: ArrayLike, B: ArrayLike, d: int, Ts: float, standard:
                 break
         target += margin_step
     else:
+        if progress is not None:
+            progress(max_iterations, max_iterations)
         raise ComputationError(f"the reduced controller misses the modulus margin {modulus_margin:g} (nominal "
                                f"{m.modulus:.3f}, stable = {m.stable}) or stability/robust margin "
                                f"{robust_modulus_margin:g} on the {len(check_plants)} check plants after "
                                f"{max_iterations} Youla iterations")
+    if progress is not None:
+        progress(iteration, iteration)  # done: the bar closes at the iteration that met the margins
     full_margins = loop_margins(A, B, d, youla.R, youla.S, Ts)
     return RSDesign(
         controller=RSController(f"K_RS{order}", red.R, red.S, Ts,

@@ -126,3 +126,29 @@ def test_a_controller_file_at_another_sampling_rate_is_refused(tmp_path):
     (tmp_path / "c.json").write_text(json.dumps({"R": [1.0, -0.5], "S": [1.0, -1.0], "Ts": 1e-3}))
     assert_one_line_error(run("simulate", "startup", CONFIG, "--controller", "c.json", cwd=tmp_path), 2, "c.json",
                           "Ts = 0.001")
+
+
+def test_design_dvd_saves_controllers_that_simulate_reuses(tmp_path):
+    proc = run("design-dvd", CONFIG, "--save-controllers", "K", "--json", "d.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "K_RS3: nR = 3, nS = 3, modulus margin" in proc.stdout and "margin iteration" in proc.stdout
+    data = json.loads((tmp_path / "d.json").read_text())
+    assert set(data["controllers"]) == {"K_act", "K_capture", "K_RS3"}
+    assert data["designed"]["margins"]["modulus"] >= 0.5
+    for name, c in data["controllers"].items():
+        saved = tomllib.loads((tmp_path / "K" / f"{name}.toml").read_text())["controller"]
+        assert saved["R"] == c["R"] and saved["S"] == c["S"] and saved["Ts"] == c["Ts"]  # exact round trip
+    # a startup with the saved K_RS3 is the startup with the designed one, sample for sample
+    designed = run("simulate", "startup", CONFIG, "--json", "a.json", cwd=tmp_path)
+    reused = run("simulate", "startup", CONFIG, "--controller", "K/K_RS3.toml", "--json", "b.json", cwd=tmp_path)
+    assert designed.returncode == 0 and reused.returncode == 0, reused.stderr
+    a, b = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
+    assert b["controller"] == "K_RS3" and a["lock_time_s"] == b["lock_time_s"]
+    assert a["residual_rms_um"] == b["residual_rms_um"] and a["max_abs_error_um"] == b["max_abs_error_um"]
+
+
+def test_a_results_file_given_as_controller_says_so(tmp_path):
+    (tmp_path / "psd.json").write_text(json.dumps({"procedure": "psd", "controllers": []}))
+    proc = run("simulate", "psd", CONFIG, "--controller", "psd.json", cwd=tmp_path)
+    assert_one_line_error(proc, 2, "psd.json: missing R: this is a results file, not a controller file")
+    assert "design-dvd" in proc.stderr

@@ -150,8 +150,9 @@ class FocusSetup:
                                  duration_s=p["duration_s"], settle_s=p["settle_s"], fade_s=p["fade_s"],
                                  segment_target=p["segment_samples"], seed=cfg["disc"]["seed"],
                                  depth_of_focus_um=cfg["accuracy"]["depth_of_focus_um"], progress=progress)
+        harmonics = [k * f for f in p["f_rot_hz"] for k in range(1, 5)]
         robustness = robustness_over_actuator(self.loop, controllers, cfg.uncertainty_box,
-                                              points=cfg["robustness"]["points"])
+                                              points=cfg["robustness"]["points"], harmonics_hz=harmonics)
         full = [self.designed.full] if self.designed is not None else []
         fixed = fixed_point_study(self.loop, controllers + full, cfg.uncertainty_box,
                                   points=cfg["robustness"]["points"])
@@ -202,6 +203,9 @@ class PSDStudy:
             verdict = "all stable" if r["all_stable"] else f"UNSTABLE at {len(r['unstable_points'])} points"
             lines.append(f"{r['name']} over {rob['n_plants']} actuator plants: {verdict}, min modulus margin "
                          f"{r['min_modulus']:.3f}, min phase margin {r['min_phase_deg']:.1f}°")
+            if r.get("performance"):
+                lines.append("  |S_yp| nominal / worst over the plants: " + ", ".join(
+                    f"{h['f_hz']:g} Hz {h['nominal_db']:.1f}/{h['worst_db']:.1f} dB" for h in r["performance"]))
         return "\n".join(lines)
 
     def plot(self):

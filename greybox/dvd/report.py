@@ -114,6 +114,21 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
         theta = ", ".join(f"{k} = {v:.3g}" for k, v in r["worst_modulus_theta"].items())
         lines.append(f"| {r['name']} | {'yes' if r['all_stable'] else 'NO'} | {r['min_modulus']:.3f} | "
                      f"{_fmt(r['min_phase_deg'], '.1f')}° | {_fmt(r['min_gain_db'], '.1f')} dB | {theta} |")
+    perf = [r for r in rob["controllers"] if r.get("performance")]
+    if perf:
+        lines += ["", "### Robust performance", "",
+                  "|S_yp| of the linearised loop at each harmonic on the nominal plant and at worst over the "
+                  f"{rob['n_plants']} plants (dB; the e_F PSD at a harmonic moves by the same amount):", "",
+                  "| f (Hz) | " + " | ".join(f"{r['name']} nominal | {r['name']} worst" for r in perf) + " |",
+                  "|---|" + "---|---|" * len(perf)]
+        for k, h in enumerate(perf[0]["performance"]):
+            cells = " | ".join(f"{r['performance'][k]['nominal_db']:.1f} | {r['performance'][k]['worst_db']:.1f}"
+                               for r in perf)
+            lines.append(f"| {h['f_hz']:g} | {cells} |")
+        if len(perf) == 2:
+            gaps = [a["worst_db"] - b["worst_db"] for a, b in zip(perf[0]["performance"], perf[1]["performance"])]
+            lines += ["", f"At worst over the box {perf[1]['name']} is {min(gaps):.1f} to {max(gaps):.1f} dB below "
+                      f"{perf[0]['name']} at the harmonics."]
     fixed = data.get("fixed_point") or []
     if fixed:
         bits = fixed[0]["bits"]

@@ -167,8 +167,10 @@ def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Di
 
 
 def robustness_over_actuator(loop: FocusLoop, controllers: list[RSController], relative: dict, *,
-                             points: int = 3) -> dict:
-    """Stability and margins of each controller at every point of the actuator's uncertainty grid.
+                             points: int = 3, harmonics_hz=()) -> dict:
+    """Stability, margins and robust performance of each controller at every point of the actuator's uncertainty
+    grid: with ``harmonics_hz``, |S_yp| of the linearised loop at those frequencies on every plant (the e_F PSD at a
+    harmonic of the disc's deviation is |S_yp|² times the deviation's line, so this is the PSD's robust version).
 
     Parameters
     ----------
@@ -180,20 +182,27 @@ def robustness_over_actuator(loop: FocusLoop, controllers: list[RSController], r
         Parameter → relative half-range of the uncertainty box.
     points : int
         Grid points per parameter.
+    harmonics_hz : sequence of float
+        Frequencies for the robust performance (the disc's harmonics).
 
     Returns
     -------
     dict
-        The ranges, the number of plants and per controller: all_stable, unstable points and the worst margins.
+        The ranges, the number of plants and per controller: all_stable, unstable points, the worst margins and,
+        with ``harmonics_hz``, ``performance`` = {f_hz, nominal_db, worst_db, worst_theta} (|S_yp| in dB; the first
+        grid point is the nominal plant).
     """
     thetas = uncertainty_set(loop.actuator, relative, points=points)
     per = {c.name: [] for c in controllers}
+    harmonics = np.asarray(harmonics_hz, dtype=float)
+    w = 2 * math.pi * harmonics * loop.Ts
     for theta in thetas:
         A, B, d = loop.design_plant(theta)
         for c in controllers:
             m = loop_margins(A, B, d, c.R, c.S, loop.Ts)
+            syp = 20 * np.log10(np.abs(Loop(A, B, d, c.R, c.S, loop.Ts).response("Syp", w))) if w.size else []
             per[c.name].append({"theta": theta, "stable": m.stable, "modulus": m.modulus, "phase_deg": m.phase_deg,
-                                "gain_db": m.gain_db, "delay_s": m.delay_s})
+                                "gain_db": m.gain_db, "delay_s": m.delay_s, "syp_db": [float(v) for v in syp]})
     out = {"ranges": {k: [-v, v] for k, v in relative.items()}, "points_per_parameter": points,
            "n_plants": len(thetas), "controllers": []}
     for c in controllers:
@@ -207,6 +216,10 @@ def robustness_over_actuator(loop: FocusLoop, controllers: list[RSController], r
             "min_phase_deg": fin(min(r["phase_deg"] for r in rows)),
             "min_gain_db": fin(min(r["gain_db"] for r in rows)),
             "min_delay_s": fin(min(r["delay_s"] for r in rows)),
+            "performance": [{"f_hz": float(f), "nominal_db": rows[0]["syp_db"][k],
+                             "worst_db": max(r["syp_db"][k] for r in rows),
+                             "worst_theta": max(rows, key=lambda r: r["syp_db"][k])["theta"]}
+                            for k, f in enumerate(harmonics)],
             "points": [{**r, "phase_deg": fin(r["phase_deg"]), "gain_db": fin(r["gain_db"]), "delay_s": fin(r["delay_s"])}
                        for r in rows]})
     return out

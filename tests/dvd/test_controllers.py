@@ -36,6 +36,14 @@ def designs(loop):
     return standard, designed
 
 
+def python_control_loop_for(A, B, d, c: RSController):
+    """L(z) = z⁻ᵈ B R / (A S) of the plant (A, B, d) as a python-control TransferFunction."""
+    num = np.convolve(np.concatenate([np.zeros(d), B]), c.R)
+    den = np.convolve(A, c.S)
+    n = max(num.size, den.size)
+    return control.tf(np.pad(num, (0, n - num.size)), np.pad(den, (0, n - den.size)), c.Ts)
+
+
 def python_control_loop(loop, c: RSController):
     """L(z) = z⁻ᵈ B R / (A S) as a python-control TransferFunction (q⁻¹ arrays read as powers of z, equal length)."""
     A, B, d = loop.design_plant()
@@ -98,6 +106,19 @@ def test_both_controllers_stable_over_the_actuator_uncertainty_set(loop, designs
     n = max(AS.size, qBR.size)
     P = np.pad(AS, (0, n - AS.size)) + np.pad(qBR, (0, n - qBR.size))  # q⁻¹ coefficients = z-polynomial of degree n−1
     assert np.max(np.abs(np.roots(P))) < 1
+    # robust performance: |S_yp| at the harmonics on every plant, checked against python-control at the worst one
+    harmonics = [15.0, 30.0, 33.0, 132.0]
+    perf = robustness_over_actuator(loop, [designed.controller], {"f0_hz": 0.2, "zeta": 0.5, "sens_mm_per_V": 0.3},
+                                    points=3, harmonics_hz=harmonics)["controllers"][0]["performance"]
+    assert [h["f_hz"] for h in perf] == harmonics
+    for h in perf:
+        assert h["worst_db"] >= h["nominal_db"] - 1e-12
+        A, B, d = loop.design_plant(h["worst_theta"])
+        L = python_control_loop_for(A, B, d, c)
+        z = np.exp(2j * np.pi * h["f_hz"] * loop.Ts)
+        assert 20 * np.log10(abs(1 / (1 + L(z)))) == pytest.approx(h["worst_db"], abs=1e-6)
+    nominal = syp_db(loop, designed.controller, harmonics)
+    np.testing.assert_allclose([h["nominal_db"] for h in perf], nominal, atol=1e-9)
     # and a controller with four times the gain is reported unstable
     hot = RSController("hot", 4 * standard.controller.R, standard.controller.S, loop.Ts)
     bad = robustness_over_actuator(loop, [hot], {"sens_mm_per_V": 0.3}, points=3)

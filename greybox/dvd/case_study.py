@@ -30,15 +30,19 @@ from .study import (
     ControllerComparison,
     compare_psd,
     fixed_point_study,
+    measured_syp,
+    plot_measured_syp,
     plot_psd,
     plot_sup,
     plot_syp,
     robustness_over_actuator,
+    summarise_measured,
 )
 
 __all__ = ["FocusSetup", "PSDStudy", "CaseStudy", "setup_focus", "run_case_study", "case_study_outputs", "PROCEDURES"]
 
 PROCEDURES = ("startup", "jump", "psd")
+MEASURED_COHERENCE = 0.9  # the measured |S_yp| is compared with the model where the coherence exceeds this
 
 
 @dataclass
@@ -156,7 +160,8 @@ class FocusSetup:
         full = [self.designed.full] if self.designed is not None else []
         fixed = fixed_point_study(self.loop, controllers + full, cfg.uncertainty_box,
                                   points=cfg["robustness"]["points"])
-        return PSDStudy(self, comparison, robustness, fixed)
+        measured = [measured_syp(self.loop, c, seed=cfg["disc"]["seed"]) for c in controllers]
+        return PSDStudy(self, comparison, robustness, fixed, measured)
 
 
 @dataclass
@@ -173,18 +178,28 @@ class PSDStudy:
         Stability and margins over the actuator's uncertainty box.
     fixed_point : list of dict
         Which controllers and forms a 16-bit DSP can run (:func:`greybox.dvd.study.fixed_point_study`).
+    measured : list of dict
+        |S_yp| measured on the nonlinear loop per controller (:func:`greybox.dvd.study.measured_syp`).
     """
 
     setup: FocusSetup
     comparison: ControllerComparison
     robustness: dict
     fixed_point: list = field(default_factory=list)
+    measured: list = field(default_factory=list)
+
+    def measured_summary(self, coherence_min: float = MEASURED_COHERENCE) -> list[dict]:
+        """Per controller: the bins where the coherence exceeds ``coherence_min``, their band and the largest
+        |measured − model| there (dB)."""
+        return [summarise_measured(m, coherence_min) for m in self.measured]
 
     def to_dict(self) -> dict:
-        """Controllers (margins, rms error, harmonics), robustness, the 16-bit study, and both designs."""
+        """Controllers (margins, rms error, harmonics), robustness, the 16-bit study, the measured |S_yp|, and both
+        designs."""
         designed = self.setup.designed
         return {**self.comparison.to_dict(), "robustness": self.robustness, "standard": self.setup.standard.to_dict(),
-                "designed": designed.to_dict() if designed else None, "fixed_point": self.fixed_point}
+                "designed": designed.to_dict() if designed else None, "fixed_point": self.fixed_point,
+                "measured_syp": self.measured_summary()}
 
     def text(self) -> str:
         """Margins, PSD at the harmonics and robustness, one line per controller and case."""
@@ -328,6 +343,7 @@ class CaseStudy:
         bound = None if self.setup.from_file else self.setup.config["designed"]["sup_max_db"]
         figures = {"fig_3_4_startup.png": self.startup.plot(), "fig_3_4_startup_fast_ramp.png": self.startup_fast_ramp.plot(),
                    "fig_4_2_syp.png": plot_syp(loop, comparison.controllers, f_rot=f_rots),
+                   "fig_4_2_measured_syp.png": plot_measured_syp(self.psd.measured, coherence_min=MEASURED_COHERENCE),
                    "fig_sup.png": plot_sup(loop, comparison.controllers, bound_db=bound),
                    "fig_jump.png": self.jump.plot()}
         for k, f in enumerate(f_rots):
@@ -348,7 +364,7 @@ class CaseStudy:
                 "startup_no_disc": self.startup_no_disc.to_dict(), "startup_fast_ramp": self.startup_fast_ramp.to_dict(),
                 "startup_fast_ramp_linear_scurve": self.startup_fast_ramp_linear.to_dict(), "jump": self.jump.to_dict(),
                 "psd": self.psd.comparison.to_dict(), "robustness": self.psd.robustness,
-                "fixed_point": self.psd.fixed_point,
+                "fixed_point": self.psd.fixed_point, "measured_syp": self.psd.measured_summary(),
                 "figures": self.figure_names(), "elapsed_s": self.elapsed_s}
 
     def markdown(self, *, figure_dir: str = ".") -> str:
@@ -361,7 +377,8 @@ class CaseStudy:
 
 
 def _figure_names(cfg: FocusConfig) -> list[str]:
-    names = ["fig_3_4_startup.png", "fig_3_4_startup_fast_ramp.png", "fig_4_2_syp.png", "fig_sup.png",
+    names = ["fig_3_4_startup.png", "fig_3_4_startup_fast_ramp.png", "fig_4_2_syp.png", "fig_4_2_measured_syp.png",
+             "fig_sup.png",
              "fig_jump.png"] + [f"fig_4_{3 + k}_psd_{f:g}hz.png" for k, f in enumerate(cfg["psd"]["f_rot_hz"])]
     return sorted(names)
 

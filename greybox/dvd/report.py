@@ -71,7 +71,7 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
         f"- **{b}** (designed): {ctrls[b]['description']}.",
     ]
     if rs:
-        lines.append(f"  Youla program {rs['solve_time_s']:.2f} s per solve (clarabel), {rs['iterations']} "
+        lines.append(f"  Youla solver {rs['solve_time_s']:.2f} s in all (clarabel), {rs['iterations']} "
                      f"iteration(s) on the Youla modulus margin; full order {rs['full_order']}; weighted-reduction "
                      f"stability measure {_fmt(rs['stability_measure'])} (< 1 guarantees closed-loop stability).")
     lines += ["", "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
@@ -104,6 +104,24 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
     for k, case in enumerate(ctrls[a]["cases"]):
         name = f"fig_4_{3 + k}_psd_{case['f_rot_hz']:g}hz.png"
         lines.append(f"\n![PSD at {case['f_rot_hz']:g} Hz]({fig(name)})")
+    meas = data.get("measured_syp") or []
+    if meas:
+        m0 = meas[0]
+        lines += ["", "## |S_yp| measured on the running loop", "",
+                  "As a drive engineer measures it: a disturbance is added to the disc's vertical position while the "
+                  f"nonlinear loop runs locked ({m0['duration_s']:g} s, FE noise on; white noise of {m0['rms_um']:g} "
+                  f"µm rms plus {m0['low_rms_um']:g} µm rms low-passed at {m0['low_corner_hz']:g} Hz, third order, so "
+                  "that the rejected low band stands above the noise), and H = P_pe/P_pp from Welch cross-spectra of "
+                  "the disturbance and e_F (divided by the S-curve's slope) is compared with the model's S_yp where "
+                  "the coherence exceeds 0.9 (`greybox.dvd.study.measured_syp`).", "",
+                  "| controller | coherent bins | band (Hz) | max / median \\|measured − model\\| (dB) | max defocus (µm) |",
+                  "|---|---|---|---|---|"]
+        for m in meas:
+            band = "—" if m["band_hz"] is None else f"{m['band_hz'][0]:.0f}–{m['band_hz'][1]:.0f}"
+            lines.append(f"| {m['controller']} | {m['bins']} of {m['of_bins']} | {band} | "
+                         f"{_fmt(m['max_abs_error_db'], '.2f')} / {_fmt(m['median_abs_error_db'], '.3f')} | "
+                         f"{m['max_abs_defocus_um']:.2f} |")
+        lines.append(f"\n![measured S_yp]({fig('fig_4_2_measured_syp.png')})")
     rob = data["robustness"]
     lines += ["", "## Robustness over the actuator's uncertainty", "",
               f"{rob['n_plants']} plants: a grid of {rob['points_per_parameter']} values per parameter over "

@@ -27,6 +27,7 @@ from .disc import Disc
 from .focus_loop import LOCKED, FocusLoop, psd_at, segment_length, smooth_start, welch_psd
 
 __all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "fixed_point_study",
+           "measured_syp", "summarise_measured", "plot_measured_syp",
            "plot_syp", "plot_sup", "plot_psd", "syp_db"]
 
 HARMONICS = 4  # f_rot and its first three harmonics
@@ -223,6 +224,104 @@ def robustness_over_actuator(loop: FocusLoop, controllers: list[RSController], r
             "points": [{**r, "phase_deg": fin(r["phase_deg"]), "gain_db": fin(r["gain_db"]), "delay_s": fin(r["delay_s"])}
                        for r in rows]})
     return out
+
+
+def measured_syp(loop: FocusLoop, controller: RSController, *, duration_s: float = 3.0, rms_um: float = 0.08,
+                 low_rms_um: float = 3.0, low_corner_hz: float = 300.0, segment: int = 8192,
+                 noise_rms_V: float = 0.002, seed: int = 0) -> dict:
+    """|S_yp| as a drive engineer measures it on the running (nonlinear) loop: a broadband disturbance p is added to
+    the disc's vertical position (the loop's output disturbance), the loop runs locked with the FE noise of a real
+    detector, and H = P_pe / P_pp from Welch cross-spectra of p and the measured e_F, divided by the S-curve's slope
+    at its zero crossing (e_F ≈ slope·Δz in the linear range), is compared with the model's S_yp. p is white noise of
+    ``rms_um`` plus white noise low-passed at ``low_corner_hz`` (third order) of ``low_rms_um``: the loop rejects
+    the low band by 40–60 dB, so it needs the larger drive to stand above the FE noise, while the residual defocus
+    stays well inside the S-curve's linear range.
+
+    Parameters
+    ----------
+    loop : FocusLoop
+        The loop.
+    controller : RSController
+        The controller in the loop.
+    duration_s : float
+        Length of the measurement.
+    rms_um, low_rms_um : float
+        RMS of the white and of the low-passed part of the disturbance.
+    low_corner_hz : float
+        Corner of the low-passed part.
+    segment : int
+        Welch segment length (Hann, 50 % overlap).
+    noise_rms_V : float
+        White FE noise.
+    seed : int
+        Seed of the disturbance and the noise.
+
+    Returns
+    -------
+    dict
+        ``f_hz``, ``measured_db``, ``model_db``, ``coherence`` (arrays on the Welch bins, 0 < f < fs/2), the model on
+        a fine log grid for plots (``model_curve_hz``, ``model_curve_db``), the controller's name and the settings.
+    """
+    from scipy.signal import coherence, csd, welch
+
+    n = int(round(duration_s / loop.Ts))
+    if n < 2 * segment:
+        raise InputError(f"measured S_yp: {n} samples hold fewer than two Welch segments of {segment}")
+    from scipy.signal import lfilter
+
+    rng = np.random.default_rng(seed)
+    a = math.exp(-2 * math.pi * low_corner_hz * loop.Ts)
+    low = lfilter([(1 - a) ** 3], np.poly([a, a, a]), rng.standard_normal(n))  # third order: little above the corner
+    p = rms_um * rng.standard_normal(n) + low_rms_um * low / max(float(np.std(low)), 1e-300)
+    run = loop.simulate(-p, main=controller, disc=Disc(deviation_um=0.0, eccentricity_um=0.0, noise_rms_V=noise_rms_V),
+                        start="locked", noise=noise_rms_V * rng.standard_normal(n))
+    y = run.e / loop.slope_V_per_um  # the defocus the FE signal reads, in µm
+    fs = 1.0 / loop.Ts
+    kw = {"fs": fs, "window": "hann", "nperseg": segment, "noverlap": segment // 2, "detrend": "constant"}
+    f, Ppy = csd(p, y, **kw)
+    _, Ppp = welch(p, **kw)
+    _, coh = coherence(p, y, **kw)
+    keep = (f > 0) & (f < fs / 2)
+    f = f[keep]
+    measured = 20 * np.log10(np.abs(Ppy[keep] / Ppp[keep]))
+    return {"controller": controller.name, "f_hz": f, "measured_db": measured,
+            "model_db": syp_db(loop, controller, f), "coherence": coh[keep], "rms_um": rms_um,
+            "low_rms_um": low_rms_um, "low_corner_hz": low_corner_hz, "duration_s": duration_s, "segment": segment,
+            "noise_rms_V": noise_rms_V, "max_abs_defocus_um": float(np.max(np.abs(run.defocus_um))),
+            "model_curve_hz": (fine := np.logspace(1, math.log10(0.999 * fs / 2), 800)),
+            "model_curve_db": syp_db(loop, controller, fine)}
+
+
+def summarise_measured(m: dict, coherence_min: float = 0.9) -> dict:
+    """A :func:`measured_syp` result in a few numbers: the bins where the coherence exceeds ``coherence_min``, their
+    band and the largest and median |measured − model| there (dB), with the measurement's settings."""
+    good = m["coherence"] > coherence_min
+    err = np.abs(m["measured_db"] - m["model_db"])[good]
+    return {"controller": m["controller"], "coherence_min": coherence_min, "bins": int(good.sum()),
+            "of_bins": int(good.size),
+            "band_hz": [float(m["f_hz"][good].min()), float(m["f_hz"][good].max())] if good.any() else None,
+            "max_abs_error_db": float(err.max()) if err.size else None,
+            "median_abs_error_db": float(np.median(err)) if err.size else None,
+            "max_abs_defocus_um": m["max_abs_defocus_um"], "duration_s": m["duration_s"], "rms_um": m["rms_um"],
+            "low_rms_um": m["low_rms_um"], "low_corner_hz": m["low_corner_hz"]}
+
+
+def plot_measured_syp(measurements: list[dict], *, ax=None, coherence_min: float = 0.9):
+    """The measured |S_yp| (dots where the coherence exceeds ``coherence_min``) over the model's (lines) for each
+    controller: the analogue of seed Fig. 4.2 as measured on a drive."""
+    fig, ax = _figure(ax)
+    for k, m in enumerate(measurements):
+        colour = f"C{k}"
+        ax.semilogx(m["model_curve_hz"], m["model_curve_db"], color=colour, label=f"{m['controller']}: model")
+        good = m["coherence"] > coherence_min
+        ax.semilogx(m["f_hz"][good], m["measured_db"][good], ".", color=colour, markersize=3,
+                    label=f"{m['controller']}: measured (coherence > {coherence_min:g})")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("|S_yp| (dB)")
+    ax.set_title("|S_yp| measured on the nonlinear loop (broadband disturbance, Welch) over the model")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    return fig
 
 
 def _figure(ax, size=(8, 4.5)):

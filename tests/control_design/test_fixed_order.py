@@ -1,0 +1,117 @@
+"""Fixed-order controller optimisation (control_design.fixed_order) on the DVD focus loop, coarse versions.
+
+References: a brute-force grid over the lead-lag's five parameters on the same coarse problem (the optimum may not be
+worse than the best grid point); scipy.signal.bilinear for the Tustin lead-lag; the Youla-and-reduction K_RS3 as the
+start that the refinement may never worsen; margins recomputed independently from R and S.
+"""
+
+import itertools
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+import scipy.signal as sig
+from conftest import DATA
+
+from control_design.fixed_order import fixed_order_design, tustin_lead_lag
+from control_design.sensitivity import Loop
+from greybox.dvd.actuator import load_actuator, uncertainty_set
+from greybox.dvd.controllers import designed_controller, standard_controller
+from greybox.dvd.focus_loop import FocusLoop
+from greybox.dvd.optics import SCurveModel
+
+HARMONICS = np.array([15.0, 30.0, 45.0, 60.0])
+
+
+@pytest.fixture(scope="module")
+def problem():
+    loop = FocusLoop(load_actuator(DATA / "dvd_focus_actuator.toml"), SCurveModel("gaussian"))
+    A, B, d = loop.design_plant()
+    Ts = loop.Ts
+    corners = [t for t in uncertainty_set(loop.actuator, {"f0_hz": 0.2, "sens_mm_per_V": 0.3}, points=2)]
+    plants = [(A, B, d)] + [loop.design_plant(t) for t in corners]
+    std = standard_controller(A, B, d, Ts)
+    ref = np.abs(Loop(A, B, d, std.controller.R, std.controller.S, Ts).response("Syp", 2 * np.pi * HARMONICS * Ts))
+    info = std.continuous
+    x_act = np.log([info["K"], *(2 * np.pi * info[k] for k in ("f_i_hz", "f_z_hz", "f_p_hz", "f_f_hz"))])
+    grid = np.logspace(2, math.log10(0.499 / Ts), 80)
+    return dict(loop=loop, plants=plants, Ts=Ts, std=std, ref=ref, x_act=x_act, grid=grid,
+                mods=[0.5] + [0.25] * (len(plants) - 1), sup=10 ** (36.2 / 20))
+
+
+def worst_ratio_db(p, R, S):
+    A, B, d = p["plants"][0]
+    syp = np.abs(Loop(A, B, d, R, S, p["Ts"]).response("Syp", 2 * np.pi * HARMONICS * p["Ts"]))
+    return float(20 * np.log10(np.max(syp / p["ref"])))
+
+
+def meets(p, R, S, grid_hz):
+    w = 2 * np.pi * grid_hz * p["Ts"]
+    for (A, B, d), dm in zip(p["plants"], p["mods"]):
+        loop = Loop(A, B, d, R, S, p["Ts"])
+        if not loop.is_stable() or np.min(np.abs(1 + loop.open_loop(w))) < dm:
+            return False
+    A, B, d = p["plants"][0]
+    return float(np.max(np.abs(Loop(A, B, d, R, S, p["Ts"]).response("Sup", w)))) <= p["sup"]
+
+
+def test_tustin_lead_lag_is_scipy_bilinear(problem):
+    p = problem
+    x = ca.SX.sym("x", 5)
+    R, S = (ca.Function("f", [x], [v]) for v in tustin_lead_lag(x, Ts=p["Ts"], prewarp_hz=2000.0))
+    np.testing.assert_allclose(np.array(R(p["x_act"])).ravel(), p["std"].controller.R, rtol=1e-10)
+    np.testing.assert_allclose(np.array(S(p["x_act"])).ravel(), p["std"].controller.S, rtol=1e-10, atol=1e-12)
+    K, wi, wz, wp, wf = np.exp(p["x_act"])
+    num = K * np.polymul([1.0, wi], [1 / wz, 1.0])
+    den = np.polymul(np.polymul([1.0, 0.0], [1 / wp, 1.0]), [1 / wf, 1.0])
+    wc = 2 * math.pi * 2000.0
+    b, a = sig.bilinear(num, den, fs=wc / math.tan(wc * p["Ts"] / 2) / 2)
+    np.testing.assert_allclose(np.array(R(p["x_act"])).ravel(), b / a[0], rtol=1e-9)
+
+
+@pytest.mark.slow
+def test_best_tuned_lead_lag_is_no_worse_than_a_brute_force_grid(problem):
+    p = problem
+    family = lambda x: tustin_lead_lag(x, Ts=p["Ts"], prewarp_hz=2000.0)  # noqa: E731
+    best = fixed_order_design(p["plants"], family, p["x_act"], Ts=p["Ts"], objective_hz=HARMONICS,
+                              reference_syp=p["ref"], modulus_min=p["mods"], sup_max=p["sup"], grid_hz=p["grid"],
+                              check_hz=p["grid"], slack=0.0)
+    assert best.feasible and meets(p, best.R, best.S, p["grid"])
+    assert best.tau_db == pytest.approx(worst_ratio_db(p, best.R, best.S), abs=1e-6)
+    # the coarse brute force: five values per parameter around the rule's tuning (± a factor 2, in logs)
+    x = ca.SX.sym("x", 5)
+    fR, fS = (ca.Function("f", [x], [v]) for v in family(x))
+    grid_best = math.inf
+    for offsets in itertools.product(np.log([0.5, 0.71, 1.0, 1.41, 2.0]), repeat=5):
+        xs = p["x_act"] + np.array(offsets)
+        R, S = np.array(fR(xs)).ravel(), np.array(fS(xs)).ravel()
+        if meets(p, R, S, p["grid"]):
+            grid_best = min(grid_best, worst_ratio_db(p, R, S))
+    assert math.isfinite(grid_best)
+    assert best.tau_db <= grid_best + 1e-6, (best.tau_db, grid_best)
+
+
+def test_refinement_of_the_designed_controller_is_never_worse(problem):
+    p = problem
+    A, B, d = p["plants"][0]
+    krs = designed_controller(A, B, d, p["Ts"], p["std"].controller).controller
+    Rp = np.polydiv(krs.R[::-1], [1.0, 1.0])[0][::-1]  # R = (1 + q⁻¹) R'
+    Sp = np.polydiv(krs.S[::-1], [-1.0, 1.0])[0][::-1]  # S = (1 − q⁻¹) S' (highest power of q⁻¹ first here)
+
+    def family(x):
+        r = x[0:3]
+        s = ca.vertcat(1, x[3:5])
+        return (ca.vertcat(r[0], r[0] + r[1], r[1] + r[2], r[2]), ca.vertcat(s[0], s[1] - s[0], s[2] - s[1], -s[2]))
+
+    x0 = np.concatenate([Rp, Sp[1:]])
+    start_ok = meets(p, krs.R, krs.S, p["grid"])
+    res = fixed_order_design(p["plants"], family, x0, Ts=p["Ts"], objective_hz=HARMONICS, reference_syp=p["ref"],
+                             modulus_min=p["mods"], sup_max=p["sup"], grid_hz=p["grid"], check_hz=p["grid"])
+    assert res.tau_db <= res.start_tau_db + 1e-12
+    assert res.start_tau_db == pytest.approx(worst_ratio_db(p, krs.R, krs.S), abs=1e-6)
+    if res.tau_db < res.start_tau_db:  # accepted: it meets every constraint, recomputed independently
+        assert res.feasible and meets(p, res.R, res.S, p["grid"])
+        assert abs(np.sum(res.S)) < 1e-12 and abs(np.polyval(res.R[::-1], -1.0)) < 1e-9  # H_S, H_R kept
+    else:
+        assert res.feasible == start_ok

@@ -29,6 +29,7 @@ from .report import case_study_markdown
 from .study import (
     ControllerComparison,
     compare_psd,
+    fair_fight,
     fixed_point_study,
     measured_syp,
     plot_measured_syp,
@@ -325,6 +326,9 @@ class CaseStudy:
         The PSD comparison and robustness.
     elapsed_s : float
         Wall time of the whole study.
+    fair_fight : dict or None
+        K_act, K_act_best, K_RS3 and its refinements under the same constraints
+        (:func:`greybox.dvd.study.fair_fight`; None when K_RS3 came from a file).
     """
 
     setup: FocusSetup
@@ -335,6 +339,7 @@ class CaseStudy:
     jump: JumpResult
     psd: PSDStudy
     elapsed_s: float
+    fair_fight: dict | None = None
 
     def figures(self) -> dict:
         """File name → matplotlib figure: the analogues of seed Figs. 3.4, 4.2, 4.3 and 4.4, |S_up| and the jump."""
@@ -365,6 +370,7 @@ class CaseStudy:
                 "startup_fast_ramp_linear_scurve": self.startup_fast_ramp_linear.to_dict(), "jump": self.jump.to_dict(),
                 "psd": self.psd.comparison.to_dict(), "robustness": self.psd.robustness,
                 "fixed_point": self.psd.fixed_point, "measured_syp": self.psd.measured_summary(),
+                "fair_fight": self.fair_fight,
                 "figures": self.figure_names(), "elapsed_s": self.elapsed_s}
 
     def markdown(self, *, figure_dir: str = ".") -> str:
@@ -436,5 +442,13 @@ def run_case_study(config_path: str | Path, controller_path: str | Path | None =
     fast_linear = setup.startup(loop=setup.loop.linearised(), ramp_rate_V_per_s=fast_rate)
     jump = setup.jump()
     psd = setup.psd(progress=progress)
-    return CaseStudy(setup, startup, no_disc, fast, fast_linear, jump, psd, elapsed_s=time.perf_counter() - t0)
+    fight = None
+    if setup.designed is not None:
+        cfg = setup.config
+        fight = fair_fight(setup.loop, setup.standard, setup.designed, cfg.uncertainty_box,
+                           points=cfg["robustness"]["points"], f_rot_hz=cfg["psd"]["f_rot_hz"],
+                           modulus_min=cfg["designed"]["modulus_margin"],
+                           box_modulus_min=cfg["designed"]["robust_modulus_margin"])
+    return CaseStudy(setup, startup, no_disc, fast, fast_linear, jump, psd, elapsed_s=time.perf_counter() - t0,
+                     fair_fight=fight)
 

@@ -104,6 +104,49 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
     for k, case in enumerate(ctrls[a]["cases"]):
         name = f"fig_4_{3 + k}_psd_{case['f_rot_hz']:g}hz.png"
         lines.append(f"\n![PSD at {case['f_rot_hz']:g} Hz]({fig(name)})")
+    ff = data.get("fair_fight")
+    if ff:
+        c = ff["constraints"]
+        byname = {x["name"]: x for x in ff["controllers"]}
+        lines += ["", "## The fair fight: the best lead-lag against the best RS3", "",
+                  "Every controller below is held to the same constraints, K_RS3's own: nominal modulus margin ≥ "
+                  f"{c['modulus_min']:g}, max |S_up| ≤ {c['sup_max_db']:.1f} dB, stable with modulus margin ≥ "
+                  f"{c['box_modulus_min']:g} on all {c['plants']} plants of the uncertainty grid (imposed on "
+                  f"{c['grid_points']} frequencies, checked on {c['check_points']} and by the closed-loop roots). "
+                  "The objective is the worst |S_yp| over the disc's harmonics relative to K_act (dB; the e_F PSD "
+                  "at a harmonic moves by the same amount). K_act_best is the standard lead-lag structure "
+                  "K(s + ω_i)/s·(1 + s/ω_z)/(1 + s/ω_p)·1/(1 + s/ω_f), Tustin, with its five parameters optimised by "
+                  f"IPOPT from the rule's tuning and {len(ff['starts']) - 1} seeded starts "
+                  f"({ff['time_s']['K_act_best']:.0f} s); K_RS3 refined optimises R', S' of K_RS3's class from the "
+                  f"Youla-and-reduction K_RS3 ({ff['time_s']['K_RS3_refined']:.1f} s; `control_design.fixed_order`). "
+                  "A Tustin lead-lag with an integrator and a roll-off is itself in K_RS3's class (real roots only), "
+                  "so the question is how much of the class each method finds.", "",
+                  "| controller | worst vs K_act (dB) | nominal ΔM / gain / phase | worst ΔM / gain / phase over "
+                  "the grid |", "|---|---|---|---|"]
+        for x in ff["controllers"]:
+            n, w = x["nominal"], x["worst"]
+            lines.append(f"| {x['name']} | {x['worst_db']:+.2f} | {n['modulus']:.3f} / {_fmt(n['gain_db'], '.1f')} dB "
+                         f"/ {_fmt(n['phase_deg'], '.1f')}° | {w['modulus']:.3f} / {_fmt(w['gain_db'], '.1f')} dB / "
+                         f"{_fmt(w['phase_deg'], '.1f')}° |")
+        lines += ["", "| f (Hz) | " + " | ".join(x["name"] for x in ff["controllers"]) + " |",
+                  "|---|" + "---|" * len(ff["controllers"])]
+        for k, f in enumerate(ff["harmonics_hz"]):
+            lines.append(f"| {f:g} | " + " | ".join(f"{x['relative_db'][k]:+.2f}" for x in ff["controllers"]) + " |")
+        if {"K_act_best", "K_RS3", "K_RS3_refined"} <= set(byname):
+            best = byname["K_act_best"]
+            gap = lambda name: min(b - r for b, r in zip(best["relative_db"], byname[name]["relative_db"]))  # noqa: E731
+            lines += ["", f"The refinement adds {ff['refinement_db']:.2f} dB at the worst harmonic. Against "
+                      f"K_act_best, K_RS3 as designed is at least {gap('K_RS3'):.2f} dB below at every harmonic and "
+                      f"K_RS3 refined at least {gap('K_RS3_refined'):.2f} dB."]
+            if "K_RS3_refined_matched" in byname:
+                m = byname["K_RS3_refined_matched"]
+                lines.append(f"Held to K_act_best's own worst-case modulus margin ({best['worst']['modulus']:.3f}), "
+                             f"the refinement is still at least {gap('K_RS3_refined_matched'):.2f} dB below it, with a "
+                             f"worst-case phase margin of {_fmt(m['worst']['phase_deg'], '.1f')}° against "
+                             f"{_fmt(best['worst']['phase_deg'], '.1f')}° but a worst-case gain margin of "
+                             f"{_fmt(m['worst']['gain_db'], '.1f')} dB against {_fmt(best['worst']['gain_db'], '.1f')} "
+                             "dB: gain and phase margins are not constraints of the program, so \"no worse "
+                             "worst-case margins\" holds for the modulus and phase margins only.")
     meas = data.get("measured_syp") or []
     if meas:
         m0 = meas[0]

@@ -27,7 +27,7 @@ from .disc import Disc
 from .focus_loop import LOCKED, FocusLoop, psd_at, segment_length, smooth_start, welch_psd
 
 __all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "fixed_point_study",
-           "measured_syp", "summarise_measured", "plot_measured_syp",
+           "measured_syp", "summarise_measured", "plot_measured_syp", "fair_fight",
            "plot_syp", "plot_sup", "plot_psd", "syp_db"]
 
 HARMONICS = 4  # f_rot and its first three harmonics
@@ -322,6 +322,101 @@ def plot_measured_syp(measurements: list[dict], *, ax=None, coherence_min: float
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
     return fig
+
+
+def _rs3_family(x):
+    """R = (1 + q⁻¹)(r0 + r1 q⁻¹ + r2 q⁻²), S = (1 − q⁻¹)(1 + s1 q⁻¹ + s2 q⁻²): the class of K_RS3 and of a Tustin
+    lead-lag with an integrator and a roll-off, x = (r0, r1, r2, s1, s2)."""
+    import casadi as ca
+
+    r, s = x[0:3], ca.vertcat(1, x[3:5])
+    return (ca.vertcat(r[0], r[0] + r[1], r[1] + r[2], r[2]), ca.vertcat(s[0], s[1] - s[0], s[2] - s[1], -s[2]))
+
+
+def fair_fight(loop: FocusLoop, standard, designed, relative: dict, *, points: int = 3, f_rot_hz=(15.0, 33.0),
+               modulus_min: float = 0.5, box_modulus_min: float = 0.29, starts: int = 4, seed: int = 0) -> dict:
+    """K_act as the rule tunes it, K_act_best, K_RS3 and K_RS3 refined, under the same constraints.
+
+    The objective is the worst |S_yp| ratio to K_act's over the disc's harmonics f_rot·1..4 (dB; the e_F PSD at a
+    harmonic moves by the same amount in the linear regime). The constraints are K_RS3's own: nominal modulus
+    margin ≥ ``modulus_min``, max |S_up| ≤ K_RS3's, modulus margin ≥ ``box_modulus_min`` and stability on every
+    plant of the uncertainty grid. K_act_best is the lead-lag K(s + ω_i)/s·(1 + s/ω_z)/(1 + s/ω_p)·1/(1 + s/ω_f)
+    (Tustin, prewarped at the rule's crossover) optimised by IPOPT from the rule's tuning and ``starts`` − 1 seeded
+    starts (each parameter × e^{±0.5}); K_RS3 refined is the same program over R', S' of K_RS3's class
+    (:func:`control_design.fixed_order.fixed_order_design`), started at the Youla-and-reduction K_RS3 and never
+    worse than it; K_RS3 refined matched is that refinement held to K_act_best's own worst-case modulus margin.
+    Margins (nominal and worst over the grid) are recomputed for each result.
+
+    Returns
+    -------
+    dict
+        ``controllers``: per controller name, R, S, ``relative_db`` per harmonic, ``worst_db``, nominal margins and
+        the worst margins over the grid; the settings; the time of each optimisation.
+    """
+    import math
+
+    from control_design.fixed_order import fixed_order_design, tustin_lead_lag
+
+    A, B, d = loop.design_plant()
+    Ts = loop.Ts
+    thetas = uncertainty_set(loop.actuator, relative, points=points)
+    plants = [(A, B, d)] + [loop.design_plant(t) for t in thetas[1:]]
+    harmonics = np.array([k * f for f in f_rot_hz for k in range(1, 5)])
+    w_h = 2 * math.pi * harmonics * Ts
+    K_act, K_rs3 = standard.controller, designed.controller
+    ref = np.abs(Loop(A, B, d, K_act.R, K_act.S, Ts).response("Syp", w_h))
+    grid = np.logspace(2, math.log10(0.499 / Ts), 150)
+    check = np.logspace(0, math.log10(0.4999 / Ts), 20000)
+    sup = float(np.max(np.abs(Loop(A, B, d, K_rs3.R, K_rs3.S, Ts).response("Sup", 2 * math.pi * check * Ts))))
+    mods = [modulus_min] + [box_modulus_min] * (len(plants) - 1)
+    common = dict(Ts=Ts, objective_hz=harmonics, reference_syp=ref, modulus_min=mods, sup_max=sup, grid_hz=grid,
+                  check_hz=check)
+    info = standard.continuous
+    x_act = np.log([info["K"], *(2 * math.pi * info[k] for k in ("f_i_hz", "f_z_hz", "f_p_hz", "f_f_hz"))])
+    rng = np.random.default_rng(seed)
+    family = lambda x: tustin_lead_lag(x, Ts=Ts, prewarp_hz=standard.crossover_hz)  # noqa: E731
+    runs = []
+    for k in range(max(1, starts)):
+        x0 = x_act if k == 0 else x_act + rng.uniform(-0.5, 0.5, 5)
+        runs.append(fixed_order_design(plants, family, x0, **common))
+    feasible = [r for r in runs if r.feasible] or runs
+    best = min(feasible, key=lambda r: r.tau_db)
+    Rp = np.polydiv(K_rs3.R[::-1], [1.0, 1.0])[0][::-1]
+    Sp = np.polydiv(K_rs3.S[::-1], [-1.0, 1.0])[0][::-1]
+    x_rs3 = np.concatenate([Rp, Sp[1:] / Sp[0]])
+    refined = fixed_order_design(plants, _rs3_family, x_rs3, **common)
+    # the same refinement held to K_act_best's own worst-case modulus margin over the grid
+    best_worst = min(loop_margins(Ap, Bp, dp, best.R, best.S, Ts).modulus for Ap, Bp, dp in plants)
+    matched_mods = [modulus_min] + [max(box_modulus_min, best_worst)] * (len(plants) - 1)
+    matched = fixed_order_design(plants, _rs3_family, x_rs3, **{**common, "modulus_min": matched_mods})
+    entries = [("K_act", K_act.R, K_act.S, "the rule (f_c, phase margin, PI zero at f_c/10)"),
+               ("K_act_best", best.R, best.S, f"lead-lag optimised from {len(runs)} starts ({best.status})"),
+               ("K_RS3", K_rs3.R, K_rs3.S, "Youla shaping and balanced reduction"),
+               ("K_RS3_refined", refined.R, refined.S, f"fixed-order refinement of K_RS3 ({refined.status})"),
+               ("K_RS3_refined_matched", matched.R, matched.S,
+                f"the refinement with K_act_best's worst-case modulus margin {best_worst:.4f} on the grid "
+                f"({matched.status})")]
+    controllers = []
+    for name, R, S, how in entries:
+        rel = 20 * np.log10(np.abs(Loop(A, B, d, R, S, Ts).response("Syp", w_h)) / ref)
+        rows = [loop_margins(Ap, Bp, dp, R, S, Ts) for Ap, Bp, dp in plants]
+        fin = lambda v: v if math.isfinite(v) else None  # noqa: E731
+        controllers.append({
+            "name": name, "how": how, "R": R.tolist(), "S": S.tolist(),
+            "relative_db": [float(v) for v in rel], "worst_db": float(np.max(rel)),
+            "nominal": {"modulus": rows[0].modulus, "gain_db": fin(rows[0].gain_db), "phase_deg": fin(rows[0].phase_deg),
+                        "delay_s": fin(rows[0].delay_s)},
+            "worst": {"stable": all(m.stable for m in rows), "modulus": min(m.modulus for m in rows),
+                      "gain_db": fin(min(m.gain_db for m in rows)), "phase_deg": fin(min(m.phase_deg for m in rows)),
+                      "delay_s": fin(min(m.delay_s for m in rows))}})
+    return {"harmonics_hz": harmonics.tolist(), "constraints": {
+                "modulus_min": modulus_min, "box_modulus_min": box_modulus_min, "sup_max_db": 20 * math.log10(sup),
+                "plants": len(plants), "grid_points": int(grid.size), "check_points": int(check.size)},
+            "starts": [{"tau_db": r.tau_db, "feasible": r.feasible, "status": r.status} for r in runs],
+            "refinement_db": refined.start_tau_db - refined.tau_db,
+            "time_s": {"K_act_best": sum(r.time_s for r in runs), "K_RS3_refined": refined.time_s,
+                       "K_RS3_refined_matched": matched.time_s},
+            "controllers": controllers}
 
 
 def _figure(ax, size=(8, 4.5)):

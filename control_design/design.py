@@ -194,8 +194,11 @@ class DesignResult:
             lines.append(f"  {c.name}: {'stable' if c.stable else 'UNSTABLE'}, modulus {c.margins.modulus:.4f}, "
                          f"delay {c.margins.delay_s:.4g} s")
             for t in c.templates:
-                lines.append(f"    {'ok  ' if t.satisfied else 'FAIL'} {t.template.label}: worst {t.worst_db:+.3f} dB "
-                             f"at {t.worst_frequency_hz:.4g} Hz")
+                bound = t.worst_value_db - t.worst_db  # the bound where the template comes closest
+                lines.append(f"    {'ok  ' if t.satisfied else 'FAIL'} {t.template.label}: |{t.template.function}| "
+                             f"{t.worst_value_db:+.2f} dB at {t.worst_frequency_hz:.4g} Hz against the bound "
+                             f"{bound:+.2f} dB there ({'margin' if t.worst_db <= 0 else 'over by'} "
+                             f"{abs(t.worst_db):.2f} dB)")
         if self.robustness:
             rb = self.robustness
             worst = rb["worst_case"]

@@ -39,11 +39,16 @@ SHARED = ROOT.parent / "shared" / "data" / "slicot_cdplayer.mat"
 
 
 
-def bench_youla(repeat):
+def example_program():
+    """The spec of data/design_example.toml and its central solution (the Youla program's data)."""
     spec = load_spec(ROOT / "data" / "design_example.toml")
     p = spec.plant
     P = desired_polynomial(spec.poles, p.Ts, p.A)
-    central, _ = CentralSolution.solve(p.A, p.B, p.delay, P, HS=spec.HS, HR=spec.HR, Ts=p.Ts)
+    return spec, CentralSolution.solve(p.A, p.B, p.delay, P, HS=spec.HS, HR=spec.HR, Ts=p.Ts)[0]
+
+
+def bench_youla(repeat):
+    spec, central = example_program()
     omega = frequency_grid(2000, lowest=1e-3, spacing="log")
     rows = []
     for solver in ("CLARABEL", "SCS"):
@@ -54,10 +59,7 @@ def bench_youla(repeat):
 
 
 def bench_cutting(repeat):
-    spec = load_spec(ROOT / "data" / "design_example.toml")
-    p = spec.plant
-    P = desired_polynomial(spec.poles, p.Ts, p.A)
-    central, _ = CentralSolution.solve(p.A, p.B, p.delay, P, HS=spec.HS, HR=spec.HR, Ts=p.Ts)
+    spec, central = example_program()
     coarse = frequency_grid(2000, lowest=1e-3, spacing="log")
     fine = frequency_grid(20000, lowest=1e-3, spacing="log")
     rows = []

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from greybox.errors import ComputationError
 from greybox.interrupt import deferred_interrupt, stop_callback
@@ -95,9 +96,11 @@ def _tau_db(plant, R, S, omega_h, reference):
     return float(20 * np.log10(np.max(a_s / p / reference)))
 
 
-def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[ca.SX, ca.SX]], x0, *, Ts: float,
-                       objective_hz, reference_syp, modulus_min: Sequence[float], sup_max: float, grid_hz,
-                       lbx=None, ubx=None, check_hz=None, max_iter: int = 300,
+def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[ca.SX, ca.SX]], x0: ArrayLike, *,
+                       Ts: float, objective_hz: ArrayLike, reference_syp: ArrayLike, modulus_min: Sequence[float],
+                       sup_max: float, grid_hz: ArrayLike,
+                       lbx: ArrayLike | None = None, ubx: ArrayLike | None = None,
+                       check_hz: ArrayLike | None = None, max_iter: int = 300,
                        slack: float = 0.01) -> FixedOrderResult:
     """Minimise the worst |S_yp(ω_h)|/ref_h over ``objective_hz`` under the margins of the module docstring.
 

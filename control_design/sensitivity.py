@@ -263,7 +263,7 @@ def margins(loop: Loop, omega: ArrayLike = None) -> Margins:
     )
 
 
-def modulus_margins(plants, R: ArrayLike, S: ArrayLike, omega: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+def modulus_margins(plants: list[tuple], R: ArrayLike, S: ArrayLike, omega: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Stability and the modulus margin ΔM = min|1 + L| of many plants with one controller, the value
     :func:`margins` reports on the same grid, at the cost of two polynomial evaluations per plant (R and S are
     evaluated once; no crossovers are refined).

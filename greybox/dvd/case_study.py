@@ -241,7 +241,7 @@ class PSDStudy:
 
 
 def setup_focus(config_path: str | Path, controller_path: str | Path | None = None, *,
-                procedure: str = "psd", progress=None) -> FocusSetup:
+                procedure: str = "psd", progress: Callable | None = None) -> FocusSetup:
     """Read a focus configuration and build the loop and its controllers.
 
     K_RS3 is designed unless a controller file replaces it or ``procedure`` runs the standard controller

@@ -29,7 +29,7 @@ K_RS3 (designed)
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -271,7 +271,7 @@ def designed_controller(A: ArrayLike, B: ArrayLike, d: int, Ts: float, standard:
                         sup_max_db: float = 36.0, youla_order: int = 60, order: int = 3, fast_pole: float = 0.3,
                         max_iterations: int = 10, check_plants: Sequence[tuple] = (),
                         robust_modulus_margin: float = 0.0, margin_step: float = 0.03,
-                        youla_method: str = "cutting", progress=None) -> RSDesign:
+                        youla_method: str = "cutting", progress: Callable[[int, int], None] | None = None) -> RSDesign:
     """K_RS3: Youla shaping around the standard loop's poles, then weighted balanced reduction to ``order``.
     ``check_plants`` are further (A, B, d) — the actuator's uncertainty set — on which the reduced controller must be
     stable with a modulus margin of at least ``robust_modulus_margin`` (0: stability only); if not, the Youla margin is

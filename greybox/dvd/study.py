@@ -12,7 +12,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,7 +22,7 @@ from greybox.errors import InputError
 from greybox.rs import RSController
 
 from .actuator import uncertainty_set
-from .controllers import loop_margins
+from .controllers import RSDesign, StandardDesign, loop_margins
 from .disc import Disc
 from .focus_loop import LOCKED, FocusLoop, psd_at, segment_length, smooth_start, welch_psd
 
@@ -168,7 +168,7 @@ def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Di
 
 
 def robustness_over_actuator(loop: FocusLoop, controllers: list[RSController], relative: dict, *,
-                             points: int = 3, harmonics_hz=()) -> dict:
+                             points: int = 3, harmonics_hz: Sequence[float] = ()) -> dict:
     """Stability, margins and robust performance of each controller at every point of the actuator's uncertainty
     grid: with ``harmonics_hz``, |S_yp| of the linearised loop at those frequencies on every plant (the e_F PSD at a
     harmonic of the disc's deviation is |S_yp|² times the deviation's line, so this is the PSD's robust version).
@@ -306,7 +306,7 @@ def summarise_measured(m: dict, coherence_min: float = 0.9) -> dict:
             "low_rms_um": m["low_rms_um"], "low_corner_hz": m["low_corner_hz"]}
 
 
-def plot_measured_syp(measurements: list[dict], *, ax=None, coherence_min: float = 0.9):
+def plot_measured_syp(measurements: list[dict], *, ax: object = None, coherence_min: float = 0.9):
     """The measured |S_yp| (dots where the coherence exceeds ``coherence_min``) over the model's (lines) for each
     controller: the analogue of seed Fig. 4.2 as measured on a drive."""
     fig, ax = _figure(ax)
@@ -333,7 +333,8 @@ def _rs3_family(x):
     return (ca.vertcat(r[0], r[0] + r[1], r[1] + r[2], r[2]), ca.vertcat(s[0], s[1] - s[0], s[2] - s[1], -s[2]))
 
 
-def fair_fight(loop: FocusLoop, standard, designed, relative: dict, *, points: int = 3, f_rot_hz=(15.0, 33.0),
+def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, relative: dict, *, points: int = 3,
+               f_rot_hz: Sequence[float] = (15.0, 33.0),
                modulus_min: float = 0.5, box_modulus_min: float = 0.29, starts: int = 4, seed: int = 0) -> dict:
     """K_act as the rule tunes it, K_act_best, K_RS3 and K_RS3 refined, under the same constraints.
 

@@ -194,6 +194,9 @@ class DesignResult:
             lines.append(f"  {c.name}: {'stable' if c.stable else 'UNSTABLE'}, modulus {c.margins.modulus:.4f}, "
                          f"delay {c.margins.delay_s:.4g} s")
             for t in c.templates:
+                if not math.isfinite(t.worst_db):  # the template's band holds no grid frequency
+                    lines.append(f"    ok   {t.template.label}: no frequency of the grid in its band")
+                    continue
                 bound = t.worst_value_db - t.worst_db  # the bound where the template comes closest
                 lines.append(f"    {'ok  ' if t.satisfied else 'FAIL'} {t.template.label}: |{t.template.function}| "
                              f"{t.worst_value_db:+.2f} dB at {t.worst_frequency_hz:.4g} Hz against the bound "

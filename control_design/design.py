@@ -216,34 +216,39 @@ class DesignResult:
         return "\n".join(lines)
 
     def plot(self, axes=None):
-        """|S_yp| and |S_up| (dB) with their templates, for the design plant and each check plant."""
+        """|S_yp| and |S_up| (dB) with their templates, for the design plant and each check plant, and a panel for
+        every other sensitivity function that has a template (the delay-margin template is on |S_yr|). Each template
+        has its own line style; the legends sit beside the axes, off the curves."""
         import matplotlib
 
+        functions = ["Syp", "Sup"] + [f for f in dict.fromkeys(t.function for t in self.spec.templates)
+                                      if f not in ("Syp", "Sup")]
         if axes is None:
             matplotlib.use("Agg", force=False)
             import matplotlib.pyplot as plt
 
-            fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 7))
+            fig, axes = plt.subplots(len(functions), 1, sharex=True, figsize=(10, 3.4 * len(functions)))
         else:
             fig = axes[0].figure
         Ts = self.spec.plant.Ts
         w = verification_grid(4000)
         f = w / (2 * math.pi * Ts)
-        for ax, function in zip(axes, ("Syp", "Sup")):
+        styles = [(":", "black"), ("-.", "dimgray"), ((0, (5, 1, 1, 1, 1, 1)), "black"), ("--", "gray"),
+                  ((0, (1, 3)), "black")]
+        for ax, function in zip(axes, functions):
             for k, c in enumerate([self.nominal, *self.checks]):
                 ax.semilogx(f, 20 * np.log10(np.abs(c.loop.response(function, w))), lw=1.6 if k == 0 else 1.0,
                             ls="-" if k == 0 else "--", label=c.name)
-            for t in self.spec.templates:
-                if t.function != function:
-                    continue
-                b = t.bound(w, Ts)
-                ax.semilogx(f, 20 * np.log10(b), color="black", lw=1.0, ls=":", label=t.label)
-            low = min(line.get_ydata().max() for line in ax.get_lines()) - 60
+            for j, t in enumerate(x for x in self.spec.templates if x.function == function):
+                ls, colour = styles[j % len(styles)]
+                with np.errstate(divide="ignore"):
+                    ax.semilogx(f, 20 * np.log10(t.bound(w, Ts)), color=colour, lw=1.3, ls=ls, label=t.label)
+            low = min(line.get_ydata()[np.isfinite(line.get_ydata())].max() for line in ax.get_lines()) - 60
             ax.set_ylim(bottom=max(ax.get_ylim()[0], low))  # notches and zeros at Nyquist would squash the plot
             ax.set_ylabel(f"|{function}| (dB)")
             ax.grid(True, which="both", alpha=0.3)
-            ax.legend(fontsize="x-small")
-        axes[1].set_xlabel("frequency (Hz)")
+            ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        axes[-1].set_xlabel("frequency (Hz)")
         axes[0].set_title(f"{self.spec.source}: nR = {self.R.size - 1}, nS = {self.S.size - 1}")
         fig.tight_layout()
         return fig

@@ -351,8 +351,9 @@ class CaseStudy:
                    "fig_4_2_measured_syp.png": plot_measured_syp(self.psd.measured, coherence_min=MEASURED_COHERENCE),
                    "fig_sup.png": plot_sup(loop, comparison.controllers, bound_db=bound),
                    "fig_jump.png": self.jump.plot()}
+        band = None if self.setup.from_file else self.setup.config["designed"]["band_hz"]
         for k, f in enumerate(f_rots):
-            figures[f"fig_4_{3 + k}_psd_{f:g}hz.png"] = plot_psd(comparison, f)
+            figures[f"fig_4_{3 + k}_psd_{f:g}hz.png"] = plot_psd(comparison, f, band_hz=band)
         return figures
 
     def figure_names(self) -> list[str]:

@@ -471,20 +471,32 @@ def plot_sup(loop: FocusLoop, controllers: list[RSController], *, bound_db: floa
     return fig
 
 
-def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax=None, f_max: float = 2000.0):
-    """e_F PSD of each controller at one rotation frequency (the analogue of seed Figs. 4.3 and 4.4)."""
+def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax: object = None, f_max: float = 2000.0,
+             band_hz: Sequence[float] | None = None):
+    """e_F PSD of each controller at one rotation frequency (the analogue of seed Figs. 4.3 and 4.4): the harmonics
+    marked and labelled (h × f_rot), the design band of K_RS3 (``band_hz``) shaded."""
     fig, ax = _figure(ax)
-    for c in comparison.controllers:
+    if band_hz is not None:
+        ax.axvspan(band_hz[0], band_hz[1], color="0.9", zorder=0,
+                   label=f"K_RS3 design band {band_hz[0]:g}–{band_hz[1]:g} Hz")
+    top = -math.inf
+    for k, c in enumerate(comparison.controllers):
         case = next(x for x in comparison.cases[c.name] if x.f_rot_hz == f_rot)
         sel = (case.f > 0) & (case.f <= f_max)
-        ax.semilogx(case.f[sel], 10 * np.log10(case.psd[sel]), lw=0.8, label=f"{c.name}: rms {case.rms_error_um:.3f} µm")
+        line, = ax.semilogx(case.f[sel], 10 * np.log10(case.psd[sel]), lw=0.8,
+                            label=f"{c.name}: rms {case.rms_error_um:.3f} µm")
         for h in case.harmonics:
-            ax.plot(h["f_hz"], h["psd_db"], "o", ms=3, color=ax.lines[-1].get_color())
+            ax.plot(h["f_hz"], h["psd_db"], "o", ms=3.5, color=line.get_color(),
+                    label=f"{c.name} at the harmonics" if h["harmonic"] == 1 else None)
+            top = max(top, h["psd_db"])
+            if k == 0:  # one label per harmonic, above the first controller's marker
+                ax.annotate(f"{h['harmonic']}×", (h["f_hz"], h["psd_db"]), textcoords="offset points",
+                            xytext=(0, 6), ha="center", fontsize=7)
     ax.set_xlabel("f (Hz)")
     ax.set_ylabel("PSD of e_F (dB re V²/Hz)")
-    ax.set_title(f"Focus error with the worst-case disc at f_rot = {f_rot:g} Hz")
+    ax.set_title(f"Focus error with the worst-case disc at f_rot = {f_rot:g} Hz (harmonics h × f_rot marked)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     return fig
 

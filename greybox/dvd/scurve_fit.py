@@ -538,8 +538,6 @@ class _KnotResiduals:
 
     def __init__(self, model: SCurveModel, dz: np.ndarray, e: np.ndarray, s: np.ndarray | None, weights, scale,
                  knots: int):
-        from scipy import sparse
-
         self.model = model
         self.free = [int(i) for i in model.parameters.free_index]
         self.scale, self.N, self.K = scale, dz.size, int(knots)
@@ -548,17 +546,8 @@ class _KnotResiduals:
         self.joint = s is not None
         self.target = np.concatenate([self.w_e * self.e] + ([] if s is None else [self.w_s * self.s]))
         self.weight = 1.0 / max(_spread(self.w_e * e) + (0.0 if s is None else _spread(self.w_s * s)), 1e-300)
-        lo, hi = float(np.min(dz)), float(np.max(dz))
-        self.nodes = np.linspace(lo, hi, self.K)
-        h = (hi - lo) / (self.K - 1)
-        u = (np.asarray(dz, float) - lo) / h
-        i = np.clip(np.floor(u).astype(np.int64), 0, self.K - 2)
-        t = u - i
-        basis = np.column_stack([2 * t**3 - 3 * t**2 + 1, (t**3 - 2 * t**2 + t) * h, -2 * t**3 + 3 * t**2,
-                                 (t**3 - t**2) * h])
-        cols = (2 * i)[:, None] + np.arange(4)[None, :]  # [v_i, v'_i, v_{i+1}, v'_{i+1}] in the interleaved vector
-        self.W = sparse.csr_matrix((basis.ravel(), cols.ravel(), np.arange(0, 4 * self.N + 1, 4)),
-                                   shape=(self.N, 2 * self.K))
+        self.nodes = np.linspace(float(np.min(dz)), float(np.max(dz)), self.K)
+        self.W = self._hermite_map(dz)
         self.WT = self.W.T.tocsr()
         self.G = (self.WT @ self.W).tocsr()  # banded: seven diagonals
         n_all = len(model.parameters)
@@ -574,6 +563,22 @@ class _KnotResiduals:
         self._state = None
 
     full = _Residuals.full
+
+    def _hermite_map(self, points: np.ndarray):
+        """The sparse len(points) × 2K matrix that maps an interleaved knot vector (v_0, v'_0, v_1, v'_1, …) to the
+        cubic Hermite interpolant at ``points``."""
+        from scipy import sparse
+
+        from .scurve_table import hermite_basis
+
+        h = self.nodes[1] - self.nodes[0]
+        u = (np.asarray(points, float) - self.nodes[0]) / h
+        i = np.clip(np.floor(u).astype(np.int64), 0, self.K - 2)
+        h00, h10, h01, h11 = hermite_basis(u - i)
+        basis = np.column_stack([h00, h10 * h, h01, h11 * h])
+        cols = (2 * i)[:, None] + np.arange(4)[None, :]  # [v_i, v'_i, v_{i+1}, v'_{i+1}] in the interleaved vector
+        return sparse.csr_matrix((basis.ravel(), cols.ravel(), np.arange(0, 4 * i.size + 1, 4)),
+                                 shape=(i.size, 2 * self.K))
 
     def _knots(self, full: np.ndarray, with_jacobian: bool):
         self._P[:] = full[None, :]
@@ -635,16 +640,11 @@ class _KnotResiduals:
         """max |interpolant − exact| over a grid eight times finer than the knots, relative to each signal's
         peak-to-peak (the larger of e_F and Σ)."""
         fine = np.linspace(self.nodes[0], self.nodes[-1], 8 * (self.K - 1) + 1)[1::2]  # between the knots
-        v = self._knots(full, False).copy()
-        h = self.nodes[1] - self.nodes[0]
-        u = (fine - self.nodes[0]) / h
-        i = np.clip(np.floor(u).astype(np.int64), 0, self.K - 2)
-        t = u - i
-        b = [2 * t**3 - 3 * t**2 + 1, (t**3 - 2 * t**2 + t) * h, -2 * t**3 + 3 * t**2, (t**3 - t**2) * h]
-        exact_e, exact_s = self.model.evaluate_signals(fine, full)
+        v = self._knots(full, False)
+        between = self._hermite_map(fine)
         worst = 0.0
-        for col, exact in ((0, exact_e), (2, exact_s)):
-            approx = b[0] * v[i, col] + b[1] * v[i, col + 1] + b[2] * v[i + 1, col] + b[3] * v[i + 1, col + 1]
+        for col, exact in zip((0, 2), self.model.evaluate_signals(fine, full)):
+            approx = between @ v[:, col : col + 2].ravel()
             worst = max(worst, float(np.max(np.abs(approx - exact)) / max(float(np.ptp(exact)), 1e-300)))
         return worst
 

@@ -26,14 +26,20 @@ from greybox.errors import ComputationError
 
 from .optics import SCurveModel
 
-__all__ = ["SCurveTable", "build_table", "table_function", "table_by_key", "TABLE_KNOTS", "TABLE_RANGE_M", "ASINH_SCALE_M",
-           "MAX_RELATIVE_ERROR"]
+__all__ = ["SCurveTable", "build_table", "table_function", "table_by_key", "hermite_basis", "TABLE_KNOTS", "TABLE_RANGE_M",
+           "ASINH_SCALE_M", "MAX_RELATIVE_ERROR"]
 
 TABLE_KNOTS = 4096
 TABLE_RANGE_M = 20e-3
 ASINH_SCALE_M = 2e-6
 MAX_RELATIVE_ERROR = 1e-6
 CHECK_REFINEMENT = 8
+
+
+def hermite_basis(t):
+    """The cubic Hermite basis at t ∈ [0, 1] of a cell: (h00, h10, h01, h11), the weights of f_i, h·f'_i, f_{i+1}
+    and h·f'_{i+1} (numpy arrays or CasADi SX alike)."""
+    return 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2
 
 
 @dataclass(frozen=True)
@@ -68,7 +74,7 @@ class SCurveTable:
         u = np.clip((np.arcsinh(np.asarray(dz, float) / a) - xi0) / h, 0.0, self.knots - 1.0)
         i = np.minimum(np.floor(u).astype(int), self.knots - 2)
         t = u - i
-        h00, h10, h01, h11 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2
+        h00, h10, h01, h11 = hermite_basis(t)
         v0, v1 = values[i], values[i + 1]
         e = h00 * v0[:, 0] + h10 * h * v0[:, 1] + h01 * v1[:, 0] + h11 * h * v1[:, 1]
         s = h00 * v0[:, 2] + h10 * h * v0[:, 3] + h01 * v1[:, 2] + h11 * h * v1[:, 3]
@@ -159,7 +165,7 @@ def _table_function(key: str) -> ca.Function:
     t = u - i
     v = gather(i)
     v0, v1 = v[:4], v[4:]
-    h00, h10, h01, h11 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2
+    h00, h10, h01, h11 = hermite_basis(t)
     e = h00 * v0[0] + h10 * h * v0[1] + h01 * v1[0] + h11 * h * v1[1]
     s = h00 * v0[2] + h10 * h * v0[3] + h01 * v1[2] + h11 * h * v1[3]
     return ca.Function(f"scurve_table_{key[:12]}", [dz], [e, s], ["dz"], ["e", "sigma"])

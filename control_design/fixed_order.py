@@ -83,10 +83,10 @@ def _cmul(a: np.ndarray, re: ca.SX, im: ca.SX) -> tuple[ca.SX, ca.SX]:
 
 def _levels(plants, R, S, omega):
     """|A S|, |A R| and |P| of every plant at ω for numeric R, S."""
+    r, s = freq_response(R, omega), freq_response(S, omega)
     out = []
     for A, B, d in plants:
         a, qb = freq_response(A, omega), freq_response(delayed(B, d), omega)
-        r, s = freq_response(R, omega), freq_response(S, omega)
         out.append((np.abs(a * s), np.abs(a * r), np.abs(a * s + qb * r)))
     return out
 

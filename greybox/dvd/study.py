@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from control_design.sensitivity import Loop
+from control_design.design import verification_grid
+from control_design.sensitivity import Loop, modulus_margins
 from greybox.errors import InputError
 from greybox.rs import RSController
 
@@ -386,8 +387,8 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     Sp = np.polydiv(K_rs3.S[::-1], [-1.0, 1.0])[0][::-1]
     x_rs3 = np.concatenate([Rp, Sp[1:] / Sp[0]])
     refined = fixed_order_design(plants, _rs3_family, x_rs3, **common)
-    # the same refinement held to K_act_best's own worst-case modulus margin over the grid
-    best_worst = min(loop_margins(Ap, Bp, dp, best.R, best.S, Ts).modulus for Ap, Bp, dp in plants)
+    # the same refinement held to K_act_best's own worst-case modulus margin over the grid (on loop_margins' grid)
+    best_worst = float(modulus_margins(plants, best.R, best.S, verification_grid())[1].min())
     matched_mods = [modulus_min] + [max(box_modulus_min, best_worst)] * (len(plants) - 1)
     matched = fixed_order_design(plants, _rs3_family, x_rs3, **{**common, "modulus_min": matched_mods})
     entries = [("K_act", K_act.R, K_act.S, "the rule (f_c, phase margin, PI zero at f_c/10)"),
@@ -479,7 +480,6 @@ def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax: object = Non
     if band_hz is not None:
         ax.axvspan(band_hz[0], band_hz[1], color="0.9", zorder=0,
                    label=f"K_RS3 design band {band_hz[0]:g}–{band_hz[1]:g} Hz")
-    top = -math.inf
     for k, c in enumerate(comparison.controllers):
         case = next(x for x in comparison.cases[c.name] if x.f_rot_hz == f_rot)
         sel = (case.f > 0) & (case.f <= f_max)
@@ -488,7 +488,6 @@ def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax: object = Non
         for h in case.harmonics:
             ax.plot(h["f_hz"], h["psd_db"], "o", ms=3.5, color=line.get_color(),
                     label=f"{c.name} at the harmonics" if h["harmonic"] == 1 else None)
-            top = max(top, h["psd_db"])
             if k == 0:  # one label per harmonic, above the first controller's marker
                 ax.annotate(f"{h['harmonic']}×", (h["f_hz"], h["psd_db"]), textcoords="offset points",
                             xytext=(0, 6), ha="center", fontsize=7)

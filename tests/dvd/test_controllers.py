@@ -37,7 +37,8 @@ def designs(loop):
 
 
 def python_control_loop_for(A, B, d, c: RSController):
-    """L(z) = z⁻ᵈ B R / (A S) of the plant (A, B, d) as a python-control TransferFunction."""
+    """L(z) = z⁻ᵈ B R / (A S) of the plant (A, B, d) as a python-control TransferFunction (q⁻¹ arrays read as
+    powers of z, equal length)."""
     num = np.convolve(np.concatenate([np.zeros(d), B]), c.R)
     den = np.convolve(A, c.S)
     n = max(num.size, den.size)
@@ -45,12 +46,8 @@ def python_control_loop_for(A, B, d, c: RSController):
 
 
 def python_control_loop(loop, c: RSController):
-    """L(z) = z⁻ᵈ B R / (A S) as a python-control TransferFunction (q⁻¹ arrays read as powers of z, equal length)."""
-    A, B, d = loop.design_plant()
-    num = np.convolve(np.concatenate([np.zeros(d), B]), c.R)
-    den = np.convolve(A, c.S)
-    n = max(num.size, den.size)
-    return control.tf(np.pad(num, (0, n - num.size)), np.pad(den, (0, n - den.size)), loop.Ts)
+    """L(z) of the loop's design plant with c (:func:`python_control_loop_for`)."""
+    return python_control_loop_for(*loop.design_plant(), c)
 
 
 @pytest.mark.filterwarnings("ignore:stability_margins:UserWarning")  # python-control picks its 'frd' method here

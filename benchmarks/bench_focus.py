@@ -62,7 +62,7 @@ def main() -> int:
 
     key = (loop.step_kind, loop.matrices()[0].shape[0], loop.delay, max(kact.R.size, kact.S.size, 2), 1)
     compiled_runner = fl._chunk_runner(key[0], *key[1:])
-    vm = fl._chunk_function(*key)
+    vm = fl.chunk_function(fl._step(*key), "focus_vm")
     fl._chunk_runner.cache_clear()
     original = fl._chunk_runner
     fl._chunk_runner = lambda *a: vm  # noqa: E731

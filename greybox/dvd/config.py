@@ -27,6 +27,7 @@ from greybox.validate import check_keys, flag, real, table
 
 from .disc import Disc
 from .focus_loop import Sequence, segment_length
+from .radial_loop import MAX_TRACKS
 
 __all__ = ["FocusConfig", "load_focus_config", "focus_config_from_dict", "SCHEMA"]
 
@@ -38,7 +39,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                "parameters": ({}, "table"), "evaluation": ("table", "choice:table|exact")},
     "disc": {"deviation_um": (500.0, "nonneg"), "harmonics": ([1.0, 0.10, 0.05, 0.025], "list"),
              "noise_rms_V": (0.002, "nonneg"), "eccentricity_um": (50.0, "nonneg"), "layer_spacing_um": (55.0, "pos"),
-             "reflectivity": ([1.0, 1.0], "pair"), "seed": (0, "int")},
+             "reflectivity": ([1.0, 1.0], "pair"), "seed": (0, "int"),
+             "eccentricity_harmonics": ([1.0, 0.05, 0.02, 0.01], "list")},
     "standard": {"crossover_hz": (2000.0, "pos"), "phase_margin_deg": (40.0, "pos"), "integrator_ratio": (10.0, "pos"),
                  "rolloff_ratio": (10.0, "pos")},
     "designed": {"band_hz": ([12.0, 140.0], "pair"), "modulus_margin": (0.5, "frac"), "sup_max_db": (36.0, "num"),
@@ -57,6 +59,23 @@ SCHEMA: dict[str, dict[str, tuple]] = {
             "fade_s": (0.05, "nonneg"), "segment_samples": (32768, "int")},
     "robustness": {"f0_hz": (0.2, "frac"), "zeta": (0.5, "frac"), "sens_mm_per_V": (0.3, "frac"), "points": (3, "int")},
     "accuracy": {"depth_of_focus_um": (0.2, "pos")},
+    # the radial (tracking) loop: same actuator form, push-pull TE, the same design chain
+    "radial": {"actuator": (None, "str"), "actuator_theta": ({}, "table"), "track_pitch_um": (0.74, "pos"),
+               "te_amplitude_V": (0.5, "pos"), "on_track_modulation": (0.3, "frac"), "te_noise_rms_V": (0.005, "nonneg"),
+               "dac_limit_V": (2.0, "pos"), "tracking_tolerance_um": (0.022, "pos")},
+    "radial_standard": {"crossover_hz": (2000.0, "pos"), "phase_margin_deg": (40.0, "pos"),
+                        "integrator_ratio": (10.0, "pos"), "rolloff_ratio": (10.0, "pos")},
+    "radial_designed": {"band_hz": ([12.0, 140.0], "pair"), "modulus_margin": (0.5, "frac"), "sup_max_db": (36.0, "num"),
+                        "youla_order": (60, "int"), "order": (3, "int"), "fast_pole": (0.3, "frac"),
+                        "robust_modulus_margin": (0.29, "nonneg"),
+                        "youla_method": ("cutting", "choice:cutting|dense")},
+    "track_capture": {"controller": ("designed", "choice:designed|standard"), "f_rot_hz": (15.0, "nonneg"),
+                      "max_crossing_speed_um_per_s": (1000.0, "pos"), "integrator_delay_s": (0.002, "nonneg"),
+                      "duration_s": (0.06, "pos"), "lock_tolerance_um": (0.05, "pos")},
+    "track_jump": {"controller": ("designed", "choice:designed|standard"), "f_rot_hz": (15.0, "nonneg"),
+                   "tracks": (10, "num"), "kick_V": (0.5, "pos"), "jump_at_s": (0.02, "pos"),
+                   "duration_s": (0.05, "pos"), "fade_s": (0.01, "nonneg"),
+                   "max_crossing_speed_um_per_s": (1000.0, "pos"), "lock_tolerance_um": (0.05, "pos")},
 }
 
 
@@ -88,6 +107,21 @@ class FocusConfig:
         return _resolve(self.base, self["loop"]["actuator"])
 
     @property
+    def radial_actuator_path(self) -> Path:
+        """The radial actuator model file ([radial] actuator).
+
+        Raises
+        ------
+        InputError
+            When the configuration names none.
+        """
+        name = self["radial"]["actuator"]
+        if name is None:
+            raise InputError(f"{self.source}: [radial] actuator is missing (the tracking actuator's model file, e.g. "
+                             "dvd_radial_actuator.toml)")
+        return _resolve(self.base, name)
+
+    @property
     def scurve_csv(self) -> Path | None:
         """The measured S-curve to fit, or None when parameters are given.
 
@@ -113,7 +147,8 @@ class FocusConfig:
         """
         d = self["disc"]
         return Disc(f_rot_hz=f_rot_hz, deviation_um=d["deviation_um"] if deviation_um is None else deviation_um,
-                    harmonics=tuple(d["harmonics"]), eccentricity_um=d["eccentricity_um"], layers=layers,
+                    harmonics=tuple(d["harmonics"]), eccentricity_um=d["eccentricity_um"],
+                    eccentricity_harmonics=tuple(d["eccentricity_harmonics"]), layers=layers,
                     layer_spacing_um=d["layer_spacing_um"], reflectivity=tuple(d["reflectivity"]),
                     noise_rms_V=d["noise_rms_V"], present=present)
 
@@ -209,6 +244,11 @@ def focus_config_from_dict(doc: Mapping, *, source: str = "<focus config>", base
         ("jump", "distance_um", lambda v: v != 0, "must be non-zero (> 0: layer 0 → 1, < 0: layer 1 → 0)"),
         ("robustness", "points", lambda v: v >= 2, "must be at least 2"),
         ("standard", "phase_margin_deg", lambda v: v < 80, "must be below 80°"),
+        ("radial_designed", "band_hz", lambda b: 0 < b[0] < b[1] < 0.5 * loop["fs_hz"], "must be 0 < f1 < f2 < fs/2"),
+        ("radial_designed", "order", lambda v: v >= 2, "must be at least 2 (H_S and H_R take one degree each)"),
+        ("radial_designed", "youla_order", lambda v: v >= 1, "must be at least 1"),
+        ("radial_standard", "phase_margin_deg", lambda v: v < 80, "must be below 80°"),
+        ("track_jump", "tracks", lambda v: v == int(v) and v != 0, "must be a non-zero whole number (< 0: inwards)"),
     ]
     for section, key, ok, text in checks:
         if not ok(sections[section][key]):
@@ -218,11 +258,19 @@ def focus_config_from_dict(doc: Mapping, *, source: str = "<focus config>", base
             ("designed", "youla_order", sections["designed"]["youla_order"], MAX_YOULA_ORDER, "a dense cone program"),
             ("designed", "order", sections["designed"]["order"], MAX_COEFFICIENTS, "controller coefficients"),
             ("disc", "harmonics", len(sections["disc"]["harmonics"]), MAX_MULTIPLICITY, "harmonics of the run-out"),
+            ("disc", "eccentricity_harmonics", len(sections["disc"]["eccentricity_harmonics"]), MAX_MULTIPLICITY,
+             "harmonics of the eccentricity"),
+            ("radial_designed", "youla_order", sections["radial_designed"]["youla_order"], MAX_YOULA_ORDER,
+             "a dense cone program"),
+            ("radial_designed", "order", sections["radial_designed"]["order"], MAX_COEFFICIENTS,
+             "controller coefficients"),
+            ("track_jump", "tracks", abs(sections["track_jump"]["tracks"]), MAX_TRACKS,
+             "tracks (a longer seek moves the sled)"),
             ("psd", "f_rot_hz", len(sections["psd"]["f_rot_hz"]), MAX_MULTIPLICITY, "one simulation each"),
             ("psd", "segment_samples", sections["psd"]["segment_samples"], MAX_SIMULATION_SAMPLES, "samples"),
             ("robustness", "points", sections["robustness"]["points"] ** (len(sections["robustness"]) - 1), MAX_PLANTS,
              "plants: points to the power of the uncertain parameters")]
-    for section in ("startup", "jump", "psd"):
+    for section in ("startup", "jump", "psd", "track_capture", "track_jump"):
         samples = sections[section]["duration_s"] * fs
         caps.append((section, "duration_s", samples, MAX_SIMULATION_SAMPLES, f"{samples:.3g} samples at fs = {fs:g} Hz"))
     for section, key, value, cap, cost in caps:

@@ -55,13 +55,12 @@ from .scurve_features import scurve_features
 from .scurve_table import build_table, table_by_key, table_function
 
 __all__ = [
-    "MODES", "FocusLoop", "Sequence", "SimulationResult", "run_python_loop", "CHUNK",
+    "MODES", "FocusLoop", "Sequence", "SimulationResult", "run_python_loop", "run_chunks", "chunk_function", "CHUNK",
 ]
 
 MODES = ("search", "armed", "peak", "capture", "locked", "kick", "coast", "brake", "reclose")
 SEARCH, ARMED, PEAK, CAPTURE, LOCKED, KICK, COAST, BRAKE, RECLOSE = range(len(MODES))
 CHUNK = 4096
-_OUTPUTS = ("e", "sigma", "z", "u", "mode")
 
 
 @dataclass(frozen=True)
@@ -212,21 +211,22 @@ def _step(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
     return ca.Function(f"focus_step_{name}", [xs, w, ps], [nxt, y], ["x", "w", "p"], ["x_next", "y"])
 
 
-def _chunk_function(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
-    """(x, w[3×CHUNK], p) ↦ (the state after the chunk, y[5×CHUNK]): the constants p go in once (not one column per
-    sample) and only the last state comes back, so a call converts no more than the chunk's signals."""
-    step = _step(kind, nx, nd, nc, layers)
-    name = f"focus_run_{kind.replace(':', '_')[:20]}_{nx}_{nd}_{nc}_{layers}"
+def chunk_function(step: ca.Function, name: str) -> ca.Function:
+    """(x, w[·×CHUNK], p) ↦ (the state after the chunk, y[·×CHUNK]) for a loop step (x, w, p) ↦ (x_next, y): the
+    constants p go in once (not one column per sample) and only the last state comes back, so a call converts no more
+    than the chunk's signals. The focus and the radial loops run their steps through it."""
     acc = step.mapaccum(f"{name}_acc", CHUNK)
-    x, w, p = ca.MX.sym("x", step.nnz_in(0)), ca.MX.sym("w", 3, CHUNK), ca.MX.sym("p", step.nnz_in(2))
+    x, w = ca.MX.sym("x", step.nnz_in(0)), ca.MX.sym("w", step.size1_in(1), CHUNK)
+    p = ca.MX.sym("p", step.nnz_in(2))
     X, Y = acc(x, w, ca.repmat(p, 1, CHUNK))
     return ca.Function(name, [x, w, p], [X[:, -1], Y], ["x", "w", "p"], ["x_last", "y"])
 
 
 @cache
 def _chunk_runner(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
-    """:func:`_chunk_function`, natively compiled."""
-    return compiled(_chunk_function(kind, nx, nd, nc, layers), optimize="-O3")
+    """The focus step's :func:`chunk_function`, natively compiled."""
+    name = f"focus_run_{kind.replace(':', '_')[:20]}_{nx}_{nd}_{nc}_{layers}"
+    return compiled(chunk_function(_step(kind, nx, nd, nc, layers), name), optimize="-O3")
 
 
 @dataclass(frozen=True)
@@ -271,6 +271,27 @@ class SimulationResult:
     def defocus_um(self) -> np.ndarray:
         """z_d − z relative to the lock point (the zero crossing of layer 0), in µm."""
         return self.zd - self.z - self.zero_crossing_um
+
+    @property
+    def error_um(self) -> np.ndarray:
+        """The loop's error in µm: the defocus (the name the radial loop's result shares).
+
+        """
+        return self.defocus_um
+
+    @property
+    def locked(self) -> np.ndarray:
+        """True where the main controller runs.
+
+        """
+        return self.mode == LOCKED
+
+    @property
+    def held(self) -> bool:
+        """The main controller ran throughout (focus never lost).
+
+        """
+        return bool(np.all(self.mode == LOCKED))
 
     def first(self, mode: int, after: int = 0) -> int | None:
         """The first sample at or after ``after`` in ``mode``, or None.
@@ -407,6 +428,25 @@ class FocusLoop:
         A0, B0, C0 = self.matrices()
         return float(C0 @ np.linalg.solve(np.eye(A0.shape[0]) - A0, B0))
 
+    # the interface the PSD comparison of greybox.dvd.study uses for either loop
+    def disturbance_um(self, disc: Disc, t: np.ndarray) -> np.ndarray:
+        """The disc's vertical deviation at times t (what this loop rejects).
+
+        """
+        return disc.vertical_deviation(t)
+
+    def disturbance_amplitudes_um(self, disc: Disc) -> np.ndarray:
+        """The vertical deviation's harmonic amplitudes.
+
+        """
+        return disc.harmonic_amplitudes_um()
+
+    def measurement_noise(self, disc: Disc, n: int, *, seed: int = 0) -> np.ndarray:
+        """The disc's FE noise.
+
+        """
+        return disc.noise(n, seed=seed)
+
     def peak_level(self, fraction: float) -> float:
         """The e_F level (loop polarity) that marks the first peak of the up-sweep."""
         f = self._features
@@ -485,7 +525,7 @@ class FocusLoop:
         A0 = self.matrices()[0]
         layers = 2 if disc.layer_reflectivities()[1] != 0 else 1
         args = (self.step_kind, A0.shape[0], self.delay, nc, layers)
-        Y = run_python_loop(_step(*args), x0, W, p) if python_loop else _run_chunks(_chunk_runner(*args), x0, W, p)
+        Y = run_python_loop(_step(*args), x0, W, p) if python_loop else run_chunks(_chunk_runner(*args), x0, W, p)
         if not np.all(np.isfinite(Y)):
             raise ComputationError("the focus-loop simulation diverged (non-finite signals)")
         t = np.arange(n) * self.Ts
@@ -494,15 +534,15 @@ class FocusLoop:
                                 sigma_threshold=seq.sigma_fraction * self._sigma_focus, controller=main.name)
 
 
-def _run_chunks(runner: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarray) -> np.ndarray:
+def run_chunks(runner: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Run the compiled chunk function over W. CasADi's buffer interface binds numpy memory to the function's inputs
     and outputs (no DM conversion, which otherwise costs more than the loop itself); plain calls where it is missing."""
     n = W.shape[1]
-    out = np.empty((len(_OUTPUTS), n))
+    out = np.empty((runner.size1_out(1), n))
     x = np.array(x0, dtype=float)
     x_next = np.empty_like(x)
-    block = np.empty((3, CHUNK), order="F")
-    y = np.empty((CHUNK, len(_OUTPUTS)))  # row-major CHUNK × 5 is CasADi's column-major 5 × CHUNK
+    block = np.empty((W.shape[0], CHUNK), order="F")
+    y = np.empty((CHUNK, runner.size1_out(1)))  # row-major CHUNK × m is CasADi's column-major m × CHUNK
     p = np.ascontiguousarray(p, dtype=float)
     evaluate = bind(runner, [x, block, p], [x_next, y])
     for start in range(0, n, CHUNK):
@@ -524,7 +564,7 @@ def _run_chunks(runner: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarra
 def run_python_loop(step: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarray) -> np.ndarray:
     """The reference: the same step called once per sample from Python (slow; for tests and benchmarks)."""
     x = ca.DM(x0)
-    out = np.empty((len(_OUTPUTS), W.shape[1]))
+    out = np.empty((step.size1_out(1), W.shape[1]))
     pd = ca.DM(p)
     for k in range(W.shape[1]):
         x, y = step(x, ca.DM(W[:, k]), pd)

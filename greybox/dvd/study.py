@@ -25,7 +25,7 @@ from greybox.rs import RSController
 from .actuator import uncertainty_set
 from .controllers import RSDesign, StandardDesign, loop_margins
 from .disc import Disc
-from .focus_loop import LOCKED, FocusLoop, psd_at, segment_length, smooth_start, welch_psd
+from .focus_loop import FocusLoop, psd_at, segment_length, smooth_start, welch_psd
 
 __all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "fixed_point_study",
            "measured_syp", "summarise_measured", "plot_measured_syp", "fair_fight",
@@ -100,16 +100,17 @@ class ControllerComparison:
 def _one_case(loop: FocusLoop, controller: RSController, disc: Disc, *, duration_s, settle_s, fade_s, segment, seed):
     n = int(round(duration_s / loop.Ts))
     t = np.arange(n) * loop.Ts
-    zd = disc.vertical_deviation(t) * smooth_start(t, fade_s)
-    run = loop.simulate(zd, main=controller, disc=disc, start="locked", noise=disc.noise(n, seed=seed))
+    zd = loop.disturbance_um(disc, t) * smooth_start(t, fade_s)
+    noise = loop.measurement_noise(disc, n, seed=seed)
+    run = loop.simulate(zd, main=controller, disc=disc, start="locked", noise=noise)
     k0 = int(round(settle_s / loop.Ts))
     if n - k0 < segment:
         raise InputError(f"[psd] duration_s − settle_s holds {n - k0} samples, fewer than one Welch segment "
                                f"({segment}); lengthen duration_s")
     e = run.e[k0:]
     f, psd = welch_psd(e, loop.Ts, segment)
-    defocus = run.defocus_um[k0:]
-    amplitudes = disc.harmonic_amplitudes_um()
+    defocus = run.error_um[k0:]
+    amplitudes = loop.disturbance_amplitudes_um(disc)
     enbw = 1.5 * (f[1] - f[0])  # Hann
     frequencies = disc.f_rot_hz * np.arange(1, HARMONICS + 1)
     gains = 10 ** (syp_db(loop, controller, frequencies) / 20)
@@ -122,7 +123,7 @@ def _one_case(loop: FocusLoop, controller: RSController, disc: Disc, *, duration
         entry["linear_prediction_db"] = 10 * math.log10(predicted**2 / 2 / enbw) if predicted > 0 else None
         harmonics.append(entry)
     return PSDCase(disc.f_rot_hz, controller.name, float(np.sqrt(np.mean(defocus**2))), float(np.max(np.abs(defocus))),
-                   harmonics, bool(np.all(run.mode == LOCKED)), f, psd)
+                   harmonics, run.held, f, psd)
 
 
 def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Disc], *, duration_s: float = 1.0,

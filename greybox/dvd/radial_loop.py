@@ -1,0 +1,901 @@
+r"""The DVD radial (tracking) loop in discrete time: push-pull tracking error, track capture and multi-track jumps.
+
+One sample k (sampling period Ts = 1/fs), lengths in µm:
+
+    y(k)    = C0 x(k)                                   radial spot position, actuator sampled exactly (ZOH)
+    δ(k)    = x_t(k) − y(k)                             the spot's offset from a track centre (x_t: the disc's
+                                                        eccentricity, :meth:`greybox.dvd.disc.Disc.radial_deviation`)
+    TE(k)   = A_TE sin(2π δ(k)/p) + n(k)                push-pull tracking error, track pitch p (0.74 µm for DVD)
+    OT(k)   = 1 + m cos(2π δ(k)/p)                      on-track signal (the RF ripple: high on a track centre)
+    S(q⁻¹) u_c(k) = R(q⁻¹) TE(k)                        the RS controller (q⁰ term first)
+    u(k)    = sat(u_base + u_c(k)),   x(k+1) = A0 x(k) + B0 u(k − d)
+
+TE is periodic in δ: linear (slope k_TE = 2π A_TE/p) only within about ±p/8 and with a stable zero every p and an
+unstable one half-way between tracks; beyond ±p/2 the loop slips to the next track. The loop's plant for design, from
+u to −TE, is q⁻ᵈ k_TE B/A, the same form as the focus loop's, so the focus controllers' design chain applies as is.
+
+The sequencer (in the same compiled step, like the focus loop's):
+
+=========  ==========================================================================================
+mode       what happens, and when it moves on
+=========  ==========================================================================================
+open       loop open at u_base; every TE zero crossing (a comparator with hysteresis ±h A_TE) restarts a
+           counter. → capture at a zero crossing on a track (OT > 1) when the last half-track took at least
+           n_min samples, i.e. when the tracks pass at most at ``max_crossing_speed`` = (p/2)/(n_min Ts)
+capture    capture controller (the standard lead-lag without its integrator); → locked after the delay
+locked     the main controller, integrator on; a jump command → kick
+kick       u_base + u_ff + kick (u_base takes the last closed-loop output, u_ff the eccentricity
+           feedforward from then on) until N zero crossings (half-way for an N-track jump) → brake, or
+           for the samples that bring the actuator to ``max_jump_speed`` (its step response) → coast
+coast      u_base + u_ff + a speed hold (P-control of the crossing speed to ``max_jump_speed``, full kick
+           at a quarter below it) until the distance counted, the delay's travel and the calibrated braking
+           distance make N tracks → brake
+brake      u_base + u_ff − g·kick for T_b samples: after a short kick, g and T_b stop the spot on the target
+           from the half-way crossing's instant (delay and comparator offset removed); after a coast the
+           calibrated brake (g = 1) → capture when the count says the spot is within half a track of the
+           target (2N − 1 or more crossings) and on the near half of a track (OT > 1); → reclose otherwise
+reclose    u_base + u_ff; → capture as soon as the spot is on the near half of a track (OT > 1)
+=========  ==========================================================================================
+
+From the command on, u also holds the actuator's spring at the distance counted so far (c crossings: c·(p/2)/K_dc,
+K_dc the actuator's DC gain, which the drive knows from its calibration): without it a 50-track coast (37 µm) would
+be braked by the spring's 2 m/s².
+
+:func:`run_track_capture` and :func:`run_track_jump` judge the runs from the signals: which track the spot ends on,
+how many tracks it slipped after closing, the settling time within a tolerance of the track centre.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cache, cached_property
+
+import casadi as ca
+import numpy as np
+
+from greybox.compiled import compiled
+from greybox.errors import ComputationError, InputError
+from greybox.rs import RSController
+from greybox.statespace import ParametricStateSpace
+from greybox.validate import real
+
+from .disc import Disc
+from .focus_loop import _Layout, chunk_function, run_chunks, run_python_loop, smooth_start
+
+__all__ = ["RADIAL_MODES", "PushPull", "RadialSequence", "RadialLoop", "RadialResult", "TrackCaptureResult",
+           "TrackJumpResult", "run_track_capture", "run_track_jump", "plot_radial_trace", "MAX_TRACKS"]
+
+RADIAL_MODES = ("open", "capture", "locked", "kick", "coast", "brake", "reclose")
+OPEN, CAPTURE, LOCKED, KICK, COAST, BRAKE, RECLOSE = range(len(RADIAL_MODES))
+MAX_TRACKS = 500  # a longer seek moves the sled; 500 tracks = 370 µm, about the actuator's reach at the DAC limit
+
+
+@dataclass(frozen=True)
+class PushPull:
+    """The push-pull tracking-error detector: TE = A_TE sin(2π δ/p), OT = 1 + m cos(2π δ/p).
+
+    Parameters
+    ----------
+    pitch_um : float
+        Track pitch p (0.74 µm for DVD, 1.6 µm for CD).
+    amplitude_V : float
+        A_TE, the peak TE (after the normalising gain of the drive's front end).
+    on_track_modulation : float
+        m in (0, 1): the RF ripple's depth (the on-track signal tells stable zero crossings from unstable ones).
+    noise_rms_V : float
+        White TE noise at the sampling rate.
+    hysteresis : float
+        The zero-crossing comparator's hysteresis, a fraction of A_TE: TE must pass ±hysteresis·A_TE for a crossing
+        to count, so that noise around a track centre is not counted as tracks.
+
+    Raises
+    ------
+    InputError
+        When a value is out of range.
+    """
+
+    pitch_um: float = 0.74
+    amplitude_V: float = 0.5
+    on_track_modulation: float = 0.3
+    noise_rms_V: float = 0.005
+    hysteresis: float = 0.2
+
+    def __post_init__(self):
+        if not 0 < self.hysteresis < 1:
+            raise InputError(f"the TE comparator's hysteresis must be between 0 and 1 (of A_TE), got {self.hysteresis!r}")
+        real(self.pitch_um, "track_pitch_um", positive=True)
+        real(self.amplitude_V, "te_amplitude_V", positive=True)
+        real(self.noise_rms_V, "te_noise_rms_V", nonnegative=True)
+        if not 0 < self.on_track_modulation < 1:
+            raise InputError(f"on_track_modulation must be between 0 and 1, got {self.on_track_modulation!r}")
+
+    @property
+    def slope_V_per_um(self) -> float:
+        """k_TE = 2π A_TE / p, the slope at a track centre."""
+        return 2 * math.pi * self.amplitude_V / self.pitch_um
+
+    def evaluate(self, delta_um) -> tuple[np.ndarray, np.ndarray]:
+        """(TE, OT) at the offsets δ (µm), without noise.
+
+        """
+        phase = 2 * math.pi * np.asarray(delta_um, float) / self.pitch_um
+        return self.amplitude_V * np.sin(phase), 1 + self.on_track_modulation * np.cos(phase)
+
+    def noise(self, n: int, *, seed: int = 0) -> np.ndarray:
+        """n samples of TE noise (V), reproducible for a seed (a different stream from the focus noise's)."""
+        if self.noise_rms_V <= 0:
+            return np.zeros(int(n))
+        return np.random.default_rng([seed, 1]).normal(0.0, self.noise_rms_V, size=int(n))
+
+
+@dataclass(frozen=True)
+class RadialSequence:
+    """Thresholds and timings of the radial sequencer.
+
+    Attributes
+    ----------
+    max_crossing_speed_um_per_s : float
+        Close the loop only when the tracks pass the spot at most this fast (measured from the TE zero crossings).
+    integrator_delay_s : float
+        Time in capture before the main controller (integrator on) takes over.
+    kick_V : float
+        The jump's kick, signed (> 0 moves the spot outwards, to larger y); 0 for no jump.
+    tracks : int
+        Tracks to jump.
+    max_jump_speed_um_per_s : float
+        The kick gives way to a coast at this speed (8 mm/s: a half-track lasts 4 samples at 88.2 kHz; counting
+        needs at least 3, checked by :meth:`RadialLoop.simulate`).
+    """
+
+    max_crossing_speed_um_per_s: float = 1000.0
+    integrator_delay_s: float = 2e-3
+    kick_V: float = 0.0
+    tracks: int = 0
+    max_jump_speed_um_per_s: float = 8000.0
+
+    def __post_init__(self):
+        real(self.max_crossing_speed_um_per_s, "max_crossing_speed_um_per_s", positive=True)
+        real(self.integrator_delay_s, "integrator_delay_s", nonnegative=True)
+        real(self.max_jump_speed_um_per_s, "max_jump_speed_um_per_s", positive=True)
+        if not 0 <= self.tracks <= MAX_TRACKS or self.tracks != int(self.tracks):
+            raise InputError(f"tracks must be a whole number from 0 to {MAX_TRACKS} (longer seeks move the sled), "
+                             f"got {self.tracks!r}")
+
+
+def _layouts(nx: int, nd: int, nc: int):
+    h = nc - 1
+    state = _Layout([("x", nx), ("ubuf", nd), ("eh", h), ("uh", h), ("mode", 1), ("timer", 1), ("side", 1),
+                     ("te_prev", 1), ("frac", 1), ("since", 1), ("interval", 1), ("count", 1), ("kick_len", 1),
+                     ("brake_gain", 1), ("ubase", 1)])
+    const = _Layout([("A0", nx * nx), ("B0", nx), ("C0", nx), ("amp", 1), ("wavenumber", 1), ("m", 1), ("Rc", nc),
+                     ("Sc", nc), ("Rm", nc), ("Sm", nc), ("n_min", 1), ("n_accel", 1), ("n_brake", 1), ("n_int", 1),
+                     ("u_limit", 1), ("kick", 1), ("half", 1), ("hysteresis", 1), ("te_dir", 1), ("hold", 1),
+                     ("half_pitch_per_Ts", 1), ("speed_ref", 1), ("speed_gain", 1), ("half_pitch", 1), ("h_off", 1),
+                     ("Ts", 1), ("delay", 1), ("d_brake", 1)])
+    return state, const
+
+
+@cache
+def _step(linear: bool, nx: int, nd: int, nc: int) -> ca.Function:
+    state, const = _layouts(nx, nd, nc)
+    xs, w, ps = ca.SX.sym("x", state.size), ca.SX.sym("w", 4), ca.SX.sym("p", const.size)
+    X, P = state.views(xs), const.views(ps)
+    xt, noise, command, ff = w[0], w[1], w[2], w[3]
+    y = ca.dot(P["C0"], X["x"])
+    phase = P["wavenumber"] * (xt - y)
+    if linear:  # the tangent at a track centre, always on track
+        te, ot = P["amp"] * phase, 1 + P["m"]
+    else:
+        te, ot = P["amp"] * ca.sin(phase), 1 + P["m"] * ca.cos(phase)
+    te_meas = te + noise
+    # a comparator with hysteresis: noise around a zero is not a crossing. A jump's command sets it to the sign TE
+    # takes as the spot leaves its track, so that the track it starts on is not counted
+    side_before = ca.if_else(ca.logic_and(X["mode"] == LOCKED, command > 0.5), P["te_dir"], X["side"])
+    side = ca.if_else(te_meas > P["hysteresis"], 1, ca.if_else(te_meas < -P["hysteresis"], -1, side_before))
+    crossing = side != side_before
+    # the crossing's instant within the sample, by linear interpolation of TE to the comparator's level: the
+    # intervals (and the speed read from them) are then not quantised to whole samples
+    level = side * P["hysteresis"]
+    frac = ca.if_else(crossing, ca.fmin(ca.fmax((level - X["te_prev"]) / (te_meas - X["te_prev"] + 1e-300), 0), 1),
+                      X["frac"])
+    interval = ca.if_else(crossing, X["since"] + 1 + frac - X["frac"], X["interval"])
+    since = ca.if_else(crossing, 0, X["since"] + 1)
+    slow_close = ca.logic_and(ca.logic_and(crossing, ot > 1), interval >= P["n_min"])
+    mode, timer = X["mode"], X["timer"]
+    is_ = lambda m: mode == m  # noqa: E731
+    jumping = ca.logic_or(ca.logic_or(is_(KICK), is_(COAST)), ca.logic_or(is_(BRAKE), is_(RECLOSE)))
+    count = ca.if_else(jumping, X["count"] + crossing, 0)
+    # coast → brake when the distance travelled (the counted crossings, each p/2 on from the comparator's offset
+    # h_off, plus the speed times the time since the last one), the delay's travel and the calibrated braking
+    # distance reach the N tracks
+    speed = P["half_pitch_per_Ts"] / ca.fmax(interval, 1)  # µm per second from the last two crossings
+    travelled = count * P["half_pitch"] + P["h_off"] + speed * (since + 1 - frac) * P["Ts"]
+    coast_done = travelled + speed * P["delay"] * P["Ts"] + P["d_brake"] >= 2 * P["half"] * P["half_pitch"]
+    new_mode = ca.if_else(is_(OPEN), ca.if_else(slow_close, CAPTURE, OPEN),
+               ca.if_else(is_(CAPTURE), ca.if_else(timer >= P["n_int"] - 1, LOCKED, CAPTURE),
+               ca.if_else(is_(LOCKED), ca.if_else(command > 0.5, KICK, LOCKED),
+               ca.if_else(is_(KICK), ca.if_else(count >= P["half"], BRAKE,
+                                                 ca.if_else(timer >= P["n_accel"] - 1, COAST, KICK)),
+               ca.if_else(is_(COAST), ca.if_else(coast_done, BRAKE, COAST),
+               ca.if_else(is_(BRAKE), ca.if_else(timer >= X["kick_len"] - 1,
+                                                 ca.if_else(ca.logic_and(count >= 2 * P["half"] - 1, ot > 1),
+                                                            CAPTURE, RECLOSE), BRAKE),
+               ca.if_else(ot > 1, CAPTURE, RECLOSE)))))))
+    # a short jump brakes at half-way: the kick's force has acted for T_k samples, but only for T_half when the spot
+    # passed half-way (the crossing's instant, less the delay, less the comparator's offset h_off), so a brake of
+    # T_b = 2 T_half²/T_k − T_k samples at T_k/T_b times the kick stops the spot on the target. After a coast the
+    # brake is the calibrated one (n_brake samples at the kick).
+    t_k = timer + 1
+    t_half = (t_k - (1 - frac) - P["delay"]) * ca.sqrt(P["half"] * P["half_pitch"]
+                                                       / (P["half"] * P["half_pitch"] + P["h_off"]))
+    t_b = ca.fmax(ca.floor((2 * t_half**2 / t_k - t_k) + 0.5), 1)
+    short_brake = ca.logic_and(is_(KICK), new_mode == BRAKE)
+    kick_len = ca.if_else(short_brake, t_b, ca.if_else(ca.logic_and(is_(COAST), new_mode == BRAKE), P["n_brake"],
+                                                       X["kick_len"]))
+    brake_gain = ca.if_else(short_brake, t_k / t_b, ca.if_else(ca.logic_and(is_(COAST), new_mode == BRAKE), 1,
+                                                               X["brake_gain"]))
+    closed = ca.logic_or(new_mode == CAPTURE, new_mode == LOCKED)
+    # at the kick, u_base takes the last closed-loop output less the feedforward, which goes on adding to u
+    # and the spring's pull at the distance counted so far is compensated (half a track per crossing), kept in
+    # u_base when the loop closes
+    spring = P["hold"] * count
+    ubase = ca.if_else(ca.logic_and(is_(LOCKED), new_mode == KICK), X["ubase"] + X["uh"][0] - ff,
+                       ca.if_else(ca.logic_and(jumping, new_mode == CAPTURE), X["ubase"] + spring, X["ubase"])) + ff
+    ubase_open = ubase + spring
+    e_all = ca.vertcat(te_meas, X["eh"])
+    R = ca.if_else(new_mode == CAPTURE, P["Rc"], P["Rm"])
+    S = ca.if_else(new_mode == CAPTURE, P["Sc"], P["Sm"])
+    uc = (ca.dot(R, e_all) - ca.dot(S[1:], X["uh"])) / S[0]
+    # coast: hold the speed the kick reached, measured from the crossing interval (P-control, at most ±kick)
+    hold_speed = ca.fmin(ca.fmax(P["speed_gain"] * (P["speed_ref"] - speed), -1), 1) * P["kick"]
+    u_open = ca.if_else(new_mode == KICK, ubase_open + P["kick"],
+                        ca.if_else(new_mode == BRAKE, ubase_open - brake_gain * P["kick"],
+                                   ca.if_else(new_mode == COAST, ubase_open + hold_speed, ubase_open)))
+    u = ca.fmin(ca.fmax(ca.if_else(closed, ubase + uc, u_open), -P["u_limit"]), P["u_limit"])
+    uc_applied = ca.if_else(closed, u - ubase, 0)
+    ubase = ubase - ff  # the state keeps u_base without the feedforward
+    if nd > 0:
+        applied = X["ubuf"][0]
+        ubuf = ca.vertcat(X["ubuf"][1:nd], u) if nd > 1 else u
+    else:
+        applied, ubuf = u, ca.SX(0, 1)
+    x_next = ca.mtimes(ca.reshape(P["A0"], nx, nx), X["x"]) + P["B0"] * applied
+    nxt = ca.vertcat(x_next, ubuf, e_all[:-1], ca.vertcat(uc_applied, X["uh"])[:-1], new_mode,
+                     ca.if_else(new_mode == mode, timer + 1, 0), side, te_meas, frac, since, interval, count,
+                     kick_len, brake_gain, ubase)
+    out = ca.vertcat(te_meas, ot, y, u, new_mode)
+    name = f"{'linear' if linear else 'pushpull'}_{nx}_{nd}_{nc}"
+    return ca.Function(f"radial_step_{name}", [xs, w, ps], [nxt, out], ["x", "w", "p"], ["x_next", "y"])
+
+
+@cache
+def _runner(linear: bool, nx: int, nd: int, nc: int) -> ca.Function:
+    name = f"radial_run_{'linear' if linear else 'pushpull'}_{nx}_{nd}_{nc}"
+    return compiled(chunk_function(_step(linear, nx, nd, nc), name), optimize="-O3")
+
+
+@dataclass(frozen=True)
+class RadialResult:
+    """Signals of one radial run, per sample.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Time in seconds.
+    e, on_track : numpy.ndarray
+        TE (V, with noise) and the on-track signal OT.
+    y, xt : numpy.ndarray
+        Spot and track (eccentricity) positions in µm.
+    u : numpy.ndarray
+        The DAC output in volts.
+    mode : numpy.ndarray
+        The sequencer's mode index (see ``RADIAL_MODES``).
+    Ts, pitch_um : float
+        Sampling period and track pitch.
+    controller : str
+        The main controller's name.
+    """
+
+    t: np.ndarray
+    e: np.ndarray
+    on_track: np.ndarray
+    y: np.ndarray
+    xt: np.ndarray
+    u: np.ndarray
+    mode: np.ndarray
+    Ts: float
+    pitch_um: float
+    controller: str = ""
+
+    @property
+    def offset_um(self) -> np.ndarray:
+        """δ = x_t − y: the spot's offset from the track the run started on (µm)."""
+        return self.xt - self.y
+
+    @property
+    def track(self) -> np.ndarray:
+        """The index of the nearest track centre, relative to the start track (δ ≈ −track·p)."""
+        return -np.round(self.offset_um / self.pitch_um).astype(int)
+
+    @property
+    def error_um(self) -> np.ndarray:
+        """The tracking error: the spot's distance from the nearest track centre (µm, in [−p/2, p/2])."""
+        return self.offset_um + self.track * self.pitch_um
+
+    @property
+    def locked(self) -> np.ndarray:
+        """True where the main controller runs."""
+        return self.mode == LOCKED
+
+    @property
+    def held(self) -> bool:
+        """The main controller ran throughout and the spot stayed on the track it started on (no slip).
+
+        """
+        return bool(np.all(self.mode == LOCKED) and np.all(self.track == self.track[0]))
+
+    def first(self, mode: int, after: int = 0) -> int | None:
+        """The first sample at or after ``after`` in ``mode``, or None.
+
+        """
+        hits = np.nonzero(self.mode[after:] == mode)[0]
+        return int(hits[0]) + after if hits.size else None
+
+
+@dataclass
+class RadialLoop:
+    """Radial actuator (sampled at the loop's Ts, with its computation delay), push-pull detector and DAC limit.
+
+    Parameters
+    ----------
+    actuator : ParametricStateSpace
+        Continuous-time tracking actuator sampled by exact ZOH, voltage in, radial position (µm) out; its ``delay`` is
+        the computation delay in samples.
+    detector : PushPull
+        The tracking-error detector.
+    u_limit_V : float
+        DAC saturation.
+    linear : bool
+        Replace TE by its tangent at the track centre (and OT by its on-track value).
+
+    Raises
+    ------
+    InputError
+        When the actuator is not SISO or the limit is not positive.
+    """
+
+    actuator: ParametricStateSpace
+    detector: PushPull = field(default_factory=PushPull)
+    u_limit_V: float = 2.0
+    linear: bool = False
+
+    def __post_init__(self):
+        if not self.actuator.is_siso:
+            raise InputError("the radial actuator must be SISO")
+        if not self.u_limit_V > 0:
+            raise InputError(f"u_limit_V must be positive, got {self.u_limit_V!r}")
+
+    @property
+    def Ts(self) -> float:
+        """The sampling period, 1/fs.
+
+        """
+        return self.actuator.Ts
+
+    @property
+    def delay(self) -> int:
+        """The computation delay in samples.
+
+        """
+        return self.actuator.delay
+
+    @property
+    def slope_V_per_um(self) -> float:
+        """k_TE, the TE slope at a track centre.
+
+        """
+        return self.detector.slope_V_per_um
+
+    def linearised(self) -> RadialLoop:
+        """The same loop with TE replaced by its tangent at the track centre."""
+        return RadialLoop(self.actuator, self.detector, self.u_limit_V, True)
+
+    @cached_property
+    def _sampled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        m = self.actuator.discrete_matrices()
+        return np.asarray(m.A), np.asarray(m.B).ravel(), np.asarray(m.C).ravel()
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A0, B0 (1-D), C0 (1-D) of the actuator sampled at Ts.
+
+        """
+        return self._sampled
+
+    def design_plant(self, theta: dict | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+        """(A, B, d) of the loop q⁻ᵈ k_TE B/A from u to −TE (B with the q⁰ term first), at actuator θ."""
+        A, B = self.actuator.siso_polynomials(theta)
+        return np.asarray(A, float), np.asarray(B, float) * self.slope_V_per_um, self.delay
+
+    def dc_gain_um_per_V(self) -> float:
+        """The actuator's DC gain, µm per volt.
+
+        """
+        A0, B0, C0 = self.matrices()
+        return float(C0 @ np.linalg.solve(np.eye(A0.shape[0]) - A0, B0))
+
+    def kick_brake_calibration(self, speed_um_per_s: float, kick_V: float) -> tuple[int, int, float]:
+        """(n_accel, n_brake, d_brake): the samples of a constant ``kick_V`` that bring the actuator from rest to
+        ``speed_um_per_s``, the samples of −``kick_V`` that stop it again from there, and the distance (µm) it
+        travels meanwhile, counted from the first braked sample; from its exact sampled response (the drive's
+        calibration of its actuator). (10⁶, 10⁶, 0) when the kick never reaches the speed."""
+        if kick_V == 0:
+            return 10**6, 10**6, 0.0
+        A0, B0, C0 = self.matrices()
+        x, prev, n_accel, y0, k = np.zeros_like(B0), 0.0, None, 0.0, 0
+        u = abs(kick_V)
+        while k < 40000:
+            k += 1
+            x = A0 @ x + B0 * (u if n_accel is None else -u)
+            y = float(C0 @ x)
+            v = (y - prev) / self.Ts
+            if n_accel is None and v >= speed_um_per_s:
+                n_accel, y0, k = k, y, 0
+            elif n_accel is not None and v <= 0:
+                return n_accel, k, float(prev - y0)
+            prev = y
+        return 10**6, 10**6, 0.0
+
+    # the interface the PSD comparison of greybox.dvd.study uses for either loop
+    def disturbance_um(self, disc: Disc, t: np.ndarray) -> np.ndarray:
+        """The disc's eccentricity at times t (what this loop rejects).
+
+        """
+        return disc.radial_deviation(t)
+
+    def disturbance_amplitudes_um(self, disc: Disc) -> np.ndarray:
+        """The eccentricity's harmonic amplitudes.
+
+        """
+        return disc.eccentricity_amplitudes_um()
+
+    def measurement_noise(self, disc: Disc, n: int, *, seed: int = 0) -> np.ndarray:
+        """TE noise (the detector's; the disc's FE noise is the focus loop's).
+
+        """
+        return self.detector.noise(n, seed=seed)
+
+    def simulate(self, xt_um: np.ndarray, *, main: RSController, capture: RSController | None = None,
+                 sequence: RadialSequence | None = None, disc: Disc | None = None, start: str = "locked",
+                 noise: np.ndarray | None = None, commands: np.ndarray | None = None,
+                 feedforward: np.ndarray | None = None, python_loop: bool = False) -> RadialResult:
+        """Run the loop over the track position ``xt_um`` (one value per sample; the disc's eccentricity).
+
+        ``start = "locked"`` starts closed with the main controller, the spot at rest on the track under it;
+        ``"open"`` starts with the loop open and the lens at rest at 0 V, waiting for a slow track crossing.
+        ``commands`` holds 1 at the samples where a jump starts; ``feedforward`` (V per sample) is added to u from the
+        first jump on (the eccentricity feedforward of :func:`run_track_jump`); ``disc`` is accepted for the focus
+        loop's signature (the track position is all the radial loop needs). ``python_loop`` runs the same step once
+        per sample.
+        """
+        seq = sequence or RadialSequence()
+        capture = capture or main
+        for c in (main, capture):
+            if abs(c.Ts - self.Ts) > 1e-9 * self.Ts:
+                raise InputError(f"controller {c.name} has Ts = {c.Ts:g} s, the loop {self.Ts:g} s")
+        xt = np.asarray(xt_um, dtype=float).ravel()
+        n = xt.size
+        if n == 0 or not np.all(np.isfinite(xt)):
+            raise InputError("the track position must be a non-empty array of finite numbers")
+        noise = np.zeros(n) if noise is None else np.asarray(noise, float).ravel()
+        commands = np.zeros(n) if commands is None else np.asarray(commands, float).ravel()
+        ff = np.zeros(n) if feedforward is None else np.asarray(feedforward, float).ravel()
+        if noise.size != n or commands.size != n or ff.size != n:
+            raise InputError(f"noise, commands and feedforward must have {n} samples like the track position")
+        if not np.all(np.isfinite(ff)):
+            raise InputError("the feedforward must be finite")
+        if start not in ("locked", "open"):
+            raise InputError(f"start must be 'locked' or 'open', got {start!r}")
+        nc = max(main.R.size, main.S.size, capture.R.size, capture.S.size, 2)
+        A0, B0, C0 = self.matrices()
+        nx = A0.shape[0]
+        state, const = _layouts(nx, self.delay, nc)
+        pad = lambda v: np.pad(np.asarray(v, float), (0, nc - np.size(v)))  # noqa: E731
+        det = self.detector
+        n_min = (det.pitch_um / 2) / seq.max_crossing_speed_um_per_s / self.Ts
+        if (det.pitch_um / 2) / seq.max_jump_speed_um_per_s / self.Ts < 3:
+            raise InputError(f"max_jump_speed_um_per_s = {seq.max_jump_speed_um_per_s:g}: a half-track would pass in "
+                             f"fewer than 3 samples, too fast to count the tracks (at most "
+                             f"{det.pitch_um / 6 / self.Ts:.0f} µm/s at this fs and pitch)")
+        n_accel, n_brake, d_brake = self.kick_brake_calibration(seq.max_jump_speed_um_per_s, seq.kick_V)
+        p = const.pack(A0=A0.ravel(order="F"), B0=B0, C0=C0, amp=det.amplitude_V,
+                       n_accel=n_accel, n_brake=n_brake,
+                       wavenumber=2 * math.pi / det.pitch_um, m=det.on_track_modulation, Rc=pad(capture.R),
+                       Sc=pad(capture.S), Rm=pad(main.R), Sm=pad(main.S), n_min=n_min,
+                       n_int=max(1, int(round(seq.integrator_delay_s / self.Ts))), u_limit=self.u_limit_V,
+                       kick=seq.kick_V, half=max(1, int(seq.tracks)), hysteresis=det.hysteresis * det.amplitude_V,
+                       te_dir=-np.sign(seq.kick_V * self.dc_gain_um_per_V()) or 1.0,
+                       hold=np.sign(seq.kick_V) * (det.pitch_um / 2) / abs(self.dc_gain_um_per_V()),
+                       half_pitch_per_Ts=det.pitch_um / 2 / self.Ts, speed_ref=seq.max_jump_speed_um_per_s,
+                       speed_gain=4.0 / seq.max_jump_speed_um_per_s, half_pitch=det.pitch_um / 2,
+                       h_off=det.pitch_um * math.asin(det.hysteresis) / (2 * math.pi), Ts=self.Ts,
+                       delay=self.delay, d_brake=d_brake)
+        u0 = float(xt[0]) / self.dc_gain_um_per_V() if start == "locked" else 0.0
+        x0 = np.linalg.solve(np.eye(nx) - A0, B0 * u0)
+        te0 = float(det.evaluate(xt[0] - C0 @ x0)[0])
+        side0 = 1.0 if te0 >= 0 else -1.0
+        s0 = state.pack(x=x0, ubuf=np.full(self.delay, u0), eh=np.zeros(nc - 1), uh=np.zeros(nc - 1),
+                        mode=LOCKED if start == "locked" else OPEN, timer=0, side=side0, te_prev=te0, frac=0, since=0, interval=0,
+                        count=0, kick_len=0, brake_gain=1, ubase=u0)
+        first = np.flatnonzero(commands > 0.5)
+        ff = np.where(np.arange(n) >= (first[0] if first.size else n), ff, 0.0)
+        W = np.vstack([xt, noise, commands, ff])
+        args = (bool(self.linear), nx, self.delay, nc)
+        Y = run_python_loop(_step(*args), s0, W, p) if python_loop else run_chunks(_runner(*args), s0, W, p)
+        if not np.all(np.isfinite(Y)):
+            raise ComputationError("the radial-loop simulation diverged (non-finite signals)")
+        return RadialResult(t=np.arange(n) * self.Ts, e=Y[0], on_track=Y[1], y=Y[2], xt=xt, u=Y[3],
+                            mode=Y[4].astype(int), Ts=self.Ts, pitch_um=det.pitch_um, controller=main.name)
+
+
+def _settled(result: RadialResult, tolerance_um: float, after: int) -> int | None:
+    """The first sample after ``after`` from which the loop is closed, on one track and within ``tolerance_um`` of
+    its centre to the end (which must be locked); None otherwise."""
+    closed = (result.mode == LOCKED) | (result.mode == CAPTURE)
+    ok = closed & (np.abs(result.error_um) <= tolerance_um) & (result.track == result.track[-1])
+    ok[:after] = False
+    if not ok[-1] or result.mode[-1] != LOCKED:
+        return None
+    bad = np.nonzero(~ok)[0]
+    return int(bad[-1]) + 1 if bad.size else 0
+
+
+def _residual(result: RadialResult, start: int) -> tuple[float, float]:
+    err = result.error_um[start:]
+    return float(np.sqrt(np.mean(err**2))), float(np.max(np.abs(err)))
+
+
+@dataclass
+class TrackCaptureResult:
+    """A track capture judged from its signals.
+
+    Attributes
+    ----------
+    locked : bool
+        Ends locked on one track, within the tolerance of its centre from ``lock_time_s`` on.
+    close_time_s : float or None
+        When the loop closed.
+    crossing_speed_um_per_s : float or None
+        The true track crossing speed |dδ/dt| at closing.
+    slipped_tracks : int or None
+        Tracks slipped between closing and the end (0: captured the track it closed on).
+    lock_time_s : float or None
+        When the tracking error settled.
+    residual_rms_um, max_abs_error_um : float or None
+        The tracking error over the last ``residual_window_s``.
+    failure : str or None
+        Why it did not lock.
+    signals : RadialResult
+        The run.
+    controller : str
+        The main controller's name.
+    settings : dict
+        What was run.
+    """
+
+    locked: bool
+    close_time_s: float | None
+    crossing_speed_um_per_s: float | None
+    slipped_tracks: int | None
+    lock_time_s: float | None
+    residual_rms_um: float | None
+    max_abs_error_um: float | None
+    failure: str | None
+    signals: RadialResult
+    controller: str
+    settings: dict
+
+    def to_dict(self) -> dict:
+        """The verdict and its figures, JSON-ready (no signals).
+
+        """
+        return {"locked": self.locked, "close_time_s": self.close_time_s,
+                "crossing_speed_um_per_s": self.crossing_speed_um_per_s, "slipped_tracks": self.slipped_tracks,
+                "lock_time_s": self.lock_time_s, "residual_rms_um": self.residual_rms_um,
+                "max_abs_error_um": self.max_abs_error_um, "failure": self.failure, "controller": self.controller,
+                "settings": self.settings}
+
+    def text(self) -> str:
+        """One or two lines: the verdict, or why it failed.
+
+        """
+        if self.close_time_s is None:
+            return f"track capture ({self.controller}): FAILED — {self.failure}"
+        head = (f"closed at {self.close_time_s * 1e3:.2f} ms, crossing the tracks at "
+                f"{self.crossing_speed_um_per_s / 1e3:.2f} mm/s; slipped {self.slipped_tracks} track(s)")
+        if not self.locked:
+            return f"track capture ({self.controller}): FAILED — {self.failure}\n  {head}"
+        return (f"track capture ({self.controller}): locked at {self.lock_time_s * 1e3:.2f} ms; {head}\n"
+                f"  tracking error rms {self.residual_rms_um * 1e3:.2f} nm, max {self.max_abs_error_um * 1e3:.2f} nm")
+
+    def plot(self):
+        """TE, OT, the tracking error and the mode (:func:`plot_radial_trace`).
+
+        """
+        return plot_radial_trace(self.signals, title=f"track capture, {self.controller}")
+
+
+def _speed_at(result: RadialResult, k: int) -> float:
+    d = result.offset_um
+    lo, hi = max(k - 2, 0), min(k + 2, d.size - 1)
+    return float(abs(d[hi] - d[lo]) / ((hi - lo) * result.Ts)) if hi > lo else 0.0
+
+
+def run_track_capture(loop: RadialLoop, *, main: RSController, capture: RSController, disc: Disc,
+                      sequence: RadialSequence, duration_s: float = 0.1, lock_tolerance_um: float = 0.05,
+                      residual_window_s: float = 0.02, seed: int = 0) -> TrackCaptureResult:
+    """Start with the loop open and the lens at rest while the eccentric disc turns; close at the first slow
+    on-track crossing and judge the capture.
+
+    Parameters
+    ----------
+    loop : RadialLoop
+        The loop.
+    main, capture : RSController
+        The main controller and the capture controller.
+    disc : Disc
+        The disc (its eccentricity moves the tracks).
+    sequence : RadialSequence
+        The crossing-speed threshold and the integrator delay.
+    duration_s : float
+        Simulated time.
+    lock_tolerance_um : float
+        How close to the track centre counts as locked.
+    residual_window_s : float
+        The window at the end for the residual tracking error.
+    seed : int
+        The noise seed.
+
+    Returns
+    -------
+    TrackCaptureResult
+
+    Raises
+    ------
+    InputError
+        When the run is shorter than 10 samples.
+    """
+    n = int(round(duration_s / loop.Ts))
+    if n < 10:
+        raise InputError(f"track capture duration_s = {duration_s!r} is shorter than 10 samples")
+    t = np.arange(n) * loop.Ts
+    result = loop.simulate(disc.radial_deviation(t), main=main, capture=capture, sequence=sequence, start="open",
+                           noise=loop.detector.noise(n, seed=seed))
+    k_close = result.first(CAPTURE)
+    settings = {"max_crossing_speed_um_per_s": sequence.max_crossing_speed_um_per_s,
+                "integrator_delay_s": sequence.integrator_delay_s, "duration_s": duration_s,
+                "lock_tolerance_um": lock_tolerance_um, "f_rot_hz": disc.f_rot_hz,
+                "eccentricity_um": disc.eccentricity_um}
+    if k_close is None:
+        peak = float(np.max(np.abs(np.diff(result.offset_um)))) / loop.Ts
+        return TrackCaptureResult(False, None, None, None, None, None, None,
+                                  f"the loop never closed: no on-track crossing slower than "
+                                  f"{sequence.max_crossing_speed_um_per_s / 1e3:g} mm/s in {duration_s:g} s (the "
+                                  f"tracks passed at up to {peak / 1e3:.2f} mm/s)", result, main.name, settings)
+    slipped = int(np.max(np.abs(result.track[k_close:] - result.track[k_close])))
+    k = _settled(result, lock_tolerance_um, k_close)
+    window = max(1, int(round(residual_window_s / loop.Ts)))
+    locked = k is not None and n - k >= window // 4
+    rms = worst = failure = None
+    if locked:
+        rms, worst = _residual(result, max(k, n - window))
+    else:
+        failure = (f"closed but did not settle within ±{lock_tolerance_um * 1e3:g} nm of a track centre by the end "
+                   f"(final mode {RADIAL_MODES[int(result.mode[-1])]}, {slipped} track(s) slipped)")
+    return TrackCaptureResult(locked, float(t[k_close]), _speed_at(result, k_close), slipped,
+                              float(t[k]) if locked else None, rms, worst, failure, result, main.name, settings)
+
+
+@dataclass
+class TrackJumpResult:
+    """A multi-track jump judged from its signals.
+
+    Attributes
+    ----------
+    relocked : bool
+        Ends locked on the target track, within the tolerance of its centre.
+    tracks, landed : int
+        The tracks asked for and the track reached (signed, relative to the start track).
+    jump_time_s : float or None
+        From the command to settled on the target.
+    kick_samples, coast_samples, brake_samples : int or None
+        The phases' lengths (the kick ends at half the crossings or at the speed limit; the brake lasts as long).
+    kick_V : float
+        The kick, signed.
+    residual_rms_um, max_abs_error_um : float or None
+        The tracking error after re-lock.
+    failure : str or None
+        Why it did not land.
+    signals : RadialResult
+        The run.
+    controller : str
+        The main controller's name.
+    """
+
+    relocked: bool
+    tracks: int
+    landed: int
+    jump_time_s: float | None
+    kick_samples: int | None
+    coast_samples: int | None
+    brake_samples: int | None
+    kick_V: float
+    residual_rms_um: float | None
+    max_abs_error_um: float | None
+    failure: str | None
+    signals: RadialResult
+    controller: str
+
+    def to_dict(self) -> dict:
+        """The verdict and its figures, JSON-ready (no signals).
+
+        """
+        return {"relocked": self.relocked, "tracks": self.tracks, "landed": self.landed,
+                "jump_time_s": self.jump_time_s, "kick_samples": self.kick_samples,
+                "coast_samples": self.coast_samples, "brake_samples": self.brake_samples, "kick_V": self.kick_V,
+                "residual_rms_um": self.residual_rms_um, "max_abs_error_um": self.max_abs_error_um,
+                "failure": self.failure, "controller": self.controller}
+
+    def text(self) -> str:
+        """One or two lines: the verdict, or why it failed.
+
+        """
+        pulses = (f"kick {self.kick_samples} / coast {self.coast_samples} / brake {self.brake_samples} samples at "
+                  f"{abs(self.kick_V):g} V" if self.brake_samples is not None else "the jump did not reach its brake")
+        if not self.relocked:
+            return f"{self.tracks}-track jump ({self.controller}): FAILED — {self.failure}; {pulses}"
+        return (f"{self.tracks}-track jump ({self.controller}): re-locked on track {self.landed:+d} in "
+                f"{self.jump_time_s * 1e3:.2f} ms; {pulses}\n  tracking error after re-lock rms "
+                f"{self.residual_rms_um * 1e3:.2f} nm, max {self.max_abs_error_um * 1e3:.2f} nm")
+
+    def plot(self):
+        """TE, OT, the tracking error and the mode (:func:`plot_radial_trace`).
+
+        """
+        return plot_radial_trace(self.signals, title=f"{self.tracks}-track jump, {self.controller}")
+
+
+def run_track_jump(loop: RadialLoop, *, main: RSController, capture: RSController, disc: Disc,
+                   sequence: RadialSequence, tracks: int = 10, kick_V: float = 0.5, jump_at_s: float = 0.08,
+                   duration_s: float = 0.11, fade_s: float = 0.01, lock_tolerance_um: float = 0.05,
+                   residual_window_s: float = 0.01, feedforward: bool = True, seed: int = 0) -> TrackJumpResult:
+    """Jump ``tracks`` tracks outwards (``tracks`` < 0: inwards) from lock, with a kick to half-way (counted on the
+    TE zero crossings) and a brake as long, then re-close at the next on-track crossing.
+
+    While the loop is open the tracks keep moving with the eccentricity (at 33 Hz and 50 µm they accelerate at up to
+    2 m/s², a sixth of a 0.5 V kick's), so with ``feedforward`` the actuator is driven, from the command on, by the
+    drive's eccentricity table: the locked loop's output over the revolution before the jump, replayed by angle
+    (learned from the same run up to the command). The jump then happens in the tracks' frame.
+
+    Parameters
+    ----------
+    loop : RadialLoop
+        The loop.
+    main, capture : RSController
+        The main controller and the capture controller.
+    disc : Disc
+        The disc (its eccentricity, eased in over ``fade_s``).
+    sequence : RadialSequence
+        The crossing-speed threshold and the integrator delay (kick and tracks are set here).
+    tracks : int
+        Tracks to jump, signed, 1 ≤ |tracks| ≤ MAX_TRACKS.
+    kick_V : float
+        The pulses' magnitude.
+    jump_at_s, duration_s, fade_s : float
+        When the jump starts (at least one revolution after the fade-in with ``feedforward``), the simulated time,
+        the eccentricity's fade-in.
+    lock_tolerance_um : float
+        How close to the target's centre counts as re-locked.
+    residual_window_s : float
+        The window at the end for the residual tracking error.
+    feedforward : bool
+        Drive the eccentricity table from the command on.
+    seed : int
+        The noise seed.
+
+    Returns
+    -------
+    TrackJumpResult
+
+    Raises
+    ------
+    InputError
+        When ``tracks`` is 0 or too large, ``kick_V`` is not positive, or the command lies outside the run.
+    """
+    if tracks == 0 or abs(tracks) > MAX_TRACKS or tracks != int(tracks):
+        raise InputError(f"tracks must be a non-zero whole number of at most {MAX_TRACKS} in size, got {tracks!r}")
+    if not kick_V > 0:
+        raise InputError(f"kick_V must be positive (its sign follows the direction), got {kick_V!r}")
+    n = int(round(duration_s / loop.Ts))
+    k_jump = int(round(jump_at_s / loop.Ts))
+    if not 0 < k_jump < n:
+        raise InputError(f"jump_at_s = {jump_at_s!r} must lie inside the run (duration_s = {duration_s!r})")
+    signed_kick = abs(kick_V) * np.sign(tracks) * np.sign(loop.dc_gain_um_per_V())
+    seq = RadialSequence(sequence.max_crossing_speed_um_per_s, sequence.integrator_delay_s, float(signed_kick),
+                         abs(int(tracks)), sequence.max_jump_speed_um_per_s)
+    t = np.arange(n) * loop.Ts
+    commands = np.zeros(n)
+    commands[k_jump] = 1.0
+    xt = disc.radial_deviation(t) * smooth_start(t, fade_s)
+    noise = loop.detector.noise(n, seed=seed)
+    ff = None
+    if feedforward and disc.f_rot_hz > 0 and disc.eccentricity_um > 0:
+        per_rev = 1.0 / (disc.f_rot_hz * loop.Ts)
+        k_learn = k_jump - int(math.ceil(per_rev))
+        if k_learn < int(round(fade_s / loop.Ts)):
+            raise InputError(f"jump_at_s = {jump_at_s:g} s leaves less than one revolution ({1e3 / disc.f_rot_hz:.1f} "
+                             f"ms) after the eccentricity's fade-in ({fade_s:g} s) to learn the feedforward: jump "
+                             f"later or set eccentricity_feedforward = false")
+        # the drive's eccentricity table: the locked loop's output over the revolution before the jump (the same run
+        # up to the command), replayed by angle
+        before = loop.simulate(xt[:k_jump], main=main, capture=capture, sequence=seq, start="locked",
+                               noise=noise[:k_jump])
+        angle = np.mod(t * disc.f_rot_hz, 1.0)
+        learned = slice(k_learn, k_jump)
+        order = np.argsort(angle[learned])
+        ff = np.interp(angle, angle[learned][order], before.u[learned][order], period=1.0)
+    result = loop.simulate(xt, main=main, capture=capture, sequence=seq, start="locked", noise=noise,
+                           commands=commands, feedforward=ff)
+    k_brake = result.first(BRAKE, k_jump)
+    k_close = result.first(CAPTURE, k_brake) if k_brake is not None else None
+    k_coast = result.first(COAST, k_jump)
+    k_coast = k_coast if k_coast is not None and (k_brake is None or k_coast < k_brake) else k_brake
+    nk = k_coast - k_jump - 1 if k_coast is not None else None
+    nc = k_brake - k_coast if k_brake is not None else None
+    nb = k_close - k_brake if k_close is not None else None
+    k = _settled(result, lock_tolerance_um, k_jump + 1)
+    landed = int(result.track[-1] - result.track[k_jump])
+    window = max(1, int(round(residual_window_s / loop.Ts)))
+    relocked = k is not None and landed == tracks and n - k >= window // 4
+    rms = worst = failure = None
+    if relocked:
+        rms, worst = _residual(result, max(k, n - window))
+    else:
+        failure = (f"ended on track {landed:+d}, not {tracks:+d}" if k is not None else
+                   f"did not re-lock (final mode {RADIAL_MODES[int(result.mode[-1])]}, on track {landed:+d})")
+    return TrackJumpResult(relocked, int(tracks), landed, float(t[k] - t[k_jump]) if relocked else None, nk, nc, nb,
+                           float(signed_kick), rms, worst, failure, result, main.name)
+
+
+def plot_radial_trace(result: RadialResult, axes=None, *, title: str = ""):
+    """TE and OT, the tracking error and the track index, u, and the sequencer's mode of a radial run."""
+    import matplotlib
+
+    if axes is None:
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    else:
+        fig = axes[0].figure
+    t = result.t * 1e3
+    axes[0].plot(t, result.e, lw=0.6, label="TE (V)")
+    axes[0].plot(t, result.on_track, lw=0.6, label="OT")
+    axes[0].set_ylabel("TE, OT")
+    axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    axes[1].plot(t, result.error_um * 1e3, lw=0.6, color="C2")
+    axes[1].set_ylabel("tracking error (nm)")
+    twin = axes[1].twinx()
+    twin.step(t, result.track, where="post", lw=0.8, color="C3")
+    twin.set_ylabel("track", color="C3")
+    axes[2].plot(t, result.u, lw=0.6, color="C4")
+    axes[2].set_ylabel("u (V)")
+    axes[3].step(t, result.mode, where="post", lw=0.8)
+    axes[3].set_yticks(range(len(RADIAL_MODES)), RADIAL_MODES)
+    axes[3].set_xlabel("time (ms)")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    if title:
+        axes[0].set_title(title)
+    fig.tight_layout()
+    return fig

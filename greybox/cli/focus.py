@@ -1,5 +1,5 @@
-"""``greybox simulate {startup,jump,psd} CONFIG.toml``, ``greybox design-dvd CONFIG.toml`` and ``greybox case-study
-dvd CONFIG.toml``: the DVD focus loop."""
+"""``greybox simulate {startup,jump,psd,track-capture,track-jump,radial-psd} CONFIG.toml``, ``greybox design-dvd
+CONFIG.toml [--loop radial]`` and ``greybox case-study dvd CONFIG.toml``: the DVD focus and radial loops."""
 
 from __future__ import annotations
 
@@ -15,10 +15,12 @@ __all__ = ["register"]
 
 def register(sub) -> None:
     """Add the ``simulate`` and ``case-study`` subcommands."""
-    sim = sub.add_parser("simulate", help="DVD focus loop: start-up, focus jump, or e_F PSD of K_RS3 against K_act",
+    sim = sub.add_parser("simulate", help="DVD focus loop (startup, jump, psd) or radial loop (track-capture, "
+                         "track-jump, radial-psd): a procedure, or the error PSD of K_RS3 against K_act",
                          description="Simulate the DVD focus loop (actuator sampled exactly, nonlinear S-curve, RS "
-                         "controller, DAC, computation delay) from a configuration file such as data/dvd_focus.toml.")
-    sim.add_argument("procedure", choices=("startup", "jump", "psd"))
+                         "controller, DAC, computation delay) or the radial loop (tracking actuator, push-pull TE "
+                         "sin(2π δ/p), eccentric disc) from a configuration file such as data/dvd_focus.toml.")
+    sim.add_argument("procedure", choices=("startup", "jump", "psd", "track-capture", "track-jump", "radial-psd"))
     sim.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration")
     sim.add_argument("--controller", metavar="CTRL", help="use this RS controller (R, S) instead of designing K_RS3: a "
                      "file of greybox design-dvd --save-controllers, TOML [controller], or the JSON of greybox design")
@@ -30,6 +32,8 @@ def register(sub) -> None:
                         "over the uncertainty box) for a focus-loop configuration, and save each as a controller file "
                         "that simulate --controller and case-study --controller read, so later runs skip the design.")
     dd.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration")
+    dd.add_argument("--loop", choices=("focus", "radial"), default="focus",
+                    help="which loop's controllers (default focus; radial uses the [radial…] sections)")
     dd.add_argument("--save-controllers", metavar="DIR", help="write K_act.toml, K_capture.toml and K_RS3.toml here")
     add_outputs(dd, json_help="write the designs (controllers, margins, K_RS3's iterations) as JSON")
     dd.set_defaults(func=design_dvd)
@@ -50,16 +54,19 @@ def register(sub) -> None:
 def simulate(args: argparse.Namespace) -> int:
     """Run one procedure and print, write JSON and the plot."""
     from greybox.dvd.case_study import setup_focus
+    from greybox.dvd.radial_study import RADIAL_PROCEDURES, setup_radial
     from greybox.outputs import save_figure, write_json
 
-    guard(_inputs(args), {"--json": args.json, "--plot": args.plot}, ["--plot"])
-    setup = setup_focus(args.config, args.controller, procedure=args.procedure)
+    radial = args.procedure in RADIAL_PROCEDURES
+    guard(_inputs(args, radial=radial), {"--json": args.json, "--plot": args.plot}, ["--plot"])
+    setup = (setup_radial if radial else setup_focus)(args.config, args.controller, procedure=args.procedure)
     warn(setup.warnings)
     say(setup.describe())
-    if args.procedure == "psd":
+    if args.procedure in ("psd", "radial-psd"):
         result = setup.psd(progress=LazyProgress("simulating"))
     else:
-        result = setup.startup() if args.procedure == "startup" else setup.jump()
+        method = {"startup": "startup", "jump": "jump", "track-capture": "capture", "track-jump": "jump"}
+        result = getattr(setup, method[args.procedure])()
     say(result.text())
     if args.json:
         write_json(args.json, {"procedure": args.procedure, "config": str(args.config), **result.to_dict()})
@@ -74,15 +81,19 @@ CONTROLLER_FILES = ("K_act", "K_capture", "K_RS3")
 def design_dvd(args: argparse.Namespace) -> int:
     """Design K_act and K_RS3, print their margins, save the controller files and the JSON."""
     from greybox.dvd.case_study import setup_focus
+    from greybox.dvd.radial_study import setup_radial
     from greybox.outputs import write_json, write_text
 
+    radial = args.loop == "radial"
     folder = Path(args.save_controllers) if args.save_controllers else None
     files = {f"--save-controllers {folder}": folder / f"{name}.toml" for name in CONTROLLER_FILES} if folder else {}
-    guard(_inputs(args), {**files, "--json": args.json})
+    guard(_inputs(args, radial=radial), {**files, "--json": args.json})
     if folder is not None:
         create_dir(folder, "--save-controllers")
     t0 = time.perf_counter()
-    setup = setup_focus(args.config, procedure="psd", progress=DelayedProgress("designing K_RS3 (margin iterations)"))
+    progress = DelayedProgress(f"designing the {args.loop} K_RS3 (margin iterations)")
+    setup = (setup_radial(args.config, procedure="radial-psd", progress=progress) if radial
+             else setup_focus(args.config, procedure="psd", progress=progress))
     elapsed = time.perf_counter() - t0
     warn(setup.warnings)
     say(setup.describe())
@@ -91,7 +102,7 @@ def design_dvd(args: argparse.Namespace) -> int:
     say(f"{std.controller.name}: {std.controller.description}; modulus margin {m.modulus:.4f}, phase "
         f"{m.phase_deg:.1f}°, gain {m.gain_db:.2f} dB")
     say(des.text())
-    say(f"designed in {elapsed:.1f} s (S-curve fit included)")
+    say(f"designed in {elapsed:.1f} s" + ("" if radial else " (S-curve fit included)"))
     controllers = {"K_act": std.controller, "K_capture": std.capture, "K_RS3": des.controller}
     if folder is not None:
         for name, controller in controllers.items():
@@ -99,7 +110,7 @@ def design_dvd(args: argparse.Namespace) -> int:
         say(f"controllers written to {folder}: " + ", ".join(f"{n}.toml" for n in controllers)
             + f" (simulate --controller {folder / 'K_RS3.toml'} uses K_RS3 without designing it)")
     if args.json:
-        write_json(args.json, {"config": str(args.config), "controllers": {n: c.to_dict() for n, c in
+        write_json(args.json, {"config": str(args.config), "loop": args.loop, "controllers": {n: c.to_dict() for n, c in
                                                                            controllers.items()},
                                "standard": {"margins": m.to_dict(), "continuous": std.continuous},
                                "designed": des.to_dict(), "time_s": elapsed, "warnings": list(setup.warnings)})
@@ -130,9 +141,10 @@ def case_study(args: argparse.Namespace) -> int:
     return 0
 
 
-def _inputs(args: argparse.Namespace) -> list:
-    """The configuration, the files it names (actuator model, S-curve CSV) and the controller file."""
+def _inputs(args: argparse.Namespace, *, radial: bool = False) -> list:
+    """The configuration, the files it names (actuator models, S-curve CSV) and the controller file."""
     from greybox.dvd.config import load_focus_config
 
     cfg = load_focus_config(args.config)
-    return [args.config, getattr(args, "controller", None), cfg.actuator_path, cfg.scurve_csv]
+    named = [cfg.radial_actuator_path] if radial or cfg["radial"]["actuator"] is not None else []
+    return [args.config, getattr(args, "controller", None), cfg.actuator_path, cfg.scurve_csv, *named]

@@ -65,7 +65,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                "dac_limit_V": (2.0, "pos"), "tracking_tolerance_um": (0.022, "pos")},
     "radial_standard": {"crossover_hz": (2000.0, "pos"), "phase_margin_deg": (40.0, "pos"),
                         "integrator_ratio": (10.0, "pos"), "rolloff_ratio": (10.0, "pos")},
-    "radial_designed": {"band_hz": ([12.0, 140.0], "pair"), "modulus_margin": (0.5, "frac"), "sup_max_db": (36.0, "num"),
+    "radial_designed": {"band_hz": ([12.0, 140.0], "pair"), "modulus_margin": (0.5, "frac"), "sup_max_db": (14.0, "num"),
                         "youla_order": (60, "int"), "order": (3, "int"), "fast_pole": (0.3, "frac"),
                         "robust_modulus_margin": (0.29, "nonneg"),
                         "youla_method": ("cutting", "choice:cutting|dense")},
@@ -73,9 +73,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                       "max_crossing_speed_um_per_s": (1000.0, "pos"), "integrator_delay_s": (0.002, "nonneg"),
                       "duration_s": (0.06, "pos"), "lock_tolerance_um": (0.05, "pos")},
     "track_jump": {"controller": ("designed", "choice:designed|standard"), "f_rot_hz": (15.0, "nonneg"),
-                   "tracks": (10, "num"), "kick_V": (0.5, "pos"), "jump_at_s": (0.02, "pos"),
-                   "duration_s": (0.05, "pos"), "fade_s": (0.01, "nonneg"),
-                   "max_crossing_speed_um_per_s": (1000.0, "pos"), "lock_tolerance_um": (0.05, "pos")},
+                   "tracks": (10, "num"), "kick_V": (0.5, "pos"), "jump_at_s": (0.08, "pos"),
+                   "duration_s": (0.11, "pos"), "fade_s": (0.01, "nonneg"),
+                   "max_crossing_speed_um_per_s": (1000.0, "pos"), "lock_tolerance_um": (0.05, "pos"),
+                   "max_jump_speed_um_per_s": (8000.0, "pos"), "eccentricity_feedforward": (True, "bool")},
 }
 
 

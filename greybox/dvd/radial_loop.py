@@ -24,8 +24,8 @@ open       loop open at u_base; every TE zero crossing (a comparator with hyster
            n_min samples, i.e. when the tracks pass at most at ``max_crossing_speed`` = (p/2)/(n_min Ts)
 capture    capture controller (the standard lead-lag without its integrator); → locked after the delay
 locked     the main controller, integrator on; a jump command → kick
-kick       u_base + u_ff + kick (u_base takes the last closed-loop output, u_ff the eccentricity
-           feedforward from then on) until N zero crossings (half-way for an N-track jump) → brake, or
+kick       u_base + u_ff + kick (u_base takes the loop's output low-passed, or 0 with u_ff, the
+           eccentricity feedforward, from then on) until N zero crossings (half-way for an N-track jump) → brake, or
            for the samples that bring the actuator to ``max_jump_speed`` (its step response) → coast
 coast      u_base + u_ff + a speed hold (P-control of the crossing speed to ``max_jump_speed``, full kick
            at a quarter below it) until the distance counted, the delay's travel and the calibrated braking
@@ -167,12 +167,12 @@ def _layouts(nx: int, nd: int, nc: int):
     h = nc - 1
     state = _Layout([("x", nx), ("ubuf", nd), ("eh", h), ("uh", h), ("mode", 1), ("timer", 1), ("side", 1),
                      ("te_prev", 1), ("frac", 1), ("since", 1), ("interval", 1), ("count", 1), ("kick_len", 1),
-                     ("brake_gain", 1), ("ubase", 1)])
+                     ("brake_gain", 1), ("ubase", 1), ("ulp", 1)])
     const = _Layout([("A0", nx * nx), ("B0", nx), ("C0", nx), ("amp", 1), ("wavenumber", 1), ("m", 1), ("Rc", nc),
                      ("Sc", nc), ("Rm", nc), ("Sm", nc), ("n_min", 1), ("n_accel", 1), ("n_brake", 1), ("n_int", 1),
                      ("u_limit", 1), ("kick", 1), ("half", 1), ("hysteresis", 1), ("te_dir", 1), ("hold", 1),
                      ("half_pitch_per_Ts", 1), ("speed_ref", 1), ("speed_gain", 1), ("half_pitch", 1), ("h_off", 1),
-                     ("Ts", 1), ("delay", 1), ("d_brake", 1)])
+                     ("Ts", 1), ("delay", 1), ("d_brake", 1), ("alpha", 1), ("use_ff", 1)])
     return state, const
 
 
@@ -236,11 +236,12 @@ def _step(linear: bool, nx: int, nd: int, nc: int) -> ca.Function:
     brake_gain = ca.if_else(short_brake, t_k / t_b, ca.if_else(ca.logic_and(is_(COAST), new_mode == BRAKE), 1,
                                                                X["brake_gain"]))
     closed = ca.logic_or(new_mode == CAPTURE, new_mode == LOCKED)
-    # at the kick, u_base takes the last closed-loop output less the feedforward, which goes on adding to u
+    # at the kick, u_base takes the loop's output low-passed over 0.5 ms (its noise would be a force offset for the
+    # whole jump), or nothing when the feedforward (which holds what the loop held, by angle) goes on adding to u;
     # and the spring's pull at the distance counted so far is compensated (half a track per crossing), kept in
     # u_base when the loop closes
     spring = P["hold"] * count
-    ubase = ca.if_else(ca.logic_and(is_(LOCKED), new_mode == KICK), X["ubase"] + X["uh"][0] - ff,
+    ubase = ca.if_else(ca.logic_and(is_(LOCKED), new_mode == KICK), (1 - P["use_ff"]) * X["ulp"],
                        ca.if_else(ca.logic_and(jumping, new_mode == CAPTURE), X["ubase"] + spring, X["ubase"])) + ff
     ubase_open = ubase + spring
     e_all = ca.vertcat(te_meas, X["eh"])
@@ -255,6 +256,7 @@ def _step(linear: bool, nx: int, nd: int, nc: int) -> ca.Function:
     u = ca.fmin(ca.fmax(ca.if_else(closed, ubase + uc, u_open), -P["u_limit"]), P["u_limit"])
     uc_applied = ca.if_else(closed, u - ubase, 0)
     ubase = ubase - ff  # the state keeps u_base without the feedforward
+    ulp = X["ulp"] + P["alpha"] * (u - X["ulp"])
     if nd > 0:
         applied = X["ubuf"][0]
         ubuf = ca.vertcat(X["ubuf"][1:nd], u) if nd > 1 else u
@@ -263,7 +265,7 @@ def _step(linear: bool, nx: int, nd: int, nc: int) -> ca.Function:
     x_next = ca.mtimes(ca.reshape(P["A0"], nx, nx), X["x"]) + P["B0"] * applied
     nxt = ca.vertcat(x_next, ubuf, e_all[:-1], ca.vertcat(uc_applied, X["uh"])[:-1], new_mode,
                      ca.if_else(new_mode == mode, timer + 1, 0), side, te_meas, frac, since, interval, count,
-                     kick_len, brake_gain, ubase)
+                     kick_len, brake_gain, ubase, ulp)
     out = ca.vertcat(te_meas, ot, y, u, new_mode)
     name = f"{'linear' if linear else 'pushpull'}_{nx}_{nd}_{nc}"
     return ca.Function(f"radial_step_{name}", [xs, w, ps], [nxt, out], ["x", "w", "p"], ["x_next", "y"])
@@ -519,14 +521,15 @@ class RadialLoop:
                        half_pitch_per_Ts=det.pitch_um / 2 / self.Ts, speed_ref=seq.max_jump_speed_um_per_s,
                        speed_gain=4.0 / seq.max_jump_speed_um_per_s, half_pitch=det.pitch_um / 2,
                        h_off=det.pitch_um * math.asin(det.hysteresis) / (2 * math.pi), Ts=self.Ts,
-                       delay=self.delay, d_brake=d_brake)
+                       delay=self.delay, d_brake=d_brake, alpha=1 - math.exp(-self.Ts / 5e-4),
+                       use_ff=float(feedforward is not None))
         u0 = float(xt[0]) / self.dc_gain_um_per_V() if start == "locked" else 0.0
         x0 = np.linalg.solve(np.eye(nx) - A0, B0 * u0)
         te0 = float(det.evaluate(xt[0] - C0 @ x0)[0])
         side0 = 1.0 if te0 >= 0 else -1.0
         s0 = state.pack(x=x0, ubuf=np.full(self.delay, u0), eh=np.zeros(nc - 1), uh=np.zeros(nc - 1),
                         mode=LOCKED if start == "locked" else OPEN, timer=0, side=side0, te_prev=te0, frac=0, since=0, interval=0,
-                        count=0, kick_len=0, brake_gain=1, ubase=u0)
+                        count=0, kick_len=0, brake_gain=1, ubase=u0, ulp=u0)
         first = np.flatnonzero(commands > 0.5)
         ff = np.where(np.arange(n) >= (first[0] if first.size else n), ff, 0.0)
         W = np.vstack([xt, noise, commands, ff])
@@ -622,7 +625,10 @@ class TrackCaptureResult:
         """TE, OT, the tracking error and the mode (:func:`plot_radial_trace`).
 
         """
-        return plot_radial_trace(self.signals, title=f"track capture, {self.controller}")
+        k = self.signals.first(CAPTURE)
+        window = None if k is None else (self.signals.t[k] - 3e-3, self.signals.t[k] + 6e-3)
+        return plot_radial_trace(self.signals, title=f"track capture, {self.controller}"
+                                 + ("" if window is None else " (around the closing)"), window_s=window)
 
 
 def _speed_at(result: RadialResult, k: int) -> float:
@@ -762,7 +768,10 @@ class TrackJumpResult:
         """TE, OT, the tracking error and the mode (:func:`plot_radial_trace`).
 
         """
-        return plot_radial_trace(self.signals, title=f"{self.tracks}-track jump, {self.controller}")
+        k = self.signals.first(KICK)
+        window = None if k is None else (self.signals.t[k] - 1e-3, self.signals.t[k] + 6e-3)
+        return plot_radial_trace(self.signals, title=f"{self.tracks}-track jump, {self.controller}"
+                                 + ("" if window is None else " (around the jump)"), window_s=window)
 
 
 def run_track_jump(loop: RadialLoop, *, main: RSController, capture: RSController, disc: Disc,
@@ -867,8 +876,9 @@ def run_track_jump(loop: RadialLoop, *, main: RSController, capture: RSControlle
                            float(signed_kick), rms, worst, failure, result, main.name)
 
 
-def plot_radial_trace(result: RadialResult, axes=None, *, title: str = ""):
-    """TE and OT, the tracking error and the track index, u, and the sequencer's mode of a radial run."""
+def plot_radial_trace(result: RadialResult, axes=None, *, title: str = "", window_s: tuple | None = None):
+    """TE and OT, the tracking error and the track index, u, and the sequencer's mode of a radial run, over
+    ``window_s`` = (start, end) in seconds (the whole run when None)."""
     import matplotlib
 
     if axes is None:
@@ -878,19 +888,20 @@ def plot_radial_trace(result: RadialResult, axes=None, *, title: str = ""):
         fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
     else:
         fig = axes[0].figure
-    t = result.t * 1e3
-    axes[0].plot(t, result.e, lw=0.6, label="TE (V)")
-    axes[0].plot(t, result.on_track, lw=0.6, label="OT")
+    sel = slice(None) if window_s is None else (result.t >= window_s[0]) & (result.t <= window_s[1])
+    t = result.t[sel] * 1e3
+    axes[0].plot(t, result.e[sel], lw=0.6, label="TE (V)")
+    axes[0].plot(t, result.on_track[sel], lw=0.6, label="OT")
     axes[0].set_ylabel("TE, OT")
     axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
-    axes[1].plot(t, result.error_um * 1e3, lw=0.6, color="C2")
+    axes[1].plot(t, result.error_um[sel] * 1e3, lw=0.6, color="C2")
     axes[1].set_ylabel("tracking error (nm)")
     twin = axes[1].twinx()
-    twin.step(t, result.track, where="post", lw=0.8, color="C3")
+    twin.step(t, result.track[sel], where="post", lw=0.8, color="C3")
     twin.set_ylabel("track", color="C3")
-    axes[2].plot(t, result.u, lw=0.6, color="C4")
+    axes[2].plot(t, result.u[sel], lw=0.6, color="C4")
     axes[2].set_ylabel("u (V)")
-    axes[3].step(t, result.mode, where="post", lw=0.8)
+    axes[3].step(t, result.mode[sel], where="post", lw=0.8)
     axes[3].set_yticks(range(len(RADIAL_MODES)), RADIAL_MODES)
     axes[3].set_xlabel("time (ms)")
     for ax in axes:

@@ -434,7 +434,8 @@ def _figure(ax, size=(8, 4.5)):
     return ax.figure, ax
 
 
-def plot_syp(loop: FocusLoop, controllers: list[RSController], *, f_rot=(15.0, 33.0), ax=None):
+def plot_syp(loop: FocusLoop, controllers: list[RSController], *, f_rot=(15.0, 33.0), ax=None,
+             title: str = "Output sensitivity of the focus loop"):
     """|S_yp| of each loop against frequency (the analogue of seed Fig. 4.2), the rotation harmonics marked."""
     fig, ax = _figure(ax)
     f = np.logspace(0, math.log10(0.5 / loop.Ts), 3000)
@@ -446,7 +447,7 @@ def plot_syp(loop: FocusLoop, controllers: list[RSController], *, f_rot=(15.0, 3
     ax.axhline(6.02, color="red", lw=0.7, ls="--", label="modulus margin 0.5 (+6 dB)")
     ax.set_xlabel("f (Hz)")
     ax.set_ylabel("|S_yp| (dB)")
-    ax.set_title("Output sensitivity of the focus loop")
+    ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -474,9 +475,10 @@ def plot_sup(loop: FocusLoop, controllers: list[RSController], *, bound_db: floa
 
 
 def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax: object = None, f_max: float = 2000.0,
-             band_hz: Sequence[float] | None = None):
-    """e_F PSD of each controller at one rotation frequency (the analogue of seed Figs. 4.3 and 4.4): the harmonics
-    marked and labelled (h × f_rot), the design band of K_RS3 (``band_hz``) shaded."""
+             band_hz: Sequence[float] | None = None, signal: str = "e_F"):
+    """The error PSD of each controller at one rotation frequency (the analogue of seed Figs. 4.3 and 4.4): the
+    harmonics marked and labelled (h × f_rot), the design band of K_RS3 (``band_hz``) shaded. ``signal`` is "e_F"
+    (the focus loop) or "TE" (the radial loop)."""
     fig, ax = _figure(ax)
     if band_hz is not None:
         ax.axvspan(band_hz[0], band_hz[1], color="0.9", zorder=0,
@@ -485,7 +487,7 @@ def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax: object = Non
         case = next(x for x in comparison.cases[c.name] if x.f_rot_hz == f_rot)
         sel = (case.f > 0) & (case.f <= f_max)
         line, = ax.semilogx(case.f[sel], 10 * np.log10(case.psd[sel]), lw=0.8,
-                            label=f"{c.name}: rms {case.rms_error_um:.3f} µm")
+                            label=f"{c.name}: rms {case.rms_error_um * 1e3:.1f} nm")
         for h in case.harmonics:
             ax.plot(h["f_hz"], h["psd_db"], "o", ms=3.5, color=line.get_color(),
                     label=f"{c.name} at the harmonics" if h["harmonic"] == 1 else None)
@@ -493,8 +495,9 @@ def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax: object = Non
                 ax.annotate(f"{h['harmonic']}×", (h["f_hz"], h["psd_db"]), textcoords="offset points",
                             xytext=(0, 6), ha="center", fontsize=7)
     ax.set_xlabel("f (Hz)")
-    ax.set_ylabel("PSD of e_F (dB re V²/Hz)")
-    ax.set_title(f"Focus error with the worst-case disc at f_rot = {f_rot:g} Hz (harmonics h × f_rot marked)")
+    ax.set_ylabel(f"PSD of {signal} (dB re V²/Hz)")
+    what = "Focus error with the worst-case disc" if signal == "e_F" else "Tracking error with the eccentric disc"
+    ax.set_title(f"{what} at f_rot = {f_rot:g} Hz (harmonics h × f_rot marked)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()

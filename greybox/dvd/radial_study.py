@@ -1,0 +1,266 @@
+"""The DVD radial (tracking) loop from a configuration file: set-up, track capture, track jump and the PSD study.
+
+:func:`setup_radial` reads the ``[radial]`` sections of a pick-up configuration (``data/dvd_focus.toml``), builds the
+loop (the tracking actuator sampled at fs, the push-pull detector, the DAC limit) and designs its controllers with the
+focus loop's chain: K_act by the same rule (``[radial_standard]``) and K_RS3 by Youla shaping and reduction against
+the actuator's uncertainty box (``[radial_designed]``, ``[robustness]``), unless a controller file replaces it.
+:class:`RadialSetup` runs the track capture, the multi-track jump and the PSD comparison (TE PSD at f_rot and its
+harmonics with the worst-case eccentric disc, robustness over the box), with the same JSON conventions as focus.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from greybox.errors import ComputationError, InputError
+from greybox.rs import RSController, load_controller
+
+from .actuator import load_actuator, uncertainty_set
+from .config import FocusConfig, load_focus_config
+from .controllers import RSDesign, StandardDesign, designed_controller, standard_controller
+from .radial_loop import (
+    PushPull,
+    RadialLoop,
+    RadialSequence,
+    TrackCaptureResult,
+    TrackJumpResult,
+    run_track_capture,
+    run_track_jump,
+)
+from .study import ControllerComparison, compare_psd, fair_fight, plot_psd, plot_syp, robustness_over_actuator
+
+__all__ = ["RadialSetup", "RadialPSDStudy", "setup_radial", "RADIAL_PROCEDURES"]
+
+RADIAL_PROCEDURES = ("track-capture", "track-jump", "radial-psd")
+_SECTION = {"track-capture": "track_capture", "track-jump": "track_jump"}
+
+
+@dataclass
+class RadialSetup:
+    """A configured radial loop with its controllers.
+
+    Attributes
+    ----------
+    config : FocusConfig
+        The parsed configuration.
+    loop : RadialLoop
+        Tracking actuator, push-pull detector and DAC.
+    standard : StandardDesign
+        K_act and its capture controller.
+    designed : RSDesign or None
+        K_RS3 when it was designed here.
+    chosen : RSController or None
+        The controller compared with K_act: K_RS3, or the one read from a controller file.
+    from_file : bool
+        ``chosen`` came from a controller file.
+    warnings : list of str
+        From the designs.
+    """
+
+    config: FocusConfig
+    loop: RadialLoop
+    standard: StandardDesign
+    designed: RSDesign | None
+    chosen: RSController | None
+    from_file: bool = False
+    warnings: list[str] = field(default_factory=list)
+
+    def main_controller(self, procedure: str) -> RSController:
+        """The controller that runs ``procedure`` ("track-capture" or "track-jump")."""
+        if self.from_file or self.config[_SECTION[procedure]]["controller"] == "designed":
+            return self.chosen
+        return self.standard.controller
+
+    def _check_stable(self, controller: RSController) -> None:
+        from control_design.sensitivity import Loop
+
+        A, B, d = self.loop.design_plant()
+        loop = Loop(A, B, d, controller.R, controller.S, self.loop.Ts)
+        if not loop.is_stable():
+            radius = max(abs(p) for p in loop.closed_loop_poles())
+            text = (f"{controller.name} does not stabilise the linearised radial loop (closed-loop pole at |z| = "
+                    f"{radius:.4f}); nothing to simulate")
+            raise (InputError if self.from_file else ComputationError)(text)
+
+    def describe(self) -> str:
+        """One line: the detector, its slope, fs and the computation delay."""
+        det, loop = self.loop.detector, self.loop
+        return (f"push-pull TE, track pitch {det.pitch_um:g} µm, slope {loop.slope_V_per_um:.4g} V/µm at a track "
+                f"centre; fs = {1 / loop.Ts:g} Hz, computation delay {loop.delay} sample(s)")
+
+    def _sequence(self, section: dict) -> RadialSequence:
+        return RadialSequence(max_crossing_speed_um_per_s=section["max_crossing_speed_um_per_s"],
+                              integrator_delay_s=self.config["track_capture"]["integrator_delay_s"],
+                              max_jump_speed_um_per_s=self.config["track_jump"]["max_jump_speed_um_per_s"])
+
+    def capture(self) -> TrackCaptureResult:
+        """The configured track capture: loop open, lens at rest, the eccentric disc turning."""
+        main = self.main_controller("track-capture")
+        self._check_stable(main)
+        c = self.config["track_capture"]
+        return run_track_capture(self.loop, main=main, capture=self.standard.capture,
+                                 disc=self.config.disc(f_rot_hz=c["f_rot_hz"]), sequence=self._sequence(c),
+                                 duration_s=c["duration_s"], lock_tolerance_um=c["lock_tolerance_um"],
+                                 seed=self.config["disc"]["seed"])
+
+    def jump(self) -> TrackJumpResult:
+        """The configured multi-track jump."""
+        main = self.main_controller("track-jump")
+        self._check_stable(main)
+        j = self.config["track_jump"]
+        return run_track_jump(self.loop, main=main, capture=self.standard.capture,
+                              disc=self.config.disc(f_rot_hz=j["f_rot_hz"]), sequence=self._sequence(j),
+                              tracks=int(j["tracks"]), kick_V=j["kick_V"], jump_at_s=j["jump_at_s"],
+                              duration_s=j["duration_s"], fade_s=j["fade_s"],
+                              lock_tolerance_um=j["lock_tolerance_um"],
+                              feedforward=j["eccentricity_feedforward"], seed=self.config["disc"]["seed"])
+
+    def psd(self, progress: Callable | None = None) -> RadialPSDStudy:
+        """K_act against the chosen controller: TE PSD with the eccentric disc at every f_rot of ``[psd]``, and
+        robustness (margins, |S_yp| at the harmonics) over the actuator's uncertainty box."""
+        cfg, p = self.config, self.config["psd"]
+        controllers = [self.standard.controller, self.chosen]
+        comparison = compare_psd(self.loop, controllers, [cfg.disc(f_rot_hz=f) for f in p["f_rot_hz"]],
+                                 duration_s=p["duration_s"], settle_s=p["settle_s"], fade_s=p["fade_s"],
+                                 segment_target=p["segment_samples"], seed=cfg["disc"]["seed"],
+                                 depth_of_focus_um=cfg["radial"]["tracking_tolerance_um"], progress=progress)
+        harmonics = [k * f for f in p["f_rot_hz"] for k in range(1, 5)]
+        robustness = robustness_over_actuator(self.loop, controllers, cfg.uncertainty_box,
+                                              points=cfg["robustness"]["points"], harmonics_hz=harmonics)
+        return RadialPSDStudy(self, comparison, robustness)
+
+    def fair_fight(self) -> dict | None:
+        """K_act, K_act_best, K_RS3 and its refinements under the same constraints
+        (:func:`greybox.dvd.study.fair_fight`); None when K_RS3 came from a file."""
+        if self.designed is None:
+            return None
+        cfg = self.config
+        return fair_fight(self.loop, self.standard, self.designed, cfg.uncertainty_box,
+                          points=cfg["robustness"]["points"], f_rot_hz=cfg["psd"]["f_rot_hz"],
+                          modulus_min=cfg["radial_designed"]["modulus_margin"],
+                          box_modulus_min=cfg["radial_designed"]["robust_modulus_margin"])
+
+
+@dataclass
+class RadialPSDStudy:
+    """The radial PSD comparison and robustness of one :class:`RadialSetup`.
+
+    Attributes
+    ----------
+    setup : RadialSetup
+        The loop and controllers compared.
+    comparison : ControllerComparison
+        Margins and TE PSD cases (``depth_of_focus_um`` holds the tracking tolerance).
+    robustness : dict
+        Stability, margins and |S_yp| at the harmonics over the actuator's uncertainty box.
+    """
+
+    setup: RadialSetup
+    comparison: ControllerComparison
+    robustness: dict
+
+    def to_dict(self) -> dict:
+        """Controllers (margins, rms and max tracking error, harmonics), robustness and both designs."""
+        out = self.comparison.to_dict()
+        out["tracking_tolerance_um"] = out.pop("depth_of_focus_um")
+        for c in out["controllers"]:
+            c["within_tracking_tolerance"] = c.pop("within_depth_of_focus")
+        designed = self.setup.designed
+        return {**out, "robustness": self.robustness, "standard": self.setup.standard.to_dict(),
+                "designed": designed.to_dict() if designed else None}
+
+    def text(self) -> str:
+        """Margins, tracking error, TE PSD at the harmonics and robustness, one line per controller and case."""
+        lines = []
+        tol = self.comparison.depth_of_focus_um
+        for c in self.to_dict()["controllers"]:
+            m = c["margins"]
+            lines.append(f"{c['name']} (order {c['order']}): modulus margin {m['modulus']:.3f}, phase margin "
+                         f"{m['phase_deg']:.1f}°, gain margin {m['gain_db']:.1f} dB")
+            for case in c["cases"]:
+                cells = "  ".join(f"{h['f_hz']:g} Hz {h['psd_db']:.1f} dB" for h in case["harmonics"])
+                verdict = "within" if case["max_abs_error_um"] <= tol else "OUTSIDE"
+                lines.append(f"  f_rot {case['f_rot_hz']:g} Hz: tracking error rms {case['rms_error_um'] * 1e3:.2f} "
+                             f"nm, max {case['max_abs_error_um'] * 1e3:.2f} nm ({verdict} ±{tol * 1e3:g} nm); "
+                             f"TE PSD {cells}")
+        rob = self.robustness
+        for r in rob["controllers"]:
+            verdict = "all stable" if r["all_stable"] else f"UNSTABLE at {len(r['unstable_points'])} points"
+            lines.append(f"{r['name']} over {rob['n_plants']} actuator plants: {verdict}, min modulus margin "
+                         f"{r['min_modulus']:.3f}")
+            if r.get("performance"):
+                lines.append("  |S_yp| nominal / worst over the plants: " + ", ".join(
+                    f"{h['f_hz']:g} Hz {h['nominal_db']:.1f}/{h['worst_db']:.1f} dB" for h in r["performance"]))
+        return "\n".join(lines)
+
+    def plot(self):
+        """|S_yp| of both radial loops above the TE PSD at each rotation frequency."""
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        f_rots = self.setup.config["psd"]["f_rot_hz"]
+        fig, axes = plt.subplots(1 + len(f_rots), 1, figsize=(8, 4 * (1 + len(f_rots))))
+        plot_syp(self.setup.loop, self.comparison.controllers, f_rot=f_rots, ax=axes[0],
+                 title="Output sensitivity of the radial loop")
+        band = None if self.setup.from_file else self.setup.config["radial_designed"]["band_hz"]
+        for ax, f in zip(axes[1:], f_rots):
+            plot_psd(self.comparison, f, ax=ax, band_hz=band, signal="TE")
+        fig.tight_layout()
+        return fig
+
+
+def setup_radial(config_path: str | Path, controller_path: str | Path | None = None, *,
+                 procedure: str = "radial-psd", progress: Callable | None = None) -> RadialSetup:
+    """Read a pick-up configuration and build the radial loop and its controllers.
+
+    K_RS3 is designed unless a controller file replaces it or ``procedure`` runs the standard controller.
+
+    Parameters
+    ----------
+    config_path : str or Path
+        The configuration (TOML; ``data/dvd_focus.toml`` documents the ``[radial…]`` and ``[track_…]`` keys).
+    controller_path : str or Path, optional
+        An RS controller file to use instead of K_RS3; a file at another Ts is refused.
+    procedure : {"track-capture", "track-jump", "radial-psd"}
+        What will be run.
+    progress : callable, optional
+        ``progress(iteration, max_iterations)`` of K_RS3's margin iterations.
+
+    Returns
+    -------
+    RadialSetup
+
+    Raises
+    ------
+    InputError
+        When the configuration, the actuator model or the controller file is not valid.
+    ComputationError
+        When a controller design fails.
+    """
+    if procedure not in RADIAL_PROCEDURES:
+        raise InputError(f"procedure must be one of {', '.join(RADIAL_PROCEDURES)}, got {procedure!r}")
+    cfg = load_focus_config(config_path)
+    rad = cfg["radial"]
+    actuator = load_actuator(cfg.radial_actuator_path, Ts=cfg.Ts, delay=cfg["loop"]["computation_delay"],
+                             theta=rad["actuator_theta"] or None)
+    detector = PushPull(pitch_um=rad["track_pitch_um"], amplitude_V=rad["te_amplitude_V"],
+                        on_track_modulation=rad["on_track_modulation"], noise_rms_V=rad["te_noise_rms_V"])
+    loop = RadialLoop(actuator, detector, rad["dac_limit_V"])
+    A, B, d = loop.design_plant()
+    standard = standard_controller(A, B, d, loop.Ts, **cfg["radial_standard"])
+    designed, chosen, warnings = None, None, []
+    if controller_path is not None:
+        chosen = load_controller(controller_path, Ts=loop.Ts)
+    elif procedure == "radial-psd" or cfg[_SECTION[procedure]]["controller"] == "designed":
+        thetas = uncertainty_set(actuator, cfg.uncertainty_box, points=cfg["robustness"]["points"])
+        designed = designed_controller(A, B, d, loop.Ts, standard.controller,
+                                       check_plants=[loop.design_plant(t) for t in thetas[1:]], progress=progress,
+                                       **cfg["radial_designed"])
+        warnings += designed.warnings
+        chosen = designed.controller
+    return RadialSetup(cfg, loop, standard, designed, chosen, from_file=controller_path is not None,
+                       warnings=warnings)

@@ -276,6 +276,11 @@ def focus_config_from_dict(doc: Mapping, *, source: str = "<focus config>", base
         caps.append((section, "duration_s", samples, MAX_SIMULATION_SAMPLES, f"{samples:.3g} samples at fs = {fs:g} Hz"))
     for section, key, value, cap, cost in caps:
         check_cap(value, cap, f"{source}: [{section}] {key}" + (" × fs_hz" if key == "duration_s" else ""), cost=cost)
+    limit = sections["radial"]["track_pitch_um"] / 6 * fs  # three samples per half-track
+    if sections["track_jump"]["max_jump_speed_um_per_s"] > limit:
+        raise InputError(f"{source}: [track_jump] max_jump_speed_um_per_s = "
+                         f"{sections['track_jump']['max_jump_speed_um_per_s']:g}: a half-track would pass in fewer "
+                         f"than 3 samples, too fast to count the tracks (at most {limit:.0f} µm/s at fs = {fs:g} Hz)")
     psd = sections["psd"]
     if psd["settle_s"] >= psd["duration_s"]:
         raise InputError(f"{source}: [psd] settle_s must be shorter than duration_s")

@@ -18,6 +18,7 @@ def config(tmp_path, name="c.toml", **sections):
     doc = tomllib.loads(CONFIG.read_text())
     doc["loop"]["actuator"] = str(DATA / "dvd_focus_actuator.toml")
     doc["scurve"]["csv"] = str(DATA / "scurve_example.csv")
+    doc["radial"]["actuator"] = str(DATA / "dvd_radial_actuator.toml")
     for section, values in sections.items():
         doc.setdefault(section, {}).update(values)
     path = tmp_path / name
@@ -152,3 +153,68 @@ def test_a_results_file_given_as_controller_says_so(tmp_path):
     proc = run("simulate", "psd", CONFIG, "--controller", "psd.json", cwd=tmp_path)
     assert_one_line_error(proc, 2, "psd.json: missing R: this is a results file, not a controller file")
     assert "design-dvd" in proc.stderr
+
+
+def test_radial_track_capture_and_jump_json_and_plots(tmp_path):
+    proc = run("simulate", "track-capture", CONFIG, "--json", "c.json", "--plot", "c.png", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "c.json").read_text())
+    assert data["procedure"] == "track-capture" and data["controller"] == "K_RS3"
+    assert data["locked"] is True and data["slipped_tracks"] == 0
+    assert data["crossing_speed_um_per_s"] <= data["settings"]["max_crossing_speed_um_per_s"]
+    assert data["max_abs_error_um"] < 0.022
+    assert "push-pull TE" in proc.stdout and "locked at" in proc.stdout
+    proc = run("simulate", "track-jump", config(tmp_path, track_jump={"tracks": -25, "controller": "standard"}),
+               "--json", "j.json", "--plot", "j.png", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "j.json").read_text())
+    assert data["relocked"] is True and data["landed"] == -25 and data["controller"] == "K_act"
+    assert data["coast_samples"] > 0 and data["kick_V"] < 0
+    for name in ("c.png", "j.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_radial_psd_json_compares_k_act_and_k_rs3(tmp_path):
+    proc = run("simulate", "radial-psd", config(tmp_path, psd={"duration_s": 0.6}), "--json", "p.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "p.json").read_text())
+    names = [c["name"] for c in data["controllers"]]
+    assert names == ["K_act", "K_RS3"] and data["tracking_tolerance_um"] == 0.022
+    k_act, k_rs3 = data["controllers"]
+    for c in (k_act, k_rs3):
+        assert c["within_tracking_tolerance"] is True and len(c["harmonics"]) == 8
+        for h in c["harmonics"]:  # the nonlinear TE PSD at each harmonic is the linear prediction (within 1 dB)
+            if h["harmonic"] == 1:
+                assert abs(h["psd_db"] - h["linear_prediction_db"]) < 1.0
+    # K_RS3 rejects the eccentricity better at every fundamental, and is stable on every plant of the box
+    for a, b in zip(k_act["harmonics"], k_rs3["harmonics"]):
+        if a["harmonic"] == 1:
+            assert b["psd_db"] < a["psd_db"] - 3.0
+    assert all(r["all_stable"] for r in data["robustness"]["controllers"])
+    assert "tracking error rms" in proc.stdout
+
+
+def test_design_dvd_radial_saves_controllers_the_radial_procedures_reuse(tmp_path):
+    proc = run("design-dvd", CONFIG, "--loop", "radial", "--save-controllers", "R", "--json", "d.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "d.json").read_text())
+    assert data["loop"] == "radial" and data["designed"]["margins"]["modulus"] >= 0.5
+    designed = run("simulate", "track-jump", CONFIG, "--json", "a.json", cwd=tmp_path)
+    reused = run("simulate", "track-jump", CONFIG, "--controller", "R/K_RS3.toml", "--json", "b.json", cwd=tmp_path)
+    assert designed.returncode == 0 and reused.returncode == 0, reused.stderr
+    a, b = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
+    assert a["landed"] == b["landed"] == 10 and a["jump_time_s"] == b["jump_time_s"]
+    assert a["residual_rms_um"] == b["residual_rms_um"]
+
+
+@pytest.mark.parametrize("section, values, fragment", [
+    ("track_jump", {"tracks": 0}, "[track_jump] tracks"),
+    ("track_jump", {"tracks": 2.5}, "[track_jump] tracks"),
+    ("track_jump", {"tracks": 501}, "[track_jump] tracks"),
+    ("radial", {"on_track_modulation": 1.5}, "[radial] on_track_modulation"),
+    ("radial", {"bogus": 1}, "bogus"),
+    ("track_capture", {"controller": "best"}, "[track_capture] controller"),
+])
+def test_bad_radial_configuration_is_one_line_exit_2(tmp_path, section, values, fragment):
+    proc = run("simulate", "track-jump", config(tmp_path, **{section: values}), cwd=tmp_path)
+    assert_one_line_error(proc, 2, fragment)

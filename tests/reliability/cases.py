@@ -47,7 +47,7 @@ def standard_inputs(folder: Path, design_json: dict) -> None:
     (folder / "rec.csv").write_text("r,y\n" + "\n".join(f"{a:g},{b:.6g}" for a, b in zip(r, y)) + "\n")
     shutil.copy(DATA / "scurve_example.csv", folder / "s.csv")
     shutil.copy(DATA / "design_example.toml", folder / "spec.toml")
-    for name in ("dvd_focus.toml", "dvd_focus_actuator.toml", "scurve_example.csv"):
+    for name in ("dvd_focus.toml", "dvd_focus_actuator.toml", "dvd_radial_actuator.toml", "scurve_example.csv"):
         shutil.copy(DATA / name, folder / name)
     os.rename(folder / "dvd_focus.toml", folder / "cfg.toml")
     A = np.diag([0.9, 0.8, -0.5, 0.3, 0.6, 0.2])
@@ -157,6 +157,10 @@ def cases() -> list[Case]:
              setup=write("m.toml", spec_text(plant='model = "model.toml"'))))
     add(Case("loss-simulate-json-actuator", ["simulate", "startup", "cfg.toml", "--json", "dvd_focus_actuator.toml"],
              2, ("is the input",)))
+    add(Case("loss-simulate-json-radial-actuator", ["simulate", "track-capture", "cfg.toml", "--json",
+                                                    "dvd_radial_actuator.toml"], 2, ("is the input",)))
+    add(Case("loss-design-dvd-json-radial-actuator", ["design-dvd", "cfg.toml", "--loop", "radial", "--json",
+                                                      "dvd_radial_actuator.toml"], 2, ("is the input",)))
     add(Case("loss-simulate-json-scurve", ["simulate", "psd", "cfg.toml", "--json", "scurve_example.csv"], 2,
              ("is the input",)))
     add(Case("loss-simulate-plot-controller", ["simulate", "startup", "cfg.toml", "--controller", "ctrl.json",
@@ -222,6 +226,17 @@ def cases() -> list[Case]:
                                 ("designed", "youla_order", 10**6), ("psd", "segment_samples", 10**9)]:
         add(Case(f"cap-simulate-{section}-{key}", ["simulate", "psd", "c2.toml"], 2, (key,),
                  setup=config(**{section: {key: value}})))
+    radial = {"actuator": "dvd_radial_actuator.toml"}
+    for procedure, section, key, value in [("track-jump", "track_jump", "tracks", 10**6),
+                                           ("track-jump", "track_jump", "duration_s", 1e5),
+                                           ("track-capture", "track_capture", "duration_s", 1e5),
+                                           ("radial-psd", "radial_designed", "youla_order", 10**6)]:
+        add(Case(f"cap-simulate-{section}-{key}", ["simulate", procedure, "c2.toml"], 2, (key,),
+                 setup=config(radial=radial, **{section: {key: value}})))
+    add(Case("message-radial-without-actuator", ["simulate", "track-capture", "c2.toml"], 2, ("[radial] actuator",),
+             setup=config()))
+    add(Case("message-radial-jump-too-fast-to-count", ["simulate", "track-jump", "c2.toml"], 2, ("too fast to count",),
+             setup=config(radial=radial, track_jump={"max_jump_speed_um_per_s": 50000.0})))
     add(Case("cap-csv-cell", ["fit-scurve", "c.csv"], 2, ("line 2",), setup=write("c.csv", "dz_um,e_F\n" + "1" * 200000
                                                                                   + ",0.1\n")))
     add(Case("cap-csv-cell-long-number", ["identify", "model.toml", "c.csv", "--controller", "ctrl.toml"], 2,

@@ -6,6 +6,12 @@ polynomials affine in the coefficients, so with Pᵢ = Aᵢ S + q⁻ᵈⁱ Bᵢ 
 
 - modulus margin ≥ ΔMᵢ on plant i:   |Aᵢ S|² ≤ |Pᵢ|² / ΔMᵢ²          (ΔM = 1/max|S_yp|)
 - |S_up| ≤ b on the nominal plant:   |A₀ R|² ≤ b² |P₀|²
+- gain margin ≥ gᵢ and phase margin ≥ φᵢ (optional), exactly, at the crossings that decide them: each tracked
+  crossing has its own frequency ω among the variables, with L = N/D (N = q⁻ᵈBR, D = AS) there
+  phase crossover: Im N D̄ = 0 and Re N D̄ ≥ −|D|²/gᵢ (|L| < 1 there) or ≤ −gᵢ|D|² (|L| > 1),
+  gain crossover:  |N|² = |D|² and Re N D̄ ≥ −cos φᵢ |D|²  (180° + ∠L ≥ φᵢ),
+  starting from the start controller's crossings that lie within 6 dB / 15° of the requirement. A crossing that
+  the final check finds deciding a violated margin is added and the program solved again (three rounds at most)
 - the objective, at the frequencies ω_h:  |S_yp(ω_h)| ≤ τ·ref_h, minimise τ
 
 each side divided by |P|² of the start controller at that frequency, so every row is O(1). ref_h is a reference
@@ -25,7 +31,9 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from greybox.errors import ComputationError
+from control_design.design import verification_grid
+from control_design.sensitivity import Loop, margins
+from greybox.errors import ComputationError, InputError
 from greybox.interrupt import deferred_interrupt, stop_callback
 from greybox.polynomials import freq_response
 from greybox.rs import closed_loop_polynomial, delayed
@@ -81,6 +89,16 @@ def _cmul(a: np.ndarray, re: ca.SX, im: ca.SX) -> tuple[ca.SX, ca.SX]:
     return a.real * re - a.imag * im, a.real * im + a.imag * re
 
 
+def _sym_response(p: np.ndarray, coeffs: ca.SX, w: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Re and Im of (p·c)(e^{−jω}) for numeric p, symbolic coefficients c and a symbolic frequency ω."""
+    prod = [0] * (np.size(p) + coeffs.numel() - 1)
+    for i, pi in enumerate(np.ravel(p)):
+        for j in range(coeffs.numel()):
+            prod[i + j] = prod[i + j] + float(pi) * coeffs[j]
+    return (sum(c * ca.cos(k * w) for k, c in enumerate(prod)),
+            -sum(c * ca.sin(k * w) for k, c in enumerate(prod)))
+
+
 def _levels(plants, R, S, omega):
     """|A S|, |A R| and |P| of every plant at ω for numeric R, S."""
     r, s = freq_response(R, omega), freq_response(S, omega)
@@ -101,7 +119,8 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
                        sup_max: float, grid_hz: ArrayLike,
                        lbx: ArrayLike | None = None, ubx: ArrayLike | None = None,
                        check_hz: ArrayLike | None = None, max_iter: int = 300,
-                       slack: float = 0.01) -> FixedOrderResult:
+                       slack: float = 0.01, gain_margin_min_db: Sequence[float] | None = None,
+                       phase_margin_min_deg: Sequence[float] | None = None) -> FixedOrderResult:
     """Minimise the worst |S_yp(ω_h)|/ref_h over ``objective_hz`` under the margins of the module docstring.
 
     Parameters
@@ -133,11 +152,17 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
     slack : float
         The grid constraints are tightened by this fraction (ΔM(1 + slack), b(1 − slack)) so that the margins still
         hold between grid points, where the check takes them as given.
+    gain_margin_min_db : sequence of float, optional
+        The gain margin required on each plant in dB (0: none), upward and downward as
+        :func:`~control_design.sensitivity.margins` reads it.
+    phase_margin_min_deg : sequence of float, optional
+        The phase margin required on each plant in degrees (0: none).
 
     Returns
     -------
     FixedOrderResult
-        The optimum, or the start when IPOPT's point is worse or violates the checks (``status`` says so).
+        The optimum; the start when IPOPT's point violates the checks, or is worse than a start that meets them
+        (``status`` says so, ``feasible`` says whether the returned controller meets them).
 
     Raises
     ------
@@ -145,6 +170,11 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
         When the family does not give R and S.
     """
     t0 = time.perf_counter()
+    gm = np.zeros(len(plants)) if gain_margin_min_db is None else np.asarray(gain_margin_min_db, float).ravel()
+    pm = np.zeros(len(plants)) if phase_margin_min_deg is None else np.asarray(phase_margin_min_deg, float).ravel()
+    if gm.size != len(plants) or pm.size != len(plants) or np.any(gm < 0) or np.any((pm < 0) | (pm >= 90)):
+        raise InputError(f"gain_margin_min_db and phase_margin_min_deg need one value per plant ({len(plants)}), "
+                         "non-negative, phase margins below 90°")
     x0 = np.asarray(x0, dtype=float).ravel()
     n = x0.size
     x = ca.SX.sym("x", n)
@@ -179,21 +209,44 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
     qbr, qbi = _cmul(qb0, Ror, Roi)
     syp2 = (asr**2 + asi**2) / ((asr + qbr) ** 2 + (asi + qbi) ** 2)
     rows.append(syp2 / ref**2 - tau)  # τ bounds the squared ratio
-    g = ca.vertcat(*rows)
     start_tau_db = _tau_db(plants[0], R0, S0, w_obj, ref)
     lb = -np.inf * np.ones(n) if lbx is None else np.asarray(lbx, float)
     ub = np.inf * np.ones(n) if ubx is None else np.asarray(ubx, float)
-    interrupt = deferred_interrupt()
-    stop = stop_callback(n + 1, g.numel(), 0, interrupt)  # kept referenced while IPOPT runs
-    solver = ca.nlpsol("fixed_order", "ipopt", {"x": ca.vertcat(x, tau), "f": tau, "g": g},
-                       {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
-                        "ipopt.tol": 1e-9, "iteration_callback": stop})
-    with interrupt:
-        sol = solver(x0=np.concatenate([x0, [10 ** (start_tau_db / 10)]]), lbx=np.concatenate([lb, [0.0]]),
-                     ubx=np.concatenate([ub, [np.inf]]), ubg=0.0)
-    stats = solver.stats()
-    xs = np.array(sol["x"]).ravel()[:n]
-    R1, S1 = np.array(fR(xs)).ravel(), np.array(fS(xs)).ravel()
+
+    def solve(crossings):
+        """IPOPT on the rows above plus the tracked crossings: (i, kind, ω₀, sign) ↦ a frequency variable each."""
+        w = ca.SX.sym("w", len(crossings))
+        extra, kinds = [], []
+        for k, (i, kind, w0, sign) in enumerate(crossings):
+            A, B, d = plants[i]
+            N = _sym_response(delayed(B, d), R_sym, w[k])
+            D = _sym_response(A, S_sym, w[k])
+            re_nd, im_nd = N[0] * D[0] + N[1] * D[1], N[1] * D[0] - N[0] * D[1]
+            d2 = D[0] ** 2 + D[1] ** 2
+            scale = float(np.abs(freq_response(A, np.array([w0])) * freq_response(S0, np.array([w0])))[0]) ** 2
+            if kind == "gain":  # a phase crossover: L real there, and out of (−g, −1/g)
+                g_lin = 10 ** ((gm[i] + 0.01) / 20)  # 0.01 dB inside, for the check's own crossing search
+                extra += [im_nd / scale, (-re_nd - d2 / g_lin if sign < 0 else re_nd + g_lin * d2) / scale]
+            else:  # a gain crossover: |L| = 1 there, and 180° + ∠L ≥ φ
+                extra += [(N[0] ** 2 + N[1] ** 2 - d2) / scale,
+                          (-re_nd - math.cos(math.radians(pm[i] + 0.01)) * d2) / scale]
+            kinds += ["eq", "le"]
+        g = ca.vertcat(*rows, *extra)
+        m = g.numel()
+        lbg = np.concatenate([-np.inf * np.ones(m - len(kinds)), [0.0 if k == "eq" else -np.inf for k in kinds]])
+        w0s = np.array([c[2] for c in crossings])
+        interrupt = deferred_interrupt()
+        stop = stop_callback(n + 1 + len(crossings), m, 0, interrupt)  # kept referenced while IPOPT runs
+        solver = ca.nlpsol("fixed_order", "ipopt", {"x": ca.vertcat(x, tau, w), "f": tau, "g": g},
+                           {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
+                            "ipopt.tol": 1e-9, "iteration_callback": stop})
+        with interrupt:  # each crossing's frequency stays within a factor 1.5 of where it started
+            sol = solver(x0=np.concatenate([x0, [10 ** (start_tau_db / 10)], w0s]),
+                         lbx=np.concatenate([lb, [0.0], w0s / 1.5]),
+                         ubx=np.concatenate([ub, [np.inf], np.minimum(w0s * 1.5, math.pi)]), lbg=lbg, ubg=0.0)
+        stats = solver.stats()
+        return np.array(sol["x"]).ravel()[:n], str(stats.get("return_status")), int(stats.get("iter_count", 0))
+
     check = np.asarray(check_hz, float) if check_hz is not None else np.logspace(0, math.log10(0.4999 / Ts), 20000)
     w_check = 2 * math.pi * check * Ts
 
@@ -205,22 +258,62 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
         levels = _levels(plants, R, S, w_check)
         for i, ((a_s, _, p), dm) in enumerate(zip(levels, modulus_min)):
             m = float(np.min(p / np.maximum(a_s, 1e-300)))
-            if m < dm:
+            if m < dm * (1 - 1e-9):  # rounding: the bound may be the start's own value, computed another way
                 return f"modulus margin {m:.4f} < {dm:g} on plant {i} between grid points"
         sup = float(np.max(levels[0][1] / levels[0][2]))
-        return None if sup <= sup_max else f"|S_up| {20 * math.log10(sup):.2f} dB above its bound"
+        if sup > sup_max * (1 + 1e-9):
+            return f"|S_up| {20 * math.log10(sup):.2f} dB above its bound"
+        for i, (A, B, d) in enumerate(plants):
+            if gm[i] > 0 or pm[i] > 0:
+                m = margins(Loop(A, B, d, R, S, Ts), verification_grid())
+                if m.gain_db < gm[i] - 1e-9:
+                    return f"gain margin {m.gain_db:.3f} dB < {gm[i]:g} dB on plant {i}"
+                if m.phase_deg < pm[i] - 1e-9:
+                    return f"phase margin {m.phase_deg:.3f}° < {pm[i]:g}° on plant {i}"
+        return None
 
-    status = str(stats.get("return_status"))
-    finite = bool(np.all(np.isfinite(xs)))
+    def critical(R, S, only=None):
+        """The crossings within 6 dB / 15° of each plant's required gain / phase margin, for (R, S)."""
+        out = []
+        for i, (A, B, d) in enumerate(plants):
+            if (only is not None and i != only) or (gm[i] <= 0 and pm[i] <= 0):
+                continue
+            loop = Loop(A, B, d, R, S, Ts)
+            m = margins(loop, verification_grid())
+            to_w = 2 * math.pi * Ts
+            if gm[i] > 0:
+                for f in m.phase_crossovers_hz:
+                    L = loop.open_loop(np.array([f * to_w]))[0]
+                    if abs(20 * math.log10(abs(L))) < gm[i] + 6:
+                        out.append((i, "gain", f * to_w, -1.0 if abs(L) < 1 else 1.0))
+            if pm[i] > 0:
+                for f in m.gain_crossovers_hz:
+                    L = loop.open_loop(np.array([f * to_w]))[0]
+                    if abs((math.degrees(math.pi + np.angle(L)) + 180.0) % 360.0 - 180.0) < pm[i] + 15:
+                        out.append((i, "phase", f * to_w, 0.0))
+        return out
+
+    crossings = critical(R0, S0)
+    for _ in range(3):
+        xs, status, iterations = solve(crossings)
+        finite = bool(np.all(np.isfinite(xs)))
+        R1, S1 = (np.array(fR(xs)).ravel(), np.array(fS(xs)).ravel()) if finite else (R0, S0)
+        why = violation(R1, S1) if finite else "non-finite parameters"
+        if why is None or not why.startswith(("gain margin", "phase margin")):
+            break
+        plant = int(why.rsplit(" ", 1)[1])
+        new = [c for c in critical(R1, S1, only=plant)
+               if not any(c[0] == o[0] and c[1] == o[1] and abs(c[2] - o[2]) < 0.01 * o[2] for o in crossings)]
+        if not new:
+            break
+        crossings = crossings + new
     tau1 = _tau_db(plants[0], R1, S1, w_obj, ref) if finite else math.inf
-    why = violation(R1, S1) if finite else "non-finite parameters"
-    if why is None and tau1 < start_tau_db:
-        return FixedOrderResult(xs, R1, S1, tau1, start_tau_db, True, status, int(stats.get("iter_count", 0)),
-                                time.perf_counter() - t0)
+    start_ok = violation(R0, S0) is None
+    if why is None and (tau1 < start_tau_db or not start_ok):  # a start that misses the constraints is no bar
+        return FixedOrderResult(xs, R1, S1, tau1, start_tau_db, True, status, iterations, time.perf_counter() - t0)
     reason = why or f"its τ {tau1:.3f} dB is not below the start's {start_tau_db:.3f} dB"
-    return FixedOrderResult(x0, R0, S0, start_tau_db, start_tau_db, violation(R0, S0) is None,
-                            f"{status}; the start kept: IPOPT's point {reason}", int(stats.get("iter_count", 0)),
-                            time.perf_counter() - t0)
+    return FixedOrderResult(x0, R0, S0, start_tau_db, start_tau_db, start_ok,
+                            f"{status}; the start kept: IPOPT's point {reason}", iterations, time.perf_counter() - t0)
 
 
 def tustin_lead_lag(x: ca.SX, *, Ts: float, prewarp_hz: float) -> tuple[ca.SX, ca.SX]:

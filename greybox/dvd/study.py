@@ -17,8 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from control_design.design import verification_grid
-from control_design.sensitivity import Loop, modulus_margins
+from control_design.sensitivity import Loop
 from greybox.errors import InputError
 from greybox.rs import RSController
 
@@ -347,8 +346,12 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     (Tustin, prewarped at the rule's crossover) optimised by IPOPT from the rule's tuning and ``starts`` − 1 seeded
     starts (each parameter × e^{±0.5}); K_RS3 refined is the same program over R', S' of K_RS3's class
     (:func:`control_design.fixed_order.fixed_order_design`), started at the Youla-and-reduction K_RS3 and never
-    worse than it; K_RS3 refined matched is that refinement held to K_act_best's own worst-case modulus margin.
-    Margins (nominal and worst over the grid) are recomputed for each result.
+    worse than it; K_RS3 refined matched is that refinement held, in addition, to K_act_best's own margins: its
+    nominal modulus, gain and phase margins on the nominal plant and its worst ones over the grid on every other
+    plant (gain and phase margins exactly, at their crossings: :func:`~control_design.fixed_order.
+    fixed_order_design`), started from K_RS3 and from K_act_best itself, the better kept. Margins (nominal and
+    worst over the grid, delay margin included) are recomputed for each result. ``loop`` is a
+    :class:`~greybox.dvd.focus_loop.FocusLoop` or a :class:`~greybox.dvd.radial_loop.RadialLoop`.
 
     Returns
     -------
@@ -379,25 +382,38 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     rng = np.random.default_rng(seed)
     family = lambda x: tustin_lead_lag(x, Ts=Ts, prewarp_hz=standard.crossover_hz)  # noqa: E731
     runs = []
+    bounds = dict(lbx=x_act - 3.0, ubx=x_act + 3.0)  # each parameter within e^±3 of the rule's (keeps exp finite)
     for k in range(max(1, starts)):
         x0 = x_act if k == 0 else x_act + rng.uniform(-0.5, 0.5, 5)
-        runs.append(fixed_order_design(plants, family, x0, **common))
+        runs.append(fixed_order_design(plants, family, x0, **common, **bounds))
     feasible = [r for r in runs if r.feasible] or runs
     best = min(feasible, key=lambda r: r.tau_db)
     Rp = np.polydiv(K_rs3.R[::-1], [1.0, 1.0])[0][::-1]
     Sp = np.polydiv(K_rs3.S[::-1], [-1.0, 1.0])[0][::-1]
     x_rs3 = np.concatenate([Rp, Sp[1:] / Sp[0]])
     refined = fixed_order_design(plants, _rs3_family, x_rs3, **common)
-    # the same refinement held to K_act_best's own worst-case modulus margin over the grid (on loop_margins' grid)
-    best_worst = float(modulus_margins(plants, best.R, best.S, verification_grid())[1].min())
-    matched_mods = [modulus_min] + [max(box_modulus_min, best_worst)] * (len(plants) - 1)
-    matched = fixed_order_design(plants, _rs3_family, x_rs3, **{**common, "modulus_min": matched_mods})
+    # the same refinement held to K_act_best's own margins: its nominal modulus, gain and phase margins on the
+    # nominal plant, its worst ones over the grid on every other plant (all read by loop_margins)
+    best_rows = [loop_margins(Ap, Bp, dp, best.R, best.S, Ts) for Ap, Bp, dp in plants]
+    best_worst = min(m.modulus for m in best_rows)
+    nominal_and_worst = lambda key: [getattr(best_rows[0], key)] + [min(getattr(m, key) for m in best_rows)] * (  # noqa: E731
+        len(plants) - 1)
+    matched_kw = {**common, "modulus_min": [max(modulus_min, best_rows[0].modulus)]
+                  + [max(box_modulus_min, best_worst)] * (len(plants) - 1),
+                  "gain_margin_min_db": nominal_and_worst("gain_db"),
+                  "phase_margin_min_deg": nominal_and_worst("phase_deg")}
+    # from K_RS3 and from K_act_best itself (in the class, on its own margins): the better feasible result
+    Rb = np.polydiv(best.R[::-1], [1.0, 1.0])[0][::-1]
+    Sb = np.polydiv(best.S[::-1], [-1.0, 1.0])[0][::-1]
+    x_best = np.concatenate([Rb / Sb[0], Sb[1:] / Sb[0]])
+    tries = [fixed_order_design(plants, _rs3_family, x_start, **matched_kw) for x_start in (x_rs3, x_best)]
+    matched = min(tries, key=lambda r: (not r.feasible, r.tau_db))
     entries = [("K_act", K_act.R, K_act.S, "the rule (f_c, phase margin, PI zero at f_c/10)"),
                ("K_act_best", best.R, best.S, f"lead-lag optimised from {len(runs)} starts ({best.status})"),
                ("K_RS3", K_rs3.R, K_rs3.S, "Youla shaping and balanced reduction"),
                ("K_RS3_refined", refined.R, refined.S, f"fixed-order refinement of K_RS3 ({refined.status})"),
                ("K_RS3_refined_matched", matched.R, matched.S,
-                f"the refinement with K_act_best's worst-case modulus margin {best_worst:.4f} on the grid "
+                f"the refinement held to K_act_best's nominal and worst-case modulus, gain and phase margins "
                 f"({matched.status})")]
     controllers = []
     for name, R, S, how in entries:
@@ -417,8 +433,13 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
                 "plants": len(plants), "grid_points": int(grid.size), "check_points": int(check.size)},
             "starts": [{"tau_db": r.tau_db, "feasible": r.feasible, "status": r.status} for r in runs],
             "refinement_db": refined.start_tau_db - refined.tau_db,
+            "matched_to": {"modulus": matched_kw["modulus_min"][:2], "gain_db": matched_kw["gain_margin_min_db"][:2],
+                           "phase_deg": matched_kw["phase_margin_min_deg"][:2],
+                           "status": matched.status, "feasible": matched.feasible,
+                           "starts": [{"from": name, "tau_db": r.tau_db, "feasible": r.feasible, "status": r.status}
+                                      for name, r in zip(("K_RS3", "K_act_best"), tries)]},
             "time_s": {"K_act_best": sum(r.time_s for r in runs), "K_RS3_refined": refined.time_s,
-                       "K_RS3_refined_matched": matched.time_s},
+                       "K_RS3_refined_matched": sum(r.time_s for r in tries)},
             "controllers": controllers}
 
 

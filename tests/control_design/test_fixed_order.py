@@ -108,10 +108,44 @@ def test_refinement_of_the_designed_controller_is_never_worse(problem):
     start_ok = meets(p, krs.R, krs.S, p["grid"])
     res = fixed_order_design(p["plants"], family, x0, Ts=p["Ts"], objective_hz=HARMONICS, reference_syp=p["ref"],
                              modulus_min=p["mods"], sup_max=p["sup"], grid_hz=p["grid"], check_hz=p["grid"])
-    assert res.tau_db <= res.start_tau_db + 1e-12
     assert res.start_tau_db == pytest.approx(worst_ratio_db(p, krs.R, krs.S), abs=1e-6)
-    if res.tau_db < res.start_tau_db:  # accepted: it meets every constraint, recomputed independently
+    if start_ok:  # a start that meets the constraints is never worsened
+        assert res.tau_db <= res.start_tau_db + 1e-12
+    if not np.array_equal(res.R, krs.R):  # accepted: it meets every constraint, recomputed independently
         assert res.feasible and meets(p, res.R, res.S, p["grid"])
         assert abs(np.sum(res.S)) < 1e-12 and abs(np.polyval(res.R[::-1], -1.0)) < 1e-9  # H_S, H_R kept
     else:
         assert res.feasible == start_ok
+
+
+def _rs3(x):
+    r, s = x[0:3], ca.vertcat(1, x[3:5])
+    return (ca.vertcat(r[0], r[0] + r[1], r[1] + r[2], r[2]), ca.vertcat(s[0], s[1] - s[0], s[2] - s[1], -s[2]))
+
+
+def test_gain_and_phase_margins_hold_exactly_when_required(problem):
+    """Required gain and phase margins above the start's own: the result meets them on an independent fine grid
+    (margins recomputed there, 60 000 points), is stable on every plant, and still beats the reference."""
+    from control_design.sensitivity import margins
+
+    p = problem
+    std = p["std"].controller
+    Rp = np.polydiv(std.R[::-1], [1.0, 1.0])[0][::-1]
+    Sp = np.polydiv(std.S[::-1], [-1.0, 1.0])[0][::-1]
+    x0 = np.concatenate([Rp / Sp[0], Sp[1:] / Sp[0]])
+    fine = np.linspace(1e-5, np.pi, 60000)
+    start = [margins(Loop(A, B, d, std.R, std.S, p["Ts"]), fine) for A, B, d in p["plants"]]
+    gm = [min(m.gain_db for m in start) + 1.0] * len(p["plants"])
+    pm = [start[0].phase_deg - 5.0] + [min(m.phase_deg for m in start)] * (len(p["plants"]) - 1)
+    res = fixed_order_design(p["plants"], _rs3, x0, Ts=p["Ts"], objective_hz=HARMONICS, reference_syp=p["ref"],
+                             modulus_min=p["mods"], sup_max=p["sup"],
+                             grid_hz=np.logspace(2, math.log10(0.499 / p["Ts"]), 200),
+                             gain_margin_min_db=gm, phase_margin_min_deg=pm)
+    assert res.feasible, res.status
+    assert res.tau_db < 0  # better than K_act at every harmonic, with more gain margin than K_act has
+    for (A, B, d), g, ph in zip(p["plants"], gm, pm):
+        m = margins(Loop(A, B, d, res.R, res.S, p["Ts"]), fine)
+        assert m.stable and m.gain_db >= g - 1e-3 and m.phase_deg >= ph - 1e-3
+    with pytest.raises(Exception, match="one value per plant"):
+        fixed_order_design(p["plants"], _rs3, x0, Ts=p["Ts"], objective_hz=HARMONICS, reference_syp=p["ref"],
+                           modulus_min=p["mods"], sup_max=p["sup"], grid_hz=p["grid"], gain_margin_min_db=[1.0])

@@ -10,6 +10,7 @@ polynomials affine in the coefficients, so with Pᵢ = Aᵢ S + q⁻ᵈⁱ Bᵢ 
   crossing has its own frequency ω among the variables, with L = N/D (N = q⁻ᵈBR, D = AS) there
   phase crossover: Im N D̄ = 0 and Re N D̄ ≥ −|D|²/gᵢ (|L| < 1 there) or ≤ −gᵢ|D|² (|L| > 1),
   gain crossover:  |N|² = |D|² and Re N D̄ ≥ −cos φᵢ |D|²  (180° + ∠L ≥ φᵢ),
+                   and for a delay margin τᵢ, Re N D̄ ≥ −cos(ω τᵢ/Ts) |D|²  (180° + ∠L ≥ ω τᵢ),
   starting from the start controller's crossings that lie within 6 dB / 15° of the requirement. A crossing that
   the final check finds deciding a violated margin is added and the program solved again (three rounds at most)
 - the objective, at the frequencies ω_h:  |S_yp(ω_h)| ≤ τ·ref_h, minimise τ
@@ -120,7 +121,8 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
                        lbx: ArrayLike | None = None, ubx: ArrayLike | None = None,
                        check_hz: ArrayLike | None = None, max_iter: int = 300,
                        slack: float = 0.01, gain_margin_min_db: Sequence[float] | None = None,
-                       phase_margin_min_deg: Sequence[float] | None = None) -> FixedOrderResult:
+                       phase_margin_min_deg: Sequence[float] | None = None,
+                       delay_margin_min_s: Sequence[float] | None = None) -> FixedOrderResult:
     """Minimise the worst |S_yp(ω_h)|/ref_h over ``objective_hz`` under the margins of the module docstring.
 
     Parameters
@@ -157,6 +159,9 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
         :func:`~control_design.sensitivity.margins` reads it.
     phase_margin_min_deg : sequence of float, optional
         The phase margin required on each plant in degrees (0: none).
+    delay_margin_min_s : sequence of float, optional
+        The delay margin required on each plant in seconds (0: none): at every tracked gain crossover ω,
+        180° + ∠L ≥ ω·τ as well (Re N D̄ ≥ −cos(ω τ/Ts)|D|², ω in rad/sample).
 
     Returns
     -------
@@ -172,9 +177,11 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
     t0 = time.perf_counter()
     gm = np.zeros(len(plants)) if gain_margin_min_db is None else np.asarray(gain_margin_min_db, float).ravel()
     pm = np.zeros(len(plants)) if phase_margin_min_deg is None else np.asarray(phase_margin_min_deg, float).ravel()
-    if gm.size != len(plants) or pm.size != len(plants) or np.any(gm < 0) or np.any((pm < 0) | (pm >= 90)):
-        raise InputError(f"gain_margin_min_db and phase_margin_min_deg need one value per plant ({len(plants)}), "
-                         "non-negative, phase margins below 90°")
+    dl = np.zeros(len(plants)) if delay_margin_min_s is None else np.asarray(delay_margin_min_s, float).ravel()
+    if (gm.size != len(plants) or pm.size != len(plants) or dl.size != len(plants) or np.any(gm < 0)
+            or np.any((pm < 0) | (pm >= 90)) or np.any(dl < 0)):
+        raise InputError(f"gain_margin_min_db, phase_margin_min_deg and delay_margin_min_s need one value per plant "
+                         f"({len(plants)}), non-negative, phase margins below 90°")
     x0 = np.asarray(x0, dtype=float).ravel()
     n = x0.size
     x = ca.SX.sym("x", n)
@@ -227,9 +234,14 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
             if kind == "gain":  # a phase crossover: L real there, and out of (−g, −1/g)
                 g_lin = 10 ** ((gm[i] + 0.01) / 20)  # 0.01 dB inside, for the check's own crossing search
                 extra += [im_nd / scale, (-re_nd - d2 / g_lin if sign < 0 else re_nd + g_lin * d2) / scale]
-            else:  # a gain crossover: |L| = 1 there, and 180° + ∠L ≥ φ
+            else:  # a gain crossover: |L| = 1 there, and 180° + ∠L ≥ φ (and ≥ ω τ for a delay margin τ)
                 extra += [(N[0] ** 2 + N[1] ** 2 - d2) / scale,
                           (-re_nd - math.cos(math.radians(pm[i] + 0.01)) * d2) / scale]
+                kinds += ["eq", "le"]
+                if dl[i] > 0:
+                    extra.append((-re_nd - ca.cos(w[k] * dl[i] * 1.0001 / Ts) * d2) / scale)
+                    kinds.append("le")
+                continue
             kinds += ["eq", "le"]
         g = ca.vertcat(*rows, *extra)
         m = g.numel()
@@ -264,8 +276,10 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
         if sup > sup_max * (1 + 1e-9):
             return f"|S_up| {20 * math.log10(sup):.2f} dB above its bound"
         for i, (A, B, d) in enumerate(plants):
-            if gm[i] > 0 or pm[i] > 0:
+            if gm[i] > 0 or pm[i] > 0 or dl[i] > 0:
                 m = margins(Loop(A, B, d, R, S, Ts), verification_grid())
+                if m.delay_s < dl[i] * (1 - 1e-9):
+                    return f"delay margin {m.delay_s * 1e6:.3f} µs < {dl[i] * 1e6:g} µs on plant {i}"
                 if m.gain_db < gm[i] - 1e-9:
                     return f"gain margin {m.gain_db:.3f} dB < {gm[i]:g} dB on plant {i}"
                 if m.phase_deg < pm[i] - 1e-9:
@@ -276,7 +290,7 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
         """The crossings within 6 dB / 15° of each plant's required gain / phase margin, for (R, S)."""
         out = []
         for i, (A, B, d) in enumerate(plants):
-            if (only is not None and i != only) or (gm[i] <= 0 and pm[i] <= 0):
+            if (only is not None and i != only) or (gm[i] <= 0 and pm[i] <= 0 and dl[i] <= 0):
                 continue
             loop = Loop(A, B, d, R, S, Ts)
             m = margins(loop, verification_grid())
@@ -286,10 +300,12 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
                     L = loop.open_loop(np.array([f * to_w]))[0]
                     if abs(20 * math.log10(abs(L))) < gm[i] + 6:
                         out.append((i, "gain", f * to_w, -1.0 if abs(L) < 1 else 1.0))
-            if pm[i] > 0:
+            if pm[i] > 0 or dl[i] > 0:
                 for f in m.gain_crossovers_hz:
                     L = loop.open_loop(np.array([f * to_w]))[0]
-                    if abs((math.degrees(math.pi + np.angle(L)) + 180.0) % 360.0 - 180.0) < pm[i] + 15:
+                    phase = (math.degrees(math.pi + np.angle(L)) + 180.0) % 360.0 - 180.0
+                    delay = math.radians(phase) / (2 * math.pi * f)
+                    if abs(phase) < pm[i] + 15 or (dl[i] > 0 and delay < 1.5 * dl[i]):
                         out.append((i, "phase", f * to_w, 0.0))
         return out
 
@@ -299,7 +315,7 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
         finite = bool(np.all(np.isfinite(xs)))
         R1, S1 = (np.array(fR(xs)).ravel(), np.array(fS(xs)).ravel()) if finite else (R0, S0)
         why = violation(R1, S1) if finite else "non-finite parameters"
-        if why is None or not why.startswith(("gain margin", "phase margin")):
+        if why is None or not why.startswith(("gain margin", "phase margin", "delay margin")):
             break
         plant = int(why.rsplit(" ", 1)[1])
         new = [c for c in critical(R1, S1, only=plant)

@@ -25,6 +25,7 @@ from .controllers import RSDesign, StandardDesign, designed_controller, standard
 from .focus_loop import FocusLoop
 from .optics import SCurveModel, default_parameters
 from .procedures import JumpResult, StartupResult, run_jump, run_startup
+from .radial_study import RADIAL_FIGURES, RadialCaseStudy, run_radial_study
 from .report import case_study_markdown
 from .study import (
     ControllerComparison,
@@ -340,6 +341,7 @@ class CaseStudy:
     psd: PSDStudy
     elapsed_s: float
     fair_fight: dict | None = None
+    radial: RadialCaseStudy | None = None
 
     def figures(self) -> dict:
         """File name → matplotlib figure: the analogues of seed Figs. 3.4, 4.2, 4.3 and 4.4, |S_up| and the jump."""
@@ -354,6 +356,8 @@ class CaseStudy:
         band = None if self.setup.from_file else self.setup.config["designed"]["band_hz"]
         for k, f in enumerate(f_rots):
             figures[f"fig_4_{3 + k}_psd_{f:g}hz.png"] = plot_psd(comparison, f, band_hz=band)
+        if self.radial is not None:
+            figures.update(self.radial.figures())
         return figures
 
     def figure_names(self) -> list[str]:
@@ -371,7 +375,7 @@ class CaseStudy:
                 "startup_fast_ramp_linear_scurve": self.startup_fast_ramp_linear.to_dict(), "jump": self.jump.to_dict(),
                 "psd": self.psd.comparison.to_dict(), "robustness": self.psd.robustness,
                 "fixed_point": self.psd.fixed_point, "measured_syp": self.psd.measured_summary(),
-                "fair_fight": self.fair_fight,
+                "fair_fight": self.fair_fight, "radial": self.radial.to_dict() if self.radial else None,
                 "figures": self.figure_names(), "elapsed_s": self.elapsed_s}
 
     def markdown(self, *, figure_dir: str = ".") -> str:
@@ -380,13 +384,16 @@ class CaseStudy:
 
     def text(self) -> str:
         """PSD comparison, start-up and jump summaries."""
-        return "\n".join([self.psd.text(), self.startup.text(), self.jump.text()])
+        return "\n".join([self.psd.text(), self.startup.text(), self.jump.text()]
+                         + ([self.radial.text()] if self.radial is not None else []))
 
 
 def _figure_names(cfg: FocusConfig) -> list[str]:
     names = ["fig_3_4_startup.png", "fig_3_4_startup_fast_ramp.png", "fig_4_2_syp.png", "fig_4_2_measured_syp.png",
              "fig_sup.png",
              "fig_jump.png"] + [f"fig_4_{3 + k}_psd_{f:g}hz.png" for k, f in enumerate(cfg["psd"]["f_rot_hz"])]
+    if cfg["radial"]["actuator"] is not None:
+        names += list(RADIAL_FIGURES)
     return sorted(names)
 
 
@@ -412,7 +419,10 @@ def case_study_outputs(config_path: str | Path) -> list[str]:
 
 def run_case_study(config_path: str | Path, controller_path: str | Path | None = None, *,
                    progress: Callable | None = None) -> CaseStudy:
-    """The whole DVD focus case study: start-up, failure modes, focus jump, PSD comparison and robustness.
+    """The whole DVD case study: start-up, failure modes, focus jump, PSD comparison, robustness and the fair
+    fight of the focus loop; with ``[radial] actuator`` configured, the radial loop's design, track capture, track
+    jump, TE PSD and fair fight (:func:`greybox.dvd.radial_study.run_radial_study`; a controller file replaces the
+    focus K_RS3 only).
 
     Parameters
     ----------
@@ -450,6 +460,7 @@ def run_case_study(config_path: str | Path, controller_path: str | Path | None =
                            points=cfg["robustness"]["points"], f_rot_hz=cfg["psd"]["f_rot_hz"],
                            modulus_min=cfg["designed"]["modulus_margin"],
                            box_modulus_min=cfg["designed"]["robust_modulus_margin"])
+    radial = run_radial_study(config_path) if setup.config["radial"]["actuator"] is not None else None
     return CaseStudy(setup, startup, no_disc, fast, fast_linear, jump, psd, elapsed_s=time.perf_counter() - t0,
-                     fair_fight=fight)
+                     fair_fight=fight, radial=radial)
 

@@ -31,7 +31,8 @@ from .radial_loop import (
 )
 from .study import ControllerComparison, compare_psd, fair_fight, plot_psd, plot_syp, robustness_over_actuator
 
-__all__ = ["RadialSetup", "RadialPSDStudy", "setup_radial", "RADIAL_PROCEDURES"]
+__all__ = ["RadialSetup", "RadialPSDStudy", "RadialCaseStudy", "setup_radial", "run_radial_study",
+           "RADIAL_PROCEDURES", "RADIAL_FIGURES"]
 
 RADIAL_PROCEDURES = ("track-capture", "track-jump", "radial-psd")
 _SECTION = {"track-capture": "track_capture", "track-jump": "track_jump"}
@@ -264,3 +265,74 @@ def setup_radial(config_path: str | Path, controller_path: str | Path | None = N
         chosen = designed.controller
     return RadialSetup(cfg, loop, standard, designed, chosen, from_file=controller_path is not None,
                        warnings=warnings)
+
+
+RADIAL_FIGURES = ("fig_radial_capture.png", "fig_radial_jump.png", "fig_radial_psd.png")
+
+
+@dataclass
+class RadialCaseStudy:
+    """The radial part of the case study: capture, jump, PSD study and the fair fight.
+
+    Attributes
+    ----------
+    setup : RadialSetup
+        The loop and controllers.
+    capture : TrackCaptureResult
+        The configured track capture.
+    jump : TrackJumpResult
+        The configured multi-track jump.
+    psd : RadialPSDStudy
+        K_act against K_RS3: TE PSD and robustness.
+    fair_fight : dict or None
+        K_act, K_act_best, K_RS3 and its refinements under the same constraints.
+    """
+
+    setup: RadialSetup
+    capture: TrackCaptureResult
+    jump: TrackJumpResult
+    psd: RadialPSDStudy
+    fair_fight: dict | None
+
+    def figures(self) -> dict:
+        """File name → figure: the capture and jump traces, |S_yp| over the TE PSD."""
+        return dict(zip(RADIAL_FIGURES, (self.capture.plot(), self.jump.plot(), self.psd.plot())))
+
+    def to_dict(self) -> dict:
+        """The radial part of ``case_study.json``."""
+        s, loop = self.setup, self.setup.loop
+        det = loop.detector
+        return {"actuator": loop.actuator.parameters.as_dict(), "slope_V_per_um": loop.slope_V_per_um,
+                "track_pitch_um": det.pitch_um, "te_amplitude_V": det.amplitude_V,
+                "te_noise_rms_V": det.noise_rms_V, "tracking_tolerance_um": s.config["radial"]["tracking_tolerance_um"],
+                "eccentricity_um": s.config["disc"]["eccentricity_um"],
+                "eccentricity_harmonics": s.config["disc"]["eccentricity_harmonics"],
+                "capture": self.capture.to_dict(), "jump": self.jump.to_dict(), "psd": self.psd.to_dict(),
+                "fair_fight": self.fair_fight}
+
+    def text(self) -> str:
+        """The PSD comparison, the capture and the jump."""
+        return "\n".join(["radial loop:", self.psd.text(), self.capture.text(), self.jump.text()])
+
+
+def run_radial_study(config_path: str | Path) -> RadialCaseStudy:
+    """The radial loop's part of the case study: design, track capture, jump, PSD study and fair fight.
+
+    Parameters
+    ----------
+    config_path : str or Path
+        The configuration (with ``[radial] actuator``).
+
+    Returns
+    -------
+    RadialCaseStudy
+
+    Raises
+    ------
+    InputError
+        As :func:`setup_radial`.
+    ComputationError
+        When a design fails.
+    """
+    setup = setup_radial(config_path, procedure="radial-psd")
+    return RadialCaseStudy(setup, setup.capture(), setup.jump(), setup.psd(), setup.fair_fight())

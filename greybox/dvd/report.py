@@ -1,4 +1,4 @@
-"""The Markdown report of the DVD focus case study, written from the numbers of one run."""
+"""The Markdown report of the DVD case study (focus and radial loops), written from the numbers of one run."""
 
 from __future__ import annotations
 
@@ -9,6 +9,161 @@ __all__ = ["case_study_markdown"]
 
 def _fmt(v, spec=".3f", none="—"):
     return none if v is None else format(v, spec)
+
+
+def _worse_margins(m: dict, best: dict) -> list[str]:
+    """The margins (nominal and worst over the grid) where ``m`` is below ``best``, as text."""
+    out = []
+    for scope in ("nominal", "worst"):
+        for key, unit, fmt in (("modulus", "", ".3f"), ("gain_db", " dB", ".2f"), ("phase_deg", "°", ".1f"),
+                               ("delay_s", " µs", ".1f")):
+            a, b = m[scope][key], best[scope][key]
+            if a is not None and b is not None and a < b * (1 - 1e-6):
+                scale = 1e6 if key == "delay_s" else 1
+                out.append(f"{scope} {key.split('_')[0]} {format(a * scale, fmt)}{unit} < {format(b * scale, fmt)}{unit}")
+    return out
+
+
+def _fair_fight(ff: dict, signal: str) -> list[str]:
+    """The fair-fight section: constraints, the controllers' table, per-harmonic table and the verdict."""
+    c = ff["constraints"]
+    byname = {x["name"]: x for x in ff["controllers"]}
+    lines = ["Every controller below is held to the same constraints, K_RS3's own: nominal modulus margin ≥ "
+             f"{c['modulus_min']:g}, max |S_up| ≤ {c['sup_max_db']:.1f} dB, stable with modulus margin ≥ "
+             f"{c['box_modulus_min']:g} on all {c['plants']} plants of the uncertainty grid (imposed on "
+             f"{c['grid_points']} frequencies, checked on {c['check_points']} and by the closed-loop roots). "
+             "The objective is the worst |S_yp| over the disc's harmonics relative to K_act (dB; the "
+             f"{signal} PSD at a harmonic moves by the same amount). K_act_best is the standard lead-lag structure "
+             "K(s + ω_i)/s·(1 + s/ω_z)/(1 + s/ω_p)·1/(1 + s/ω_f), Tustin, with its five parameters optimised by "
+             f"IPOPT from the rule's tuning and {len(ff['starts']) - 1} seeded starts, each parameter within e^±3 "
+             f"of the rule's ({ff['time_s']['K_act_best']:.0f} s; "
+             f"{sum(1 for r in ff['starts'] if r['feasible'])} of {len(ff['starts'])} starts end feasible); "
+             "K_RS3 refined optimises R', S' of K_RS3's class from the Youla-and-reduction K_RS3 "
+             f"({ff['time_s']['K_RS3_refined']:.1f} s; `control_design.fixed_order`). K_RS3 refined matched is the "
+             "same program held, in addition, to K_act_best's own margins: its nominal modulus, gain, phase and "
+             "delay margins on the nominal plant and its worst-case ones on every other plant, the gain, phase and "
+             "delay margins exactly at their crossings, started from K_RS3 and from K_act_best "
+             f"({ff['time_s']['K_RS3_refined_matched']:.1f} s). A Tustin lead-lag with an integrator and a roll-off "
+             "is itself in K_RS3's class (real roots only), so the question is how much of the class each method "
+             "finds.", "",
+             "| controller | worst vs K_act (dB) | nominal ΔM / gain / phase / delay | worst ΔM / gain / phase / delay "
+             "over the grid |", "|---|---|---|---|"]
+    us = lambda v: _fmt(None if v is None else v * 1e6, ".1f")  # noqa: E731
+    for x in ff["controllers"]:
+        n, w = x["nominal"], x["worst"]
+        lines.append(f"| {x['name']} | {x['worst_db']:+.2f} | {n['modulus']:.3f} / {_fmt(n['gain_db'], '.2f')} dB / "
+                     f"{_fmt(n['phase_deg'], '.1f')}° / {us(n['delay_s'])} µs | {w['modulus']:.3f} / "
+                     f"{_fmt(w['gain_db'], '.2f')} dB / {_fmt(w['phase_deg'], '.1f')}° / {us(w['delay_s'])} µs |")
+    lines += ["", "| f (Hz) | " + " | ".join(x["name"] for x in ff["controllers"]) + " |",
+              "|---|" + "---|" * len(ff["controllers"])]
+    for k, f in enumerate(ff["harmonics_hz"]):
+        lines.append(f"| {f:g} | " + " | ".join(f"{x['relative_db'][k]:+.2f}" for x in ff["controllers"]) + " |")
+    if {"K_act_best", "K_RS3", "K_RS3_refined"} <= set(byname):
+        best = byname["K_act_best"]
+        gap = lambda name: min(b - r for b, r in zip(best["relative_db"], byname[name]["relative_db"]))  # noqa: E731
+        side = lambda g: f"{g:.2f} dB below" if g >= 0 else f"{-g:.2f} dB above"  # noqa: E731
+        lines += ["", f"The refinement adds {ff['refinement_db']:.2f} dB at the worst harmonic. At its worst "
+                  f"harmonic against K_act_best, K_RS3 as designed is {side(gap('K_RS3'))} it and K_RS3 refined "
+                  f"{side(gap('K_RS3_refined'))}, with "
+                  + ("; ".join(_worse_margins(byname["K_RS3_refined"], best)) or "no margin below K_act_best's")
+                  + "."]
+        if "K_RS3_refined_matched" in byname:
+            m = byname["K_RS3_refined_matched"]
+            worse = _worse_margins(m, best)
+            g = gap("K_RS3_refined_matched")
+            met = g >= 1.0 and not worse
+            lines.append(f"Held to K_act_best's margins, the refinement is {side(g)} K_act_best at its worst harmonic"
+                         + (f", with {'; '.join(worse)}" if worse else
+                            ", with no margin below K_act_best's (nominal and worst case)") + ".")
+            why = ([f"it misses by {1.0 - g:.2f} dB"] if g < 1.0 else []) + (
+                ["the margins above fall short"] if worse else [])
+            verdict = "met." if met else "not met: " + " and ".join(why) + "."
+            lines.append(f"**Goal (≥ 1 dB below K_act_best at every harmonic, no worse worst-case margins): "
+                         f"{verdict}**")
+    return lines
+
+
+def _radial(r: dict, fig) -> tuple[list[str], list[tuple[str, bool]]]:
+    """The radial loop's section and its checks."""
+    act, psd = r["actuator"], r["psd"]
+    ctrls = {c["name"]: c for c in psd["controllers"]}
+    names = list(ctrls)
+    a, b = names[0], names[-1]
+    tol = r["tracking_tolerance_um"]
+    ecc = ", ".join(f"{100 * c:g} %" for c in r["eccentricity_harmonics"][1:])
+    lines = ["", "## The radial (tracking) loop", "",
+             f"- **Actuator** (`data/dvd_radial_actuator.toml`, the two-axis actuator's tracking coil): f0 = "
+             f"{act['f0_hz']:g} Hz, ζ = {act['zeta']:g}, {act['sens_mm_per_V']:g} mm/V, R = {act['R_ohm']:g} Ω, "
+             f"L = {act['L_uH']:g} µH; the same fs, delay, DAC and uncertainty box as focus.",
+             f"- **Push-pull tracking error** TE = A sin(2π δ/p), p = {r['track_pitch_um']:g} µm (DVD), A = "
+             f"{r['te_amplitude_V']:g} V: slope {r['slope_V_per_um']:.3f} V/µm at a track centre, linear only "
+             "near it, a stable zero every p and an unstable one half-way; beyond ±p/2 the spot slips a track. The "
+             "on-track signal 1 + m cos(2π δ/p) (the RF ripple) tells the two zeros apart. White TE noise "
+             f"{r['te_noise_rms_V']:g} V rms.",
+             f"- **Disc**: eccentricity {r['eccentricity_um']:g} µm peak at f_rot with harmonics 2–4 at {ecc} of "
+             "the fundamental (an assumption: the spiral's offset from the spindle is once per revolution).",
+             f"- **Tracking accuracy** ±{tol * 1e3:g} nm (the DVD requirement on the tracking error).",
+             "- **Controllers**: the focus chain as is, on the radial plant q⁻ᵈ k_TE B/A (`[radial_standard]`, "
+             "`[radial_designed]`): " + f"{ctrls[a]['description']}; {ctrls[b]['description']}.", "",
+             "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for label, cell in (("modulus margin", lambda c: f"{c['margins']['modulus']:.3f}"),
+                        ("phase margin", lambda c: f"{c['margins']['phase_deg']:.1f}°"),
+                        ("gain margin", lambda c: f"{c['margins']['gain_db']:.1f} dB"),
+                        ("delay margin", lambda c: f"{c['margins']['delay_s'] * 1e6:.1f} µs")):
+        lines.append(f"| {label} | " + " | ".join(cell(ctrls[n]) for n in names) + " |")
+    lines += ["", "TE PSD of the nonlinear loop with the eccentric disc (Welch, as for focus):", "",
+              "| f_rot | harmonic | f (Hz) | " + " | ".join(f"{n} (dB)" for n in names) + f" | {b} − {a} (dB) | "
+              "linear prediction " + " / ".join(names) + " (dB) |", "|---|---|---|" + "---|" * (len(names) + 2)]
+    lower = True
+    for ca_, cb_ in zip(ctrls[a]["cases"], ctrls[b]["cases"]):
+        for ha, hb in zip(ca_["harmonics"], cb_["harmonics"]):
+            lower &= hb["psd_db"] < ha["psd_db"]
+            lines.append(f"| {ca_['f_rot_hz']:g} Hz | {ha['harmonic']} | {ha['f_hz']:g} | {ha['psd_db']:.1f} | "
+                         f"{hb['psd_db']:.1f} | {hb['psd_db'] - ha['psd_db']:+.1f} | "
+                         f"{_fmt(ha['linear_prediction_db'], '.1f')} / {_fmt(hb['linear_prediction_db'], '.1f')} |")
+    lines += ["", "| f_rot | " + " | ".join(f"{n} rms / max (nm)" for n in names) + " |", "|---|" + "---|" * len(names)]
+    for k, case in enumerate(ctrls[a]["cases"]):
+        lines.append(f"| {case['f_rot_hz']:g} Hz | " + " | ".join(
+            f"{ctrls[n]['cases'][k]['rms_error_um'] * 1e3:.2f} / {ctrls[n]['cases'][k]['max_abs_error_um'] * 1e3:.2f}"
+            for n in names) + " |")
+    rob = psd["robustness"]
+    lines += ["", f"Over the {rob['n_plants']} plants of the uncertainty box: " + "; ".join(
+        f"{x['name']} {'all stable' if x['all_stable'] else 'UNSTABLE somewhere'}, min modulus margin "
+        f"{x['min_modulus']:.3f}, worst |S_yp| at the harmonics "
+        f"{max(h['worst_db'] for h in x['performance']):.1f} dB" for x in rob["controllers"]) + ".",
+              "", f"![radial |S_yp| and TE PSD]({fig('fig_radial_psd.png')})"]
+    if r.get("fair_fight"):
+        lines += ["", "### The radial fair fight", ""] + _fair_fight(r["fair_fight"], "TE")
+    cap, jump = r["capture"], r["jump"]
+    st = cap["settings"]
+    lines += ["", "### Track capture and multi-track jump", "",
+              f"- **Capture** ({cap['controller']}, f_rot {st['f_rot_hz']:g} Hz, eccentricity "
+              f"{st['eccentricity_um']:g} µm): the loop is open and the lens at rest while the tracks pass; it closes "
+              "at an on-track TE zero crossing (a comparator with hysteresis) once the last half-track took long "
+              f"enough for a crossing speed ≤ {st['max_crossing_speed_um_per_s'] / 1e3:g} mm/s. "
+              + (f"Closed at {cap['close_time_s'] * 1e3:.2f} ms at {cap['crossing_speed_um_per_s'] / 1e3:.2f} mm/s, "
+                 f"{cap['slipped_tracks']} track(s) slipped, locked within ±{st['lock_tolerance_um'] * 1e3:g} nm at "
+                 f"{cap['lock_time_s'] * 1e3:.2f} ms; tracking error rms {cap['residual_rms_um'] * 1e3:.2f} nm, max "
+                 f"{cap['max_abs_error_um'] * 1e3:.2f} nm." if cap["locked"] else f"NOT locked: {cap['failure']}"),
+              f"- **{jump['tracks']}-track jump** ({jump['controller']}): the actuator is driven by the eccentricity "
+              "table (the locked loop's output over the revolution before, replayed by angle) and holds its spring "
+              "at the counted distance; a kick to half-way (counted on TE zero crossings) or to the speed limit, a "
+              "speed-held coast, a brake stopping it on the target (its length and strength from the half-way "
+              "instant, delay removed), then the capture controller. "
+              + (f"Re-locked on track {jump['landed']:+d} in {jump['jump_time_s'] * 1e3:.2f} ms (kick "
+                 f"{jump['kick_samples']}, coast {jump['coast_samples']}, brake {jump['brake_samples']} samples at "
+                 f"{abs(jump['kick_V']):g} V); tracking error after it rms {jump['residual_rms_um'] * 1e3:.2f} nm."
+                 if jump["relocked"] else f"NOT re-locked: {jump['failure']}"),
+              "", f"![track capture]({fig('fig_radial_capture.png')})", "",
+              f"![track jump]({fig('fig_radial_jump.png')})"]
+    checks = [(f"radial {b} has a lower TE PSD than {a} at f_rot and harmonics 2–4, for every f_rot", lower),
+              (f"radial {a} and {b} keep the tracking error within ±{tol * 1e3:g} nm",
+               all(c["within_tracking_tolerance"] for c in psd["controllers"])),
+              (f"radial {b} stable over the whole uncertainty set",
+               next(x for x in rob["controllers"] if x["name"] == b)["all_stable"]),
+              ("the track capture locks without a slip", cap["locked"] and cap["slipped_tracks"] == 0),
+              (f"the {jump['tracks']}-track jump lands on its target", jump["relocked"])]
+    return lines, checks
 
 
 def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
@@ -34,7 +189,7 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
     act = data["actuator"]
     fig = lambda name: name if figure_dir in ("", ".") else f"{figure_dir}/{name}"  # noqa: E731
     lines = [
-        "# DVD focus loop: designed K_RS3 against the standard K_act",
+        "# DVD focus and radial loops: designed K_RS3 against the standard K_act",
         "",
         f"Generated by `greybox case-study dvd {data['config']}` in {data['elapsed_s']:.0f} s. Every number below is read "
         "from that run (`case_study.json` holds them all); the assumptions behind the set-up are stated where they "
@@ -104,49 +259,9 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
     for k, case in enumerate(ctrls[a]["cases"]):
         name = f"fig_4_{3 + k}_psd_{case['f_rot_hz']:g}hz.png"
         lines.append(f"\n![PSD at {case['f_rot_hz']:g} Hz]({fig(name)})")
-    ff = data.get("fair_fight")
-    if ff:
-        c = ff["constraints"]
-        byname = {x["name"]: x for x in ff["controllers"]}
-        lines += ["", "## The fair fight: the best lead-lag against the best RS3", "",
-                  "Every controller below is held to the same constraints, K_RS3's own: nominal modulus margin ≥ "
-                  f"{c['modulus_min']:g}, max |S_up| ≤ {c['sup_max_db']:.1f} dB, stable with modulus margin ≥ "
-                  f"{c['box_modulus_min']:g} on all {c['plants']} plants of the uncertainty grid (imposed on "
-                  f"{c['grid_points']} frequencies, checked on {c['check_points']} and by the closed-loop roots). "
-                  "The objective is the worst |S_yp| over the disc's harmonics relative to K_act (dB; the e_F PSD "
-                  "at a harmonic moves by the same amount). K_act_best is the standard lead-lag structure "
-                  "K(s + ω_i)/s·(1 + s/ω_z)/(1 + s/ω_p)·1/(1 + s/ω_f), Tustin, with its five parameters optimised by "
-                  f"IPOPT from the rule's tuning and {len(ff['starts']) - 1} seeded starts "
-                  f"({ff['time_s']['K_act_best']:.0f} s); K_RS3 refined optimises R', S' of K_RS3's class from the "
-                  f"Youla-and-reduction K_RS3 ({ff['time_s']['K_RS3_refined']:.1f} s; `control_design.fixed_order`). "
-                  "A Tustin lead-lag with an integrator and a roll-off is itself in K_RS3's class (real roots only), "
-                  "so the question is how much of the class each method finds.", "",
-                  "| controller | worst vs K_act (dB) | nominal ΔM / gain / phase | worst ΔM / gain / phase over "
-                  "the grid |", "|---|---|---|---|"]
-        for x in ff["controllers"]:
-            n, w = x["nominal"], x["worst"]
-            lines.append(f"| {x['name']} | {x['worst_db']:+.2f} | {n['modulus']:.3f} / {_fmt(n['gain_db'], '.1f')} dB "
-                         f"/ {_fmt(n['phase_deg'], '.1f')}° | {w['modulus']:.3f} / {_fmt(w['gain_db'], '.1f')} dB / "
-                         f"{_fmt(w['phase_deg'], '.1f')}° |")
-        lines += ["", "| f (Hz) | " + " | ".join(x["name"] for x in ff["controllers"]) + " |",
-                  "|---|" + "---|" * len(ff["controllers"])]
-        for k, f in enumerate(ff["harmonics_hz"]):
-            lines.append(f"| {f:g} | " + " | ".join(f"{x['relative_db'][k]:+.2f}" for x in ff["controllers"]) + " |")
-        if {"K_act_best", "K_RS3", "K_RS3_refined"} <= set(byname):
-            best = byname["K_act_best"]
-            gap = lambda name: min(b - r for b, r in zip(best["relative_db"], byname[name]["relative_db"]))  # noqa: E731
-            lines += ["", f"The refinement adds {ff['refinement_db']:.2f} dB at the worst harmonic. Against "
-                      f"K_act_best, K_RS3 as designed is at least {gap('K_RS3'):.2f} dB below at every harmonic and "
-                      f"K_RS3 refined at least {gap('K_RS3_refined'):.2f} dB."]
-            if "K_RS3_refined_matched" in byname:
-                m = byname["K_RS3_refined_matched"]
-                lines.append(f"Held to K_act_best's own worst-case modulus margin ({best['worst']['modulus']:.3f}), "
-                             f"the refinement is still at least {gap('K_RS3_refined_matched'):.2f} dB below it, with a "
-                             f"worst-case phase margin of {_fmt(m['worst']['phase_deg'], '.1f')}° against "
-                             f"{_fmt(best['worst']['phase_deg'], '.1f')}° but a worst-case gain margin of "
-                             f"{_fmt(m['worst']['gain_db'], '.1f')} dB against {_fmt(best['worst']['gain_db'], '.1f')} "
-                             "dB: gain and phase margins are not constraints of the program, so \"no worse "
-                             "worst-case margins\" holds for the modulus and phase margins only.")
+    if data.get("fair_fight"):
+        lines += ["", "## The fair fight: the best lead-lag against the best RS3", ""] + _fair_fight(data["fair_fight"],
+                                                                                                "e_F")
     meas = data.get("measured_syp") or []
     if meas:
         m0 = meas[0]
@@ -227,7 +342,12 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
               + (f"re-locked (settled within ±1 µm of layer 1) {jp['jump_time_s'] * 1e3:.2f} ms after the jump command."
                  if jp["relocked"] else f"NOT re-locked: {jp['failure']}"),
               "", f"![start-up]({fig('fig_3_4_startup.png')})", "", f"![fast ramp]({fig('fig_3_4_startup_fast_ramp.png')})",
-              "", f"![jump]({fig('fig_jump.png')})", "", "## Checks behind the claims", ""]
+              "", f"![jump]({fig('fig_jump.png')})"]
+    radial_checks = []
+    if data.get("radial"):
+        radial_lines, radial_checks = _radial(data["radial"], fig)
+        lines += radial_lines
+    lines += ["", "## Checks behind the claims", ""]
     b_rob = next(r for r in rob["controllers"] if r["name"] == b)
     checks = [
         (f"{b} has a lower e_F PSD than {a} at f_rot and harmonics 2–4, for every f_rot", all_lower),
@@ -237,6 +357,7 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
         ("no lock without a disc", not nd["locked"]),
         ("the linear-gain S-curve locks where the nonlinear one overshoots", fl["locked"] and bool(fr["attempts"]) and
          any(x["outcome"] != "held" for x in fr["attempts"])),
+        *radial_checks,
         (f"the case study runs in under 2 minutes ({data['elapsed_s']:.0f} s)", data["elapsed_s"] < 120),
     ]
     lines += [f"- [{'x' if ok else ' '}] {text}" for text, ok in checks]

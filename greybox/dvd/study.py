@@ -347,8 +347,8 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     starts (each parameter × e^{±0.5}); K_RS3 refined is the same program over R', S' of K_RS3's class
     (:func:`control_design.fixed_order.fixed_order_design`), started at the Youla-and-reduction K_RS3 and never
     worse than it; K_RS3 refined matched is that refinement held, in addition, to K_act_best's own margins: its
-    nominal modulus, gain and phase margins on the nominal plant and its worst ones over the grid on every other
-    plant (gain and phase margins exactly, at their crossings: :func:`~control_design.fixed_order.
+    nominal modulus, gain, phase and delay margins on the nominal plant and its worst ones over the grid on every
+    other plant (gain, phase and delay margins exactly, at their crossings: :func:`~control_design.fixed_order.
     fixed_order_design`), started from K_RS3 and from K_act_best itself, the better kept. Margins (nominal and
     worst over the grid, delay margin included) are recomputed for each result. ``loop`` is a
     :class:`~greybox.dvd.focus_loop.FocusLoop` or a :class:`~greybox.dvd.radial_loop.RadialLoop`.
@@ -392,8 +392,8 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     Sp = np.polydiv(K_rs3.S[::-1], [-1.0, 1.0])[0][::-1]
     x_rs3 = np.concatenate([Rp, Sp[1:] / Sp[0]])
     refined = fixed_order_design(plants, _rs3_family, x_rs3, **common)
-    # the same refinement held to K_act_best's own margins: its nominal modulus, gain and phase margins on the
-    # nominal plant, its worst ones over the grid on every other plant (all read by loop_margins)
+    # the same refinement held to K_act_best's own margins: its nominal modulus, gain, phase and delay margins on
+    # the nominal plant, its worst ones over the grid on every other plant (all read by loop_margins)
     best_rows = [loop_margins(Ap, Bp, dp, best.R, best.S, Ts) for Ap, Bp, dp in plants]
     best_worst = min(m.modulus for m in best_rows)
     nominal_and_worst = lambda key: [getattr(best_rows[0], key)] + [min(getattr(m, key) for m in best_rows)] * (  # noqa: E731
@@ -401,7 +401,8 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     matched_kw = {**common, "modulus_min": [max(modulus_min, best_rows[0].modulus)]
                   + [max(box_modulus_min, best_worst)] * (len(plants) - 1),
                   "gain_margin_min_db": nominal_and_worst("gain_db"),
-                  "phase_margin_min_deg": nominal_and_worst("phase_deg")}
+                  "phase_margin_min_deg": nominal_and_worst("phase_deg"),
+                  "delay_margin_min_s": nominal_and_worst("delay_s")}
     # from K_RS3 and from K_act_best itself (in the class, on its own margins): the better feasible result
     Rb = np.polydiv(best.R[::-1], [1.0, 1.0])[0][::-1]
     Sb = np.polydiv(best.S[::-1], [-1.0, 1.0])[0][::-1]
@@ -435,6 +436,7 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
             "refinement_db": refined.start_tau_db - refined.tau_db,
             "matched_to": {"modulus": matched_kw["modulus_min"][:2], "gain_db": matched_kw["gain_margin_min_db"][:2],
                            "phase_deg": matched_kw["phase_margin_min_deg"][:2],
+                           "delay_s": matched_kw["delay_margin_min_s"][:2],
                            "status": matched.status, "feasible": matched.feasible,
                            "starts": [{"from": name, "tau_db": r.tau_db, "feasible": r.feasible, "status": r.status}
                                       for name, r in zip(("K_RS3", "K_act_best"), tries)]},

@@ -111,15 +111,27 @@ def test_case_study_writes_figures_json_and_report(tmp_path):
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "out"
     for name in ("fig_3_4_startup.png", "fig_4_2_syp.png", "fig_sup.png", "fig_4_3_psd_15hz.png",
-                 "fig_4_4_psd_33hz.png", "fig_jump.png", "case_study.json"):
+                 "fig_4_4_psd_33hz.png", "fig_jump.png", "case_study.json", "fig_radial_capture.png",
+                 "fig_radial_jump.png", "fig_radial_psd.png"):
         assert (out / name).exists(), name
     data = json.loads((out / "case_study.json").read_text())
     assert data["elapsed_s"] < 120
     assert data["startup"]["locked"] and not data["startup_no_disc"]["locked"]
     assert not data["startup_fast_ramp"]["locked"] and data["startup_fast_ramp_linear_scurve"]["locked"]
     assert data["jump"]["relocked"]
+    radial = data["radial"]
+    assert radial["capture"]["locked"] and radial["jump"]["relocked"] and radial["jump"]["landed"] == 10
+    for ff in (data["fair_fight"], radial["fair_fight"]):  # the matched refinement meets K_act_best's margins
+        by = {c["name"]: c for c in ff["controllers"]}
+        best, matched = by["K_act_best"], by["K_RS3_refined_matched"]
+        assert ff["matched_to"]["feasible"]
+        for scope in ("nominal", "worst"):
+            for key in ("modulus", "gain_db", "phase_deg", "delay_s"):
+                assert matched[scope][key] >= best[scope][key] * (1 - 1e-6), (scope, key)
+        assert matched["worst_db"] <= best["worst_db"] + 1e-9  # K_act_best is in the class: never worse
     report = (tmp_path / "docs" / "report.md").read_text()
-    assert "- [ ]" not in report and report.count("- [x]") == 7
+    assert "- [ ]" not in report and report.count("- [x]") == 12
+    assert report.count("**Goal (≥ 1 dB below K_act_best") == 2
     assert "](../out/fig_4_2_syp.png)" in report
 
 

@@ -1,10 +1,11 @@
-"""The DVD focus-loop case study from Python: the analogues of the seed's Figs. 3.4 (start-up FE trace), 4.2
-(|S_yp|), 4.3 and 4.4 (e_F PSD at f_rot = 15 and 33 Hz), a focus jump, the robustness over the actuator's
-uncertainty, and the report docs/dvd_case_study.md with every number.
+"""The DVD case study from Python: the analogues of the seed's Figs. 3.4 (start-up FE trace), 4.2 (|S_yp|), 4.3 and
+4.4 (e_F PSD at f_rot = 15 and 33 Hz), a focus jump, the robustness over the actuator's uncertainty, the fair fight
+against the best-tuned lead-lag, the radial loop (TE PSD, track capture, a 10-track jump, its own fair fight), and the
+report docs/dvd_case_study.md with every number.
 
 :func:`greybox.dvd.run_case_study` does the work (S-curve fit, K_act and K_RS3 designs, the nonlinear simulations);
 this script writes what it returns, as ``greybox case-study dvd data/dvd_focus.toml --out-dir docs/dvd_case_study
---report docs/dvd_case_study.md`` does. About 30 s on two cores.
+--report docs/dvd_case_study.md`` does. About 65 s on two cores.
 
 Run from anywhere: python examples/dvd_focus_case_study.py [--config CFG] [--out-dir DIR] [--report REPORT.md]
 """

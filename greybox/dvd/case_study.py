@@ -37,6 +37,8 @@ from .study import (
     plot_psd,
     plot_sup,
     plot_syp,
+    plot_syp_and_psd,
+    robustness_lines,
     robustness_over_actuator,
     summarise_measured,
 )
@@ -215,30 +217,11 @@ class PSDStudy:
                 cells = "  ".join(f"{h['f_hz']:g} Hz {h['psd_db']:.1f} dB" for h in case["harmonics"])
                 lines.append(f"  f_rot {case['f_rot_hz']:g} Hz: rms {case['rms_error_um']:.4f} µm, max "
                              f"{case['max_abs_error_um']:.4f} µm; PSD {cells}")
-        rob = self.robustness
-        for r in rob["controllers"]:
-            verdict = "all stable" if r["all_stable"] else f"UNSTABLE at {len(r['unstable_points'])} points"
-            lines.append(f"{r['name']} over {rob['n_plants']} actuator plants: {verdict}, min modulus margin "
-                         f"{r['min_modulus']:.3f}, min phase margin {r['min_phase_deg']:.1f}°")
-            if r.get("performance"):
-                lines.append("  |S_yp| nominal / worst over the plants: " + ", ".join(
-                    f"{h['f_hz']:g} Hz {h['nominal_db']:.1f}/{h['worst_db']:.1f} dB" for h in r["performance"]))
-        return "\n".join(lines)
+        return "\n".join(lines + robustness_lines(self.robustness))
 
     def plot(self):
         """|S_yp| of both loops above the e_F PSD at each rotation frequency."""
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
-
-        f_rots = self.setup.config["psd"]["f_rot_hz"]
-        fig, axes = plt.subplots(1 + len(f_rots), 1, figsize=(8, 4 * (1 + len(f_rots))))
-        plot_syp(self.setup.loop, self.comparison.controllers, f_rot=f_rots, ax=axes[0])
-        for ax, f in zip(axes[1:], f_rots):
-            plot_psd(self.comparison, f, ax=ax)
-        fig.tight_layout()
-        return fig
+        return plot_syp_and_psd(self.setup.loop, self.comparison, self.setup.config["psd"]["f_rot_hz"])
 
 
 def setup_focus(config_path: str | Path, controller_path: str | Path | None = None, *,
@@ -330,6 +313,9 @@ class CaseStudy:
     fair_fight : dict or None
         K_act, K_act_best, K_RS3 and its refinements under the same constraints
         (:func:`greybox.dvd.study.fair_fight`; None when K_RS3 came from a file).
+    radial : RadialCaseStudy or None
+        The radial loop's part (:func:`greybox.dvd.radial_study.run_radial_study`), when ``[radial] actuator`` is
+        configured.
     """
 
     setup: FocusSetup

@@ -55,7 +55,8 @@ from .scurve_features import scurve_features
 from .scurve_table import build_table, table_by_key, table_function
 
 __all__ = [
-    "MODES", "FocusLoop", "Sequence", "SimulationResult", "run_python_loop", "run_chunks", "chunk_function", "CHUNK",
+    "MODES", "ActuatorLoop", "FocusLoop", "Sequence", "SimulationResult", "run_python_loop", "run_chunks",
+    "chunk_function", "CHUNK",
 ]
 
 MODES = ("search", "armed", "peak", "capture", "locked", "kick", "coast", "brake", "reclose")
@@ -301,8 +302,51 @@ class SimulationResult:
         return int(hits[0]) + after if hits.size else None
 
 
+class ActuatorLoop:
+    """What the focus and radial loops share: an actuator sampled at the loop's Ts with its computation delay, and
+    a detector slope ``slope_V_per_um`` (defined by the loop) that makes the design plant q⁻ᵈ k B/A."""
+
+    actuator: ParametricStateSpace
+
+    @property
+    def Ts(self) -> float:
+        """The sampling period, 1/fs.
+
+        """
+        return self.actuator.Ts
+
+    @property
+    def delay(self) -> int:
+        """The computation delay in samples.
+
+        """
+        return self.actuator.delay
+
+    @cached_property
+    def _sampled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        m = self.actuator.discrete_matrices()
+        return np.asarray(m.A), np.asarray(m.B).ravel(), np.asarray(m.C).ravel()
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A0, B0 (1-D), C0 (1-D) of the actuator sampled at Ts (evaluated once per loop)."""
+        return self._sampled
+
+    def design_plant(self, theta: dict | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+        """(A, B, d) of the loop q⁻ᵈ k B/A from u to minus the error signal (B with the q⁰ term first, b0 = 0), at
+        actuator θ; k is the detector's slope at the lock point."""
+        A, B = self.actuator.siso_polynomials(theta)
+        return np.asarray(A, float), np.asarray(B, float) * self.slope_V_per_um, self.delay
+
+    def dc_gain_um_per_V(self) -> float:
+        """The actuator's DC gain, µm per volt.
+
+        """
+        A0, B0, C0 = self.matrices()
+        return float(C0 @ np.linalg.solve(np.eye(A0.shape[0]) - A0, B0))
+
+
 @dataclass
-class FocusLoop:
+class FocusLoop(ActuatorLoop):
     """Actuator (sampled at the loop's Ts, with its computation delay), S-curve and limits of one focus loop.
 
     Parameters
@@ -351,20 +395,6 @@ class FocusLoop:
         _, self._sigma_focus = (float(v[0]) for v in self.scurve.fast_function(feats.zero_crossing, p))
 
     @property
-    def Ts(self) -> float:
-        """The sampling period, 1/fs.
-
-        """
-        return self.actuator.Ts
-
-    @property
-    def delay(self) -> int:
-        """The computation delay in samples.
-
-        """
-        return self.actuator.delay
-
-    @property
     def slope_V_per_um(self) -> float:
         """|k_s|: the S-curve slope at its zero crossing in V/µm (the loop's polarity makes it positive)."""
         return abs(self._features.slope_at_zero) * 1e-6
@@ -406,27 +436,6 @@ class FocusLoop:
             return build_table(self.scurve, self._p_no_offset)
         except ComputationError:
             return None
-
-    @cached_property
-    def _sampled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        m = self.actuator.discrete_matrices()
-        return np.asarray(m.A), np.asarray(m.B).ravel(), np.asarray(m.C).ravel()
-
-    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A0, B0 (1-D), C0 (1-D) of the actuator sampled at Ts (evaluated once per loop)."""
-        return self._sampled
-
-    def design_plant(self, theta: dict | None = None) -> tuple[np.ndarray, np.ndarray, int]:
-        """(A, B, d) of the loop q⁻ᵈ k_s B/A from u to −e_F (B with the q⁰ term first, b0 = 0), at actuator θ."""
-        A, B = self.actuator.siso_polynomials(theta)
-        return np.asarray(A, float), np.asarray(B, float) * self.slope_V_per_um, self.delay
-
-    def dc_gain_um_per_V(self) -> float:
-        """The actuator's DC gain, µm per volt.
-
-        """
-        A0, B0, C0 = self.matrices()
-        return float(C0 @ np.linalg.solve(np.eye(A0.shape[0]) - A0, B0))
 
     # the interface the PSD comparison of greybox.dvd.study uses for either loop
     def disturbance_um(self, disc: Disc, t: np.ndarray) -> np.ndarray:

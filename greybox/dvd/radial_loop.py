@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cache, cached_property
+from functools import cache
 
 import casadi as ca
 import numpy as np
@@ -61,7 +61,7 @@ from greybox.statespace import ParametricStateSpace
 from greybox.validate import real
 
 from .disc import Disc
-from .focus_loop import _Layout, chunk_function, run_chunks, run_python_loop, smooth_start
+from .focus_loop import ActuatorLoop, _Layout, chunk_function, run_chunks, run_python_loop, smooth_start
 
 __all__ = ["RADIAL_MODES", "PushPull", "RadialSequence", "RadialLoop", "RadialResult", "TrackCaptureResult",
            "TrackJumpResult", "run_track_capture", "run_track_jump", "plot_radial_trace", "MAX_TRACKS"]
@@ -346,7 +346,7 @@ class RadialResult:
 
 
 @dataclass
-class RadialLoop:
+class RadialLoop(ActuatorLoop):
     """Radial actuator (sampled at the loop's Ts, with its computation delay), push-pull detector and DAC limit.
 
     Parameters
@@ -379,20 +379,6 @@ class RadialLoop:
             raise InputError(f"u_limit_V must be positive, got {self.u_limit_V!r}")
 
     @property
-    def Ts(self) -> float:
-        """The sampling period, 1/fs.
-
-        """
-        return self.actuator.Ts
-
-    @property
-    def delay(self) -> int:
-        """The computation delay in samples.
-
-        """
-        return self.actuator.delay
-
-    @property
     def slope_V_per_um(self) -> float:
         """k_TE, the TE slope at a track centre.
 
@@ -402,29 +388,6 @@ class RadialLoop:
     def linearised(self) -> RadialLoop:
         """The same loop with TE replaced by its tangent at the track centre."""
         return RadialLoop(self.actuator, self.detector, self.u_limit_V, True)
-
-    @cached_property
-    def _sampled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        m = self.actuator.discrete_matrices()
-        return np.asarray(m.A), np.asarray(m.B).ravel(), np.asarray(m.C).ravel()
-
-    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A0, B0 (1-D), C0 (1-D) of the actuator sampled at Ts.
-
-        """
-        return self._sampled
-
-    def design_plant(self, theta: dict | None = None) -> tuple[np.ndarray, np.ndarray, int]:
-        """(A, B, d) of the loop q⁻ᵈ k_TE B/A from u to −TE (B with the q⁰ term first), at actuator θ."""
-        A, B = self.actuator.siso_polynomials(theta)
-        return np.asarray(A, float), np.asarray(B, float) * self.slope_V_per_um, self.delay
-
-    def dc_gain_um_per_V(self) -> float:
-        """The actuator's DC gain, µm per volt.
-
-        """
-        A0, B0, C0 = self.matrices()
-        return float(C0 @ np.linalg.solve(np.eye(A0.shape[0]) - A0, B0))
 
     def kick_brake_calibration(self, speed_um_per_s: float, kick_V: float) -> tuple[int, int, float]:
         """(n_accel, n_brake, d_brake): the samples of a constant ``kick_V`` that bring the actuator from rest to

@@ -29,7 +29,14 @@ from .radial_loop import (
     run_track_capture,
     run_track_jump,
 )
-from .study import ControllerComparison, compare_psd, fair_fight, plot_psd, plot_syp, robustness_over_actuator
+from .study import (
+    ControllerComparison,
+    compare_psd,
+    fair_fight,
+    plot_syp_and_psd,
+    robustness_lines,
+    robustness_over_actuator,
+)
 
 __all__ = ["RadialSetup", "RadialPSDStudy", "RadialCaseStudy", "setup_radial", "run_radial_study",
            "RADIAL_PROCEDURES", "RADIAL_FIGURES"]
@@ -186,32 +193,13 @@ class RadialPSDStudy:
                 lines.append(f"  f_rot {case['f_rot_hz']:g} Hz: tracking error rms {case['rms_error_um'] * 1e3:.2f} "
                              f"nm, max {case['max_abs_error_um'] * 1e3:.2f} nm ({verdict} ±{tol * 1e3:g} nm); "
                              f"TE PSD {cells}")
-        rob = self.robustness
-        for r in rob["controllers"]:
-            verdict = "all stable" if r["all_stable"] else f"UNSTABLE at {len(r['unstable_points'])} points"
-            lines.append(f"{r['name']} over {rob['n_plants']} actuator plants: {verdict}, min modulus margin "
-                         f"{r['min_modulus']:.3f}")
-            if r.get("performance"):
-                lines.append("  |S_yp| nominal / worst over the plants: " + ", ".join(
-                    f"{h['f_hz']:g} Hz {h['nominal_db']:.1f}/{h['worst_db']:.1f} dB" for h in r["performance"]))
-        return "\n".join(lines)
+        return "\n".join(lines + robustness_lines(self.robustness))
 
     def plot(self):
         """|S_yp| of both radial loops above the TE PSD at each rotation frequency."""
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
-
-        f_rots = self.setup.config["psd"]["f_rot_hz"]
-        fig, axes = plt.subplots(1 + len(f_rots), 1, figsize=(8, 4 * (1 + len(f_rots))))
-        plot_syp(self.setup.loop, self.comparison.controllers, f_rot=f_rots, ax=axes[0],
-                 title="Output sensitivity of the radial loop")
         band = None if self.setup.from_file else self.setup.config["radial_designed"]["band_hz"]
-        for ax, f in zip(axes[1:], f_rots):
-            plot_psd(self.comparison, f, ax=ax, band_hz=band, signal="TE")
-        fig.tight_layout()
-        return fig
+        return plot_syp_and_psd(self.setup.loop, self.comparison, self.setup.config["psd"]["f_rot_hz"], band_hz=band,
+                                signal="TE", title="Output sensitivity of the radial loop")
 
 
 def setup_radial(config_path: str | Path, controller_path: str | Path | None = None, *,

@@ -26,7 +26,8 @@ from .controllers import RSDesign, StandardDesign, loop_margins
 from .disc import Disc
 from .focus_loop import FocusLoop, psd_at, segment_length, smooth_start, welch_psd
 
-__all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "fixed_point_study",
+__all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "robustness_lines",
+           "plot_syp_and_psd", "fixed_point_study",
            "measured_syp", "summarise_measured", "plot_measured_syp", "fair_fight",
            "plot_syp", "plot_sup", "plot_psd", "syp_db"]
 
@@ -475,6 +476,43 @@ def plot_syp(loop: FocusLoop, controllers: list[RSController], *, f_rot=(15.0, 3
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def plot_syp_and_psd(loop: FocusLoop, comparison: ControllerComparison, f_rots: Sequence[float], *,
+                     band_hz: Sequence[float] | None = None, signal: str = "e_F",
+                     title: str = "Output sensitivity of the focus loop"):
+    """|S_yp| of the compared loops above the error PSD at each rotation frequency (one figure).
+
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1 + len(f_rots), 1, figsize=(8, 4 * (1 + len(f_rots))))
+    plot_syp(loop, comparison.controllers, f_rot=f_rots, ax=axes[0], title=title)
+    for ax, f in zip(axes[1:], f_rots):
+        plot_psd(comparison, f, ax=ax, band_hz=band_hz, signal=signal)
+    fig.tight_layout()
+    return fig
+
+
+def robustness_lines(rob: dict) -> list[str]:
+    """Text lines of :func:`robustness_over_actuator`'s result: per controller, stability and the least margins,
+    and |S_yp| nominal / worst at the harmonics."""
+    lines = []
+    for r in rob["controllers"]:
+        verdict = "all stable" if r["all_stable"] else f"UNSTABLE at {len(r['unstable_points'])} points"
+        lines.append(f"{r['name']} over {rob['n_plants']} actuator plants: {verdict}, min modulus margin "
+                     f"{r['min_modulus']:.3f}, min phase margin {_deg(r['min_phase_deg'])}")
+        if r.get("performance"):
+            lines.append("  |S_yp| nominal / worst over the plants: " + ", ".join(
+                f"{h['f_hz']:g} Hz {h['nominal_db']:.1f}/{h['worst_db']:.1f} dB" for h in r["performance"]))
+    return lines
+
+
+def _deg(v) -> str:
+    return "—" if v is None else f"{v:.1f}°"
 
 
 def plot_sup(loop: FocusLoop, controllers: list[RSController], *, bound_db: float | None = None, ax=None):

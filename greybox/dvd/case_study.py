@@ -31,6 +31,7 @@ from .study import (
     ControllerComparison,
     compare_psd,
     fair_fight,
+    fight_psd,
     fixed_point_study,
     measured_syp,
     plot_measured_syp,
@@ -446,6 +447,10 @@ def run_case_study(config_path: str | Path, controller_path: str | Path | None =
                            points=cfg["robustness"]["points"], f_rot_hz=cfg["psd"]["f_rot_hz"],
                            modulus_min=cfg["designed"]["modulus_margin"],
                            box_modulus_min=cfg["designed"]["robust_modulus_margin"])
+        p = cfg["psd"]
+        fight_psd(setup.loop, fight, [cfg.disc(f_rot_hz=f) for f in p["f_rot_hz"]], duration_s=p["duration_s"],
+                  settle_s=p["settle_s"], fade_s=p["fade_s"], segment_target=p["segment_samples"],
+                  seed=cfg["disc"]["seed"])
     radial = run_radial_study(config_path) if setup.config["radial"]["actuator"] is not None else None
     return CaseStudy(setup, startup, no_disc, fast, fast_linear, jump, psd, elapsed_s=time.perf_counter() - t0,
                      fair_fight=fight, radial=radial)

@@ -33,6 +33,7 @@ from .study import (
     ControllerComparison,
     compare_psd,
     fair_fight,
+    fight_psd,
     plot_syp_and_psd,
     robustness_lines,
     robustness_over_actuator,
@@ -141,14 +142,18 @@ class RadialSetup:
 
     def fair_fight(self) -> dict | None:
         """K_act, K_act_best, K_RS3 and its refinements under the same constraints
-        (:func:`greybox.dvd.study.fair_fight`); None when K_RS3 came from a file."""
+        (:func:`greybox.dvd.study.fair_fight`), each also run in the nonlinear loop with the eccentric disc
+        (:func:`greybox.dvd.study.fight_psd`); None when K_RS3 came from a file."""
         if self.designed is None:
             return None
-        cfg = self.config
-        return fair_fight(self.loop, self.standard, self.designed, cfg.uncertainty_box,
-                          points=cfg["robustness"]["points"], f_rot_hz=cfg["psd"]["f_rot_hz"],
-                          modulus_min=cfg["radial_designed"]["modulus_margin"],
-                          box_modulus_min=cfg["radial_designed"]["robust_modulus_margin"])
+        cfg, p = self.config, self.config["psd"]
+        fight = fair_fight(self.loop, self.standard, self.designed, cfg.uncertainty_box,
+                           points=cfg["robustness"]["points"], f_rot_hz=p["f_rot_hz"],
+                           modulus_min=cfg["radial_designed"]["modulus_margin"],
+                           box_modulus_min=cfg["radial_designed"]["robust_modulus_margin"])
+        return fight_psd(self.loop, fight, [cfg.disc(f_rot_hz=f) for f in p["f_rot_hz"]], duration_s=p["duration_s"],
+                         settle_s=p["settle_s"], fade_s=p["fade_s"], segment_target=p["segment_samples"],
+                         seed=cfg["disc"]["seed"])
 
 
 @dataclass

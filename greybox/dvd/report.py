@@ -26,8 +26,9 @@ def _worse_margins(m: dict, best: dict) -> list[str]:
 
 def _fair_fight(ff: dict, signal: str) -> list[str]:
     """The fair-fight section: constraints, the controllers' table, per-harmonic table and the verdict."""
-    c = ff["constraints"]
+    c, gs = ff["constraints"], ff["grid_search"]
     byname = {x["name"]: x for x in ff["controllers"]}
+    best_tau = byname["K_act_best"]["worst_db"]
     lines = ["Every controller below is held to the same constraints, K_RS3's own: nominal modulus margin ≥ "
              f"{c['modulus_min']:g}, max |S_up| ≤ {c['sup_max_db']:.1f} dB, stable with modulus margin ≥ "
              f"{c['box_modulus_min']:g} on all {c['plants']} plants of the uncertainty grid (imposed on "
@@ -35,9 +36,13 @@ def _fair_fight(ff: dict, signal: str) -> list[str]:
              "The objective is the worst |S_yp| over the disc's harmonics relative to K_act (dB; the "
              f"{signal} PSD at a harmonic moves by the same amount). K_act_best is the standard lead-lag structure "
              "K(s + ω_i)/s·(1 + s/ω_z)/(1 + s/ω_p)·1/(1 + s/ω_f), Tustin, with its five parameters optimised by "
-             f"IPOPT from the rule's tuning and {len(ff['starts']) - 1} seeded starts, each parameter within e^±3 "
-             f"of the rule's ({ff['time_s']['K_act_best']:.0f} s; "
-             f"{sum(1 for r in ff['starts'] if r['feasible'])} of {len(ff['starts'])} starts end feasible); "
+             f"IPOPT from the rule's tuning and from the best points of a global grid search "
+             f"(each parameter × e^(−{gs['step']:g}, 0, +{gs['step']:g}) around the rule's: {gs['feasible']} of "
+             f"{gs['points']} points stable with the margins and the |S_up| bound on every plant, the best at "
+             f"{_fmt(gs['best_tau_db'], '+.2f')} dB), each parameter within e^±3 of the rule's "
+             f"({ff['time_s']['K_act_best']:.0f} s; the starts run until two agree on the best: "
+             f"{sum(1 for r in ff['starts'] if abs(r['tau_db'] - best_tau) < 0.01)} of {len(ff['starts'])} IPOPT runs "
+             "end at the optimum kept); "
              "K_RS3 refined optimises R', S' of K_RS3's class from the Youla-and-reduction K_RS3 "
              f"({ff['time_s']['K_RS3_refined']:.1f} s; `control_design.fixed_order`). K_RS3 refined matched is the "
              "same program held, in addition, to K_act_best's own margins: its nominal modulus, gain, phase and "
@@ -58,6 +63,17 @@ def _fair_fight(ff: dict, signal: str) -> list[str]:
               "|---|" + "---|" * len(ff["controllers"])]
     for k, f in enumerate(ff["harmonics_hz"]):
         lines.append(f"| {f:g} | " + " | ".join(f"{x['relative_db'][k]:+.2f}" for x in ff["controllers"]) + " |")
+    if all("psd_db" in x for x in ff["controllers"]):
+        lines += ["", f"The same controllers in the nonlinear loop ({signal} PSD at each harmonic in dB, Welch, the same "
+                  "disc and noise for all; the last row is the largest error over the runs):", "",
+                  "| f (Hz) | " + " | ".join(x["name"] for x in ff["controllers"]) + " |",
+                  "|---|" + "---|" * len(ff["controllers"])]
+        for k, f in enumerate(ff["harmonics_hz"]):
+            lines.append(f"| {f:g} | " + " | ".join(f"{x['psd_db'][k]:.1f}" for x in ff["controllers"]) + " |")
+        scale, unit = (1e3, "nm") if signal == "TE" else (1.0, "µm")
+        lines.append(f"| max error ({unit}) | " + " | ".join(
+            f"{x['max_abs_error_um'] * scale:.{2 if unit == 'nm' else 4}f}" + ("" if x["held"] else " (lost lock)")
+            for x in ff["controllers"]) + " |")
     if {"K_act_best", "K_RS3", "K_RS3_refined"} <= set(byname):
         best = byname["K_act_best"]
         gap = lambda name: min(b - r for b, r in zip(best["relative_db"], byname[name]["relative_db"]))  # noqa: E731

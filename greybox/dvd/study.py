@@ -27,7 +27,7 @@ from .disc import Disc
 from .focus_loop import FocusLoop, psd_at, segment_length, smooth_start, welch_psd
 
 __all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "robustness_lines",
-           "plot_syp_and_psd", "fixed_point_study",
+           "plot_syp_and_psd", "fight_psd", "fixed_point_study",
            "measured_syp", "summarise_measured", "plot_measured_syp", "fair_fight",
            "plot_syp", "plot_sup", "plot_psd", "syp_db"]
 
@@ -335,23 +335,60 @@ def _rs3_family(x):
     return (ca.vertcat(r[0], r[0] + r[1], r[1] + r[2], r[2]), ca.vertcat(s[0], s[1] - s[0], s[2] - s[1], -s[2]))
 
 
+def _lead_lag_grid(plants, family, x_center, step, *, Ts, objective_hz, reference, modulus_min, sup_max, grid_hz):
+    """(τ dB, x) of the lead-lag's 3⁵ grid points x_center + step·{−1, 0, 1}⁵ that are stable on every plant and meet
+    the modulus margins and the |S_up| bound on ``grid_hz``, best first."""
+    import itertools
+
+    import casadi as ca
+
+    from greybox.polynomials import freq_response
+    from greybox.rs import closed_loop_polynomial, delayed
+
+    xs = ca.SX.sym("x", 5)
+    R_sym, S_sym = family(xs)
+    f = ca.Function("lead_lag", [xs], [R_sym, S_sym])
+    w = 2 * math.pi * np.asarray(grid_hz, float) * Ts
+    w_h = 2 * math.pi * np.asarray(objective_hz, float) * Ts
+    a0, qb0 = freq_response(plants[0][0], w_h), freq_response(delayed(plants[0][1], plants[0][2]), w_h)
+    responses = [(freq_response(A, w), freq_response(delayed(B, d), w)) for A, B, d in plants]
+    out = []
+    for offsets in itertools.product((-1.0, 0.0, 1.0), repeat=5):
+        x = np.asarray(x_center, float) + step * np.asarray(offsets)
+        R, S = (np.array(v).ravel() for v in f(x))
+        if not all(np.all(np.abs(np.roots(closed_loop_polynomial(A, B, d, R, S))) < 1) for A, B, d in plants):
+            continue
+        r, s_ = freq_response(R, w), freq_response(S, w)
+        ok = all(np.min(np.abs(a * s_ + qb * r) / np.abs(a * s_)) >= dm for (a, qb), dm in zip(responses, modulus_min))
+        a, qb = responses[0]
+        if not ok or np.max(np.abs(a * r / (a * s_ + qb * r))) > sup_max:
+            continue
+        rh, sh = freq_response(R, w_h), freq_response(S, w_h)
+        syp = np.abs(a0 * sh / (a0 * sh + qb0 * rh))
+        out.append((float(20 * np.log10(np.max(syp / reference))), x))
+    return sorted(out, key=lambda item: item[0])
+
+
 def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, relative: dict, *, points: int = 3,
                f_rot_hz: Sequence[float] = (15.0, 33.0),
-               modulus_min: float = 0.5, box_modulus_min: float = 0.29, starts: int = 4, seed: int = 0) -> dict:
+               modulus_min: float = 0.5, box_modulus_min: float = 0.29, starts: int = 4,
+               grid_step: float = 0.7) -> dict:
     """K_act as the rule tunes it, K_act_best, K_RS3 and K_RS3 refined, under the same constraints.
 
     The objective is the worst |S_yp| ratio to K_act's over the disc's harmonics f_rot·1..4 (dB; the e_F PSD at a
     harmonic moves by the same amount in the linear regime). The constraints are K_RS3's own: nominal modulus
     margin ≥ ``modulus_min``, max |S_up| ≤ K_RS3's, modulus margin ≥ ``box_modulus_min`` and stability on every
     plant of the uncertainty grid. K_act_best is the lead-lag K(s + ω_i)/s·(1 + s/ω_z)/(1 + s/ω_p)·1/(1 + s/ω_f)
-    (Tustin, prewarped at the rule's crossover) optimised by IPOPT from the rule's tuning and ``starts`` − 1 seeded
-    starts (each parameter × e^{±0.5}); K_RS3 refined is the same program over R', S' of K_RS3's class
-    (:func:`control_design.fixed_order.fixed_order_design`), started at the Youla-and-reduction K_RS3 and never
-    worse than it; K_RS3 refined matched is that refinement held, in addition, to K_act_best's own margins: its
-    nominal modulus, gain, phase and delay margins on the nominal plant and its worst ones over the grid on every
-    other plant (gain, phase and delay margins exactly, at their crossings: :func:`~control_design.fixed_order.
-    fixed_order_design`), started from K_RS3 and from K_act_best itself, the better kept. Margins (nominal and
-    worst over the grid, delay margin included) are recomputed for each result. ``loop`` is a
+    (Tustin, prewarped at the rule's crossover) optimised by IPOPT from the rule's tuning and from the ``starts`` − 1
+    best points of a global grid search: every parameter × e^{−g, 0, +g} (g = ``grid_step``, 3⁵ = 243 points), each
+    point kept only when stable with the margins and the |S_up| bound on every plant, ranked by the objective; the
+    starts run in that order until two of them end within 0.01 dB of the best so far. K_RS3 refined is the same
+    program over R', S' of K_RS3's class (:func:`control_design.fixed_order.fixed_order_design`), started at the
+    Youla-and-reduction K_RS3 and never worse than it; K_RS3 refined matched is that refinement held, in addition,
+    to K_act_best's own margins: its nominal modulus, gain, phase and delay margins on the nominal plant and its
+    worst ones over the grid on every other plant (gain, phase and delay margins exactly, at their crossings),
+    started from K_RS3 and from K_act_best itself, the better kept. Margins (nominal and worst over the grid, delay
+    margin included) are recomputed for each result. ``loop`` is a
     :class:`~greybox.dvd.focus_loop.FocusLoop` or a :class:`~greybox.dvd.radial_loop.RadialLoop`.
 
     Returns
@@ -380,13 +417,16 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
                   check_hz=check)
     info = standard.continuous
     x_act = np.log([info["K"], *(2 * math.pi * info[k] for k in ("f_i_hz", "f_z_hz", "f_p_hz", "f_f_hz"))])
-    rng = np.random.default_rng(seed)
     family = lambda x: tustin_lead_lag(x, Ts=Ts, prewarp_hz=standard.crossover_hz)  # noqa: E731
+    grid_points = _lead_lag_grid(plants, family, x_act, grid_step, Ts=Ts, objective_hz=harmonics, reference=ref,
+                                 modulus_min=mods, sup_max=sup, grid_hz=grid)
     runs = []
     bounds = dict(lbx=x_act - 3.0, ubx=x_act + 3.0)  # each parameter within e^±3 of the rule's (keeps exp finite)
-    for k in range(max(1, starts)):
-        x0 = x_act if k == 0 else x_act + rng.uniform(-0.5, 0.5, 5)
+    for x0 in [x_act] + [x for _, x in grid_points[:max(0, starts - 1)]]:
         runs.append(fixed_order_design(plants, family, x0, **common, **bounds))
+        done = [r.tau_db for r in runs if r.feasible]
+        if sum(abs(t - min(done)) < 0.01 for t in done) >= 2:  # two starts agree on the best: stop there
+            break
     feasible = [r for r in runs if r.feasible] or runs
     best = min(feasible, key=lambda r: r.tau_db)
     Rp = np.polydiv(K_rs3.R[::-1], [1.0, 1.0])[0][::-1]
@@ -411,7 +451,8 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     tries = [fixed_order_design(plants, _rs3_family, x_start, **matched_kw) for x_start in (x_rs3, x_best)]
     matched = min(tries, key=lambda r: (not r.feasible, r.tau_db))
     entries = [("K_act", K_act.R, K_act.S, "the rule (f_c, phase margin, PI zero at f_c/10)"),
-               ("K_act_best", best.R, best.S, f"lead-lag optimised from {len(runs)} starts ({best.status})"),
+               ("K_act_best", best.R, best.S, f"lead-lag optimised from the rule's tuning and the {len(runs) - 1} best "
+                f"feasible points of a 3⁵ grid ({best.status})"),
                ("K_RS3", K_rs3.R, K_rs3.S, "Youla shaping and balanced reduction"),
                ("K_RS3_refined", refined.R, refined.S, f"fixed-order refinement of K_RS3 ({refined.status})"),
                ("K_RS3_refined_matched", matched.R, matched.S,
@@ -434,6 +475,8 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
                 "modulus_min": modulus_min, "box_modulus_min": box_modulus_min, "sup_max_db": 20 * math.log10(sup),
                 "plants": len(plants), "grid_points": int(grid.size), "check_points": int(check.size)},
             "starts": [{"tau_db": r.tau_db, "feasible": r.feasible, "status": r.status} for r in runs],
+            "grid_search": {"points": 3**5, "step": grid_step, "feasible": len(grid_points),
+                            "best_tau_db": grid_points[0][0] if grid_points else None},
             "refinement_db": refined.start_tau_db - refined.tau_db,
             "matched_to": {"modulus": matched_kw["modulus_min"][:2], "gain_db": matched_kw["gain_margin_min_db"][:2],
                            "phase_deg": matched_kw["phase_margin_min_deg"][:2],
@@ -444,6 +487,38 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
             "time_s": {"K_act_best": sum(r.time_s for r in runs), "K_RS3_refined": refined.time_s,
                        "K_RS3_refined_matched": sum(r.time_s for r in tries)},
             "controllers": controllers}
+
+
+def fight_psd(loop: FocusLoop, fight: dict, discs: list[Disc], **psd) -> dict:
+    """The fair fight's controllers in the nonlinear loop: :func:`compare_psd` of each (same discs and noise), its
+    error PSD at every harmonic written into its entry of ``fight`` (``psd_db``, ``rms_error_um``,
+    ``max_abs_error_um``, ``held``).
+
+    Parameters
+    ----------
+    loop : FocusLoop or RadialLoop
+        The loop of the fight.
+    fight : dict
+        The result of :func:`fair_fight` (updated in place and returned).
+    discs : list of Disc
+        One disc per rotation frequency.
+    **psd
+        :func:`compare_psd`'s settings (duration_s, settle_s, fade_s, segment_target, seed).
+
+    Returns
+    -------
+    dict
+        ``fight``.
+    """
+    controllers = [RSController(c["name"], np.asarray(c["R"]), np.asarray(c["S"]), loop.Ts) for c in fight["controllers"]]
+    comparison = compare_psd(loop, controllers, discs, **psd)
+    for entry in fight["controllers"]:
+        cases = comparison.cases[entry["name"]]
+        entry["psd_db"] = [h["psd_db"] for case in cases for h in case.harmonics]
+        entry["rms_error_um"] = max(case.rms_error_um for case in cases)
+        entry["max_abs_error_um"] = max(case.max_abs_error_um for case in cases)
+        entry["held"] = all(case.stayed_locked for case in cases)
+    return fight
 
 
 def _figure(ax, size=(8, 4.5)):

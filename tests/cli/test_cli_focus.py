@@ -129,6 +129,7 @@ def test_case_study_writes_figures_json_and_report(tmp_path):
             for key in ("modulus", "gain_db", "phase_deg", "delay_s"):
                 assert matched[scope][key] >= best[scope][key] * (1 - 1e-6), (scope, key)
         assert matched["worst_db"] <= best["worst_db"] + 1e-9  # K_act_best is in the class: never worse
+        assert ff["grid_search"]["feasible"] > 0 and ff["grid_search"]["best_tau_db"] >= best["worst_db"] - 1e-9
     report = (tmp_path / "docs" / "report.md").read_text()
     assert "- [ ]" not in report and report.count("- [x]") == 12
     assert report.count("**Goal (≥ 1 dB below K_act_best") == 2

@@ -6,7 +6,9 @@ The work: one second of the locked focus loop at fs = 88.2 kHz (88 200 samples) 
 table (the default), and with the exact model (60-node quadrature).
 Ours: ``FocusLoop.simulate`` (chunks of 4096 samples, compiled). Baselines: ``run_python_loop`` (the step called per
 sample; on the first 10 000 samples, it is linear in N) and the uncompiled mapaccum in CasADi's VM.
-Also: the wall time of a full ``greybox case-study dvd`` (goal: under 2 minutes).
+Also: the radial loop (push-pull TE, its sequencer, the eccentric disc at 33 Hz, K_act) on the same work against its
+step per sample from Python (goal ≥ 20× real time, like focus), and the wall time of a full
+``greybox case-study dvd`` (goal: under 2 minutes).
 
 Run: python benchmarks/bench_focus.py [--repeat N]
 """
@@ -28,6 +30,7 @@ from greybox.dvd.actuator import load_actuator
 from greybox.dvd.controllers import standard_controller
 from greybox.dvd.disc import Disc
 from greybox.dvd.optics import SCurveModel
+from greybox.dvd.radial_loop import RadialLoop
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -84,6 +87,20 @@ def main() -> int:
           f"goal ≥ 20×, issue 15), {exact_time:.3f} s with the exact model ({1 / exact_time:.1f}×); the table's e_F "
           f"differs from the exact run's by {table_error:.2g} of the curve's peak-to-peak")
     missed = [] if 1 / ours >= 20 else [f"focus loop {1 / ours:.1f}× real time (goal ≥ 20×)"]
+
+    radial = RadialLoop(load_actuator(ROOT / "data" / "dvd_radial_actuator.toml"))
+    Ar, Br, dr = radial.design_plant()
+    kact_r = standard_controller(Ar, Br, dr, radial.Ts).controller
+    xt = disc.radial_deviation(t) * fl.smooth_start(t, 0.05)
+    te_noise = radial.detector.noise(n)
+    radial.simulate(xt[:100], main=kact_r)  # compile (or load) outside the timing
+    r_ours, r_run = median_time(lambda: radial.simulate(xt, main=kact_r, noise=te_noise), args.repeat)
+    r_py, r_ref = median_time(lambda: radial.simulate(xt[:m], main=kact_r, noise=te_noise[:m], python_loop=True), 1)
+    assert np.allclose(r_ref.e, r_run.e[:m], rtol=1e-10, atol=1e-12)
+    print(f"radial loop: one second in {r_ours:.3f} s ({1 / r_ours:.1f}× real time; goal ≥ 20×), the step per "
+          f"sample from Python {r_py * n / m:.2f} s ({r_py * n / m / r_ours:.0f}× slower)")
+    if 1 / r_ours < 20:
+        missed.append(f"radial loop {1 / r_ours:.1f}× real time (goal ≥ 20×)")
 
     if not args.no_case_study:
         with tempfile.TemporaryDirectory() as tmp:

@@ -24,8 +24,8 @@ open       loop open at u_base; every TE zero crossing (a comparator with hyster
            n_min samples, i.e. when the tracks pass at most at ``max_crossing_speed`` = (p/2)/(n_min Ts)
 capture    capture controller (the standard lead-lag without its integrator); → locked after the delay
 locked     the main controller, integrator on; a jump command → kick
-kick       u_base + u_ff + kick (u_base takes the loop's output low-passed, or 0 with u_ff, the
-           eccentricity feedforward, from then on) until N zero crossings (half-way for an N-track jump) → brake, or
+kick       u_base + u_ff + kick (u_base takes the loop's output less u_ff, low-passed; u_ff, the
+           eccentricity feedforward, is applied from then on) until N zero crossings (half-way for an N-track jump) → brake, or
            for the samples that bring the actuator to ``max_jump_speed`` (its step response) → coast
 coast      u_base + u_ff + a speed hold (P-control of the crossing speed to ``max_jump_speed``, full kick
            at a quarter below it) until the distance counted, the delay's travel and the calibrated braking
@@ -64,7 +64,8 @@ from .disc import Disc
 from .focus_loop import ActuatorLoop, _Layout, chunk_function, run_chunks, run_python_loop, smooth_start
 
 __all__ = ["RADIAL_MODES", "PushPull", "RadialSequence", "RadialLoop", "RadialResult", "TrackCaptureResult",
-           "TrackJumpResult", "run_track_capture", "run_track_jump", "plot_radial_trace", "MAX_TRACKS"]
+           "TrackJumpResult", "run_track_capture", "run_track_jump", "eccentricity_table", "plot_radial_trace",
+           "MAX_TRACKS"]
 
 RADIAL_MODES = ("open", "capture", "locked", "kick", "coast", "brake", "reclose")
 OPEN, CAPTURE, LOCKED, KICK, COAST, BRAKE, RECLOSE = range(len(RADIAL_MODES))
@@ -172,16 +173,16 @@ def _layouts(nx: int, nd: int, nc: int):
                      ("Sc", nc), ("Rm", nc), ("Sm", nc), ("n_min", 1), ("n_accel", 1), ("n_brake", 1), ("n_int", 1),
                      ("u_limit", 1), ("kick", 1), ("half", 1), ("hysteresis", 1), ("te_dir", 1), ("hold", 1),
                      ("half_pitch_per_Ts", 1), ("speed_ref", 1), ("speed_gain", 1), ("half_pitch", 1), ("h_off", 1),
-                     ("Ts", 1), ("delay", 1), ("d_brake", 1), ("alpha", 1), ("use_ff", 1)])
+                     ("Ts", 1), ("delay", 1), ("d_brake", 1), ("alpha", 1)])
     return state, const
 
 
 @cache
 def _step(linear: bool, nx: int, nd: int, nc: int) -> ca.Function:
     state, const = _layouts(nx, nd, nc)
-    xs, w, ps = ca.SX.sym("x", state.size), ca.SX.sym("w", 4), ca.SX.sym("p", const.size)
+    xs, w, ps = ca.SX.sym("x", state.size), ca.SX.sym("w", 5), ca.SX.sym("p", const.size)
     X, P = state.views(xs), const.views(ps)
-    xt, noise, command, ff = w[0], w[1], w[2], w[3]
+    xt, noise, command, ff, ff_table = w[0], w[1], w[2], w[3], w[4]  # ff: applied from the first jump; the table
     y = ca.dot(P["C0"], X["x"])
     phase = P["wavenumber"] * (xt - y)
     if linear:  # the tangent at a track centre, always on track
@@ -236,12 +237,12 @@ def _step(linear: bool, nx: int, nd: int, nc: int) -> ca.Function:
     brake_gain = ca.if_else(short_brake, t_k / t_b, ca.if_else(ca.logic_and(is_(COAST), new_mode == BRAKE), 1,
                                                                X["brake_gain"]))
     closed = ca.logic_or(new_mode == CAPTURE, new_mode == LOCKED)
-    # at the kick, u_base takes the loop's output low-passed over 0.5 ms (its noise would be a force offset for the
-    # whole jump), or nothing when the feedforward (which holds what the loop held, by angle) goes on adding to u;
-    # and the spring's pull at the distance counted so far is compensated (half a track per crossing), kept in
-    # u_base when the loop closes
+    # at the kick, u_base takes what the loop held beyond the eccentricity table — its output less the table,
+    # low-passed over 2 ms (the output's noise would be a force offset for the whole jump) — while the table goes
+    # on adding to u; without a table that is the loop's output low-passed. The spring's pull at the distance
+    # counted so far is compensated (half a track per crossing), kept in u_base when the loop closes
     spring = P["hold"] * count
-    ubase = ca.if_else(ca.logic_and(is_(LOCKED), new_mode == KICK), (1 - P["use_ff"]) * X["ulp"],
+    ubase = ca.if_else(ca.logic_and(is_(LOCKED), new_mode == KICK), X["ulp"],
                        ca.if_else(ca.logic_and(jumping, new_mode == CAPTURE), X["ubase"] + spring, X["ubase"])) + ff
     ubase_open = ubase + spring
     e_all = ca.vertcat(te_meas, X["eh"])
@@ -256,7 +257,7 @@ def _step(linear: bool, nx: int, nd: int, nc: int) -> ca.Function:
     u = ca.fmin(ca.fmax(ca.if_else(closed, ubase + uc, u_open), -P["u_limit"]), P["u_limit"])
     uc_applied = ca.if_else(closed, u - ubase, 0)
     ubase = ubase - ff  # the state keeps u_base without the feedforward
-    ulp = X["ulp"] + P["alpha"] * (u - X["ulp"])
+    ulp = X["ulp"] + P["alpha"] * (u - ff_table - X["ulp"])
     if nd > 0:
         applied = X["ubuf"][0]
         ubuf = ca.vertcat(X["ubuf"][1:nd], u) if nd > 1 else u
@@ -438,8 +439,9 @@ class RadialLoop(ActuatorLoop):
 
         ``start = "locked"`` starts closed with the main controller, the spot at rest on the track under it;
         ``"open"`` starts with the loop open and the lens at rest at 0 V, waiting for a slow track crossing.
-        ``commands`` holds 1 at the samples where a jump starts; ``feedforward`` (V per sample) is added to u from the
-        first jump on (the eccentricity feedforward of :func:`run_track_jump`); ``disc`` is accepted for the focus
+        ``commands`` holds 1 at the samples where a jump starts; ``feedforward`` (V per sample, the eccentricity table
+        of :func:`eccentricity_table`) is added to u from the first jump on, and before it tells the jump's base
+        what the loop holds beyond the table; ``disc`` is accepted for the focus
         loop's signature (the track position is all the radial loop needs). ``python_loop`` runs the same step once
         per sample.
         """
@@ -484,18 +486,18 @@ class RadialLoop(ActuatorLoop):
                        half_pitch_per_Ts=det.pitch_um / 2 / self.Ts, speed_ref=seq.max_jump_speed_um_per_s,
                        speed_gain=4.0 / seq.max_jump_speed_um_per_s, half_pitch=det.pitch_um / 2,
                        h_off=det.pitch_um * math.asin(det.hysteresis) / (2 * math.pi), Ts=self.Ts,
-                       delay=self.delay, d_brake=d_brake, alpha=1 - math.exp(-self.Ts / 5e-4),
-                       use_ff=float(feedforward is not None))
+                       delay=self.delay, d_brake=d_brake, alpha=1 - math.exp(-self.Ts / 2e-3))
         u0 = float(xt[0]) / self.dc_gain_um_per_V() if start == "locked" else 0.0
+        ulp0 = u0 - ff[0]
         x0 = np.linalg.solve(np.eye(nx) - A0, B0 * u0)
         te0 = float(det.evaluate(xt[0] - C0 @ x0)[0])
         side0 = 1.0 if te0 >= 0 else -1.0
         s0 = state.pack(x=x0, ubuf=np.full(self.delay, u0), eh=np.zeros(nc - 1), uh=np.zeros(nc - 1),
                         mode=LOCKED if start == "locked" else OPEN, timer=0, side=side0, te_prev=te0, frac=0, since=0, interval=0,
-                        count=0, kick_len=0, brake_gain=1, ubase=u0, ulp=u0)
+                        count=0, kick_len=0, brake_gain=1, ubase=u0, ulp=ulp0)
         first = np.flatnonzero(commands > 0.5)
-        ff = np.where(np.arange(n) >= (first[0] if first.size else n), ff, 0.0)
-        W = np.vstack([xt, noise, commands, ff])
+        applied = np.where(np.arange(n) >= (first[0] if first.size else n), ff, 0.0)
+        W = np.vstack([xt, noise, commands, applied, ff])
         args = (bool(self.linear), nx, self.delay, nc)
         Y = run_python_loop(_step(*args), s0, W, p) if python_loop else run_chunks(_runner(*args), s0, W, p)
         if not np.all(np.isfinite(Y)):
@@ -737,6 +739,53 @@ class TrackJumpResult:
                                  + ("" if window is None else " (around the jump)"), window_s=window)
 
 
+def eccentricity_table(loop: RadialLoop, xt_um: np.ndarray, k_learn_end: int, f_rot_hz: float, *,
+                       main: RSController, capture: RSController, sequence: RadialSequence,
+                       noise: np.ndarray | None = None) -> np.ndarray:
+    """The drive's eccentricity table: the locked loop's output over the revolution before sample ``k_learn_end``
+    (the same run up to there: ``xt_um``, ``noise``), replayed by the disc's angle over the whole of ``xt_um``.
+
+    Parameters
+    ----------
+    loop : RadialLoop
+        The loop.
+    xt_um : numpy.ndarray
+        The track position of the whole run.
+    k_learn_end : int
+        The table is learned over [k_learn_end − one revolution, k_learn_end).
+    f_rot_hz : float
+        The rotation frequency.
+    main, capture : RSController
+        The controllers of the run.
+    sequence : RadialSequence
+        The sequencer settings of the run.
+    noise : numpy.ndarray, optional
+        The run's TE noise.
+
+    Returns
+    -------
+    numpy.ndarray
+        u_ff per sample (V), for :meth:`RadialLoop.simulate`'s ``feedforward``.
+
+    Raises
+    ------
+    InputError
+        When less than one revolution precedes ``k_learn_end``.
+    """
+    per_rev = int(math.ceil(1.0 / (f_rot_hz * loop.Ts)))
+    if not per_rev <= k_learn_end <= np.size(xt_um):
+        raise InputError(f"the eccentricity table needs one revolution ({per_rev} samples) before sample "
+                         f"{k_learn_end} of the run")
+    noise = None if noise is None else np.asarray(noise, float)[:k_learn_end]
+    before = loop.simulate(np.asarray(xt_um, float)[:k_learn_end], main=main, capture=capture, sequence=sequence,
+                           start="locked", noise=noise)
+    t = np.arange(np.size(xt_um)) * loop.Ts
+    angle = np.mod(t * f_rot_hz, 1.0)
+    learned = slice(k_learn_end - per_rev, k_learn_end)
+    order = np.argsort(angle[learned])
+    return np.interp(angle, angle[learned][order], before.u[learned][order], period=1.0)
+
+
 def run_track_jump(loop: RadialLoop, *, main: RSController, capture: RSController, disc: Disc,
                    sequence: RadialSequence, tracks: int = 10, kick_V: float = 0.5, jump_at_s: float = 0.08,
                    duration_s: float = 0.11, fade_s: float = 0.01, lock_tolerance_um: float = 0.05,
@@ -802,20 +851,12 @@ def run_track_jump(loop: RadialLoop, *, main: RSController, capture: RSControlle
     noise = loop.detector.noise(n, seed=seed)
     ff = None
     if feedforward and disc.f_rot_hz > 0 and disc.eccentricity_um > 0:
-        per_rev = 1.0 / (disc.f_rot_hz * loop.Ts)
-        k_learn = k_jump - int(math.ceil(per_rev))
-        if k_learn < int(round(fade_s / loop.Ts)):
+        if k_jump - int(math.ceil(1.0 / (disc.f_rot_hz * loop.Ts))) < int(round(fade_s / loop.Ts)):
             raise InputError(f"jump_at_s = {jump_at_s:g} s leaves less than one revolution ({1e3 / disc.f_rot_hz:.1f} "
                              f"ms) after the eccentricity's fade-in ({fade_s:g} s) to learn the feedforward: jump "
                              f"later or set eccentricity_feedforward = false")
-        # the drive's eccentricity table: the locked loop's output over the revolution before the jump (the same run
-        # up to the command), replayed by angle
-        before = loop.simulate(xt[:k_jump], main=main, capture=capture, sequence=seq, start="locked",
-                               noise=noise[:k_jump])
-        angle = np.mod(t * disc.f_rot_hz, 1.0)
-        learned = slice(k_learn, k_jump)
-        order = np.argsort(angle[learned])
-        ff = np.interp(angle, angle[learned][order], before.u[learned][order], period=1.0)
+        ff = eccentricity_table(loop, xt, k_jump, disc.f_rot_hz, main=main, capture=capture, sequence=seq,
+                                noise=noise)
     result = loop.simulate(xt, main=main, capture=capture, sequence=seq, start="locked", noise=noise,
                            commands=commands, feedforward=ff)
     k_brake = result.first(BRAKE, k_jump)

@@ -15,6 +15,7 @@ from conftest import DATA
 from greybox.dvd.actuator import load_actuator
 from greybox.dvd.controllers import standard_controller
 from greybox.dvd.disc import Disc
+from greybox.dvd.focus_loop import smooth_start
 from greybox.dvd.radial_loop import (
     BRAKE,
     CAPTURE,
@@ -25,6 +26,7 @@ from greybox.dvd.radial_loop import (
     PushPull,
     RadialLoop,
     RadialSequence,
+    eccentricity_table,
     run_track_capture,
     run_track_jump,
 )
@@ -165,6 +167,30 @@ def test_track_jumps_land_on_the_target_track(loop, standard, f_rot, tracks):
     assert landed == [tracks, tracks]
     if abs(tracks) >= 10:  # long jumps coast at the speed limit
         assert COAST in set(r.signals.mode.tolist()) and r.coast_samples > 0
+
+
+def test_two_jumps_in_a_row_add_up(loop, standard):
+    """A second 25-track jump 15 ms after the first starts from what the loop then holds (the first jump's spring
+    hold included, read from its output less the eccentricity table): the spot ends 50 tracks out, locked."""
+    disc = Disc(f_rot_hz=33.0, eccentricity_um=50.0)
+    n = int(0.14 / loop.Ts)
+    t = np.arange(n) * loop.Ts
+    xt = disc.radial_deviation(t) * smooth_start(t, 0.01)  # eased in: a locked start holds its track
+    noise = loop.detector.noise(n)
+    seq = RadialSequence(kick_V=0.5, tracks=25)
+    k1, k2 = int(0.08 / loop.Ts), int(0.095 / loop.Ts)
+    ff = eccentricity_table(loop, xt, k1, 33.0, main=standard.controller, capture=standard.capture, sequence=seq,
+                            noise=noise)
+    commands = np.zeros(n)
+    commands[[k1, k2]] = 1.0
+    run = loop.simulate(xt, main=standard.controller, capture=standard.capture, sequence=seq, start="locked",
+                        noise=noise, commands=commands, feedforward=ff)
+    assert np.all(run.track[:k1] == 0)
+    assert run.mode[k2 - 1] == LOCKED and run.track[k2 - 1] == 25  # the first jump has landed and locked
+    assert run.mode[-1] == LOCKED and np.all(run.track[-2000:] == 50)
+    assert np.max(np.abs(run.error_um[-2000:])) < 0.022
+    with pytest.raises(InputError, match="one revolution"):
+        eccentricity_table(loop, xt, 100, 33.0, main=standard.controller, capture=standard.capture, sequence=seq)
 
 
 def test_a_long_coast_holds_the_speed_the_counting_can_follow(loop, standard):

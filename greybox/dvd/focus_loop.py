@@ -56,7 +56,7 @@ from .scurve_table import build_table, table_by_key, table_function
 
 __all__ = [
     "MODES", "ActuatorLoop", "FocusLoop", "Sequence", "SimulationResult", "run_python_loop", "run_chunks",
-    "chunk_function", "CHUNK",
+    "chunk_function", "run_inputs", "CHUNK",
 ]
 
 MODES = ("search", "armed", "peak", "capture", "locked", "kick", "coast", "brake", "reclose")
@@ -507,17 +507,9 @@ class FocusLoop(ActuatorLoop):
         seq = sequence or Sequence()
         disc = disc or Disc(deviation_um=0.0)
         capture = capture or main
-        for c in (main, capture):
-            if abs(c.Ts - self.Ts) > 1e-9 * self.Ts:
-                raise InputError(f"controller {c.name} has Ts = {c.Ts:g} s, the loop {self.Ts:g} s")
-        zd = np.asarray(zd_um, dtype=float).ravel()
+        zd, noise, commands = run_inputs(self.Ts, (main, capture), zd_um, "the disc deviation", noise=noise,
+                                         commands=commands)
         n = zd.size
-        if n == 0 or not np.all(np.isfinite(zd)):
-            raise InputError("the disc deviation must be a non-empty array of finite numbers")
-        noise = np.zeros(n) if noise is None else np.asarray(noise, float).ravel()
-        commands = np.zeros(n) if commands is None else np.asarray(commands, float).ravel()
-        if noise.size != n or commands.size != n:
-            raise InputError(f"noise and commands must have {n} samples like the disc deviation")
         nc = max(main.R.size, main.S.size, capture.R.size, capture.S.size, 2)
         p = self._constants(capture, main, seq, disc, nc)
         if lock_layer not in (0, 1) or (lock_layer == 1 and disc.layer_reflectivities()[1] == 0):
@@ -541,6 +533,30 @@ class FocusLoop(ActuatorLoop):
         return SimulationResult(t=t, e=Y[0], sigma=Y[1], z=Y[2], zd=zd + focus_offset_um, u=Y[3],
                                 mode=Y[4].astype(int), Ts=self.Ts, zero_crossing_um=self.zero_crossing_um,
                                 sigma_threshold=seq.sigma_fraction * self._sigma_focus, controller=main.name)
+
+
+def run_inputs(Ts: float, controllers, signal, what: str, **per_sample) -> tuple[np.ndarray, ...]:
+    """The checked inputs of a loop run: every controller at the loop's ``Ts``, ``signal`` a non-empty finite 1-D
+    array, and each of ``per_sample`` (None: zeros) finite with as many samples; returned in that order.
+
+    Raises
+    ------
+    InputError
+        Naming the controller, ``what`` or the per-sample input that is wrong.
+    """
+    for c in controllers:
+        if abs(c.Ts - Ts) > 1e-9 * Ts:
+            raise InputError(f"controller {c.name} has Ts = {c.Ts:g} s, the loop {Ts:g} s")
+    x = np.asarray(signal, dtype=float).ravel()
+    if x.size == 0 or not np.all(np.isfinite(x)):
+        raise InputError(f"{what} must be a non-empty array of finite numbers")
+    out = [x]
+    for name, v in per_sample.items():
+        v = np.zeros(x.size) if v is None else np.asarray(v, float).ravel()
+        if v.size != x.size or not np.all(np.isfinite(v)):
+            raise InputError(f"{name} must have {x.size} finite samples like {what}")
+        out.append(v)
+    return tuple(out)
 
 
 def run_chunks(runner: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -61,7 +61,15 @@ from greybox.statespace import ParametricStateSpace
 from greybox.validate import real
 
 from .disc import Disc
-from .focus_loop import ActuatorLoop, _Layout, chunk_function, run_chunks, run_python_loop, smooth_start
+from .focus_loop import (
+    ActuatorLoop,
+    _Layout,
+    chunk_function,
+    run_chunks,
+    run_inputs,
+    run_python_loop,
+    smooth_start,
+)
 
 __all__ = ["RADIAL_MODES", "PushPull", "RadialSequence", "RadialLoop", "RadialResult", "TrackCaptureResult",
            "TrackJumpResult", "run_track_capture", "run_track_jump", "eccentricity_table", "plot_radial_trace",
@@ -447,20 +455,9 @@ class RadialLoop(ActuatorLoop):
         """
         seq = sequence or RadialSequence()
         capture = capture or main
-        for c in (main, capture):
-            if abs(c.Ts - self.Ts) > 1e-9 * self.Ts:
-                raise InputError(f"controller {c.name} has Ts = {c.Ts:g} s, the loop {self.Ts:g} s")
-        xt = np.asarray(xt_um, dtype=float).ravel()
+        xt, noise, commands, ff = run_inputs(self.Ts, (main, capture), xt_um, "the track position", noise=noise,
+                                             commands=commands, feedforward=feedforward)
         n = xt.size
-        if n == 0 or not np.all(np.isfinite(xt)):
-            raise InputError("the track position must be a non-empty array of finite numbers")
-        noise = np.zeros(n) if noise is None else np.asarray(noise, float).ravel()
-        commands = np.zeros(n) if commands is None else np.asarray(commands, float).ravel()
-        ff = np.zeros(n) if feedforward is None else np.asarray(feedforward, float).ravel()
-        if noise.size != n or commands.size != n or ff.size != n:
-            raise InputError(f"noise, commands and feedforward must have {n} samples like the track position")
-        if not np.all(np.isfinite(ff)):
-            raise InputError("the feedforward must be finite")
         if start not in ("locked", "open"):
             raise InputError(f"start must be 'locked' or 'open', got {start!r}")
         nc = max(main.R.size, main.S.size, capture.R.size, capture.S.size, 2)
@@ -475,8 +472,7 @@ class RadialLoop(ActuatorLoop):
                              f"fewer than 3 samples, too fast to count the tracks (at most "
                              f"{det.pitch_um / 6 / self.Ts:.0f} µm/s at this fs and pitch)")
         n_accel, n_brake, d_brake = self.kick_brake_calibration(seq.max_jump_speed_um_per_s, seq.kick_V)
-        p = const.pack(A0=A0.ravel(order="F"), B0=B0, C0=C0, amp=det.amplitude_V,
-                       n_accel=n_accel, n_brake=n_brake,
+        p = const.pack(A0=A0.ravel(order="F"), B0=B0, C0=C0, amp=det.amplitude_V, n_accel=n_accel, n_brake=n_brake,
                        wavenumber=2 * math.pi / det.pitch_um, m=det.on_track_modulation, Rc=pad(capture.R),
                        Sc=pad(capture.S), Rm=pad(main.R), Sm=pad(main.S), n_min=n_min,
                        n_int=max(1, int(round(seq.integrator_delay_s / self.Ts))), u_limit=self.u_limit_V,
@@ -493,8 +489,8 @@ class RadialLoop(ActuatorLoop):
         te0 = float(det.evaluate(xt[0] - C0 @ x0)[0])
         side0 = 1.0 if te0 >= 0 else -1.0
         s0 = state.pack(x=x0, ubuf=np.full(self.delay, u0), eh=np.zeros(nc - 1), uh=np.zeros(nc - 1),
-                        mode=LOCKED if start == "locked" else OPEN, timer=0, side=side0, te_prev=te0, frac=0, since=0, interval=0,
-                        count=0, kick_len=0, brake_gain=1, ubase=u0, ulp=ulp0)
+                        mode=LOCKED if start == "locked" else OPEN, timer=0, side=side0, te_prev=te0, frac=0,
+                        since=0, interval=0, count=0, kick_len=0, brake_gain=1, ubase=u0, ulp=ulp0)
         first = np.flatnonzero(commands > 0.5)
         applied = np.where(np.arange(n) >= (first[0] if first.size else n), ff, 0.0)
         W = np.vstack([xt, noise, commands, applied, ff])
@@ -590,10 +586,7 @@ class TrackCaptureResult:
         """TE, OT, the tracking error and the mode (:func:`plot_radial_trace`).
 
         """
-        k = self.signals.first(CAPTURE)
-        window = None if k is None else (self.signals.t[k] - 3e-3, self.signals.t[k] + 6e-3)
-        return plot_radial_trace(self.signals, title=f"track capture, {self.controller}"
-                                 + ("" if window is None else " (around the closing)"), window_s=window)
+        return _plot_around(self.signals, CAPTURE, 3e-3, f"track capture, {self.controller}", "the closing")
 
 
 def _speed_at(result: RadialResult, k: int) -> float:
@@ -733,10 +726,7 @@ class TrackJumpResult:
         """TE, OT, the tracking error and the mode (:func:`plot_radial_trace`).
 
         """
-        k = self.signals.first(KICK)
-        window = None if k is None else (self.signals.t[k] - 1e-3, self.signals.t[k] + 6e-3)
-        return plot_radial_trace(self.signals, title=f"{self.tracks}-track jump, {self.controller}"
-                                 + ("" if window is None else " (around the jump)"), window_s=window)
+        return _plot_around(self.signals, KICK, 1e-3, f"{self.tracks}-track jump, {self.controller}", "the jump")
 
 
 def eccentricity_table(loop: RadialLoop, xt_um: np.ndarray, k_learn_end: int, f_rot_hz: float, *,
@@ -878,6 +868,15 @@ def run_track_jump(loop: RadialLoop, *, main: RSController, capture: RSControlle
                    f"did not re-lock (final mode {RADIAL_MODES[int(result.mode[-1])]}, on track {landed:+d})")
     return TrackJumpResult(relocked, int(tracks), landed, float(t[k] - t[k_jump]) if relocked else None, nk, nc, nb,
                            float(signed_kick), rms, worst, failure, result, main.name)
+
+
+def _plot_around(result: RadialResult, mode: int, before_s: float, title: str, event: str):
+    """The trace from ``before_s`` before the first sample in ``mode`` to 6 ms after it (the whole run without one)."""
+    k = result.first(mode)
+    if k is None:
+        return plot_radial_trace(result, title=title)
+    return plot_radial_trace(result, title=f"{title} (around {event})",
+                             window_s=(result.t[k] - before_s, result.t[k] + 6e-3))
 
 
 def plot_radial_trace(result: RadialResult, axes=None, *, title: str = "", window_s: tuple | None = None):

@@ -59,7 +59,9 @@ def simulate(args: argparse.Namespace) -> int:
 
     radial = args.procedure in RADIAL_PROCEDURES
     guard(_inputs(args, radial=radial), {"--json": args.json, "--plot": args.plot}, ["--plot"])
-    setup = (setup_radial if radial else setup_focus)(args.config, args.controller, procedure=args.procedure)
+    progress = DelayedProgress(f"designing the {'radial' if radial else 'focus'} K_RS3 (margin iterations)")
+    setup = (setup_radial if radial else setup_focus)(args.config, args.controller, procedure=args.procedure,
+                                                      progress=progress)
     warn(setup.warnings)
     say(setup.describe())
     if args.procedure in ("psd", "radial-psd"):

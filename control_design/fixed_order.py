@@ -179,9 +179,10 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
     pm = np.zeros(len(plants)) if phase_margin_min_deg is None else np.asarray(phase_margin_min_deg, float).ravel()
     dl = np.zeros(len(plants)) if delay_margin_min_s is None else np.asarray(delay_margin_min_s, float).ravel()
     if (gm.size != len(plants) or pm.size != len(plants) or dl.size != len(plants) or np.any(gm < 0)
-            or np.any((pm < 0) | (pm >= 90)) or np.any(dl < 0)):
-        raise InputError(f"gain_margin_min_db, phase_margin_min_deg and delay_margin_min_s need one value per plant "
-                         f"({len(plants)}), non-negative, phase margins below 90°")
+            or np.any((pm < 0) | (pm >= 90)) or np.any(dl < 0)
+            or not all(np.all(np.isfinite(v)) for v in (gm, pm, dl))):
+        raise InputError(f"gain_margin_min_db, phase_margin_min_deg and delay_margin_min_s need one finite value per "
+                         f"plant ({len(plants)}), non-negative, phase margins below 90°")
     x0 = np.asarray(x0, dtype=float).ravel()
     n = x0.size
     x = ca.SX.sym("x", n)

@@ -437,8 +437,10 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     # the nominal plant, its worst ones over the grid on every other plant (all read by loop_margins)
     best_rows = [loop_margins(Ap, Bp, dp, best.R, best.S, Ts) for Ap, Bp, dp in plants]
     best_worst = min(m.modulus for m in best_rows)
-    nominal_and_worst = lambda key: [getattr(best_rows[0], key)] + [min(getattr(m, key) for m in best_rows)] * (  # noqa: E731
-        len(plants) - 1)
+    def nominal_and_worst(key):  # an infinite margin (no crossing at all) cannot be imposed: 0, unconstrained
+        values = [getattr(best_rows[0], key)] + [min(getattr(m, key) for m in best_rows)] * (len(plants) - 1)
+        return [v if math.isfinite(v) else 0.0 for v in values]
+
     matched_kw = {**common, "modulus_min": [max(modulus_min, best_rows[0].modulus)]
                   + [max(box_modulus_min, best_worst)] * (len(plants) - 1),
                   "gain_margin_min_db": nominal_and_worst("gain_db"),

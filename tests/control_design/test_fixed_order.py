@@ -146,6 +146,6 @@ def test_gain_and_phase_margins_hold_exactly_when_required(problem):
     for (A, B, d), g, ph in zip(p["plants"], gm, pm):
         m = margins(Loop(A, B, d, res.R, res.S, p["Ts"]), fine)
         assert m.stable and m.gain_db >= g - 1e-3 and m.phase_deg >= ph - 1e-3
-    with pytest.raises(Exception, match="one value per plant"):
+    with pytest.raises(Exception, match="one finite value per plant"):
         fixed_order_design(p["plants"], _rs3, x0, Ts=p["Ts"], objective_hz=HARMONICS, reference_syp=p["ref"],
                            modulus_min=p["mods"], sup_max=p["sup"], grid_hz=p["grid"], gain_margin_min_db=[1.0])

@@ -106,17 +106,7 @@ class FocusSetup:
         ComputationError
             When a designed controller does not.
         """
-        from control_design.sensitivity import Loop
-        from greybox.errors import ComputationError
-
-        main = self.main_controller(procedure)
-        A, B, d = self.loop.design_plant()
-        loop = Loop(A, B, d, main.R, main.S, self.loop.Ts)
-        if not loop.is_stable():
-            radius = max(abs(p) for p in loop.closed_loop_poles())
-            text = (f"{main.name} does not stabilise the linearised focus loop (closed-loop pole at |z| = {radius:.4f}); "
-                    f"nothing to simulate")
-            raise (InputError if self.from_file else ComputationError)(text)
+        self.loop.refuse_unstable(self.main_controller(procedure), from_file=self.from_file, what="focus loop")
 
     def describe(self) -> str:
         """One line: the S-curve, its slope and zero crossing, fs and the computation delay."""

@@ -344,6 +344,27 @@ class ActuatorLoop:
         A0, B0, C0 = self.matrices()
         return float(C0 @ np.linalg.solve(np.eye(A0.shape[0]) - A0, B0))
 
+    def refuse_unstable(self, controller: RSController, *, from_file: bool, what: str) -> None:
+        """Refuse to simulate with a controller that does not stabilise the linearised loop (the nonlinear run would
+        only show it as a failed lock). ``what`` names the loop in the message.
+
+        Raises
+        ------
+        InputError
+            When a controller from a file does not stabilise the loop.
+        ComputationError
+            When a designed one does not.
+        """
+        from control_design.sensitivity import Loop
+
+        A, B, d = self.design_plant()
+        loop = Loop(A, B, d, controller.R, controller.S, self.Ts)
+        if not loop.is_stable():
+            radius = max(abs(p) for p in loop.closed_loop_poles())
+            text = (f"{controller.name} does not stabilise the linearised {what} (closed-loop pole at |z| = "
+                    f"{radius:.4f}); nothing to simulate")
+            raise (InputError if from_file else ComputationError)(text)
+
 
 @dataclass
 class FocusLoop(ActuatorLoop):

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from greybox.errors import ComputationError, InputError
+from greybox.errors import InputError
 from greybox.rs import RSController, load_controller
 
 from .actuator import load_actuator, uncertainty_set
@@ -82,17 +82,6 @@ class RadialSetup:
             return self.chosen
         return self.standard.controller
 
-    def _check_stable(self, controller: RSController) -> None:
-        from control_design.sensitivity import Loop
-
-        A, B, d = self.loop.design_plant()
-        loop = Loop(A, B, d, controller.R, controller.S, self.loop.Ts)
-        if not loop.is_stable():
-            radius = max(abs(p) for p in loop.closed_loop_poles())
-            text = (f"{controller.name} does not stabilise the linearised radial loop (closed-loop pole at |z| = "
-                    f"{radius:.4f}); nothing to simulate")
-            raise (InputError if self.from_file else ComputationError)(text)
-
     def describe(self) -> str:
         """One line: the detector, its slope, fs and the computation delay."""
         det, loop = self.loop.detector, self.loop
@@ -107,7 +96,7 @@ class RadialSetup:
     def capture(self) -> TrackCaptureResult:
         """The configured track capture: loop open, lens at rest, the eccentric disc turning."""
         main = self.main_controller("track-capture")
-        self._check_stable(main)
+        self.loop.refuse_unstable(main, from_file=self.from_file, what="radial loop")
         c = self.config["track_capture"]
         return run_track_capture(self.loop, main=main, capture=self.standard.capture,
                                  disc=self.config.disc(f_rot_hz=c["f_rot_hz"]), sequence=self._sequence(c),
@@ -117,7 +106,7 @@ class RadialSetup:
     def jump(self) -> TrackJumpResult:
         """The configured multi-track jump."""
         main = self.main_controller("track-jump")
-        self._check_stable(main)
+        self.loop.refuse_unstable(main, from_file=self.from_file, what="radial loop")
         j = self.config["track_jump"]
         return run_track_jump(self.loop, main=main, capture=self.standard.capture,
                               disc=self.config.disc(f_rot_hz=j["f_rot_hz"]), sequence=self._sequence(j),

@@ -99,6 +99,29 @@ def _fair_fight(ff: dict, signal: str) -> list[str]:
     return lines
 
 
+def _psd_tables(ctrls: dict, a: str, b: str, *, scale: float, unit: str, digits: int) -> tuple[list[str], bool]:
+    """The PSD table at the harmonics (both controllers, their difference, the linear predictions) and the rms / max
+    error table (×``scale`` in ``unit``); and whether ``b`` is lower than ``a`` at every harmonic."""
+    names = list(ctrls)
+    lines = ["| f_rot | harmonic | f (Hz) | " + " | ".join(f"{n} (dB)" for n in names) + f" | {b} − {a} (dB) | "
+             "linear prediction " + " / ".join(names) + " (dB) |", "|---|---|---|" + "---|" * (len(names) + 2)]
+    all_lower = True
+    for ca_, cb_ in zip(ctrls[a]["cases"], ctrls[b]["cases"]):
+        for ha, hb in zip(ca_["harmonics"], cb_["harmonics"]):
+            diff = hb["psd_db"] - ha["psd_db"]
+            all_lower &= diff < 0
+            lines.append(f"| {ca_['f_rot_hz']:g} Hz | {ha['harmonic']} | {ha['f_hz']:g} | {ha['psd_db']:.1f} | "
+                         f"{hb['psd_db']:.1f} | {diff:+.1f} | {_fmt(ha['linear_prediction_db'], '.1f')} / "
+                         f"{_fmt(hb['linear_prediction_db'], '.1f')} |")
+    lines += ["", "| f_rot | " + " | ".join(f"{n} rms / max ({unit})" for n in names) + " |",
+              "|---|" + "---|" * len(names)]
+    for k, case in enumerate(ctrls[a]["cases"]):
+        cells = [f"{ctrls[n]['cases'][k]['rms_error_um'] * scale:.{digits}f} / "
+                 f"{ctrls[n]['cases'][k]['max_abs_error_um'] * scale:.{digits}f}" for n in names]
+        lines.append(f"| {case['f_rot_hz']:g} Hz | " + " | ".join(cells) + " |")
+    return lines, all_lower
+
+
 def _radial(r: dict, fig) -> tuple[list[str], list[tuple[str, bool]]]:
     """The radial loop's section and its checks."""
     act, psd = r["actuator"], r["psd"]
@@ -127,21 +150,8 @@ def _radial(r: dict, fig) -> tuple[list[str], list[tuple[str, bool]]]:
                         ("gain margin", lambda c: f"{c['margins']['gain_db']:.1f} dB"),
                         ("delay margin", lambda c: f"{c['margins']['delay_s'] * 1e6:.1f} µs")):
         lines.append(f"| {label} | " + " | ".join(cell(ctrls[n]) for n in names) + " |")
-    lines += ["", "TE PSD of the nonlinear loop with the eccentric disc (Welch, as for focus):", "",
-              "| f_rot | harmonic | f (Hz) | " + " | ".join(f"{n} (dB)" for n in names) + f" | {b} − {a} (dB) | "
-              "linear prediction " + " / ".join(names) + " (dB) |", "|---|---|---|" + "---|" * (len(names) + 2)]
-    lower = True
-    for ca_, cb_ in zip(ctrls[a]["cases"], ctrls[b]["cases"]):
-        for ha, hb in zip(ca_["harmonics"], cb_["harmonics"]):
-            lower &= hb["psd_db"] < ha["psd_db"]
-            lines.append(f"| {ca_['f_rot_hz']:g} Hz | {ha['harmonic']} | {ha['f_hz']:g} | {ha['psd_db']:.1f} | "
-                         f"{hb['psd_db']:.1f} | {hb['psd_db'] - ha['psd_db']:+.1f} | "
-                         f"{_fmt(ha['linear_prediction_db'], '.1f')} / {_fmt(hb['linear_prediction_db'], '.1f')} |")
-    lines += ["", "| f_rot | " + " | ".join(f"{n} rms / max (nm)" for n in names) + " |", "|---|" + "---|" * len(names)]
-    for k, case in enumerate(ctrls[a]["cases"]):
-        lines.append(f"| {case['f_rot_hz']:g} Hz | " + " | ".join(
-            f"{ctrls[n]['cases'][k]['rms_error_um'] * 1e3:.2f} / {ctrls[n]['cases'][k]['max_abs_error_um'] * 1e3:.2f}"
-            for n in names) + " |")
+    tables, lower = _psd_tables(ctrls, a, b, scale=1e3, unit="nm", digits=2)
+    lines += ["", "TE PSD of the nonlinear loop with the eccentric disc (Welch, as for focus):", "", *tables]
     rob = psd["robustness"]
     lines += ["", f"Over the {rob['n_plants']} plants of the uncertainty box: " + "; ".join(
         f"{x['name']} {'all stable' if x['all_stable'] else 'UNSTABLE somewhere'}, min modulus margin "
@@ -255,23 +265,9 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
     for label, cell in rows:
         lines.append(f"| {label} | " + " | ".join(cell(ctrls[n]) for n in names) + " |")
     lines += ["", f"![|S_yp|]({fig('fig_4_2_syp.png')})", "", f"![|S_up|]({fig('fig_sup.png')})", "",
-              "## e_F PSD with the worst-case disc (Figs. 4.3, 4.4)", "",
-              "| f_rot | harmonic | f (Hz) | " + " | ".join(f"{n} (dB)" for n in names) + f" | {b} − {a} (dB) | "
-              "linear prediction " + " / ".join(names) + " (dB) |",
-              "|---|---|---|" + "---|" * (len(names) + 2)]
-    all_lower = True
-    for ca_, cb_ in zip(ctrls[a]["cases"], ctrls[b]["cases"]):
-        for ha, hb in zip(ca_["harmonics"], cb_["harmonics"]):
-            diff = hb["psd_db"] - ha["psd_db"]
-            all_lower &= diff < 0
-            lines.append(f"| {ca_['f_rot_hz']:g} Hz | {ha['harmonic']} | {ha['f_hz']:g} | {ha['psd_db']:.1f} | "
-                         f"{hb['psd_db']:.1f} | {diff:+.1f} | {_fmt(ha['linear_prediction_db'], '.1f')} / "
-                         f"{_fmt(hb['linear_prediction_db'], '.1f')} |")
-    lines += ["", "| f_rot | " + " | ".join(f"{n} rms / max (µm)" for n in names) + " |", "|---|" + "---|" * len(names)]
-    for k, case in enumerate(ctrls[a]["cases"]):
-        cells = [f"{ctrls[n]['cases'][k]['rms_error_um']:.4f} / {ctrls[n]['cases'][k]['max_abs_error_um']:.4f}"
-                 for n in names]
-        lines.append(f"| {case['f_rot_hz']:g} Hz | " + " | ".join(cells) + " |")
+              "## e_F PSD with the worst-case disc (Figs. 4.3, 4.4)", ""]
+    tables, all_lower = _psd_tables(ctrls, a, b, scale=1.0, unit="µm", digits=4)
+    lines += tables
     for k, case in enumerate(ctrls[a]["cases"]):
         name = f"fig_4_{3 + k}_psd_{case['f_rot_hz']:g}hz.png"
         lines.append(f"\n![PSD at {case['f_rot_hz']:g} Hz]({fig(name)})")

@@ -281,13 +281,6 @@ class SimulationResult:
         return self.defocus_um
 
     @property
-    def locked(self) -> np.ndarray:
-        """True where the main controller runs.
-
-        """
-        return self.mode == LOCKED
-
-    @property
     def held(self) -> bool:
         """The main controller ran throughout (focus never lost).
 

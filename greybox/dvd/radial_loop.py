@@ -335,11 +335,6 @@ class RadialResult:
         return self.offset_um + self.track * self.pitch_um
 
     @property
-    def locked(self) -> np.ndarray:
-        """True where the main controller runs."""
-        return self.mode == LOCKED
-
-    @property
     def held(self) -> bool:
         """The main controller ran throughout and the spot stayed on the track it started on (no slip).
 

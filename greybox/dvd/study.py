@@ -463,7 +463,7 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     controllers = []
     for name, R, S, how in entries:
         rel = 20 * np.log10(np.abs(Loop(A, B, d, R, S, Ts).response("Syp", w_h)) / ref)
-        rows = [loop_margins(Ap, Bp, dp, R, S, Ts) for Ap, Bp, dp in plants]
+        rows = best_rows if name == "K_act_best" else [loop_margins(Ap, Bp, dp, R, S, Ts) for Ap, Bp, dp in plants]
         fin = lambda v: v if math.isfinite(v) else None  # noqa: E731
         controllers.append({
             "name": name, "how": how, "R": R.tolist(), "S": S.tolist(),

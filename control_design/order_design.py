@@ -55,6 +55,8 @@ from .spec import DesignSpec
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
+    from .lti_bound import LTIBound
+
 __all__ = ["OrderResult", "OrderCurve", "refine_order", "order_curve", "smallest_margin"]
 
 _NUMERATOR = {"Syp": ("A", "S"), "Sup": ("A", "R"), "Syv": ("qB", "S"), "Syr": ("qB", "R")}
@@ -183,10 +185,13 @@ class OrderCurve(Result):
         The spec file.
     failed : dict
         Order → why no stabilising controller was found at it (no start stabilises every plant).
+    bound : LTIBound or None
+        The LTI bound on the objective (:func:`~.lti_bound.spec_bound`), when computed.
     """
     rows: list[OrderResult]
     source: str = ""
     failed: dict = field(default_factory=dict)  # order → why no controller was found
+    bound: LTIBound | None = None
 
     @property
     def lowest_met(self) -> int | None:
@@ -229,6 +234,12 @@ class OrderCurve(Result):
             lines.append(f"order {order}: {why}")
         lines.append(f"lowest order meeting everything: {low}" if low is not None
                      else "no order in the range meets everything")
+        if self.bound is not None:
+            lines.append(self.bound.text())
+            best = max(self.rows, key=lambda r: r.objective_db)
+            share = self.bound.fraction(best.objective_db)
+            lines.append(f"order {best.order} reaches {best.objective_db:+.3f} dB of the bound's "
+                         f"{self.bound.margin_db:+.3f} dB" + (f" ({100 * share:.0f} %)" if share is not None else ""))
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
@@ -239,7 +250,8 @@ class OrderCurve(Result):
         dict
         """
         return {"source": self.source, "lowest_met": self.lowest_met, "rows": [r.to_dict() for r in self.rows],
-                "failed": {str(k): v for k, v in self.failed.items()}}
+                "failed": {str(k): v for k, v in self.failed.items()},
+                "lti_bound": self.bound.to_dict() if self.bound is not None else None}
 
     def plot(self, ax: object = None) -> Figure:
         """The objective and the worst modulus margin over the plants against the order, the lowest order marked.
@@ -260,6 +272,9 @@ class OrderCurve(Result):
         ax.plot(orders, [r.objective_db for r in self.rows], "o-", color="C0", lw=2, zorder=3,
                 label="smallest template margin (dB, left axis)")
         ax.axhline(0.0, color="grey", lw=0.8)
+        if self.bound is not None:
+            ax.axhline(self.bound.margin_db, color="C0", ls="--", lw=1,
+                       label=f"LTI bound ({self.bound.margin_db:+.2f} dB, {self.bound.limiting.name} alone)")
         if self.lowest_met is not None:
             ax.axvline(self.lowest_met, color="C2", ls=":", label=f"lowest order meeting everything ({self.lowest_met})")
         if self.failed:  # orders without a controller that stabilises every plant: marked on the axis

@@ -265,20 +265,54 @@ def _families(central: CentralSolution, templates: list[Template], w: np.ndarray
     return families
 
 
-def _cone_rows(fam: _Family, idx: np.ndarray, w: np.ndarray, nq: int) -> tuple[np.ndarray, np.ndarray]:
+def basis_matrix(omega: np.ndarray, nq: int, pole: float = 0.0) -> np.ndarray:
+    """Q(e^{−jω}) = E q for the Youla parameter's basis: 1, then nq − 1 discrete Laguerre functions
+    √(1 − a²) q⁻¹ (q⁻¹ − a)^k / (1 − a q⁻¹)^{k+1} with pole a (``pole``, |a| < 1); a = 0 is the FIR basis
+    1, q⁻¹, …, q⁻⁽ⁿᑫ⁻¹⁾. A pole near the band where Q must act reaches with a few terms what an FIR needs hundreds for
+    (the frequencies far below Nyquist of a fast-sampled loop).
+
+    Parameters
+    ----------
+    omega : numpy.ndarray
+        ω in rad/sample.
+    nq : int
+        Number of coefficients.
+    pole : float
+        The Laguerre pole a.
+
+    Returns
+    -------
+    numpy.ndarray
+        Complex (len(omega), nq).
+    """
+    if pole == 0.0:
+        return np.exp(-1j * np.outer(omega, np.arange(nq)))
+    x = np.exp(-1j * np.asarray(omega, float))
+    E = np.empty((x.size, nq), complex)
+    E[:, 0] = 1.0
+    if nq > 1:
+        E[:, 1] = math.sqrt(1 - pole**2) * x / (1 - pole * x)
+        allpass = (x - pole) / (1 - pole * x)
+        for k in range(2, nq):
+            E[:, k] = E[:, k - 1] * allpass
+    return E
+
+
+def _cone_rows(fam: _Family, idx: np.ndarray, w: np.ndarray, nq: int,
+               pole: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The points ``idx`` of a family as (M, c) scaled by the bound: X/b = M q + c, M complex (len(idx), nq)."""
-    E = np.exp(-1j * np.outer(w[fam.index[idx]], np.arange(nq)))  # Q(e^{−jω}) = E q
+    E = basis_matrix(w[fam.index[idx]], nq, pole)  # Q(e^{−jω}) = E q
     return fam.c1[idx, None] * E / fam.b[idx, None], fam.c0[idx] / fam.b[idx]
 
 
-def _solve_cvxpy(families, subsets, w, nq, objective, solver):
+def _solve_cvxpy(families, subsets, w, nq, objective, solver, pole=0.0):
     import cvxpy as cp
 
     q = cp.Variable(nq)
     v = cp.Variable(nonneg=True) if objective != "min_q" else None  # t (slack) or s (the band's max)
     constraints = []
     for fam, idx in zip(families, subsets):
-        M, c = _cone_rows(fam, idx, w, nq)
+        M, c = _cone_rows(fam, idx, w, nq, pole)
         # scaled by the bound: ‖X/b‖ ≤ t (or ≤ 1), better conditioned than b spanning decades
         X = cp.vstack([M.real @ q + c.real, M.imag @ q + c.imag])
         level = v * np.ones(idx.size) if fam.scaled else np.ones(idx.size)
@@ -300,7 +334,7 @@ _CLARABEL_STATUS = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate", "
                     "AlmostDualInfeasible": "unbounded_inaccurate"}
 
 
-def _solve_clarabel(families, subsets, w, nq, objective):
+def _solve_clarabel(families, subsets, w, nq, objective, pole=0.0):
     """The same program handed to clarabel's own interface: x = (q, v), minimise v, A x + s = h with s in a product of
     3-dimensional second-order cones (v or 1, Re X/b, Im X/b) — and for ``min_q`` one more cone (v, q)."""
     import clarabel
@@ -308,7 +342,7 @@ def _solve_clarabel(families, subsets, w, nq, objective):
 
     blocks, rhs, cones = [], [], []
     for fam, idx in zip(families, subsets):
-        M, c = _cone_rows(fam, idx, w, nq)
+        M, c = _cone_rows(fam, idx, w, nq, pole)
         A = np.zeros((idx.size, 3, nq + 1))
         h = np.zeros((idx.size, 3))
         if fam.scaled:
@@ -345,9 +379,9 @@ def _solve_clarabel(families, subsets, w, nq, objective):
     return (x[:nq] if status.startswith("optimal") else None), status, float(solution.solve_time)
 
 
-def _ratios(families: list[_Family], Q: np.ndarray, w: np.ndarray) -> list[np.ndarray]:
+def _ratios(families: list[_Family], Q: np.ndarray, w: np.ndarray, pole: float = 0.0) -> list[np.ndarray]:
     """|X(ω)|/b(ω) of every family on all its points for the Youla parameter Q."""
-    Qw = freq_response(Q, w)
+    Qw = freq_response(Q, w) if pole == 0.0 else basis_matrix(w, Q.size, pole) @ Q
     return [np.abs(f.c0 + f.c1 * Qw[f.index]) / f.b for f in families]
 
 
@@ -356,6 +390,63 @@ def _local_maxima(r: np.ndarray, violated: np.ndarray) -> np.ndarray:
     left = np.concatenate(([-np.inf], r[:-1]))
     right = np.concatenate((r[1:], [-np.inf]))
     return np.flatnonzero(violated & (r > left) & (r >= right))
+
+
+@dataclass
+class _Solved:
+    """What :func:`_solve_families` returns: Q (None on failure), the solver's status, |X|/b per family on the whole
+    grid, a solver failure's message, the solver time, the programs solved, the cones of the last one and the points
+    each family held."""
+    Q: np.ndarray | None
+    status: str
+    ratios: list | None
+    failure: str | None
+    time_s: float
+    rounds: int
+    cones: int
+    subsets: list
+
+
+def _solve_families(families: list[_Family], w: np.ndarray, nq: int, objective: str, *, method: str, backend: str,
+                    solver: str, tol: float, working: dict | None = None, pole: float = 0.0) -> _Solved:
+    """The program over the families on the grid w: one cone per point (``dense``) or cutting planes (module
+    docstring), Q in the basis of :func:`basis_matrix`."""
+    if method == "dense":
+        subsets = [np.arange(f.index.size) for f in families]
+    else:
+        seeds = working or {}
+        # a previous solve's binding points on the same grid, for the same family
+        subsets = [np.union1d(np.linspace(0, f.index.size - 1, min(f.index.size, COARSE_POINTS)).round().astype(int),
+                              np.flatnonzero(np.isin(w[f.index], np.asarray(seeds.get(f.key, ()), dtype=float))))
+                   for f in families]
+    total_time, rounds, ratios, failure = 0.0, 0, None, None
+    while True:
+        rounds += 1
+        try:
+            if backend == "clarabel":
+                Q, status, elapsed = _solve_clarabel(families, subsets, w, nq, objective, pole)
+            else:
+                Q, status, elapsed = _solve_cvxpy(families, subsets, w, nq, objective, solver, pole)
+        except ComputationError as exc:  # a solver that gives up: named by the caller with the template at fault
+            failure, Q, status, elapsed = str(exc), None, "failed", 0.0
+        total_time += elapsed
+        cones = sum(int(i.size) for i in subsets)
+        if status not in ("optimal", "optimal_inaccurate") or Q is None:
+            ratios = None
+            break
+        ratios = _ratios(families, Q, w, pole)
+        if method == "dense" or rounds >= MAX_ROUNDS:
+            break
+        # the program's own level: t or s from the points it held, 1 for a hard bound
+        level = max((float(np.max(r[i])) for f, r, i in zip(families, ratios, subsets) if f.scaled), default=1.0)
+        added = 0
+        for k, (f, r) in enumerate(zip(families, ratios)):
+            new = np.setdiff1d(_local_maxima(r, r > (level if f.scaled else 1.0) * (1 + tol)), subsets[k])
+            subsets[k] = np.union1d(subsets[k], new)
+            added += new.size
+        if added == 0:
+            break
+    return _Solved(Q, status, ratios, failure, total_time, rounds, cones, subsets)
 
 
 def _without_each(central: CentralSolution, templates: list[Template], **options) -> str:
@@ -443,41 +534,10 @@ def youla_shape(
     w = np.asarray(omega, dtype=float)
     nq = order + 1
     families = _families(central, templates, w, objective, band_hz)
-    if method == "dense":
-        subsets = [np.arange(f.index.size) for f in families]
-    else:
-        seeds = working or {}
-        # a previous solve's binding points on the same grid, for the same family
-        subsets = [np.union1d(np.linspace(0, f.index.size - 1, min(f.index.size, COARSE_POINTS)).round().astype(int),
-                              np.flatnonzero(np.isin(w[f.index], np.asarray(seeds.get(f.key, ()), dtype=float))))
-                   for f in families]
-    total_time, rounds, ratios, failure = 0.0, 0, None, None
-    while True:
-        rounds += 1
-        try:
-            if backend == "clarabel":
-                Q, status, elapsed = _solve_clarabel(families, subsets, w, nq, objective)
-            else:
-                Q, status, elapsed = _solve_cvxpy(families, subsets, w, nq, objective, solver)
-        except ComputationError as exc:  # a solver that gives up: named below with the template that makes it fail
-            failure, Q, status, elapsed = str(exc), None, "failed", 0.0
-        total_time += elapsed
-        cones = sum(int(i.size) for i in subsets)
-        if status not in ("optimal", "optimal_inaccurate") or Q is None:
-            ratios = None
-            break
-        ratios = _ratios(families, Q, w)
-        if method == "dense" or rounds >= MAX_ROUNDS:
-            break
-        # the program's own level: t or s from the points it held, 1 for a hard bound
-        level = max((float(np.max(r[i])) for f, r, i in zip(families, ratios, subsets) if f.scaled), default=1.0)
-        added = 0
-        for k, (f, r) in enumerate(zip(families, ratios)):
-            new = np.setdiff1d(_local_maxima(r, r > (level if f.scaled else 1.0) * (1 + tol)), subsets[k])
-            subsets[k] = np.union1d(subsets[k], new)
-            added += new.size
-        if added == 0:
-            break
+    solved = _solve_families(families, w, nq, objective, method=method, backend=backend, solver=solver, tol=tol,
+                             working=working)
+    Q, status, ratios, failure = solved.Q, solved.status, solved.ratios, solved.failure
+    total_time, rounds, cones, subsets = solved.time_s, solved.rounds, solved.cones, solved.subsets
     binding = None
     if ratios is not None:
         # every template that reaches the worst level (to 1e-4 relative) binds; the tightest first

@@ -23,7 +23,10 @@ def register(sub) -> None:
     order.add_argument("--order", type=int, metavar="N", help="refine to the best controller of order nS = N for "
                        "every template on every plant (replaces the spec's order and reduce_to)")
     order.add_argument("--orders", metavar="A..B", help="the order-versus-performance curve: the best controller of "
-                       "every order from A to B (table, --json, --plot), the lowest order meeting everything marked")
+                       "every order from A to B (table, --json, --plot), the lowest order meeting everything marked, "
+                       "and the LTI bound next to it")
+    p.add_argument("--bound-order", type=int, default=64, metavar="M", help="with --orders: the basis order of the "
+                   "Youla parameter in the LTI bound, even (0: no bound; default 64; MAX_BOUND_ORDER, MAX_BOUND_WORK)")
     p.set_defaults(func=run)
 
 
@@ -53,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--jobs must be 1 to {MAX_JOBS}, got {args.jobs}")
     guard([args.spec], {"--json": args.json, "--plot": args.plot}, ["--plot"])
     orders = _orders(args.orders) if args.orders is not None else None
+    if args.bound_order != 64 and orders is None:
+        raise InputError("--bound-order goes with --orders (the LTI bound is reported next to the curve)")
     spec = load_spec(args.spec)
     if args.order is not None or orders is not None:
         import dataclasses
@@ -64,6 +69,14 @@ def run(args: argparse.Namespace) -> int:
         for value in (values[0], values[-1]):  # the spec's own bounds on [design] order (deg H_S … MAX_ORDER)
             whole(value, flag, minimum=max(1, spec.HS.size - 1), maximum=MAX_ORDER)
         check_order_work(flag, values, 1 + len(spec.checks), len(spec.templates))
+        if orders is not None and args.bound_order:
+            from greybox.limits import MAX_BOUND_ORDER, MAX_BOUND_WORK, check_product
+
+            whole(args.bound_order, "--bound-order", minimum=2, maximum=MAX_BOUND_ORDER)
+            if args.bound_order % 2:
+                raise InputError(f"--bound-order must be even (the bound is also solved at M/2), got {args.bound_order}")
+            check_product({"plants": 1 + len(spec.checks), "--bound-order²": args.bound_order**2}, MAX_BOUND_WORK,
+                          "--bound-order: plants × M²")
         spec = dataclasses.replace(spec, order=args.order, reduce_to=None)
     models = [p.model.source for p in [spec.plant, *spec.checks] if p.model is not None]
     guard([args.spec, *models], {"--json": args.json, "--plot": args.plot})
@@ -79,6 +92,13 @@ def run(args: argparse.Namespace) -> int:
 
         others = [("pole placement", *pole_placement(spec))] if spec.youla_order > 0 else []
         result = order_curve(spec, orders, result.R, result.S, others=others, progress=LazyProgress("orders"))
+        if args.bound_order:
+            import dataclasses
+
+            from greybox.control_design.lti_bound import spec_bound
+
+            best = max(result.rows, key=lambda r: r.objective_db)  # stabilises every plant: the central controller
+            result = dataclasses.replace(result, bound=spec_bound(spec, best.R, best.S, order=args.bound_order))
     say(result.text())
     with commit_together():  # both outputs or neither
         if args.json:

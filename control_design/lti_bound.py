@@ -42,7 +42,7 @@ from .spec import DesignSpec
 from .youla import CentralSolution, _Family, _solve_families
 
 __all__ = ["BoundRow", "PlantBound", "LTIBound", "margin_disc", "central_from_controller", "plant_bound",
-           "spec_bound"]
+           "pointwise_floor", "spec_bound"]
 
 
 @dataclass(frozen=True)
@@ -171,6 +171,9 @@ class PlantBound(Result):
         The optimal coefficients at the largest basis.
     time_s : float
         Wall time.
+    floor_t : float
+        The certified floor of t from :func:`pointwise_floor`: no controller of any order does better on this plant
+        (0 when the rows do not tie T and 1 − T together anywhere).
     """
     name: str
     t: float
@@ -180,6 +183,7 @@ class PlantBound(Result):
     pole: float
     Q: np.ndarray
     time_s: float
+    floor_t: float = 0.0
 
     @property
     def t_db(self) -> float:
@@ -209,7 +213,8 @@ class PlantBound(Result):
         -------
         dict
         """
-        return {"name": self.name, "t": self.t, "t_db": self.t_db,
+        return {"name": self.name, "t": self.t, "t_db": self.t_db, "floor_t": self.floor_t,
+                "floor_db": 20 * math.log10(self.floor_t) if self.floor_t > 0 else None,
                 "by_order": {str(k): v for k, v in sorted(self.by_order.items())}, "converged_db": self.converged_db,
                 "binding": self.binding, "status": self.status, "pole": self.pole, "time_s": self.time_s}
 
@@ -237,6 +242,65 @@ def _families(central: CentralSolution, rows: Sequence[BoundRow]) -> tuple[list[
     if not any(f.scaled for f in families):
         raise InputError("the bound needs at least one objective row")
     return families, w
+
+
+_POINTWISE = {"Syp": (1.0, False), "Syv": (1.0, True), "Syr": (0.0, False), "Sup": (0.0, True)}
+
+
+def pointwise_floor(central: CentralSolution, rows: Sequence[BoundRow]) -> float:
+    """A floor on t that holds for every controller, of any order: at each frequency the four sensitivities are
+    functions of T = S_yr alone (S_yp = 1 − T, S_up = T/G, S_yv = G(1 − T), G = q⁻ᵈB/A), so a row is a disc in the
+    T plane around 0 (S_yr, S_up) or around 1 (S_yp, S_yv), and a T can exist only where the tightest disc around 0
+    and the tightest around 1 reach each other: r0(t) + r1(t) ≥ 1. The smallest such t per grid point (bisection),
+    maximised over the grid, is a lower bound on the program's t for any Q (the analyticity the program imposes is
+    left out, so the floor is often loose). Rows with a centre are left out (dropping rows only lowers the floor).
+
+    Parameters
+    ----------
+    central : CentralSolution
+        The plant (A, B, d).
+    rows : sequence of BoundRow
+        The objective and constraint rows.
+
+    Returns
+    -------
+    float
+        The floor (0 when no grid point has rows around both 0 and 1).
+    """
+    from greybox.polynomials import freq_response
+    from greybox.rs import delayed
+
+    w = np.unique(np.concatenate([np.atleast_1d(np.asarray(r.omega, float)) for r in rows]))
+    g = np.abs(freq_response(delayed(central.B, central.d), w) / freq_response(central.A, w))
+    # per point: the tightest objective radius per t (r = t·ρ) and the tightest hard radius, around 0 and around 1
+    obj = {0.0: np.full(w.size, np.inf), 1.0: np.full(w.size, np.inf)}
+    hard = {0.0: np.full(w.size, np.inf), 1.0: np.full(w.size, np.inf)}
+    for row in rows:
+        if row.center is not None:
+            continue
+        om = np.atleast_1d(np.asarray(row.omega, float))
+        b = np.broadcast_to(np.asarray(row.bound, float), om.shape)
+        keep = np.isfinite(b)
+        idx = np.searchsorted(w, om[keep])
+        centre, by_g = _POINTWISE[row.function]
+        gain = g[idx]
+        rho = b[keep] / gain if (by_g and centre == 1.0) else b[keep] * gain if by_g else b[keep]
+        target = obj if row.objective else hard
+        np.minimum.at(target[centre], idx, rho)
+
+    def reach(t):
+        return np.minimum(t * obj[0.0], hard[0.0]) + np.minimum(t * obj[1.0], hard[1.0]) >= 1.0
+
+    both = np.isfinite(obj[0.0]) | np.isfinite(obj[1.0])
+    both &= (np.isfinite(obj[0.0]) | np.isfinite(hard[0.0])) & (np.isfinite(obj[1.0]) | np.isfinite(hard[1.0]))
+    if not both.any():
+        return 0.0
+    lo, hi = np.zeros(w.size), np.full(w.size, 1e12)
+    for _ in range(80):  # bisection in t, every point at once (r0 + r1 grows with t)
+        mid = 0.5 * (lo + hi)
+        ok = reach(mid)
+        hi, lo = np.where(ok, mid, hi), np.where(ok, lo, mid)
+    return float(np.max(np.where(both, hi, 0.0)))
 
 
 def plant_bound(central: CentralSolution, rows: Sequence[BoundRow], *, order: int = 64, pole: float = 0.0,
@@ -294,28 +358,34 @@ def plant_bound(central: CentralSolution, rows: Sequence[BoundRow], *, order: in
         if (f.scaled and np.max(r) >= t * (1 - 1e-4)) or (not f.scaled and np.max(r) >= 1 - 1e-3):
             tops.append(label)
     return PlantBound(name, t, by_order, "; ".join(dict.fromkeys(tops)), solved.status, float(pole),
-                      np.asarray(solved.Q, float), time.perf_counter() - t0)
+                      np.asarray(solved.Q, float), time.perf_counter() - t0, pointwise_floor(central, rows))
 
 
 @dataclass(frozen=True, repr=False)
 class LTIBound(Result):
-    """The spec's LTI bound: the largest smallest template margin in dB any LTI controller can reach, the worst of
-    the plants' own bounds (module docstring).
+    """The spec's LTI bound on the order design's objective (the smallest template margin in dB over every template
+    and plant), bracketed from both sides (module docstring).
 
     Attributes
     ----------
+    ceiling_db : float
+        No controller of any order that serves every plant exceeds it: the smallest over the plants of the
+        pointwise limit (:func:`pointwise_floor`), certified but often loose.
     margin_db : float
-        The limiting plant's best smallest template margin in dB on its own. No controller that serves every plant
-        can exceed that plant's LTI optimum; ``margin_db`` is the value a Youla parameter of the basis reaches, so
-        the optimum is this plus what a larger basis would add (it added ``converged_db`` from M/2 to M).
+        The smallest over the plants of what each reaches **alone** with a Youla parameter of the basis (``order``):
+        each plant's own LTI optimum is at least this (a larger basis adds a little: ``converged_db`` from M/2 to
+        M); a controller for every plant does no better than the limiting plant's optimum.
     plants : list of PlantBound
-        Each plant alone; the bound is the smallest of their margins.
+        Each plant alone.
     order : int
         The basis order M of the largest basis.
     source : str
         The spec file.
+    notes : list of str
+        What the bound assumes.
     """
     margin_db: float
+    ceiling_db: float
     plants: list[PlantBound]
     order: int
     source: str = ""
@@ -323,16 +393,16 @@ class LTIBound(Result):
 
     @property
     def limiting(self) -> PlantBound:
-        """The plant whose own bound is the bound."""
+        """The plant with the smallest value alone."""
         return max(self.plants, key=lambda p: p.t)
 
     @property
     def converged_db(self) -> float:
-        """How much the limiting plant's bound moved from basis order M/2 to M (dB)."""
+        """How much the limiting plant's value moved from basis order M/2 to M (dB)."""
         return self.limiting.converged_db
 
     def fraction(self, objective_db: float) -> float | None:
-        """objective_db as a fraction of the bound (None when the bound is not positive).
+        """objective_db as a fraction of ``margin_db`` (None when it is not positive).
 
         Parameters
         ----------
@@ -346,42 +416,49 @@ class LTIBound(Result):
         return objective_db / self.margin_db if self.margin_db > 0 else None
 
     def summary(self) -> str:
-        """The bound, the limiting plant and the convergence in the basis.
+        """The ceiling, the plants' values alone and the convergence in the basis.
 
         Returns
         -------
         str
         """
-        return (f"LTI bound: {self.margin_db:+.3f} dB, the best smallest template margin of {self.limiting.name} alone "
-                f"(no controller for every plant does better; Youla basis order {self.order}, "
-                f"+{self.converged_db:.3f} dB from order {self.order // 2}: a larger basis adds a little)")
+        ceiling = min(self.plants, key=lambda p: -p.floor_t)
+        return (f"LTI bound: no controller of any order exceeds {self.ceiling_db:+.3f} dB (the pointwise limit, "
+                f"{ceiling.name}); each plant alone reaches {self.margin_db:+.3f} dB or more ({self.limiting.name} "
+                f"the lowest; a Youla parameter of basis order {self.order}, +{self.converged_db:.3f} dB over order "
+                f"{self.order // 2})")
 
     def text(self) -> str:
-        """The summary, each plant's own bound, and what the bound assumes.
+        """The summary, each plant's own values, and what the bound assumes.
 
         Returns
         -------
         str
         """
         lines = [self.summary()]
-        lines += [f"  {p.name} alone: {-p.t_db:+.3f} dB (binding: {p.binding})" for p in self.plants]
+        lines += [f"  {p.name} alone: reaches {-p.t_db:+.3f} dB, pointwise limit "
+                  + (f"{-20 * math.log10(p.floor_t):+.3f} dB" if p.floor_t > 0 else "none")
+                  + f" (binding: {p.binding})" for p in self.plants]
         lines += [f"  {note}" for note in self.notes]
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
-        """margin_db, the order, the convergence, the plants' bounds and the notes, JSON-ready.
+        """margin_db, ceiling_db, the order, the convergence, the plants' values and the notes, JSON-ready.
 
         Returns
         -------
         dict
         """
-        return {"margin_db": self.margin_db, "order": self.order, "converged_db": self.converged_db,
-                "limiting": self.limiting.name, "plants": [p.to_dict() for p in self.plants], "notes": self.notes}
+        return {"margin_db": self.margin_db, "ceiling_db": self.ceiling_db if math.isfinite(self.ceiling_db) else None,
+                "order": self.order, "converged_db": self.converged_db, "limiting": self.limiting.name,
+                "plants": [p.to_dict() for p in self.plants], "notes": self.notes}
 
 
-SPEC_NOTES = ["each plant alone over every stable Youla parameter (all its templates, the margin templates "
-              "included, as objective rows on the 20 000-point verification grid); the robust problem can only do "
-              "worse, so the worst plant's value bounds it",
+SPEC_NOTES = ["the pointwise limit: at each frequency every sensitivity is a function of T alone (S_yp = 1 − T, "
+              "S_up = T/G), so |S_yp| ≤ a and |T| ≤ b need a + b ≥ 1 whatever the controller",
+              "each plant alone over every stable Youla parameter (all its templates, the margin templates "
+              "included, as objective rows on the 20 000-point verification grid); a controller for every plant does "
+              "no better than the lowest plant optimum, which is a little above the value reached",
               "the delay margin enters as its |S_yr| template (a sufficient condition), as in the order design",
               "Q is searched in a finite basis, so each plant's value is one that an LTI controller reaches on that "
               "plant; it grows towards the LTI optimum with the basis (the change from M/2 to M is reported)"]
@@ -434,8 +511,10 @@ def spec_bound(spec: DesignSpec, R=None, S=None, *, order: int = 64, pole: float
         rows = [BoundRow(t.function, w, t.bound(w, p.Ts), label=t.label) for t in spec.templates]
         out.append(plant_bound(central, rows, order=order, pole=pole, name=p.name))
     worst = max(out, key=lambda b: b.t)
+    floor = max(b.floor_t for b in out)
+    ceiling = -20 * math.log10(floor) if floor > 0 else math.inf
     notes = list(SPEC_NOTES) + [f"Q's basis: {'FIR' if pole == 0 else f'Laguerre functions with pole {pole:g}'}, "
                                 f"M = {order}; central controller: "
                                 + ("the one given (Q = 0 is its own value)" if R is not None
                                    else "the spec's pole placement on each plant")]
-    return LTIBound(-worst.t_db, out, order, spec.source, notes)
+    return LTIBound(-worst.t_db, ceiling, out, order, spec.source, notes)

@@ -238,8 +238,12 @@ class OrderCurve(Result):
             lines.append(self.bound.text())
             best = max(self.rows, key=lambda r: r.objective_db)
             share = self.bound.fraction(best.objective_db)
-            lines.append(f"order {best.order} reaches {best.objective_db:+.3f} dB of the bound's "
-                         f"{self.bound.margin_db:+.3f} dB" + (f" ({100 * share:.0f} %)" if share is not None else ""))
+            ceiling = self.bound.ceiling_db
+            lines.append(f"order {best.order} reaches {best.objective_db:+.3f} dB: "
+                         + (f"{100 * share:.0f} % of the plants' own {self.bound.margin_db:+.3f} dB"
+                            if share is not None else f"the plants alone reach {self.bound.margin_db:+.3f} dB")
+                         + (f", {ceiling - best.objective_db:.3f} dB below the ceiling {ceiling:+.3f} dB"
+                            if math.isfinite(ceiling) else ""))
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
@@ -274,7 +278,10 @@ class OrderCurve(Result):
         ax.axhline(0.0, color="grey", lw=0.8)
         if self.bound is not None:
             ax.axhline(self.bound.margin_db, color="C0", ls="--", lw=1,
-                       label=f"LTI bound ({self.bound.margin_db:+.2f} dB, {self.bound.limiting.name} alone)")
+                       label=f"each plant alone, LTI ({self.bound.margin_db:+.2f} dB, {self.bound.limiting.name})")
+            if math.isfinite(self.bound.ceiling_db):
+                ax.axhline(self.bound.ceiling_db, color="C0", ls=":", lw=1,
+                           label=f"ceiling: no controller exceeds ({self.bound.ceiling_db:+.2f} dB)")
         if self.lowest_met is not None:
             ax.axvline(self.lowest_met, color="C2", ls=":", label=f"lowest order meeting everything ({self.lowest_met})")
         if self.failed:  # orders without a controller that stabilises every plant: marked on the axis

@@ -133,6 +133,19 @@ def test_design_orders_prints_the_curve_and_writes_json_and_plot(tmp_path):
     for r in data["rows"]:
         assert len(r["S"]) == r["order"] + 1 and set(r["plants"]) == {"design plant", "heavy load"}
     assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+    # the LTI bound next to the curve: the ceiling above what the plants reach alone, above every order's objective
+    bound = data["lti_bound"]
+    assert bound["order"] == 64 and [p["name"] for p in bound["plants"]] == ["design plant", "heavy load"]
+    assert bound["ceiling_db"] >= bound["margin_db"] >= max(r["objective_db"] for r in data["rows"]) - 1e-6
+    assert "LTI bound: no controller of any order exceeds" in proc.stdout and "of the plants' own" in proc.stdout
+
+
+@pytest.mark.parametrize("args, fragment", [(["--orders", "3..4", "--bound-order", "7"], "even"),
+                                            (["--orders", "3..4", "--bound-order", "258"], "--bound-order"),
+                                            (["--order", "3", "--bound-order", "16"], "goes with --orders")])
+def test_design_bound_order_is_checked(tmp_path, args, fragment):
+    proc = run("design", DATA / "design_example.toml", *args, cwd=tmp_path)
+    assert_one_line_error(proc, 2, fragment)
 
 
 def _impossible_spec(tmp_path):

@@ -11,8 +11,14 @@ from conftest import DATA
 
 from greybox import ComputationError, InputError
 from greybox.control_design.design import design, verification_grid
-from greybox.control_design.lti_bound import (BoundRow, central_from_controller, margin_disc, plant_bound,
-                                              spec_bound)
+from greybox.control_design.lti_bound import (
+    BoundRow,
+    central_from_controller,
+    margin_disc,
+    plant_bound,
+    pointwise_floor,
+    spec_bound,
+)
 from greybox.control_design.spec import load_spec
 from greybox.control_design.youla import CentralSolution, basis_matrix
 
@@ -162,3 +168,24 @@ def test_bad_bound_inputs_are_named():
     fine = verification_grid()
     with pytest.raises(ComputationError, match="LTI bound on plant"):
         plant_bound(central, [BoundRow("Syp", fine, 0.5, objective=False), BoundRow("Sup", fine, 10.0)], order=4)
+
+
+def test_the_pointwise_floor_is_the_brute_force_minimum_over_t():
+    # one frequency, |S_yp| ≤ t·a and |S_up| ≤ t·b: the smallest t for which some T meets both, by a search over T
+    central, _ = CentralSolution.solve([1.0, -0.5], [0.4], 1, [1.0, -0.2], Ts=1.0)
+    w = np.array([0.7])
+    g = abs(0.4 * np.exp(-0.7j) / (1 - 0.5 * np.exp(-0.7j)))
+    a, b = 1.6, 0.9
+    floor = pointwise_floor(central, [BoundRow("Syp", w, a), BoundRow("Sup", w, b)])
+    re, im = np.meshgrid(np.linspace(-0.5, 1.5, 801), np.linspace(-1, 1, 801))
+    T = re + 1j * im
+    brute = np.min(np.maximum(np.abs(1 - T) / a, np.abs(T) / (g * b)))
+    assert abs(floor - brute) < 3e-3 * brute
+    # a hard |S_up| ≤ b row: T within b·|G| of 0, so t ≥ (1 − b|G|)/a
+    hard = pointwise_floor(central, [BoundRow("Syp", w, a), BoundRow("Sup", w, b, objective=False)])
+    assert abs(hard - (1 - b * g) / a) < 1e-9
+    # and the program never goes below it
+    fine = verification_grid()
+    rows = [BoundRow("Syp", fine, a), BoundRow("Sup", fine, b)]
+    bound = plant_bound(central, rows, order=16)
+    assert bound.t >= bound.floor_t * (1 - 1e-9) and bound.floor_t == pointwise_floor(central, rows)

@@ -25,7 +25,7 @@ import numpy as np
 from greybox.errors import InputError
 from greybox.validate import c_identifier
 
-from .paa import ClosedLoopIdentifier
+from .identifier import ClosedLoopIdentifier
 
 __all__ = ["paa_c_source"]
 

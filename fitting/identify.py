@@ -27,20 +27,11 @@ from greybox.results import Estimate, Result, figure_axes
 from greybox.statespace import ParametricStateSpace
 
 from .analysis import convexity, estimated_closed_loop, spr_check, spr_check_mimo, validate
+from .identifier import GAIN_SAFETY, ClosedLoopIdentifier, gain_bound
+from .laws import LAWS, AdaptationLaw, PAASettings
 from .mimo import MultivariableIdentifier, validate_mimo
+from .monitor import SETTLE_FRACTION, PAAResult, check_record, predictor_memory
 from .oe import OEReport
-from .paa import (
-    ALGORITHMS,
-    GAIN_SAFETY,
-    SETTLE_FRACTION,
-    AdaptationLaw,
-    ClosedLoopIdentifier,
-    PAAResult,
-    PAASettings,
-    check_record,
-    gain_bound,
-    predictor_memory,
-)
 
 __all__ = ["IdentificationReport", "identify", "identify_mimo", "identify_records", "record_row", "RECORD_FIELDS",
            "verdict", "SETTLE_TOLERANCE", "controller_match", "CONTROLLER_MISMATCH"]
@@ -165,7 +156,7 @@ def _at_bounds(model: ParametricStateSpace, theta: np.ndarray) -> dict[str, floa
 
 
 def _gain_note(bound: dict) -> str:
-    """What the stable-gain estimate says about the law's gain (:func:`greybox.fitting.paa.gain_bound`)."""
+    """What the stable-gain estimate says about the law's gain (:func:`greybox.fitting.identifier.gain_bound`)."""
     head = f"{bound['gain']} = {bound['value']:.4g}"
     what = "2 / max ‖Γ'θᵀφ‖² at θ̂(0)" if bound["gain"] == "alpha" else "2 min (1 + α2‖φ‖²)/‖Γ'θᵀφ‖² at θ̂(0)"
     if bound["exceeded"]:
@@ -221,7 +212,7 @@ class IdentificationReport(Result):
     warnings : list of str
         Notes of the run (a gain above its stable estimate, bounds that held θ̂).
     gain_bound : dict or None
-        The stable-gain estimate of a law that is not normalised (:func:`greybox.fitting.paa.gain_bound`).
+        The stable-gain estimate of a law that is not normalised (:func:`greybox.fitting.identifier.gain_bound`).
     covariance : numpy.ndarray or None
         The output-error covariance of θ̂, σ̂²(JᵀJ)⁻¹ (:func:`greybox.fitting.responses.output_error_covariance`; SISO).
     theta_true : numpy.ndarray or None
@@ -393,8 +384,8 @@ def _law_settings(algorithm: str | None, settings: PAASettings | AdaptationLaw |
     from greybox.errors import InputError
 
     if settings is None:
-        if algorithm is not None and algorithm not in ALGORITHMS:
-            raise InputError(f"algorithm must be one of {', '.join(ALGORITHMS)} (the recursive laws) or 'oe' (the "
+        if algorithm is not None and algorithm not in LAWS:
+            raise InputError(f"algorithm must be one of {', '.join(LAWS)} (the recursive laws) or 'oe' (the "
                              f"offline output-error fit), got {algorithm!r}; a MIMO model: identify_mimo()")
         return PAASettings(algorithm=algorithm or "rls2")
     name = settings.algorithm if isinstance(settings, PAASettings) else getattr(settings, "name", None)
@@ -431,7 +422,7 @@ def identify(model: ParametricStateSpace, record: object, controller: object = N
     *legacy : array_like
         r, y of the old form ``identify(model, R, S, r, y)`` (then ``record`` is R and ``controller`` is S).
     algorithm : str, optional
-        "rls2" (default), "igm1", "igm2", "gm2", "gm2n" or "oe".
+        A law of :data:`greybox.fitting.laws.LAWS` ("rls2" (default), "igm1", "igm2", "gm2", "gm2n") or "oe".
     settings : PAASettings or AdaptationLaw, optional
         The adaptation law and its gains (``algorithm`` alone gives the law's defaults).
     excitation : {"reference", "input"}, optional

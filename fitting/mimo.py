@@ -9,7 +9,7 @@ reference) or e = −ŷ and û += r (excitation at the plant input). Φ(k) is di
 The adaptation (2.30) with Λ1 = λ1(k) I and Λ2 = λ2(k) I, 0 < λ1 ≤ 1, 0 ≤ λ2 < 2, the SISO schedules (decreasing,
 constant or variable forgetting with a constant λ2; constant trace with λ2(k) = λ1(k)) and the guard
 F(k)⁻¹ > αF(0)⁻¹ (forgetting stops at a sample where λmax(F(k+1)) would reach f0/α, tested exactly by
-:func:`greybox.fitting.paa.exceeds_guard`):
+:func:`greybox.fitting.laws.exceeds_guard`):
 
     F(k+1) = (1/λ1){F − FΦ[(λ1/λ2)I + ΦᵀFΦ]⁻¹ΦᵀF}   (i.e. F(k+1)⁻¹ = λ1 F(k)⁻¹ + λ2 ΦΦᵀ),
     θ̂(k+1) = θ̂(k) + J⁺ F(k+1) Φ(k) ε°(k+1),
@@ -31,26 +31,15 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from greybox.compiled import compiled
+from greybox.compiled import ChunkRunners, compiled
 from greybox.errors import ComputationError, InputError
 from greybox.polynomials import STABILITY_TOLERANCE
 from greybox.statespace import ParametricStateSpace
 
 from .analysis import uncorrelation_test
+from .laws import PAASettings, exceeds_guard, pinv_step, project
+from .monitor import PAAResult, RunMonitor, accumulators, bound_hits, check_record, fold_record
 from .oe import LoopSimulator
-from .paa import (
-    ChunkRunners,
-    PAAResult,
-    PAASettings,
-    RunMonitor,
-    accumulators,
-    bound_hits,
-    check_record,
-    exceeds_guard,
-    fold_record,
-    pinv_step,
-    project,
-)
 
 __all__ = ["MultivariableIdentifier", "closed_loop_matrix", "in_Ds_mimo", "validate_mimo"]
 
@@ -185,6 +174,7 @@ class MultivariableIdentifier:
             raise InputError(f"the MIMO adaptation is the RLS form (2.30): algorithm must be 'rls2', got "
                              f"{settings.algorithm!r}")
         self.model, self.settings, self.excitation = model, settings, excitation
+        self.law = settings.law()  # RLS-2's schedule, gains and guard
         self.controller = (Ac, Bc, Cc, Dc)
         self.n, self.d, self.d0, self.p, self.m = model.n_states, model.delay, model.d0, p, m
         self.nc = Ac.shape[0]
@@ -203,7 +193,7 @@ class MultivariableIdentifier:
         return ca.horzcat(*cols)
 
     def _build(self):
-        s, n, d, d0, p, m = self.settings, self.n, self.d, self.d0, self.p, self.m
+        s, n, d, d0, p, m = self.law, self.n, self.d, self.d0, self.p, self.m
         dim = n + p * m * n
         Ac, Bc, Cc, Dc = (ca.DM(v) for v in self.controller)
         expandable = self.model.time == "discrete" or self.model.discretization == "euler"
@@ -280,8 +270,8 @@ class MultivariableIdentifier:
         lo, hi = self._offsets["theta"]
         x[lo:hi] = self.model.parameters.theta() if theta0 is None else np.asarray(theta0, dtype=float)
         lo, hi = self._offsets["F"]
-        x[lo:hi] = (self.settings.f0 * np.eye(self._dim)).ravel(order="F")
-        x[self._offsets["lam"][0]] = self.settings.lambda1
+        x[lo:hi] = (self.law.f0 * np.eye(self._dim)).ravel(order="F")
+        x[self._offsets["lam"][0]] = self.law.initial_lambda()
         return x
 
     def run(self, r, y, *, theta0=None, passes: int = 1, chunk: int = 4096, history: bool = True,

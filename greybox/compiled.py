@@ -6,6 +6,11 @@ The library is cached under the user cache directory (``$GREYBOX_CACHE_DIR``, el
 machine. Where no compiler works, or ``GREYBOX_NO_COMPILE=1`` is set, the Function is returned as it is and runs in
 CasADi's virtual machine: same results, slower. Concurrent processes may compile the same graph; each writes its own
 temporary file and renames it into place, so a half-written library is never loaded.
+
+:func:`compiled_loop` is one native function that runs a step (x, z) ↦ (x_next, o) over m samples, :func:`bind`
+evaluates a Function on numpy memory in place, and :class:`ChunkRunners` runs a recursion over a record in chunks with
+them (the compiled loop for full chunks, a fold of the compiled step for the last one): the chunk runner of every
+compiled recursion (the PAA laws, the MIMO law, the output-error fit's loop simulator).
 """
 
 from __future__ import annotations
@@ -18,8 +23,9 @@ import tempfile
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
-__all__ = ["compiled", "compiled_loop", "is_loop_step", "cache_dir", "compiler", "FLAGS", "bind"]
+__all__ = ["compiled", "compiled_loop", "is_loop_step", "cache_dir", "compiler", "FLAGS", "bind", "ChunkRunners"]
 
 FLAGS = ("-O1", "-fPIC", "-shared")
 COMPILE_TIMEOUT_S = 120
@@ -259,8 +265,6 @@ def bind(function: ca.Function, inputs: list, outputs: list):
     """
     if not hasattr(function, "buffer"):
         return None
-    import numpy as np
-
     buf, evaluate = function.buffer()
     arrays = list(inputs) + list(outputs)
     for k, array in enumerate(arrays):
@@ -270,3 +274,62 @@ def bind(function: ca.Function, inputs: list, outputs: list):
             raise ValueError(f"bind: array {k} must be contiguous float64 with the slot's {flat.size} entries")
         (buf.set_arg if k < len(inputs) else buf.set_res)(k if k < len(inputs) else k - len(inputs), memoryview(flat))
     return _Bound(buf, evaluate, arrays)
+
+
+class ChunkRunners:
+    """The functions that run a chunk of samples of a recursion (x, z) ↦ (x_next, o), one runner per chunk length.
+
+    For a step built in SX, a full chunk is one generated C function with the loop over its samples inside
+    (:func:`compiled_loop`: the step called in a plain C loop on two swapped state buffers, reading and writing each
+    sample in place — 1.7× faster than compiling CasADi's ``fold``, which copies the state out at every sample); the
+    shorter last chunk of a record folds the compiled step (so a new record length never costs a compile). An MX step
+    (e.g. a model sampled exactly: the matrix exponential is not expanded to SX) runs in CasADi's virtual machine
+    unless ``compile_mx`` (the caller's choice, for a run long enough to repay a compile of 10–30 s) or its loop
+    library is already in the cache, then natively like an SX step.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        The compiled (or virtual-machine) step.
+    sx_step : casadi.Function or None
+        The same step as an SX Function, when it is one.
+    chunk : int
+        The full chunk length.
+    compile_mx : bool
+        Compile the loop of an MX step (else only a cached one is used).
+    """
+
+    def __init__(self, step: ca.Function, sx_step: ca.Function | None, chunk: int, *, compile_mx: bool = False):
+        self.step, self.sx_step, self.chunk = step, sx_step, int(chunk)
+        self.compile_mx = compile_mx
+        self._runners: dict[int, ca.Function] = {}
+        self._bound: dict[int, tuple] = {}
+
+    def run(self, m: int, x: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fold ``m`` samples from state x over Z (rows × m): (the last state, the per-sample outputs). Through
+        CasADi's buffer interface (numpy memory bound to the function: no DM conversion of the chunk in or out)
+        where the function has it; the returned arrays are reused by the next call of the same length."""
+        f = self(m)
+        if m not in self._bound:
+            xin, zin = np.empty(f.nnz_in(0)), np.empty((f.size2_in(1), f.size1_in(1)))
+            xout, out = np.empty(f.nnz_out(0)), np.empty((f.size2_out(1), f.size1_out(1)))
+            self._bound[m] = (bind(f, [xin, zin], [xout, out]), xin, zin, xout, out)
+        evaluate, xin, zin, xout, out = self._bound[m]
+        if evaluate is None:
+            x_last, O = f(x, Z)
+            return np.array(x_last).ravel(), np.array(O)
+        xin[:] = x
+        zin[:] = Z.T  # row-major m × rows is CasADi's column-major rows × m
+        evaluate()
+        return xout.copy(), out.T
+
+    def __call__(self, m: int) -> ca.Function:
+        """The function folding ``m`` samples."""
+        if m not in self._runners:
+            loop = None
+            if m == self.chunk and self.sx_step is not None and is_loop_step(self.sx_step):
+                loop = compiled_loop(self.sx_step, m)
+            elif m == self.chunk and is_loop_step(self.step):  # an MX step (exact ZOH): compiling costs 10–30 s, so
+                loop = compiled_loop(self.step, m, cached_only=not self.compile_mx)  # only when it pays or is cached
+            self._runners[m] = loop if loop is not None else self.step.fold(m)
+        return self._runners[m]

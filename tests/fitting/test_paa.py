@@ -118,9 +118,9 @@ def test_continuous_grey_box_actuator_from_50_percent_off():
 def test_an_exactly_sampled_model_runs_natively_on_long_records(monkeypatch):
     """The MX step of a ZOH model (the matrix exponential is not expanded) is compiled into the native chunk loop for
     long runs: θ̂ as the numpy per-sample loop gives it (first compile ~20 s per machine, then cached)."""
-    import greybox.fitting.paa as paa
+    import greybox.fitting.identifier as identifier
 
-    monkeypatch.setattr(paa, "MX_COMPILE_SAMPLES", 10_000)
+    monkeypatch.setattr(identifier, "MX_COMPILE_SAMPLES", 10_000)
     truth = np.array([(2 * np.pi * 2.0) ** 2, 2 * 0.3 * 2 * np.pi * 2.0, (2 * np.pi * 2.0) ** 2])
     plant = actuator_model(truth)
     from greybox.control_design.bezout import solve_bezout

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import textwrap
 
-from .common import create_dir, flag_errors, folder_outputs, guard, renamed, say
+from .common import add_law_option, create_dir, flag_errors, folder_outputs, guard, renamed, say
 
 __all__ = ["register"]
 
@@ -39,8 +39,7 @@ def register(sub) -> None:
                    "checks the margins on (default: the plant and checks in a greybox design JSON)")
     p.add_argument("--paa", metavar="MODEL.toml", help="instead of the controller: the on-line identification step "
                    "of MODEL in closed loop with CONTROLLER as C (paa_reset, paa_step, paa_theta; --numeric double)")
-    p.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2", "gm2n"), default="rls2",
-                   help="adaptation law of --paa, at its default gains (default rls2)")
+    add_law_option(p, help="adaptation law of --paa, at its default gains: one of %(choices)s (default rls2)")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     p.set_defaults(func=run)
 

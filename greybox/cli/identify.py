@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 
 from .common import (
+    Lazy,
     ProgressBar,
+    add_law_option,
     add_outputs,
     add_parallel,
     batch_interrupt,
@@ -28,6 +30,19 @@ __all__ = ["register"]
 FLAGS = {"passes": "--passes", "algorithm": "--algorithm", "schedule": "--schedule", "f0": "--f0", "lambda1": "--lambda1",
          "lambda0": "--lambda0", "lambda2": "--lambda2", "alpha": "--alpha", "alpha1": "--alpha1", "alpha2": "--alpha2",
          "guard": "--guard", "jobs": "--jobs", "max_iter": "--max-iter", "starts": "--starts"}
+# the adaptation laws' settings that have a flag: each flag's help names the laws that take it and their defaults
+GAINS = {"schedule": "gain schedule, one of %(choices)s", "lambda1": "forgetting factor λ1 (initial, for variable)",
+         "lambda0": "variable-forgetting rate λ0", "lambda2": "λ2 in [0, 2)", "f0": "F(0) = f0·I",
+         "guard": "α of the guard F(k)⁻¹ > αF(0)⁻¹", "alpha": "the gain α", "alpha1": "the gain α1",
+         "alpha2": "the gain α2"}
+
+
+def _takers(gain: str) -> str:
+    """The registered laws that take ``gain``, with their defaults (the RLS-2 ones also set the MIMO law)."""
+    from greybox.fitting.laws import DEFAULT_LAW, LAWS
+
+    takers = [f"{name} (default {law.settings()[gain]})" for name, law in LAWS.items() if gain in law.settings()]
+    return ", ".join(takers) + (" and mimo" if gain in LAWS[DEFAULT_LAW].settings() else "")
 
 
 def register(sub) -> None:
@@ -43,24 +58,17 @@ def register(sub) -> None:
                    "folder or a pattern identify one record each (batch mode, SISO)")
     p.add_argument("--controller", required=True, metavar="CTRL", help="TOML [controller] R, S or design JSON; "
                    "'none' for an open-loop record (--algorithm oe, columns u/u1.. and y/y1.., or a DaISy .dat)")
-    p.add_argument("--algorithm", choices=("rls2", "igm1", "igm2", "gm2", "gm2n", "mimo", "oe"), default="rls2",
-                   help="the seed's laws (2.26)-(2.29); gm2n: GM-2 normalised like IGM-2 (not in the seed); mimo: the "
-                   "multivariable RLS (2.30), with a state-space controller [controller] A, B, C, D; oe: offline "
-                   "output-error fit with IPOPT over the whole record (SISO or MIMO, feedthrough allowed)")
+    add_law_option(p, ("mimo", "oe"), help="one of %(choices)s (default rls2): the seed's laws (2.26)-(2.29); gm2n: "
+                   "GM-2 normalised like IGM-2 (not in the seed); mimo: the multivariable RLS (2.30), with a state-space "
+                   "controller [controller] A, B, C, D; oe: offline output-error fit with IPOPT over the whole record "
+                   "(SISO or MIMO, feedthrough allowed)")
     p.add_argument("--excitation", choices=("reference", "input"), default=None,
                    help="where r enters the loop (default reference; open loop: the input)")
     p.add_argument("--theta0", nargs="+", action="extend", metavar="NAME=VALUE", help="override θ̂(0)")
-    p.add_argument("--schedule", choices=("decreasing", "constant", "variable", "constant_trace"),
-                   default="variable", help="RLS-2 / MIMO gain schedule (default variable forgetting)")
-    p.add_argument("--lambda1", type=float, default=0.95, help="forgetting factor λ1 (initial, for variable)")
-    p.add_argument("--lambda0", type=float, default=0.99, help="variable-forgetting rate λ0")
-    p.add_argument("--lambda2", type=float, default=1.0, help="λ2 in [0, 2) (RLS-2, MIMO; default 1)")
-    p.add_argument("--f0", type=float, default=1000.0, help="F(0) = f0·I")
-    p.add_argument("--guard", type=float, default=1e-6, help="α of the guard F(k)⁻¹ > αF(0)⁻¹ (default 1e-6)")
-    p.add_argument("--alpha", type=float, default=None, help="GM-2's gain α (default 0.01)")
-    p.add_argument("--alpha1", type=float, default=None,
-                   help="α1 of IGM-1 (default 0.05), IGM-2 and GM-2N (default 0.01)")
-    p.add_argument("--alpha2", type=float, default=None, help="α2 of IGM-1 (default 1)")
+    for gain, text in GAINS.items():
+        kind = dict(metavar="NAME", choices=Lazy(_schedules)) if gain == "schedule" else dict(type=float)
+        action = p.add_argument(f"--{gain}", default=None, help=f"{text}: %(takers)s", **kind)
+        action.takers = Lazy(lambda gain=gain: _takers(gain))
     p.add_argument("--passes", type=int, default=1, metavar="N", help="passes over the data")
     p.add_argument("--settle-tol", type=float, default=0.01, metavar="TOL", help="θ̂ has settled when it moves less "
                    "than TOL relative over the last quarter of the last pass (default 0.01)")
@@ -117,6 +125,12 @@ def _theta0(args: argparse.Namespace, model):
     return model.parameters.with_values(theta0).theta() if theta0 else None
 
 
+def _schedules() -> tuple[str, ...]:
+    from greybox.fitting.laws import SCHEDULES
+
+    return SCHEDULES
+
+
 def _settings(args: argparse.Namespace):
     from greybox.errors import InputError
     from greybox.fitting.paa import PAASettings
@@ -124,9 +138,7 @@ def _settings(args: argparse.Namespace):
     if not (args.settle_tol > 0 and args.settle_tol < 1):
         raise InputError(f"--settle-tol must be in (0, 1), got {args.settle_tol!r}")
     algorithm = "rls2" if args.algorithm == "mimo" else args.algorithm
-    return PAASettings(algorithm=algorithm, schedule=args.schedule, f0=args.f0, lambda1=args.lambda1,
-                       lambda0=args.lambda0, lambda2=args.lambda2, guard=args.guard, alpha=args.alpha,
-                       alpha1=args.alpha1, alpha2=args.alpha2)
+    return PAASettings(algorithm=algorithm, **{gain: getattr(args, gain) for gain in GAINS})
 
 
 def _run_batch(args: argparse.Namespace) -> int:

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import InputError
-from .polynomials import as_poly
+from .polynomials import z_coefficients
 from .rs import RSController
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -120,20 +120,6 @@ def model_to_dlti(model: ParametricStateSpace, theta: ThetaLike = None) -> signa
     return signal.dlti(A, B, C, D, dt=model.Ts)
 
 
-def _tf_arrays(A: object, B: object, d: int) -> tuple[np.ndarray, np.ndarray]:
-    """Numerator and denominator in descending powers of z for q⁻ᵈ B(q⁻¹)/A(q⁻¹)."""
-    A, B = as_poly(A, name="A"), as_poly(B, name="B")
-    if isinstance(d, bool) or int(d) != d or d < 0:
-        raise InputError(f"delay d must be a non-negative whole number of samples, got {d!r}")
-    length = max(A.size, B.size + int(d))
-    den = np.zeros(length)
-    den[: A.size] = A
-    num = np.zeros(length)
-    num[int(d): int(d) + B.size] = B
-    num = np.trim_zeros(num, "f")  # leading zeros are higher powers of z with zero weight
-    return (num if num.size else np.zeros(1)), den
-
-
 def polynomials_to_tf(A: object, B: object, d: int = 0, Ts: float = 1.0) -> control.TransferFunction:
     """python-control ``TransferFunction`` of q⁻ᵈ B(q⁻¹)/A(q⁻¹) with sampling period Ts.
 
@@ -158,7 +144,7 @@ def polynomials_to_tf(A: object, B: object, d: int = 0, Ts: float = 1.0) -> cont
         When python-control is not installed.
     """
     control = _control()
-    num, den = _tf_arrays(A, B, d)
+    num, den = z_coefficients(A, B, d)
     return control.TransferFunction(num, den, float(Ts))
 
 
@@ -186,7 +172,7 @@ def polynomials_to_dlti(A: object, B: object, d: int = 0, Ts: float = 1.0) -> si
     """
     from scipy import signal
 
-    num, den = _tf_arrays(A, B, d)
+    num, den = z_coefficients(A, B, d)
     return signal.dlti(num, den, dt=float(Ts))
 
 
@@ -208,7 +194,7 @@ def controller_to_tf(controller: RSController) -> control.TransferFunction:
     ImportError
         When python-control is not installed.
     """
-    return polynomials_to_tf(controller.S, controller.R, 0, controller.Ts)
+    return controller.to_transfer_function()
 
 
 def _dt(system) -> object:

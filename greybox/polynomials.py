@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .errors import InputError
 from .validate import as_poly
 
 __all__ = [
@@ -26,7 +27,40 @@ __all__ = [
     "is_stable",
     "STABILITY_TOLERANCE",
     "faddeev_leverrier",
+    "z_coefficients",
 ]
+
+
+def z_coefficients(A: ArrayLike, B: ArrayLike, d: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator in descending powers of z of q⁻ᵈ B(q⁻¹)/A(q⁻¹), one length (the numerator's
+    leading zeros trimmed), as python-control and scipy.signal take them.
+
+    Parameters
+    ----------
+    A, B : array_like
+        Polynomials in q⁻¹, q⁰ term first.
+    d : int
+        Delay in samples.
+
+    Returns
+    -------
+    num, den : numpy.ndarray
+
+    Raises
+    ------
+    InputError
+        When a polynomial or the delay is not valid.
+    """
+    A, B = as_poly(A, name="A"), as_poly(B, name="B")
+    if isinstance(d, bool) or int(d) != d or d < 0:
+        raise InputError(f"delay d must be a non-negative whole number of samples, got {d!r}")
+    length = max(A.size, B.size + int(d))
+    den = np.zeros(length)
+    den[: A.size] = A
+    num = np.zeros(length)
+    num[int(d): int(d) + B.size] = B
+    num = np.trim_zeros(num, "f")  # leading zeros are higher powers of z with zero weight
+    return (num if num.size else np.zeros(1)), den
 
 
 def poly_mul(*polys) -> np.ndarray:

@@ -23,7 +23,7 @@ import numpy as np
 from .errors import InputError
 from .inputs import read_document
 from .limits import MAX_COEFFICIENTS, check_cap
-from .polynomials import as_poly, is_stable, poly_add, poly_mul
+from .polynomials import as_poly, is_stable, poly_add, poly_mul, z_coefficients
 from .validate import check_keys, is_real, real, real_list
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -97,10 +97,19 @@ class RSController:
                 f"Ts = {float(self.Ts)!r}\n")
 
     def to_transfer_function(self) -> control.TransferFunction:
-        """This controller R/S as a discrete python-control ``TransferFunction`` (see :mod:`greybox.interop`)."""
-        from .interop import controller_to_tf
+        """This controller R/S as a discrete python-control ``TransferFunction`` in powers of z, dt = Ts (also
+        :func:`greybox.interop.controller_to_tf`).
 
-        return controller_to_tf(self)
+        Raises
+        ------
+        ImportError
+            When python-control is not installed.
+        """
+        try:
+            import control
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError("this conversion needs python-control: pip install control") from exc
+        return control.TransferFunction(*z_coefficients(self.S, self.R), float(self.Ts))
 
 
 def delayed(B: object, d: int) -> np.ndarray:

@@ -101,7 +101,7 @@ def nonlinear_gamma(tmp: Path, repeat: int, N: int = 50_000):
     ident = ClosedLoopIdentifier(model, K.R, K.S, settings=PAASettings(algorithm="rls2"))
     # the step is MX (the exponential is not expanded): compiled for long runs (MX_COMPILE_SAMPLES) or when its loop
     # library is cached; here both ways are timed, the compile (10–30 s, once per machine) done before
-    from greybox.fitting.paa import ChunkRunners
+    from greybox.compiled import ChunkRunners
 
     vm = ChunkRunners(ident.step, None, 8192)
     vm._runners[8192] = ident.step.fold(8192)

@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 import textwrap
 
-from .common import add_law_option, create_dir, flag_errors, folder_outputs, guard, renamed, say
+from .choices import add_law_option
+from .common import create_dir, flag_errors, folder_outputs, guard, renamed, say
 
 __all__ = ["register"]
 

@@ -42,45 +42,6 @@ def renamed(parser: argparse.ArgumentParser, old: str, new: str) -> None:
 _TEXT = {"stream": "stdout"}  # where say() prints: stderr while an output option is "-" (stdout holds that output)
 
 
-class Lazy:
-    """A value computed each time it is read, for argparse: as ``choices`` (iterated and searched) or as an
-    attribute named in a help text's ``%(name)s``. Building the parser then imports nothing (``greybox --help`` stays
-    fast); the library is imported when the option is parsed or its help is shown, and what is registered by then
-    (an adaptation law, say) is what is listed.
-
-    Parameters
-    ----------
-    get : callable
-        () ↦ the sequence or text.
-    """
-
-    def __init__(self, get) -> None:
-        self._get = get
-
-    def __iter__(self):
-        return iter(self._get())
-
-    def __contains__(self, value) -> bool:
-        return value in self._get()
-
-    def __str__(self) -> str:
-        return str(self._get())
-
-
-def law_names() -> tuple[str, ...]:
-    """The registered adaptation laws (greybox.fitting.laws.LAWS)."""
-    from greybox.fitting.laws import LAWS
-
-    return tuple(LAWS)
-
-
-def add_law_option(parser: argparse.ArgumentParser, extra: tuple[str, ...] = (), *, help: str) -> None:
-    """``--algorithm LAW``, its choices the registered adaptation laws then ``extra``, read when needed (``help``
-    may name them as %(choices)s)."""
-    parser.add_argument("--algorithm", metavar="LAW", choices=Lazy(lambda: law_names() + extra),
-                        default="rls2", help=help)
-
-
 def say(*parts) -> None:
     """print() to stdout, or to stderr when an output is written to stdout (``--json -``: stdout is then that output
     alone, for ``| jq``); a closed pipe (``greybox ... | head``) drops the rest (:class:`quiet_streams`), and the

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from .choices import Lazy, add_law_option
 from .common import (
-    Lazy,
     ProgressBar,
-    add_law_option,
     add_outputs,
     add_parallel,
     batch_interrupt,

@@ -1,7 +1,8 @@
 """fitting: identification of greybox models (the methods layer; imports the core only).
 
-Recursive closed-loop output-error parameter adaptation — RLS-2, IGM-1, IGM-2 and GM-2 (2.26–2.29) of the thesis summary as
-strategy objects behind one interface, and GM-2N (:mod:`.paa`), the multivariable law (2.30) (:mod:`.mimo`) — its
+Recursive closed-loop output-error parameter adaptation — RLS-2, IGM-1, IGM-2 and GM-2 (2.26–2.29) of the thesis summary and
+GM-2N, strategy objects behind one interface registered by name (:mod:`.laws`; :mod:`.paa` names all the parts of the
+recursive identification), and the multivariable law (2.30) (:mod:`.mimo`) — its
 analysis (convexity, SPR, D_s, validation, bias; :mod:`.analysis`), one-call identification with a verdict that gates
 on validation (:mod:`.identify`), offline output-error fitting with IPOPT, open or closed loop, SISO or MIMO
 (:mod:`.oe`), record I/O (closed-loop CSV, open-loop CSV and DaISy ``.dat``; :mod:`.io`), and what MATLAB's System
@@ -45,6 +46,7 @@ from .paa import (
     GM2N,
     IGM1,
     IGM2,
+    LAWS,
     RLS2,
     SCHEDULES,
     AdaptationLaw,
@@ -52,6 +54,7 @@ from .paa import (
     PAAResult,
     PAASettings,
     gain_bound,
+    register_law,
     run_numpy,
 )
 from .responses import FrequencyResponse, Response, bode, output_error_covariance, simulate, step
@@ -61,10 +64,10 @@ __all__ = [
     "baselines", "ARXModel", "N4SIDModel", "arx", "n4sid", "Comparison", "FrequencyResponse", "Prediction", "Residuals",
     "Response", "bode", "compare", "output_error_covariance", "predict", "resid", "simulate", "step",
     "ALGORITHMS", "AdaptationLaw", "ClosedLoopData", "ClosedLoopIdentifier", "GM2", "GM2N", "IGM1", "IGM2",
-    "IdentificationReport", "LoopSimulator", "MultivariableIdentifier", "OEReport", "OEResult", "OpenLoopData",
+    "IdentificationReport", "LAWS", "LoopSimulator", "MultivariableIdentifier", "OEReport", "OEResult", "OpenLoopData",
     "OutputErrorFit", "PAAResult", "PAASettings", "RLS2", "SCHEDULES", "bias_integrand", "closed_loop_comparison",
     "closed_loop_matrix", "convexity", "estimated_closed_loop", "fit_output_error", "fit_percent", "gain_bound",
     "identify", "identify_mimo", "in_Ds", "in_Ds_mimo", "read_closed_loop_csv", "read_open_loop_record",
-    "read_state_space_controller", "run_numpy", "split_record", "spr_check",
+    "read_state_space_controller", "register_law", "run_numpy", "split_record", "spr_check",
     "spr_check_mimo", "uncorrelation_test", "validate", "validate_mimo", "validate_simulation", "verdict",
 ]

@@ -139,3 +139,44 @@ def test_cli_modules_are_short():
     for path in sorted((ROOT / "greybox" / "cli").glob("*.py")):
         lines = len(path.read_text().splitlines())
         assert lines <= 300, f"{path.relative_to(ROOT)} has {lines} lines"
+
+
+# Import cycles left for another pass, each named: a new cycle fails, and so does one of these once it is gone.
+KNOWN_CYCLES = {("greybox.control_design.design", "greybox.control_design.order_design")}  # design's lazy import
+
+
+def import_cycles(files, root: Path = ROOT) -> set[tuple[str, ...]]:
+    """The strongly connected sets (of two or more) of the graph of every import statement, lazy ones included; a
+    package's imports of its own submodules (the re-exports of an __init__) are left out."""
+    graph = {module_name(p, root): imported_modules(p, root) for p in files}
+
+    def resolve(name: str) -> str:  # `from pkg import name` counts as pkg.name: the longest prefix that is a module
+        while name and name not in graph:
+            name = name.rpartition(".")[0]
+        return name
+
+    edges = {a: {b for b in map(resolve, found) if b and b != a and not b.startswith(a + ".")}
+             for a, found in graph.items()}
+    reach = {}
+    for start in edges:  # the modules reachable from each (small graph: a walk per module)
+        seen, todo = set(), [start]
+        while todo:
+            for nxt in edges[todo.pop()] - seen:
+                seen.add(nxt)
+                todo.append(nxt)
+        reach[start] = seen
+    return {tuple(sorted({start} | {b for b in reach[start] if start in reach[b]})) for start in edges
+            if start in reach[start]}
+
+
+def test_no_import_cycles(tmp_path):
+    assert import_cycles(library_files()) == KNOWN_CYCLES
+    # the checker itself: a lazy import back is a cycle, a package importing its submodule is not
+    (tmp_path / "greybox").mkdir()
+    (tmp_path / "greybox" / "__init__.py").write_text("from . import a\n")
+    (tmp_path / "greybox" / "a.py").write_text("from .b import x\n")
+    (tmp_path / "greybox" / "b.py").write_text("def x():\n    from .a import y\n")
+    files = sorted((tmp_path / "greybox").glob("*.py"))
+    assert import_cycles(files, tmp_path) == {("greybox.a", "greybox.b")}
+    (tmp_path / "greybox" / "b.py").write_text("import numpy\n")
+    assert import_cycles(files, tmp_path) == set()

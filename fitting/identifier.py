@@ -16,8 +16,9 @@ from greybox.polynomials import as_poly, is_stable
 from greybox.rs import closed_loop_polynomial
 from greybox.statespace import ParametricStateSpace
 
-from .laws import RLS2, AdaptationLaw, PAASettings, StepContext, project
+from .laws import RLS2, AdaptationLaw, PAASettings, StepContext
 from .monitor import PAAResult, RunMonitor, accumulators, bound_hits, check_record, fold_record, predictor_memory
+from .symbolic_steps import project
 
 __all__ = ["ClosedLoopIdentifier", "gain_bound", "GAIN_SAFETY", "MX_COMPILE_SAMPLES"]
 

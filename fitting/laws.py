@@ -7,8 +7,7 @@ validation), the command line's ``--algorithm`` choices and the help of its gain
 (:meth:`AdaptationLaw.stable_gain`) and the numpy reference :func:`~.reference.run_numpy`
 (:meth:`AdaptationLaw.reference_update`). A new law is one class and one registry entry.
 
-Also here: the symbolic pieces a step is made of (:func:`pinv_step`, :func:`exceeds_guard`, :func:`project`), shared
-with the MIMO law.
+The symbolic pieces the laws' steps share with the MIMO law are in :mod:`greybox.fitting.symbolic_steps`.
 """
 
 from __future__ import annotations
@@ -22,8 +21,10 @@ import numpy as np
 
 from greybox.errors import InputError
 
+from .symbolic_steps import exceeds_guard, pinv_step
+
 __all__ = ["AdaptationLaw", "StepContext", "RLS2", "IGM1", "IGM2", "GM2", "GM2N", "LAWS", "ALGORITHMS", "DEFAULT_LAW",
-           "register_law", "PAASettings", "SCHEDULES", "pinv_step", "exceeds_guard", "project"]
+           "register_law", "PAASettings", "SCHEDULES"]
 
 SCHEDULES = ("decreasing", "constant", "variable", "constant_trace")
 DEFAULT_LAW = "rls2"  # its settings also configure the MIMO law (2.30), the RLS form
@@ -51,103 +52,6 @@ def _unit_interval(name: str, value: float) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
         raise InputError(f"{name} must be in (0, 1], got {value!r}")
     return float(value)
-
-
-def pinv_step(J, step_gamma, rcond: float):
-    """J⁺ · step_gamma in CasADi, J's columns scaled to unit norm first.
-
-    The tiny regularisation δ (rank deficiency → least-norm step) then does not depend on the parameters' units:
-    J⁺ ≈ D⁻¹ (JsᵀJs + δI)⁻¹ Jsᵀ, Js = J D⁻¹.
-
-    Parameters
-    ----------
-    J : casadi.SX or casadi.MX
-        Γ'θ, dim Γ × d0.
-    step_gamma : casadi.SX or casadi.MX
-        The step in Γ, dim Γ × 1.
-    rcond : float
-        The regularisation δ.
-
-    Returns
-    -------
-    casadi.SX or casadi.MX
-        The step in θ̂, d0 × 1.
-    """
-    if isinstance(J, ca.SX) and J.is_constant():  # Γ linear in θ: J⁺ is one numeric matrix, a product per sample
-        Jn = np.array(ca.DM(J))
-        c = np.sqrt(np.sum(Jn * Jn, axis=0)) + 1e-300
-        Jsn = Jn / c[None, :]
-        plus = np.linalg.solve(Jsn.T @ Jsn + rcond * np.eye(Jn.shape[1]), Jsn.T) / c[:, None]
-        return ca.mtimes(ca.DM(plus), step_gamma)
-    col = ca.sqrt(ca.sum1(J * J)).T + 1e-300
-    Js = J / ca.repmat(col.T, J.shape[0], 1)
-    return ca.solve(ca.mtimes(Js.T, Js) + rcond * ca.DM.eye(J.shape[1]), ca.mtimes(Js.T, step_gamma)) / col
-
-
-def exceeds_guard(entry, m: int, limit: float):
-    """Whether λmax(F) ≥ ``limit`` for a symmetric m × m matrix F, symbolically: the guard F(k)⁻¹ > αF(0)⁻¹ of (2.30)
-    with F(0) = f0·I is λmax(F(k)) < f0/α, i.e. (f0/α)·I − F(k) positive definite.
-
-    Exact up to round-off and cheap for the small F of a PAA (m = dim Γ): the m pivots of the LDLᵀ factorisation of
-    M = limit·I − F without pivoting (Gaussian elimination, about m³/6 multiply-adds) are all positive exactly when M is
-    positive definite (Sylvester's criterion). Once a pivot is not positive the answer is known; the later pivots are
-    then computed with a divisor of 1 so that no NaN appears.
-
-    Parameters
-    ----------
-    entry : callable
-        ``entry(i, j)`` for i ≤ j: the symbolic (or numeric) upper-triangle element F[i, j].
-    m : int
-        The size of F.
-    limit : float
-        f0/α.
-
-    Returns
-    -------
-    casadi.SX or casadi.MX
-        1 where λmax(F) ≥ limit (the guard must act), 0 otherwise.
-    """
-    M = {(i, j): (limit if i == j else 0.0) - entry(i, j) for j in range(m) for i in range(j + 1)}
-    definite = 1
-    for k in range(m):
-        pivot = M[k, k]
-        positive = pivot > 0
-        definite = ca.logic_and(definite, positive)
-        divisor = ca.if_else(positive, pivot, 1.0)
-        for i in range(k + 1, m):
-            factor = M[k, i] / divisor
-            for j in range(i, m):
-                M[i, j] = M[i, j] - factor * M[k, j]
-    return ca.logic_not(definite)
-
-
-def project(theta, lower: np.ndarray, upper: np.ndarray):
-    """θ̂ projected onto the box [lower, upper] (the model file's bounds), symbolically, and the indicator of the
-    components the projection moved.
-
-    Parameters
-    ----------
-    theta : casadi.SX or casadi.MX
-        θ̂(k+1) before the projection.
-    lower, upper : numpy.ndarray
-        The free parameters' bounds (±inf where there is none).
-
-    Returns
-    -------
-    theta, hit : casadi.SX or casadi.MX
-    """
-    parts, hits = [], []
-    for i, (lo, hi) in enumerate(zip(lower, upper)):  # unbounded components cost nothing
-        value, hit = theta[i], 0
-        if np.isfinite(lo):
-            hit = hit + (value < lo)
-            value = ca.fmax(value, lo)
-        if np.isfinite(hi):
-            hit = hit + (value > hi)
-            value = ca.fmin(value, hi)
-        parts.append(value)
-        hits.append(hit)
-    return ca.vertcat(*parts), ca.vertcat(*hits)
 
 
 @dataclass(frozen=True)

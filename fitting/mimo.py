@@ -9,7 +9,7 @@ reference) or e = −ŷ and û += r (excitation at the plant input). Φ(k) is di
 The adaptation (2.30) with Λ1 = λ1(k) I and Λ2 = λ2(k) I, 0 < λ1 ≤ 1, 0 ≤ λ2 < 2, the SISO schedules (decreasing,
 constant or variable forgetting with a constant λ2; constant trace with λ2(k) = λ1(k)) and the guard
 F(k)⁻¹ > αF(0)⁻¹ (forgetting stops at a sample where λmax(F(k+1)) would reach f0/α, tested exactly by
-:func:`greybox.fitting.laws.exceeds_guard`):
+:func:`greybox.fitting.symbolic_steps.exceeds_guard`):
 
     F(k+1) = (1/λ1){F − FΦ[(λ1/λ2)I + ΦᵀFΦ]⁻¹ΦᵀF}   (i.e. F(k+1)⁻¹ = λ1 F(k)⁻¹ + λ2 ΦΦᵀ),
     θ̂(k+1) = θ̂(k) + J⁺ F(k+1) Φ(k) ε°(k+1),
@@ -37,9 +37,10 @@ from greybox.polynomials import STABILITY_TOLERANCE
 from greybox.statespace import ParametricStateSpace
 
 from .analysis import uncorrelation_test
-from .laws import PAASettings, exceeds_guard, pinv_step, project
+from .laws import PAASettings
 from .monitor import PAAResult, RunMonitor, accumulators, bound_hits, check_record, fold_record
 from .oe import LoopSimulator
+from .symbolic_steps import exceeds_guard, pinv_step, project
 
 __all__ = ["MultivariableIdentifier", "closed_loop_matrix", "in_Ds_mimo", "validate_mimo"]
 

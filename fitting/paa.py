@@ -43,7 +43,8 @@ This module is the front of the recursive identification; the code lives in
 :mod:`~greybox.fitting.laws` (the laws, their registry :data:`LAWS` and :class:`PAASettings`),
 :mod:`~greybox.fitting.monitor` (record checks, :class:`PAAResult`, :class:`RunMonitor`, :func:`fold_record`),
 :mod:`~greybox.fitting.identifier` (:class:`ClosedLoopIdentifier`, :func:`gain_bound`),
-:mod:`~greybox.fitting.reference` (:func:`run_numpy`) and :mod:`greybox.compiled` (:class:`ChunkRunners`).
+:mod:`~greybox.fitting.reference` (:func:`run_numpy`), :mod:`~greybox.fitting.symbolic_steps` (:func:`pinv_step`,
+:func:`exceeds_guard`, :func:`project`) and :mod:`greybox.compiled` (:class:`ChunkRunners`).
 """
 
 from greybox.compiled import ChunkRunners
@@ -62,9 +63,6 @@ from .laws import (
     AdaptationLaw,
     PAASettings,
     StepContext,
-    exceeds_guard,
-    pinv_step,
-    project,
     register_law,
 )
 from .monitor import (
@@ -81,6 +79,7 @@ from .monitor import (
     predictor_memory,
 )
 from .reference import run_numpy
+from .symbolic_steps import exceeds_guard, pinv_step, project
 
 __all__ = ["AdaptationLaw", "RLS2", "IGM1", "IGM2", "GM2", "GM2N", "PAASettings", "PAAResult", "ClosedLoopIdentifier",
            "ALGORITHMS", "LAWS", "register_law", "SCHEDULES", "run_numpy", "pinv_step", "check_record",

@@ -57,7 +57,7 @@ def compare(data: SCurveData, repeat: int) -> tuple:
     lb, ub = params.bounds()
     full = params.values()
     problem = _Problem(model, data.dz, data.e, None, (1.0, 1.0), scale, "gauss-newton")
-    t_ours, (x_ours, f_ours, stats, _) = median_time(lambda: problem.solve(x0, lb / scale, ub / scale, full), repeat)
+    t_ours, (x_ours, f_ours, outcome) = median_time(lambda: problem.solve(x0, lb / scale, ub / scale, full), repeat)
     weight = 1.0 / (data.dz.size * np.var(data.e))
     free_index = params.free_index
     N = data.dz.size
@@ -81,7 +81,7 @@ def compare(data: SCurveData, repeat: int) -> tuple:
     t_vm, f_vm, n_vm = baseline(model.function)
     t_full, fit = median_time(lambda: fit_scurve(data), repeat)
     t_core, _ = median_time(lambda: fit_scurve(data, free=list(free)), repeat)
-    return t_ours, f_ours, stats["iter_count"], (t_c, f_c, n_c), (t_vm, f_vm, n_vm), (t_full, t_core)
+    return t_ours, f_ours, outcome.iterations, (t_c, f_c, n_c), (t_vm, f_vm, n_vm), (t_full, t_core)
 
 
 def long_curve(n: int, seed: int = 1):

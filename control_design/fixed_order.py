@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike
 from greybox.control_design.design import verification_grid
 from greybox.control_design.sensitivity import Loop, margins
 from greybox.errors import ComputationError, InputError
-from greybox.interrupt import deferred_interrupt, stop_callback
+from greybox.ipopt import IpoptSolver
 from greybox.polynomials import freq_response
 from greybox.results import Result, figure_axes
 from greybox.rs import closed_loop_polynomial, delayed
@@ -328,17 +328,13 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
         m = g.numel()
         lbg = np.concatenate([-np.inf * np.ones(m - len(kinds)), [0.0 if k == "eq" else -np.inf for k in kinds]])
         w0s = np.array([c[2] for c in crossings])
-        interrupt = deferred_interrupt()
-        stop = stop_callback(n + 1 + len(crossings), m, 0, interrupt)  # kept referenced while IPOPT runs
-        solver = ca.nlpsol("fixed_order", "ipopt", {"x": ca.vertcat(x, tau, w), "f": tau, "g": g},
-                           {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
-                            "ipopt.tol": 1e-9, "iteration_callback": stop})
-        with interrupt:  # each crossing's frequency stays within a factor 1.5 of where it started
-            sol = solver(x0=np.concatenate([x0, [10 ** (start_tau_db / 10)], w0s]),
-                         lbx=np.concatenate([lb, [0.0], w0s / 1.5]),
-                         ubx=np.concatenate([ub, [np.inf], np.minimum(w0s * 1.5, math.pi)]), lbg=lbg, ubg=0.0)
-        stats = solver.stats()
-        return np.array(sol["x"]).ravel()[:n], str(stats.get("return_status")), int(stats.get("iter_count", 0))
+        solver = IpoptSolver("fixed_order", {"x": ca.vertcat(x, tau, w), "f": tau, "g": g},
+                             {"ipopt.max_iter": max_iter, "ipopt.tol": 1e-9})
+        # each crossing's frequency stays within a factor 1.5 of where it started
+        sol, run = solver.solve(x0=np.concatenate([x0, [10 ** (start_tau_db / 10)], w0s]),
+                                lbx=np.concatenate([lb, [0.0], w0s / 1.5]),
+                                ubx=np.concatenate([ub, [np.inf], np.minimum(w0s * 1.5, math.pi)]), lbg=lbg, ubg=0.0)
+        return np.array(sol["x"]).ravel()[:n], run.status, run.iterations
 
     check = np.asarray(check_hz, float) if check_hz is not None else np.logspace(0, math.log10(0.4999 / Ts), 20000)
     w_check = 2 * math.pi * check * Ts

@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike
 
 from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
-from greybox.interrupt import deferred_interrupt, stop_callback
+from greybox.ipopt import IpoptSolver
 from greybox.limits import MAX_OE_SAMPLES, MAX_RECORD, MAX_SOLVER_ITERATIONS, MAX_STARTS, check_cap, check_oe_work
 from greybox.polynomials import as_poly
 from greybox.results import Estimate, Result
@@ -422,16 +422,12 @@ class OutputErrorFit:
         lam_f, lam_g, P = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0), ca.MX.sym("p", 0)
         hess = ca.Function("nlp_hess_l", [X, P, lam_f, lam_g], [ca.triu(lam_f * ca.mtimes(J.T, J))],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-        self.interrupt = deferred_interrupt()
         self.on_iteration = None  # set per solve for progress reports
-        self._stop = stop_callback(nx, 0, 0, self.interrupt, self._iteration)  # kept: IPOPT calls it by reference
         # the bounds are physical and usually inactive: start the barrier small and keep the start where it is
-        opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
-                "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": self.max_iter, "hess_lag": hess,
+        opts = {"ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": self.max_iter, "hess_lag": hess,
                 "calc_lam_p": False, "ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8,
-                "show_eval_warnings": False,
-                "iteration_callback": self._stop}
-        self.solver = ca.nlpsol("oe_fit", "ipopt", {"x": X, "f": f}, opts)
+                "show_eval_warnings": False}
+        self.solver = IpoptSolver("oe_fit", {"x": X, "f": f}, opts, on_iteration=self._iteration)
         lower, upper = model.parameters.bounds()
         inf = np.full(n if self.estimate_x0 else 0, np.inf)
         self.lbx = np.concatenate([lower / self.scale, -inf])
@@ -460,18 +456,12 @@ class OutputErrorFit:
                                 np.zeros(self.model.n_states) if self.estimate_x0 and x0 is None else
                                 (np.asarray(x0, float) if self.estimate_x0 else np.zeros(0))])
         start[: self.model.d0] = np.clip(start[: self.model.d0], self.lbx[: self.model.d0], self.ubx[: self.model.d0])
-        self.interrupt.requested = False
-        with self.interrupt:
-            sol = self.solver(x0=start, lbx=self.lbx, ubx=self.ubx)
-        stats = self.solver.stats()
+        sol, run = self.solver.solve(x0=start, lbx=self.lbx, ubx=self.ubx)
         x, cost = np.array(sol["x"]).ravel(), float(sol["f"])
         begin = self._cost(start)
         if not (cost <= begin):  # IPOPT can end above its start (restoration, iteration limit): keep the start
             x, cost = start, begin
-        return {"x": x, "cost": cost, "status": stats.get("return_status", "?"),
-                "iterations": int(stats.get("iter_count", 0)),
-                "success": bool(stats.get("success")) or stats.get("return_status") in
-                ("Solve_Succeeded", "Solved_To_Acceptable_Level")}
+        return {"x": x, "cost": cost, "status": run.status, "iterations": run.iterations, "success": run.success}
 
     def _cost(self, x: np.ndarray) -> float:
         with np.errstate(all="ignore"):

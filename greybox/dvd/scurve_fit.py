@@ -33,7 +33,7 @@ from scipy.special import fdtrc
 from greybox.compiled import bind
 from greybox.errors import ComputationError, InputError
 from greybox.fitting.analysis import EXACT_FIT, positive_correlation_test
-from greybox.interrupt import deferred_interrupt, stop_callback
+from greybox.ipopt import IpoptOutcome, IpoptSolver
 from greybox.limits import MAX_SCURVE_EXACT, check_product
 from greybox.parameters import Parameter, ParameterSet
 from greybox.results import Estimate, Result, figure_axes
@@ -1094,9 +1094,6 @@ class _Problem:
             self._callbacks.append(ca.Function("nlp_hess_l", [X, P, lam_f, lam_g], [ca.triu(lam_f * weight * H)],
                                                ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]))
         opts = {
-            "ipopt.print_level": 0,
-            "print_time": 0,
-            "ipopt.sb": "yes",
             "calc_lam_p": False,  # not needed; saves the parameter-gradient evaluations
             # the bounds are physical and far from the optimum: start the barrier small and close to x0
             "ipopt.tol": 1e-8,
@@ -1112,27 +1109,17 @@ class _Problem:
             "grad_f": self._callbacks[0],
             "hess_lag": self._callbacks[1],
         }
-        self.interrupt = deferred_interrupt()
-        self._stop = stop_callback(n_free, 0, n_all, self.interrupt)
-        opts["iteration_callback"] = self._stop
-        self.solver = ca.nlpsol("scurve_fit", "ipopt", {"x": X, "p": P, "f": f}, opts)
+        self.solver = IpoptSolver("scurve_fit", {"x": X, "p": P, "f": f}, opts)
 
     def residual(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """r (N, or 2N with Σ) and J = ∂r/∂x (× d0) at x."""
         r, J = self.residuals.at(np.asarray(x, dtype=float).ravel(), np.asarray(p, dtype=float).ravel())
         return r.copy(), J.copy()
 
-    def solve(self, x0, lbx, ubx, full):
-        t0 = time.perf_counter()
-        self.interrupt.requested = False
-        with self.interrupt:  # Ctrl-C stops IPOPT at its next iteration and raises KeyboardInterrupt here
-            sol = self.solver(x0=x0, lbx=lbx, ubx=ubx, p=full)
-        stats = self.solver.stats()
-        return np.array(sol["x"]).ravel(), float(sol["f"]), stats, time.perf_counter() - t0
-
-
-def _converged(stats: dict) -> bool:
-    return bool(stats.get("success")) or stats.get("return_status") in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    def solve(self, x0, lbx, ubx, full) -> tuple[np.ndarray, float, IpoptOutcome]:
+        """x, the cost and IPOPT's outcome from x0 (Ctrl-C stops IPOPT and raises KeyboardInterrupt here)."""
+        sol, run = self.solver.solve(x0=x0, lbx=lbx, ubx=ubx, p=full)
+        return np.array(sol["x"]).ravel(), float(sol["f"]), run
 
 
 def _sum_blocks(blocks: ca.MX, n: int, N: int) -> ca.MX:
@@ -1163,8 +1150,8 @@ class _Solution:
     params: ParameterSet  # the fitted values, the free set of this fit
     x: np.ndarray  # scaled free variables
     scale: np.ndarray
-    stats: dict
-    iterations: int
+    run: IpoptOutcome  # of the last solve
+    iterations: int  # over every solve of the fit
     problem: _Problem
     hessian: str
     ssr: float = 0.0  # ‖r‖² of the stacked weighted residual
@@ -1173,7 +1160,7 @@ class _Solution:
 
     @property
     def converged(self) -> bool:
-        return _converged(self.stats)
+        return self.run.success
 
 
 def _finish(sol: _Solution, full: np.ndarray) -> _Solution:
@@ -1199,10 +1186,10 @@ def _fit_free_set(params, model, data, s, weights, hessian, starts, candidates=N
     fine = _Problem(base_model, data.dz, data.e, s, weights, scale, hessian, max_iter=max_iter, knots=knots)
     if warm is not None:
         x0 = np.clip(np.array([warm[n] for n in free_names]) / scale, lbx, ubx)
-        x, _, stats, _ = fine.solve(x0, lbx, ubx, full)
+        x, _, run = fine.solve(x0, lbx, ubx, full)
         if not np.all(np.isfinite(x)):
-            raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({stats['return_status']})")
-        sol = _Solution(params, x, scale, stats, int(stats["iter_count"]), fine, hessian)
+            raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({run.status})")
+        sol = _Solution(params, x, scale, run, run.iterations, fine, hessian)
         return _finish(_refine_knots(sol, base_model, data, s, weights, max_iter), full)
     sub = np.unique(np.linspace(0, data.dz.size - 1, min(SUBSAMPLE, data.dz.size)).round().astype(int))
     coarse = (_Problem(base_model, data.dz[sub], data.e[sub], None if s is None else s[sub], weights, scale, hessian,
@@ -1211,17 +1198,17 @@ def _fit_free_set(params, model, data, s, weights, hessian, starts, candidates=N
     best = None
     for cand in candidates[:starts]:
         x0 = np.clip(np.array([cand[n] for n in free_names]) / scale, lbx, ubx)
-        x, cost, stats, _ = (coarse or fine).solve(x0, lbx, ubx, full)
+        x, cost, run = (coarse or fine).solve(x0, lbx, ubx, full)
         records.append({"start": {n: float(cand[n]) for n in free_names}, "cost": cost,
-                        "status": stats["return_status"], "iterations": int(stats["iter_count"])})
+                        "status": run.status, "iterations": run.iterations})
         if np.isfinite(cost) and np.all(np.isfinite(x)) and (best is None or cost < best[1]):
-            best = (x, cost, stats)
+            best = (x, cost, run)
     if best is None:
         raise ComputationError(f"{data.source}: IPOPT failed from every start ({records[-1]['status']})")
-    x, cost, stats = fine.solve(best[0], lbx, ubx, full)[:3] if coarse is not None else best
+    x, cost, run = fine.solve(best[0], lbx, ubx, full) if coarse is not None else best
     if not np.all(np.isfinite(x)):
-        raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({stats['return_status']})")
-    sol = _Solution(params, x, scale, stats, int(stats["iter_count"]), fine, hessian, records=records)
+        raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({run.status})")
+    sol = _Solution(params, x, scale, run, run.iterations, fine, hessian, records=records)
     return _finish(_refine_knots(sol, base_model, data, s, weights, max_iter), full)
 
 
@@ -1239,10 +1226,10 @@ def _refine_knots(sol: _Solution, model: SCurveModel, data, s, weights, max_iter
             return sol
         knots = sol.problem.knots * 4 if sol.problem.knots * 4 <= min(MAX_FIT_KNOTS, data.dz.size) else None
         problem = _Problem(model, data.dz, data.e, s, weights, sol.scale, sol.hessian, max_iter=max_iter, knots=knots)
-        x, _, stats, _ = problem.solve(sol.x, lb / sol.scale, ub / sol.scale, full)
+        x, _, run = problem.solve(sol.x, lb / sol.scale, ub / sol.scale, full)
         if not np.all(np.isfinite(x)):
-            raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({stats['return_status']})")
-        sol = _Solution(sol.params, x, sol.scale, stats, sol.iterations + int(stats["iter_count"]), problem,
+            raise ComputationError(f"{data.source}: IPOPT returned non-finite parameters ({run.status})")
+        sol = _Solution(sol.params, x, sol.scale, run, sol.iterations + run.iterations, problem,
                         sol.hessian, records=sol.records)
     return sol
 
@@ -1255,13 +1242,13 @@ def _exact_finish(sol: _Solution, model: str, data, s, weights) -> _Solution:
     full = sol.params.values()
     lb, ub = sol.params.bounds()
     problem = _Problem(SCurveModel(model, sol.params), data.dz, data.e, s, weights, sol.scale, "exact")
-    x2, _, stats2, _ = problem.solve(sol.x, lb / sol.scale, ub / sol.scale, full)
+    x2, _, run2 = problem.solve(sol.x, lb / sol.scale, ub / sol.scale, full)
     if not np.all(np.isfinite(x2)):
         return sol
     r2, _ = problem.residual(x2, full)
     if float(r2 @ r2) > sol.ssr:
         return sol
-    out = _Solution(sol.params, x2, sol.scale, stats2, sol.iterations + int(stats2["iter_count"]), problem,
+    out = _Solution(sol.params, x2, sol.scale, run2, sol.iterations + run2.iterations, problem,
                     "gauss-newton, then exact", records=sol.records)
     return _finish(out, full)
 
@@ -1339,7 +1326,7 @@ def _select(core: _Solution, candidates, model, data, s, weights, hessian, full_
                         "max_correlation": rho,
                         "correlated_with": trial.params.free_names[j_max] if j_max is not None else None,
                         "value": float(trial.params[name].value), "iterations": trial.iterations,
-                        "status": trial.stats["return_status"]}
+                        "status": trial.run.status}
             if p_value >= SELECTION_ALPHA:
                 decision["reason"] = f"not significant (p = {p_value:.3g} ≥ {SELECTION_ALPHA})"
             elif rho >= CORRELATION_BOUND:
@@ -1551,7 +1538,7 @@ def fit_scurve(
         sol = _fit_free_set(sol.params, model, data, s, weights, hessian, 1, warm=sol.params.as_dict())
     sol.records = records
     sol = _exact_finish(sol, model, data, s, weights)
-    status, success = sol.stats["return_status"], sol.converged
+    status, success = sol.run.status, sol.converged
     if not success:
         warnings.append(f"IPOPT did not converge: {status}")
 

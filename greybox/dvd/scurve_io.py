@@ -224,15 +224,6 @@ class SCurveData:
         """The Δz unit as printed on axes and in reports (µm for um)."""
         return unit_label(self.unit)
 
-    def dz_in_unit(self) -> np.ndarray:
-        """Δz in the file's unit.
-
-        Returns
-        -------
-        numpy.ndarray
-        """
-        return self.dz / self.scale
-
 
 def _vector(source: str, what: str, values: object, size: int | None = None) -> np.ndarray:
     """A 1-D finite float array (a copy when the input was not already one), of ``size`` entries when given."""

@@ -43,7 +43,8 @@ import casadi as ca
 import numpy as np
 
 from greybox.errors import ComputationError, InputError
-from greybox.interrupt import _StopCallback, deferred_interrupt
+from greybox.interrupt import _StopCallback
+from greybox.ipopt import IpoptSolver
 from greybox.polynomials import freq_response, poly_mul
 from greybox.results import Result, figure_axes
 from greybox.rs import delayed
@@ -369,17 +370,12 @@ class _Program:
         g = ca.log(sq(MF, cF)) - ca.log(sq(MP, cP)) - np.log(b2) - u  # u = −t ln 10 / 10: the margin in nepers²
         R0, S0 = self.controller(x0)
         u0 = -self.grid_margin(R0, S0, grids) * math.log(10) / 10 + 1e-3
-        interrupt = deferred_interrupt()
-        tracker = _Tracker(self, self.n + 1, b2.size, interrupt)  # kept referenced while IPOPT runs
-        solver = ca.nlpsol("order_design", "ipopt", {"x": ca.vertcat(x, u), "f": u, "g": g},
-                           {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
-                            "ipopt.tol": 1e-8,
-                            "ipopt.mu_init": 1e-6,  # a larger barrier pushes t down across thousands of rows
-                            "iteration_callback": tracker})
-        with interrupt:
-            sol = solver(x0=np.concatenate([x0, [u0]]), lbx=-np.inf, ubx=np.inf, lbg=-np.inf, ubg=0.0)
-        stats = solver.stats()
-        status, iterations = str(stats.get("return_status")), int(stats.get("iter_count", 0))
+        solver = IpoptSolver("order_design", {"x": ca.vertcat(x, u), "f": u, "g": g},
+                             {"ipopt.max_iter": max_iter, "ipopt.tol": 1e-8,
+                              "ipopt.mu_init": 1e-6},  # a larger barrier pushes t down across thousands of rows
+                             callback=lambda nx, ng, _, flag: _Tracker(self, nx, ng, flag))
+        sol, run = solver.solve(x0=np.concatenate([x0, [u0]]), lbx=-np.inf, ubx=np.inf, lbg=-np.inf, ubg=0.0)
+        tracker, status, iterations = solver.callback, run.status, run.iterations
         x1 = np.array(sol["x"]).ravel()[: self.n]
         if np.all(np.isfinite(x1)) and self.stable(x1):
             return x1, status, iterations

@@ -29,8 +29,9 @@ import numpy as np
 from _common import median_time
 from scipy.optimize import least_squares
 
+from greybox.dvd._scurve_nlp import _Problem
 from greybox.dvd.optics import SCurveModel, default_parameters
-from greybox.dvd.scurve_fit import _Problem, fit_scurve, start_values, variable_scales
+from greybox.dvd.scurve_fit import fit_scurve, start_values, variable_scales
 from greybox.dvd.scurve_io import SCurveData, read_scurve_csv
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,6 +1,6 @@
-"""Long S-curves fitted on Hermite knots (scurve_fit._KnotResiduals) against the exact per-point evaluation.
+"""Long S-curves fitted on Hermite knots (_scurve_residuals._KnotResiduals) against the exact per-point evaluation.
 
-References: the per-point residual, gradient and Gauss–Newton matrix of scurve_fit._Residuals (every point through
+References: the per-point residual, gradient and Gauss–Newton matrix of _Residuals (every point through
 the compiled model) at the same parameters; the fit with the per-point evaluation on the same data; the exact model
 between the knots.
 """
@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import greybox.dvd.scurve_fit as F
+from greybox.dvd._scurve_residuals import _KnotResiduals, _Residuals
 from greybox.dvd.optics import SCurveModel, default_parameters
 from greybox.dvd.scurve_io import SCurveData
 
@@ -38,8 +39,8 @@ def test_knot_residuals_match_the_per_point_ones(kind, joint, count):
     scale = F.variable_scales(free, start, data)
     weights = (1 / 0.008, 1 / 0.01) if joint else (1.0, 1.0)
     s = data.sigma
-    exact = F._Residuals(model, data.dz, data.e, s, weights, scale)
-    knots = F._KnotResiduals(model, data.dz, data.e, s, weights, scale, count)
+    exact = _Residuals(model, data.dz, data.e, s, weights, scale)
+    knots = _KnotResiduals(model, data.dz, data.e, s, weights, scale, count)
     p = params.values()
     tol = 1e-6 if kind == "gaussian" else 1e-5
     rng = np.random.default_rng(0)

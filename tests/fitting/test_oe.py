@@ -136,7 +136,7 @@ def test_bad_inputs_are_refused():
 def test_a_record_longer_than_one_simulation_chunk_fits_and_simulates():
     """Past SIMULATION_CHUNK samples the numeric simulation runs several chunks (a full chunk once asked for a compiled
     loop that the simulator's step, with the model's matrices as inputs, cannot be: an internal error after the fit)."""
-    from greybox.fitting.oe import SIMULATION_CHUNK
+    from greybox.fitting.oe_simulator import SIMULATION_CHUNK
 
     truth = first_order(2.0, 0.3)
     rng = np.random.default_rng(3)

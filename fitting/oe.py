@@ -19,7 +19,6 @@ This module holds the fit; the simulator is :mod:`.oe_simulator`, the results, t
 :mod:`.oe_report`. Their public names are re-exported here.
 """
 
-
 from __future__ import annotations
 
 import math

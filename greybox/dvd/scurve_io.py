@@ -44,6 +44,8 @@ def unit_label(unit: str) -> str:
     str
     """
     return "µm" if unit in ("um", "μm") else unit
+
+
 MIN_POINTS = 20
 MIN_SPAN = 0.1e-6  # the plausible Δz span of a focus sweep, metres: 0.1 µm …
 MAX_SPAN = 10e-3  # … 10 mm

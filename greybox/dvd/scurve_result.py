@@ -142,7 +142,6 @@ class FittedParameters(ParameterSet):
         return {p.name: Estimate(p.value, self._std.get(p.name, math.nan)) for p in self._params}
 
 
-
 @dataclass(repr=False)
 class SCurveFit(Result):
     """Result of :func:`~greybox.dvd.scurve_fit.fit_scurve`; positions in metres internally, :meth:`to_dict`

@@ -14,6 +14,9 @@ Standard errors: σ̂² (JᵀWJ)⁻¹ with σ̂² = Σ w e² / (Np − n_x), and
 
 Validation: NRMSE fit = 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖) per output by simulation from the input (or excitation) alone, x0
 by least squares on the validation data when asked (ŷ is affine in x0).
+
+This module holds the fit; the simulator is :mod:`.oe_simulator`, the results, the validation and the report are
+:mod:`.oe_report`. Their public names are re-exported here.
 """
 
 from __future__ import annotations
@@ -21,327 +24,24 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from functools import cached_property
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
-from greybox.interrupt import deferred_interrupt, stop_callback
-from greybox.limits import MAX_OE_SAMPLES, MAX_RECORD, MAX_SOLVER_ITERATIONS, MAX_STARTS, check_cap, check_oe_work
-from greybox.polynomials import as_poly
-from greybox.results import Estimate, Result
+from greybox.ipopt import IpoptSolver
+from greybox.limits import MAX_OE_SAMPLES, MAX_SOLVER_ITERATIONS, MAX_STARTS, check_cap, check_oe_work
 from greybox.statespace import ParametricStateSpace
 from greybox.validate import whole
 
-from .paa import ChunkRunners
+from .oe_report import OEReport, OEResult, compare_figure, fit_percent, json_validation, split_record, validate_simulation
+from .oe_simulator import LoopSimulator
 
 __all__ = ["LoopSimulator", "OEResult", "OEReport", "OutputErrorFit", "fit_output_error", "fit_percent",
            "validate_simulation", "json_validation", "compare_figure", "split_record", "WEIGHTS"]
 
 WEIGHTS = ("variance", "equal")
-SIMULATION_CHUNK = 8192  # samples per compiled call of a numeric simulation
-
-
-def fit_percent(y: ArrayLike, y_hat: ArrayLike) -> list[float]:
-    """NRMSE fit per output: 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖).
-
-    Parameters
-    ----------
-    y, y_hat : array_like
-        Measured and simulated outputs, p × N (or N).
-
-    Returns
-    -------
-    list of float
-    """
-    y, y_hat = np.atleast_2d(np.asarray(y, float)), np.atleast_2d(np.asarray(y_hat, float))
-    out = []
-    for a, b in zip(y, y_hat):
-        spread = np.linalg.norm(a - a.mean())
-        out.append(float(100 * (1 - np.linalg.norm(a - b) / spread)) if spread > 0 else -math.inf)
-    return out
-
-
-class LoopSimulator:
-    """ŷ(θ, x0) of a grey-box model over a record, as a CasADi graph (``mapaccum`` over the samples).
-
-    Parameters
-    ----------
-    model : ParametricStateSpace
-        The model (feedthrough allowed).
-    controller : None, tuple (R, S) or tuple (A_c, B_c, C_c, D_c)
-        None for open loop (w = u), an RS controller (SISO), or a state-space controller e ↦ u.
-    excitation : {"input", "reference"}
-        Where w enters in closed loop: added to u (S u = S r − R y) or at the reference (S u = R (r − y)).
-    samples : int
-        N.
-
-    Raises
-    ------
-    InputError
-        When the controller does not fit the model, or open loop is asked with excitation at the reference.
-    """
-
-    def __init__(self, model: ParametricStateSpace, controller: tuple | None, excitation: str, samples: int):
-        if excitation not in ("input", "reference"):
-            raise InputError(f"excitation must be 'input' or 'reference', got {excitation!r}")
-        check_cap(samples, MAX_RECORD, "record length")
-        self.model, self.excitation, self.N = model, excitation, int(samples)
-        n, m, p, d = model.n_states, model.n_inputs, model.n_outputs, model.delay
-        self.n, self.m, self.p, self.d = n, m, p, d
-        self.kind = "open" if controller is None else ("rs" if len(controller) == 2 else "ss")
-        if self.kind == "open" and excitation != "input":
-            raise InputError("open loop (no controller) needs the excitation at the input: the record's u")
-        if self.kind == "rs":
-            if not model.is_siso:
-                raise InputError("an RS controller (R, S) is SISO; give a state-space controller [controller] A, B, C, D "
-                                 "for a model with several inputs or outputs")
-            R, S = (as_poly(v, name=k) for v, k in zip(controller, "RS"))
-            if abs(S[0]) < 1e-12:
-                raise InputError("S(0) must not be 0")
-            self.R, self.S = R, S
-            self.T = R if excitation == "reference" else S
-        elif self.kind == "ss":
-            Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(v, dtype=float)) for v in controller)
-            if Bc.shape[1] != p or Cc.shape[0] != m or Dc.shape != (m, p) or Ac.shape[0] != Bc.shape[0]:
-                raise InputError(f"controller shapes do not fit a {p}-output, {m}-input model: A {Ac.shape}, "
-                                 f"B {Bc.shape}, C {Cc.shape}, D {Dc.shape}")
-            self.controller = (Ac, Bc, Cc, Dc)
-        self.w_rows = m if self.kind == "open" or excitation == "input" else p
-        self._build()
-
-    # the state: plant x (n), input delay registers (d·m), then the controller's memory
-    def _controller_size(self) -> int:
-        if self.kind == "rs":
-            return (self.R.size - 1) + (self.S.size - 1) + (self.T.size - 1)
-        if self.kind == "ss":
-            return self.controller[0].shape[0] if self.controller[0].size else 0
-        return 0
-
-    def _build(self) -> None:
-        n, m, p, d = self.n, self.m, self.p, self.d
-        nc = self._controller_size()
-        size = n + d * m + nc
-        self.size = size
-        s, w = ca.SX.sym("s", size), ca.SX.sym("w", self.w_rows)
-        A, B, C, D = (ca.SX.sym(k, *shape) for k, shape in
-                      (("A", (n, n)), ("B", (n, m)), ("C", (p, n)), ("D", (p, m))))
-        x = s[:n]
-        reg = ca.reshape(s[n : n + d * m], m, d) if d else None  # column 0 newest
-        c = s[n + d * m :] if nc else ca.SX(0, 1)  # (slicing past the end gives 1 × 0, which vertcat counts as a row)
-        if self.kind == "open":
-            u = w
-        if self.kind == "open" or d:
-            u_in = reg[:, d - 1] if d else u  # u(k − d)
-            y = ca.mtimes(C, x) + ca.mtimes(D, u_in)
-            if self.kind != "open":
-                u, c_next, _ = self._control(c, w, y, None)
-        else:
-            # d = 0 with feedback: y = Cx + Du and u depends on y(k): solve the algebraic loop
-            u, c_next, y = self._control(c, w, ca.mtimes(C, x), D)
-            u_in = u
-        x_next = ca.mtimes(A, x) + ca.mtimes(B, u_in)
-        parts = [x_next]
-        if d:
-            parts.append(ca.vec(ca.horzcat(u, reg[:, : d - 1])) if d > 1 else u)
-        if self.kind != "open":
-            parts.append(c_next)
-        step = ca.Function("oe_step", [s, w, ca.vec(A), ca.vec(B), ca.vec(C), ca.vec(D)],
-                           [ca.vertcat(*parts) if parts else s, y])
-        self.step = step
-
-    @cached_property
-    def run(self) -> ca.Function:
-        """The step accumulated over the N samples, for symbolic use (the fit's graph, x0's least squares): built on
-        first use, since its construction grows with N (about 5 s at 10⁶) and numeric simulation does not need it."""
-        return self.step.mapaccum("oe_sim", self.N)
-
-    def _control(self, c, w, y, D):
-        """u(k), the controller's next memory and y(k); with D given, y = y_free + D u is solved with u (d = 0)."""
-        if self.kind == "rs":
-            R, S, T = self.R, self.S, self.T
-            nR, nS = R.size - 1, S.size - 1
-            yh, uh, rh = c[:nR], c[nR : nR + nS], c[nR + nS :]
-            rest = (T[0] * w[0] + sum(T[i] * rh[i - 1] for i in range(1, T.size))
-                    - sum(R[i] * yh[i - 1] for i in range(1, R.size)) - sum(S[i] * uh[i - 1] for i in range(1, S.size)))
-            if D is None:
-                u = (rest - R[0] * y[0]) / S[0]
-                y_out = y
-            else:
-                u = (rest - R[0] * y[0]) / (S[0] + R[0] * D[0, 0])
-                y_out = y + D * u
-            shift = lambda h, v: ca.vertcat(v, h[:-1]) if h.numel() else h  # noqa: E731
-            return ca.vertcat(u), ca.vertcat(shift(yh, y_out[0]), shift(uh, u), shift(rh, w[0])), y_out
-        Ac, Bc, Cc, Dc = (ca.DM(v) for v in self.controller)
-        nc = c.numel()
-        xc_term = ca.mtimes(Cc, c) if nc else ca.DM.zeros(self.m, 1)
-        if D is None:
-            e = (w - y) if self.excitation == "reference" else -y
-            u = xc_term + ca.mtimes(Dc, e) + (w if self.excitation == "input" else 0)
-            return u, ((ca.mtimes(Ac, c) + ca.mtimes(Bc, e)) if nc else c), y
-        # (I + Dc D) u = Cc xc + Dc (r − y_free) [reference]  or  Cc xc − Dc y_free + r [input]
-        rhs = xc_term + (ca.mtimes(Dc, w - y) if self.excitation == "reference" else -ca.mtimes(Dc, y) + w)
-        u = ca.solve(ca.DM.eye(self.m) + ca.mtimes(Dc, D), rhs)
-        y_out = y + ca.mtimes(D, u)
-        e = (w - y_out) if self.excitation == "reference" else -y_out
-        return u, ((ca.mtimes(Ac, c) + ca.mtimes(Bc, e)) if nc else c), y_out
-
-    def matrices(self, theta):
-        """A0, B0, C0, D0 at θ (symbolic or numeric), vectorised, the fixed parameters at their values."""
-        model = self.model
-        p = ca.MX(model.parameters.values()) if isinstance(theta, ca.MX) else ca.DM(model.parameters.values())
-        for k, i in enumerate(model.parameters.free_index):
-            p[int(i)] = theta[k]
-        return [ca.vec(v) for v in model._f_matrices(p)]
-
-    def simulate(self, theta, w, x0=None):
-        """ŷ (p × N) at θ from the excitation w (rows × N), plant initial state x0 (zero by default)."""
-        s0 = ca.DM.zeros(self.size, 1) if x0 is None else ca.vertcat(x0, ca.DM.zeros(self.size - self.n, 1))
-        return self.run(s0, w, *self.matrices(theta))[1]
-
-    def simulate_numeric(self, theta: ArrayLike, w: ArrayLike, x0: ArrayLike | None = None) -> np.ndarray:
-        """ŷ as a numpy array.
-
-        Parameters
-        ----------
-        theta : array_like
-            θ.
-        w : array_like
-            Excitation, rows × N.
-        x0 : array_like, optional
-            Plant initial state.
-
-        Returns
-        -------
-        numpy.ndarray
-            p × N.
-        """
-        w = np.atleast_2d(np.asarray(w, float))
-        if w.shape[1] != self.N:
-            raise InputError(f"the excitation has {w.shape[1]} samples, the simulator {self.N}")
-        mats = [np.array(v).ravel() for v in self.matrices(np.asarray(theta, float))]
-        state = np.zeros(self.size)
-        if x0 is not None:
-            state[: self.n] = np.asarray(x0, float)
-        y = np.empty((self.p, self.N))
-        for begin in range(0, self.N, SIMULATION_CHUNK):  # compiled chunks: the graph's own VM is ~50× slower
-            end = min(begin + SIMULATION_CHUNK, self.N)
-            last, out = self._runners(end - begin)(state, w[:, begin:end], *mats)
-            state, y[:, begin:end] = np.array(last).ravel(), np.array(out)
-        return y
-
-    @cached_property
-    def _runners(self) -> ChunkRunners:
-        return ChunkRunners(compiled(self.step, optimize="-O3"), self.step, SIMULATION_CHUNK)
-
-    def initial_state(self, theta: ArrayLike, w: ArrayLike, y: ArrayLike) -> np.ndarray:
-        """x0 by least squares: ŷ is affine in x0, ŷ = ŷ(x0 = 0) + O x0.
-
-        Parameters
-        ----------
-        theta : array_like
-            θ.
-        w, y : array_like
-            Excitation and measured outputs.
-
-        Returns
-        -------
-        numpy.ndarray
-            x0 (n).
-        """
-        x0 = ca.MX.sym("x0", self.n)
-        Y = ca.vec(self.simulate(ca.DM(np.asarray(theta, float)), ca.DM(np.atleast_2d(w)), x0))
-        f = ca.Function("obs", [x0], [Y, ca.jacobian(Y, x0)])
-        base, O = (np.array(v) for v in f(np.zeros(self.n)))
-        target = np.asarray(y, float).reshape(-1, order="F") - base.ravel()
-        return np.linalg.lstsq(O, target, rcond=None)[0]
-
-
-@dataclass(repr=False)
-class OEResult(Result):
-    """The outcome of an output-error fit (one-line ``repr``; ``str`` the fit's numbers).
-
-    Attributes
-    ----------
-    theta : numpy.ndarray
-        θ̂.
-    theta_std : numpy.ndarray
-        Standard errors, √diag(σ̂²(JᵀWJ)⁻¹) (NaN where JᵀWJ is singular).
-    correlation : numpy.ndarray
-        Correlation matrix of θ̂.
-    x0 : numpy.ndarray or None
-        The estimated initial state.
-    cost : float
-        ½ Σ w e² / N at θ̂.
-    rms : list of float
-        rms error per output on the training data.
-    fit_percent : list of float
-        NRMSE fit per output on the training data.
-    y_hat : numpy.ndarray
-        ŷ on the training data, p × N.
-    starts : list of dict
-        Per start: θ(0), the final cost, IPOPT's status and iterations.
-    status : str
-        "converged" when IPOPT converged and JᵀWJ is non-singular, else "not converged: …".
-    solver_status : str
-        IPOPT's return status of the best start.
-    iterations : int
-        IPOPT's iterations of the best start.
-    seconds : float
-        Wall time of all starts.
-    warnings : list of str
-        Notes (parameters on a bound, poorly determined directions).
-    """
-
-    theta: np.ndarray
-    theta_std: np.ndarray
-    correlation: np.ndarray
-    x0: np.ndarray | None
-    cost: float
-    rms: list
-    fit_percent: list
-    y_hat: np.ndarray
-    starts: list
-    status: str
-    solver_status: str
-    iterations: int
-    seconds: float
-    warnings: list = field(default_factory=list)
-
-    @property
-    def converged(self) -> bool:
-        """IPOPT converged and θ̂ is determined."""
-        return self.status == "converged"
-
-    @property
-    def covariance(self) -> np.ndarray | None:
-        """θ̂'s covariance, the correlation scaled by the standard errors (None where one is undetermined)."""
-        std = np.asarray(self.theta_std, float)
-        return np.asarray(self.correlation, float) * np.outer(std, std) if np.all(np.isfinite(std)) else None
-
-    def summary(self) -> str:
-        """Parameters, training fit, IPOPT status and the verdict on one line.
-
-        Returns
-        -------
-        str
-        """
-        fits = ", ".join(f"{v:.1f} %" for v in self.fit_percent)
-        return f"{self.theta.size} parameters, training fit {fits}, IPOPT {self.solver_status}, {self.status}"
-
-    def text(self) -> str:
-        """The summary and θ̂ ± σ.
-
-        Returns
-        -------
-        str
-        """
-        return "\n".join([self.summary()] + [f"  θ{i + 1} = {v: .8g} ± {s:.3g}" for i, (v, s) in
-                                              enumerate(zip(self.theta, self.theta_std))])
 
 
 class OutputErrorFit:
@@ -354,7 +54,7 @@ class OutputErrorFit:
     w, y : array_like
         Excitation (the input u in open loop) rows × N, and measured outputs p × N.
     controller : None or tuple
-        See :class:`LoopSimulator`.
+        See :class:`~greybox.fitting.oe_simulator.LoopSimulator`.
     excitation : {"input", "reference"}
         Where w enters.
     estimate_x0 : bool
@@ -422,16 +122,12 @@ class OutputErrorFit:
         lam_f, lam_g, P = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0), ca.MX.sym("p", 0)
         hess = ca.Function("nlp_hess_l", [X, P, lam_f, lam_g], [ca.triu(lam_f * ca.mtimes(J.T, J))],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-        self.interrupt = deferred_interrupt()
         self.on_iteration = None  # set per solve for progress reports
-        self._stop = stop_callback(nx, 0, 0, self.interrupt, self._iteration)  # kept: IPOPT calls it by reference
         # the bounds are physical and usually inactive: start the barrier small and keep the start where it is
-        opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
-                "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": self.max_iter, "hess_lag": hess,
+        opts = {"ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": self.max_iter, "hess_lag": hess,
                 "calc_lam_p": False, "ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8,
-                "show_eval_warnings": False,
-                "iteration_callback": self._stop}
-        self.solver = ca.nlpsol("oe_fit", "ipopt", {"x": X, "f": f}, opts)
+                "show_eval_warnings": False}
+        self.solver = IpoptSolver("oe_fit", {"x": X, "f": f}, opts, on_iteration=self._iteration)
         lower, upper = model.parameters.bounds()
         inf = np.full(n if self.estimate_x0 else 0, np.inf)
         self.lbx = np.concatenate([lower / self.scale, -inf])
@@ -460,18 +156,12 @@ class OutputErrorFit:
                                 np.zeros(self.model.n_states) if self.estimate_x0 and x0 is None else
                                 (np.asarray(x0, float) if self.estimate_x0 else np.zeros(0))])
         start[: self.model.d0] = np.clip(start[: self.model.d0], self.lbx[: self.model.d0], self.ubx[: self.model.d0])
-        self.interrupt.requested = False
-        with self.interrupt:
-            sol = self.solver(x0=start, lbx=self.lbx, ubx=self.ubx)
-        stats = self.solver.stats()
+        sol, run = self.solver.solve(x0=start, lbx=self.lbx, ubx=self.ubx)
         x, cost = np.array(sol["x"]).ravel(), float(sol["f"])
         begin = self._cost(start)
         if not (cost <= begin):  # IPOPT can end above its start (restoration, iteration limit): keep the start
             x, cost = start, begin
-        return {"x": x, "cost": cost, "status": stats.get("return_status", "?"),
-                "iterations": int(stats.get("iter_count", 0)),
-                "success": bool(stats.get("success")) or stats.get("return_status") in
-                ("Solve_Succeeded", "Solved_To_Acceptable_Level")}
+        return {"x": x, "cost": cost, "status": run.status, "iterations": run.iterations, "success": run.success}
 
     def _cost(self, x: np.ndarray) -> float:
         with np.errstate(all="ignore"):
@@ -645,272 +335,3 @@ def _result(problem: OutputErrorFit, best: dict, runs: list, seconds: float) -> 
                     rms=np.sqrt(np.mean((problem.y - y_hat) ** 2, axis=1)).tolist(),
                     fit_percent=fit_percent(problem.y, y_hat), y_hat=y_hat, starts=runs, status=status,
                     solver_status=best["status"], iterations=best["iterations"], seconds=seconds, warnings=warnings)
-
-
-def validate_simulation(model: ParametricStateSpace, theta: ArrayLike, w: ArrayLike, y: ArrayLike, *,
-                        controller: tuple | None = None, excitation: str = "input", estimate_x0: bool = False,
-                        source: str = "<validation>") -> dict:
-    """Validation by simulation from the excitation alone: NRMSE fit per output, x0 by least squares on these data
-    when ``estimate_x0`` (zero otherwise), the residual autocorrelation with its 2.17/√N bound.
-
-    Parameters
-    ----------
-    model : ParametricStateSpace
-        The model.
-    theta : array_like
-        θ̂.
-    w, y : array_like
-        Excitation (rows × N) and outputs (p × N) of the validation data.
-    controller : None or tuple
-        The loop (see :class:`LoopSimulator`).
-    excitation : {"input", "reference"}
-        Where w enters.
-    estimate_x0 : bool
-        Estimate x0 on these data.
-    source : str
-        Where the data came from.
-
-    Returns
-    -------
-    dict
-        ``data``, ``samples``, ``fit_percent``, ``rms``, ``x0``, ``residual_autocorrelation`` (lags 1…20 per output,
-        ``bound``) and, for the plot, ``y`` and ``y_hat`` (not JSON: :func:`json_validation` drops them).
-    """
-    w, y = np.atleast_2d(np.asarray(w, float)), np.atleast_2d(np.asarray(y, float))
-    sim = LoopSimulator(model, controller, excitation, y.shape[1])
-    theta = np.asarray(theta, float)
-    x0 = sim.initial_state(theta, w, y) if estimate_x0 else None
-    y_hat = sim.simulate_numeric(theta, w, x0)
-    e = y - y_hat
-    lags = min(20, y.shape[1] - 1)
-    acf = []
-    for row in e:
-        c = row - row.mean()
-        denom = float(c @ c) or 1.0
-        acf.append([float(c[i:] @ c[:-i] / denom) for i in range(1, lags + 1)])
-    return {"data": source, "samples": int(y.shape[1]), "fit_percent": fit_percent(y, y_hat),
-            "rms": np.sqrt(np.mean(e**2, axis=1)).tolist(), "x0": None if x0 is None else x0.tolist(),
-            "residual_autocorrelation": {"lags": list(range(1, lags + 1)), "values": acf,
-                                         "bound": 2.17 / math.sqrt(y.shape[1])},
-            "y": y, "y_hat": y_hat}
-
-
-def json_validation(validation: dict | None) -> dict | None:
-    """The validation dict without its signal arrays.
-
-    Parameters
-    ----------
-    validation : dict or None
-        From :func:`validate_simulation`.
-
-    Returns
-    -------
-    dict or None
-    """
-    return None if validation is None else {k: v for k, v in validation.items() if k not in ("y", "y_hat")}
-
-
-_BESIDE = {"fontsize": "small", "loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0}  # off the traces
-
-
-def compare_figure(validation: dict, title: str = "", ax: object = None):
-    """The ``compare`` analogue: measured against simulated per output (fit % in the legend, beside the axes: the
-    traces fill them), and the residual autocorrelation with its bound.
-
-    Parameters
-    ----------
-    validation : dict
-        From :func:`validate_simulation`.
-    title : str
-        The figure's title.
-    ax : sequence of p + 1 matplotlib Axes, optional
-        Where to draw; a new figure when None.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    from greybox.results import figure_axes
-
-    y, y_hat = validation["y"], validation["y_hat"]
-    p = y.shape[0]
-    new = ax is None
-    fig, axes = figure_axes(ax, size=(11.5, 2.4 * (p + 1)), nrows=p + 1, squeeze=False)
-    axes = np.ravel(axes)
-    for i in range(p):
-        ax = axes[i]
-        ax.plot(y[i], lw=0.8, color="0.3", label=f"measured y{i + 1 if p > 1 else ''}")
-        ax.plot(y_hat[i], lw=0.8, color="C1", label=f"simulated: fit {validation['fit_percent'][i]:.1f} %")
-        ax.legend(**_BESIDE)
-        ax.grid(alpha=0.3)
-        ax.set_ylabel(f"y{i + 1}" if p > 1 else "y")
-    axes[p - 1].set_xlabel(f"sample ({validation['data']})")
-    acf = validation["residual_autocorrelation"]
-    ax = axes[p]
-    for i, values in enumerate(acf["values"]):
-        ax.stem(np.array(acf["lags"]) + 0.15 * i, values, linefmt=f"C{i}-", markerfmt=f"C{i}o", basefmt=" ",
-                label=f"residual {i + 1}")
-    ax.axhline(acf["bound"], color="k", ls="--", lw=0.8)
-    ax.axhline(-acf["bound"], color="k", ls="--", lw=0.8, label="±2.17/√N")
-    ax.set_xlabel("lag")
-    ax.set_ylabel("autocorrelation")
-    ax.legend(**_BESIDE)
-    ax.grid(alpha=0.3)
-    if title:
-        axes[0].set_title(title, fontsize="small")
-    if new:
-        fig.tight_layout()
-    return fig
-
-
-@dataclass(repr=False)
-class OEReport(Result):
-    """An output-error fit with its validation: a one-line ``repr``, ``str`` = :meth:`text`, ``theta`` as
-    :class:`~greybox.results.Estimate` values, ``to_dict()`` (the JSON of ``greybox identify --algorithm oe``) and
-    ``plot()``.
-
-    Attributes
-    ----------
-    model, data : str
-        Sources.
-    names : tuple of str
-        The free parameters.
-    result : OEResult
-        The fit.
-    loop : str
-        "open loop" or a description of the controller.
-    validation : dict or None
-        From :func:`validate_simulation` (the training data's own when no validation data were given).
-    """
-
-    model: str
-    data: str
-    names: tuple
-    result: OEResult
-    loop: str
-    validation: dict | None = None
-
-    @property
-    def status(self) -> str:
-        """The fit's status."""
-        return self.result.status
-
-    @property
-    def converged(self) -> bool:
-        """IPOPT converged and θ̂ is determined."""
-        return self.result.converged
-
-    @property
-    def covariance(self) -> np.ndarray | None:
-        """θ̂'s covariance (:attr:`OEResult.covariance`)."""
-        return self.result.covariance
-
-    @property
-    def theta(self) -> dict:
-        """θ̂ by parameter name, each an :class:`~greybox.results.Estimate` with its standard error."""
-        return {n: Estimate(float(v), float(s)) for n, v, s in zip(self.names, self.result.theta, self.result.theta_std)}
-
-    def summary(self) -> str:
-        """Loop, fits and status on one line.
-
-        Returns
-        -------
-        str
-        """
-        r = self.result
-        theta = ", ".join(f"{n}={float(v):.4g}" for n, v in list(zip(self.names, r.theta))[:5])
-        fits = ", ".join(f"{v:.1f} %" for v in (self.validation or {}).get("fit_percent", r.fit_percent))
-        return f"oe, {self.loop}, θ̂ = [{theta}{', …' if len(self.names) > 5 else ''}], fit {fits}, {self.status}"
-
-    def to_dict(self) -> dict:
-        """model, data, algorithm, loop, theta, theta_std, correlation, x0, fit_percent (training), validation,
-        starts, solver_status, iterations, seconds, status, warnings (undetermined standard errors are null)."""
-        r = self.result
-        names = list(self.names)
-        finite = lambda v: float(v) if math.isfinite(v) else None  # noqa: E731 - undetermined: null in the JSON
-        return {"model": self.model, "data": self.data, "algorithm": "oe", "loop": self.loop,
-                "samples": int(r.y_hat.shape[1]), "theta": dict(zip(names, map(float, r.theta))),
-                "theta_std": dict(zip(names, map(finite, r.theta_std))),
-                "correlation": {"names": names, "matrix": [[finite(v) for v in row] for row in np.asarray(r.correlation)]},
-                "x0": None if r.x0 is None else r.x0.tolist(), "cost": r.cost, "rms": r.rms,
-                "fit_percent": r.fit_percent, "validation": json_validation(self.validation), "starts": r.starts,
-                "solver_status": r.solver_status, "iterations": r.iterations, "seconds": r.seconds,
-                "status": r.status, "warnings": r.warnings}
-
-    def text(self) -> str:
-        """θ̂ ± σ, the fits, the status."""
-        r = self.result
-        fits = ", ".join(f"{v:.1f} %" for v in r.fit_percent)
-        lines = [f"{self.data}: output-error fit ({self.loop}), {len(r.starts)} start(s), IPOPT {r.solver_status} "
-                 f"in {r.iterations} iterations, {r.seconds:.2f} s; status {r.status}",
-                 f"  training fit {fits}"]
-        if self.validation is not None:
-            v = self.validation
-            lines.append(f"  validation fit ({v['data']}, {v['samples']} samples): "
-                         + ", ".join(f"{x:.1f} %" for x in v["fit_percent"]))
-        lines += [f"  {name:<16} = {value: .8g} ± {std:.3g}" for name, value, std in zip(self.names, r.theta,
-                                                                                       r.theta_std)]
-        return "\n".join(lines)
-
-    def plot(self, ax: object = None) -> object:
-        """The compare figure of the validation (or training) data.
-
-        Parameters
-        ----------
-        ax : sequence of p + 1 matplotlib Axes, optional
-            Where to draw; a new figure when None.
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
-        return compare_figure(self.validation, f"output-error fit — {self.status}", ax)
-
-
-def split_record(w: ArrayLike, y: ArrayLike, *, fraction: float | None = None, validation: tuple | None = None,
-                 remove_means: bool = False) -> tuple:
-    """Training and validation records: the last ``fraction`` held out, or a separate validation record; with
-    ``remove_means`` the training means of w and y are subtracted from both.
-
-    Parameters
-    ----------
-    w, y : array_like
-        Excitation (rows × N) and outputs (p × N).
-    fraction : float, optional
-        The held-out part: a fraction in (0, 1), or a whole number ≥ 1 of samples.
-    validation : tuple (w2, y2), optional
-        A separate validation record.
-    remove_means : bool
-        Subtract the training means.
-
-    Returns
-    -------
-    (w_train, y_train, w_val, y_val) : tuple of numpy.ndarray (the last two None without validation data)
-
-    Raises
-    ------
-    InputError
-        When the fraction is out of range or leaves fewer than 10 samples on a side.
-    """
-    w, y = np.atleast_2d(np.asarray(w, float)), np.atleast_2d(np.asarray(y, float))
-    wv = yv = None
-    if fraction is not None:
-        whole = isinstance(fraction, (int, float)) and fraction >= 1 and float(fraction).is_integer()
-        if not (isinstance(fraction, (int, float)) and (0 < fraction < 1 or whole)):
-            raise InputError(f"validate must be a fraction in (0, 1) or a whole number of samples, got {fraction!r}")
-        cut = w.shape[1] - int(fraction) if whole else int(round(w.shape[1] * (1 - fraction)))
-        if cut < 10 or w.shape[1] - cut < 10:
-            raise InputError(f"validate fraction {fraction} leaves {cut} training and {w.shape[1] - cut} validation "
-                             "samples; at least 10 each are needed")
-        w, y, wv, yv = w[:, :cut], y[:, :cut], w[:, cut:], y[:, cut:]
-    elif validation is not None:
-        wv, yv = (np.atleast_2d(np.asarray(v, float)) for v in validation)
-        if wv.shape[0] != w.shape[0] or yv.shape[0] != y.shape[0]:
-            raise InputError(f"the validation record has {wv.shape[0]} excitation and {yv.shape[0]} output rows, the "
-                             f"training record {w.shape[0]} and {y.shape[0]}")
-    if remove_means:
-        mw, my = w.mean(axis=1, keepdims=True), y.mean(axis=1, keepdims=True)
-        w, y = w - mw, y - my
-        if wv is not None:
-            wv, yv = wv - mw, yv - my
-    return w, y, wv, yv

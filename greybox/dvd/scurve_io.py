@@ -44,6 +44,8 @@ def unit_label(unit: str) -> str:
     str
     """
     return "µm" if unit in ("um", "μm") else unit
+
+
 MIN_POINTS = 20
 MIN_SPAN = 0.1e-6  # the plausible Δz span of a focus sweep, metres: 0.1 µm …
 MAX_SPAN = 10e-3  # … 10 mm
@@ -223,15 +225,6 @@ class SCurveData:
     def unit_label(self) -> str:
         """The Δz unit as printed on axes and in reports (µm for um)."""
         return unit_label(self.unit)
-
-    def dz_in_unit(self) -> np.ndarray:
-        """Δz in the file's unit.
-
-        Returns
-        -------
-        numpy.ndarray
-        """
-        return self.dz / self.scale
 
 
 def _vector(source: str, what: str, values: object, size: int | None = None) -> np.ndarray:

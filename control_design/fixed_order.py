@@ -33,8 +33,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from greybox.control_design.design import verification_grid
 from greybox.control_design.sensitivity import Loop, margins
+from greybox.control_design.verification import verification_grid
 from greybox.errors import ComputationError, InputError
 from greybox.ipopt import IpoptSolver
 from greybox.polynomials import freq_response

@@ -36,9 +36,9 @@ from greybox.errors import ComputationError, InputError
 from greybox.results import Result
 from greybox.rs import closed_loop_polynomial
 
-from .design import verification_grid
 from .reduction import divide_exact
 from .spec import DesignSpec
+from .verification import verification_grid
 from .youla import CentralSolution, _Family, _solve_families
 
 __all__ = ["BoundRow", "PlantBound", "LTIBound", "margin_disc", "central_from_controller", "plant_bound",

@@ -49,9 +49,9 @@ from greybox.polynomials import freq_response, poly_mul
 from greybox.results import Result, figure_axes
 from greybox.rs import delayed
 
-from .design import PlantCheck, check_plant, verification_grid
 from .reduction import divide_exact
 from .spec import DesignSpec
+from .verification import PlantCheck, check_plant, verification_grid
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure

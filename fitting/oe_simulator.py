@@ -14,13 +14,11 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from greybox.compiled import compiled
+from greybox.compiled import ChunkRunners, compiled
 from greybox.errors import InputError
 from greybox.limits import MAX_RECORD, check_cap
 from greybox.polynomials import as_poly
 from greybox.statespace import ParametricStateSpace
-
-from .paa import ChunkRunners
 
 __all__ = ["LoopSimulator", "SIMULATION_CHUNK"]
 

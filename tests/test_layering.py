@@ -142,7 +142,7 @@ def test_cli_modules_are_short():
 
 
 # Import cycles left for another pass, each named: a new cycle fails, and so does one of these once it is gone.
-KNOWN_CYCLES = {("greybox.control_design.design", "greybox.control_design.order_design")}  # design's lazy import
+KNOWN_CYCLES: set = set()  # none: design ↔ order_design was broken by control_design.verification
 
 
 def import_cycles(files, root: Path = ROOT) -> set[tuple[str, ...]]:

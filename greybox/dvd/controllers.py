@@ -36,10 +36,10 @@ import numpy as np
 import scipy.signal as sig
 from numpy.typing import ArrayLike
 
-from greybox.control_design.design import verification_grid
 from greybox.control_design.reduction import reduce_controller
 from greybox.control_design.sensitivity import Loop, Margins, margins, modulus_margins
 from greybox.control_design.templates import Template, modulus_template
+from greybox.control_design.verification import verification_grid
 from greybox.control_design.youla import CentralSolution, youla_shape
 from greybox.errors import ComputationError, InputError
 from greybox.limits import MAX_ITERATIONS

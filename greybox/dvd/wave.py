@@ -228,8 +228,10 @@ def pupil_nodes(optics: WaveOptics, dz_max_um: float) -> int:
     """Quadrature nodes per pupil variable that resolve the pupil phase up to |Δz| = ``dz_max_um``: the phase range
     Φ across the pupil (the defocus at the rim, the servo lens' astigmatic term, the Zernike terms' peaks) in
     radians, n = 1.25 Φ + 24 (at least 48; truncated: Gauss–Legendre, converged to 1e-9 of the peak at the default
-    optics and |Δz| ≤ 15 µm, where Φ ≈ 78 rad and n = 96 — measured), doubled for an untruncated Gaussian (trapezoid
-    rule on three radii). ``optics.pupil_samples`` when it is set.
+    optics and |Δz| ≤ 15 µm with 96 nodes — measured — where Φ ≈ 78 rad gives n = 122), tripled for an untruncated
+    Gaussian (trapezoid
+    rule on three radii); and at least enough for the detector's extent not to alias (the spacing of the nodes in q
+    below λ over the detector's width, with 10 % to spare). ``optics.pupil_samples`` when it is set.
 
     Parameters
     ----------
@@ -251,8 +253,14 @@ def pupil_nodes(optics: WaveOptics, dz_max_um: float) -> int:
     servo = math.pi / lam * a * a * max(abs(Ax / Bx), abs(Ay / By))
     aberration = 2 * math.pi * sum(abs(c) * 3.0 for c in optics.zernike.values())  # |Z| ≤ √8 on the pupil
     n = max(48, math.ceil(1.25 * (defocus + servo + aberration) + 24))
-    if not optics.truncate and math.isfinite(optics.fill):
-        n = max(2 * n, math.ceil(100 * optics.fill))
+    truncated = optics.truncate or not math.isfinite(optics.fill)
+    if not truncated:
+        n = max(3 * n, math.ceil(100 * optics.fill))
+    # the field of view: a node spacing dq images the detector's extent without aliasing when λ/dq exceeds it
+    R = a if truncated else 3 * optics.fill * a
+    q_span = 2 * R * math.hypot(1 / Bx, 1 / By) / math.sqrt(2)
+    reach = 2 * (optics.detector_half_um + max(map(abs, optics.spot_offset_um))) * 1e-6
+    n = max(n, math.ceil((math.pi / 2 if truncated else 1.1) * q_span * reach / lam))
     return min(n, 1024)
 
 

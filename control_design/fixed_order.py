@@ -44,7 +44,7 @@ from greybox.rs import closed_loop_polynomial, delayed
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-__all__ = ["FixedOrderResult", "fixed_order_design", "tustin_lead_lag"]
+__all__ = ["FixedOrderResult", "fixed_order_check", "fixed_order_design", "tustin_lead_lag"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -195,6 +195,76 @@ def _tau_db(plant, R, S, omega_h, reference):
     return float(20 * np.log10(np.max(a_s / p / reference)))
 
 
+def _margin_arrays(n, gain_margin_min_db, phase_margin_min_deg, delay_margin_min_s):
+    """The required gain, phase and delay margins as one array each (zeros when not given), checked."""
+    gm = np.zeros(n) if gain_margin_min_db is None else np.asarray(gain_margin_min_db, float).ravel()
+    pm = np.zeros(n) if phase_margin_min_deg is None else np.asarray(phase_margin_min_deg, float).ravel()
+    dl = np.zeros(n) if delay_margin_min_s is None else np.asarray(delay_margin_min_s, float).ravel()
+    if (gm.size != n or pm.size != n or dl.size != n or np.any(gm < 0) or np.any((pm < 0) | (pm >= 90))
+            or np.any(dl < 0) or not all(np.all(np.isfinite(v)) for v in (gm, pm, dl))):
+        raise InputError(f"gain_margin_min_db, phase_margin_min_deg and delay_margin_min_s need one finite value per "
+                         f"plant ({n}), non-negative, phase margins below 90°")
+    return gm, pm, dl
+
+
+def _check_omega(check_hz, Ts):
+    """The final check's grid in rad/sample (20 000 log-spaced points from 1 Hz to Nyquist by default)."""
+    check = np.asarray(check_hz, float) if check_hz is not None else np.logspace(0, math.log10(0.4999 / Ts), 20000)
+    return 2 * math.pi * check * Ts
+
+
+def fixed_order_check(plants: Sequence[tuple], R: ArrayLike, S: ArrayLike, *, Ts: float,
+                      modulus_min: Sequence[float], sup_max: float, check_hz: ArrayLike | None = None,
+                      gain_margin_min_db: Sequence[float] | None = None,
+                      phase_margin_min_deg: Sequence[float] | None = None,
+                      delay_margin_min_s: Sequence[float] | None = None) -> str | None:
+    """The final check of :func:`fixed_order_design` for a given controller: closed-loop roots of every plant, the
+    modulus margins and the |S_up| bound on the check grid, the gain, phase and delay margins.
+
+    Parameters
+    ----------
+    plants : sequence of (A, B, d)
+        The nominal plant first.
+    R, S : array_like
+        The controller.
+    Ts, modulus_min, sup_max, check_hz, gain_margin_min_db, phase_margin_min_deg, delay_margin_min_s
+        As :func:`fixed_order_design`.
+
+    Returns
+    -------
+    str or None
+        Why the controller fails (the first failing check), None when it meets every one: the design's ``feasible``.
+    """
+    gm, pm, dl = _margin_arrays(len(plants), gain_margin_min_db, phase_margin_min_deg, delay_margin_min_s)
+    return _violation(plants, np.asarray(R, float), np.asarray(S, float), Ts, modulus_min, sup_max,
+                      _check_omega(check_hz, Ts), gm, pm, dl)
+
+
+def _violation(plants, R, S, Ts, modulus_min, sup_max, w_check, gm, pm, dl) -> str | None:
+    """Why (R, S) fails the final check of :func:`fixed_order_design`, or None."""
+    for i, (A, B, d) in enumerate(plants):
+        if not np.all(np.abs(np.roots(closed_loop_polynomial(A, B, d, R, S))) < 1):
+            return f"unstable on plant {i}"
+    levels = _levels(plants, R, S, w_check)
+    for i, ((a_s, _, p), dm) in enumerate(zip(levels, modulus_min)):
+        m = float(np.min(p / np.maximum(a_s, 1e-300)))
+        if m < dm * (1 - 1e-9):  # rounding: the bound may be the start's own value, computed another way
+            return f"modulus margin {m:.4f} < {dm:g} on plant {i} between grid points"
+    sup = float(np.max(levels[0][1] / levels[0][2]))
+    if sup > sup_max * (1 + 1e-9):
+        return f"|S_up| {20 * math.log10(sup):.2f} dB above its bound"
+    for i, (A, B, d) in enumerate(plants):
+        if gm[i] > 0 or pm[i] > 0 or dl[i] > 0:
+            m = margins(Loop(A, B, d, R, S, Ts), verification_grid())
+            if m.delay_s < dl[i] * (1 - 1e-9):
+                return f"delay margin {m.delay_s * 1e6:.3f} µs < {dl[i] * 1e6:g} µs on plant {i}"
+            if m.gain_db < gm[i] - 1e-9:
+                return f"gain margin {m.gain_db:.3f} dB < {gm[i]:g} dB on plant {i}"
+            if m.phase_deg < pm[i] - 1e-9:
+                return f"phase margin {m.phase_deg:.3f}° < {pm[i]:g}° on plant {i}"
+    return None
+
+
 def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[ca.SX, ca.SX]], x0: ArrayLike, *,
                        Ts: float, objective_hz: ArrayLike, reference_syp: ArrayLike, modulus_min: Sequence[float],
                        sup_max: float, grid_hz: ArrayLike,
@@ -255,14 +325,7 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
         When the family does not give R and S.
     """
     t0 = time.perf_counter()
-    gm = np.zeros(len(plants)) if gain_margin_min_db is None else np.asarray(gain_margin_min_db, float).ravel()
-    pm = np.zeros(len(plants)) if phase_margin_min_deg is None else np.asarray(phase_margin_min_deg, float).ravel()
-    dl = np.zeros(len(plants)) if delay_margin_min_s is None else np.asarray(delay_margin_min_s, float).ravel()
-    if (gm.size != len(plants) or pm.size != len(plants) or dl.size != len(plants) or np.any(gm < 0)
-            or np.any((pm < 0) | (pm >= 90)) or np.any(dl < 0)
-            or not all(np.all(np.isfinite(v)) for v in (gm, pm, dl))):
-        raise InputError(f"gain_margin_min_db, phase_margin_min_deg and delay_margin_min_s need one finite value per "
-                         f"plant ({len(plants)}), non-negative, phase margins below 90°")
+    gm, pm, dl = _margin_arrays(len(plants), gain_margin_min_db, phase_margin_min_deg, delay_margin_min_s)
     x0 = np.asarray(x0, dtype=float).ravel()
     n = x0.size
     x = ca.SX.sym("x", n)
@@ -340,32 +403,11 @@ def fixed_order_design(plants: Sequence[tuple], family: Callable[[ca.SX], tuple[
         stats = solver.stats()
         return np.array(sol["x"]).ravel()[:n], str(stats.get("return_status")), int(stats.get("iter_count", 0))
 
-    check = np.asarray(check_hz, float) if check_hz is not None else np.logspace(0, math.log10(0.4999 / Ts), 20000)
-    w_check = 2 * math.pi * check * Ts
+    w_check = _check_omega(check_hz, Ts)
 
     def violation(R, S) -> str | None:
         """Why (R, S) fails the final check, or None."""
-        for i, (A, B, d) in enumerate(plants):
-            if not np.all(np.abs(np.roots(closed_loop_polynomial(A, B, d, R, S))) < 1):
-                return f"unstable on plant {i}"
-        levels = _levels(plants, R, S, w_check)
-        for i, ((a_s, _, p), dm) in enumerate(zip(levels, modulus_min)):
-            m = float(np.min(p / np.maximum(a_s, 1e-300)))
-            if m < dm * (1 - 1e-9):  # rounding: the bound may be the start's own value, computed another way
-                return f"modulus margin {m:.4f} < {dm:g} on plant {i} between grid points"
-        sup = float(np.max(levels[0][1] / levels[0][2]))
-        if sup > sup_max * (1 + 1e-9):
-            return f"|S_up| {20 * math.log10(sup):.2f} dB above its bound"
-        for i, (A, B, d) in enumerate(plants):
-            if gm[i] > 0 or pm[i] > 0 or dl[i] > 0:
-                m = margins(Loop(A, B, d, R, S, Ts), verification_grid())
-                if m.delay_s < dl[i] * (1 - 1e-9):
-                    return f"delay margin {m.delay_s * 1e6:.3f} µs < {dl[i] * 1e6:g} µs on plant {i}"
-                if m.gain_db < gm[i] - 1e-9:
-                    return f"gain margin {m.gain_db:.3f} dB < {gm[i]:g} dB on plant {i}"
-                if m.phase_deg < pm[i] - 1e-9:
-                    return f"phase margin {m.phase_deg:.3f}° < {pm[i]:g}° on plant {i}"
-        return None
+        return _violation(plants, R, S, Ts, modulus_min, sup_max, w_check, gm, pm, dl)
 
     def critical(R, S, only=None):
         """The crossings within 6 dB / 15° of each plant's required gain / phase margin, for (R, S)."""

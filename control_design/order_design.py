@@ -55,7 +55,7 @@ from .spec import DesignSpec
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-__all__ = ["OrderResult", "OrderCurve", "refine_order", "order_curve", "smallest_margin"]
+__all__ = ["OrderResult", "OrderCurve", "refine_order", "order_curve", "padded_controller", "smallest_margin"]
 
 _NUMERATOR = {"Syp": ("A", "S"), "Sup": ("A", "R"), "Syv": ("qB", "S"), "Syr": ("qB", "R")}
 
@@ -626,11 +626,56 @@ def reduced_starts(spec: DesignSpec, R: np.ndarray, S: np.ndarray, order: int) -
     return out
 
 
+def padded_controller(R: np.ndarray, S: np.ndarray, plants: Sequence[tuple], *, HR: np.ndarray, HS: np.ndarray,
+                      rng: np.random.Generator, size: float = 1e-5, tries: int = 8
+                      ) -> tuple[float, float | None, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A controller one order up that is the same controller: R, S times (1 + c q⁻¹) (a closed-loop pole at −c),
+    c drawn in ±[0.2, 0.6], and that padding with every coefficient of R' = R/H_R and of S'/s'_0 = S/(H_S s'_0) beyond
+    the first perturbed by ``size`` relative, halved until every plant's closed loop is stable.
+
+    Parameters
+    ----------
+    R, S : numpy.ndarray
+        The controller, fixed parts included, q⁰ term first.
+    plants : sequence of (A, B, d)
+        The plants whose closed loops must stay stable.
+    HR, HS : numpy.ndarray
+        The fixed parts (they divide R and S).
+    rng : numpy.random.Generator
+        The draws (c, then the perturbation's directions).
+    size : float
+        Relative perturbation.
+    tries : int
+        Halvings at most.
+
+    Returns
+    -------
+    (c, size, R_padded, S_padded, R_perturbed, S_perturbed)
+        ``size`` is the perturbation kept, None when none stabilised every plant (then the perturbed pair is the
+        padded one itself).
+    """
+    from greybox.polynomials import is_stable
+    from greybox.rs import closed_loop_polynomial
+
+    c = rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 0.6)
+    Rc, Sc = poly_mul(R, [1.0, c]), poly_mul(S, [1.0, c])
+    Rp = divide_exact(Rc, HR, name="R", factor="H_R")
+    Sp = divide_exact(Sc, HS, name="S", factor="H_S")
+    dR, dS = rng.standard_normal(Rp.size), rng.standard_normal(Sp.size - 1)
+    for _ in range(tries):
+        Rt = poly_mul(HR, Rp * (1 + size * dR))
+        St = poly_mul(HS, np.concatenate([Sp[:1], Sp[1:] * (1 + size * dS)]))
+        if all(is_stable(closed_loop_polynomial(A, B, d, Rt, St)) for A, B, d in plants):
+            return c, size, Rc, Sc, Rt, St
+        size /= 2
+    return c, None, Rc, Sc, Rc, Sc
+
+
 def padded_start(spec: DesignSpec, previous: OrderResult, *, seed: int = 0, size: float = 1e-5,
                  tries: int = 8) -> tuple[str, np.ndarray, np.ndarray]:
-    """The order-N optimum as a start for N + 1: R, S times (1 + c q⁻¹) (the same controller, a closed-loop pole at
-    −c), c drawn in ±[0.2, 0.6], then every coefficient perturbed by ``size`` relative, halved until every plant's
-    closed loop is stable.
+    """The order-N optimum as a start for N + 1 (:func:`padded_controller` on the spec's plants): R, S times
+    (1 + c q⁻¹) (the same controller, a closed-loop pole at −c), c drawn in ±[0.2, 0.6], then every coefficient
+    perturbed by ``size`` relative, halved until every plant's closed loop is stable.
 
     Parameters
     ----------
@@ -649,22 +694,12 @@ def padded_start(spec: DesignSpec, previous: OrderResult, *, seed: int = 0, size
     -------
     (name, R, S)
     """
-    from greybox.polynomials import is_stable
-    from greybox.rs import closed_loop_polynomial
-
-    rng = np.random.default_rng(seed + previous.order)
-    c = rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 0.6)
-    R, S = poly_mul(previous.R, [1.0, c]), poly_mul(previous.S, [1.0, c])
-    Rp = divide_exact(R, spec.HR, name="R", factor="H_R")
-    Sp = divide_exact(S, spec.HS, name="S", factor="H_S")
-    dR, dS = rng.standard_normal(Rp.size), rng.standard_normal(Sp.size - 1)
-    for _ in range(tries):
-        Rt = poly_mul(spec.HR, Rp * (1 + size * dR))
-        St = poly_mul(spec.HS, np.concatenate([Sp[:1], Sp[1:] * (1 + size * dS)]))
-        if all(is_stable(closed_loop_polynomial(p.A, p.B, p.delay, Rt, St)) for p in [spec.plant, *spec.checks]):
-            return (f"order {previous.order} optimum padded (c = {c:+.3f}, perturbed {size:.1e})", Rt, St)
-        size /= 2
-    return (f"order {previous.order} optimum padded (c = {c:+.3f})", R, S)
+    plants = [(p.A, p.B, p.delay) for p in [spec.plant, *spec.checks]]
+    c, kept, _, _, R, S = padded_controller(previous.R, previous.S, plants, HR=spec.HR, HS=spec.HS,
+                                            rng=np.random.default_rng(seed + previous.order), size=size, tries=tries)
+    if kept is None:
+        return (f"order {previous.order} optimum padded (c = {c:+.3f})", R, S)
+    return (f"order {previous.order} optimum padded (c = {c:+.3f}, perturbed {kept:.1e})", R, S)
 
 
 def pole_placement(spec: DesignSpec) -> tuple[np.ndarray, np.ndarray]:

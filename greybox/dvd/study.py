@@ -373,7 +373,7 @@ def _lead_lag_grid(plants, family, x_center, step, *, Ts, objective_hz, referenc
 def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, relative: dict, *, points: int = 3,
                f_rot_hz: Sequence[float] = (15.0, 33.0),
                modulus_min: float = 0.5, box_modulus_min: float = 0.29, starts: int = 4,
-               grid_step: float = 0.7) -> dict:
+               grid_step: float = 0.7, max_order: int = 8) -> dict:
     """K_act as the rule tunes it, K_act_best, K_RS3 and K_RS3 refined, under the same constraints.
 
     The objective is the worst |S_yp| ratio to K_act's over the disc's harmonics f_rot·1..4 (dB; the e_F PSD at a
@@ -401,6 +401,8 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     import math
 
     from greybox.control_design.fixed_order import fixed_order_design, tustin_lead_lag
+
+    from .order_fight import margins_entry, matched_order_curve
 
     A, B, d = loop.design_plant()
     Ts = loop.Ts
@@ -453,6 +455,10 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     x_best = np.concatenate([Rb / Sb[0], Sb[1:] / Sb[0]])
     tries = [fixed_order_design(plants, _rs3_family, x_start, **matched_kw) for x_start in (x_rs3, x_best)]
     matched = min(tries, key=lambda r: (not r.feasible, r.tau_db))
+    rel_best = 20 * np.log10(np.abs(Loop(A, B, d, best.R, best.S, Ts).response("Syp", w_h)) / ref)
+    curve = matched_order_curve(plants, matched_kw, matched, orders=range(3, max_order + 1), harmonics_hz=harmonics,
+                                reference_syp=ref, best_relative_db=rel_best,
+                                start_time_s=sum(r.time_s for r in tries))
     entries = [("K_act", K_act.R, K_act.S, "the rule (f_c, phase margin, PI zero at f_c/10)"),
                ("K_act_best", best.R, best.S, f"lead-lag optimised from the rule's tuning and the {len(runs) - 1} best "
                 f"feasible points of a 3⁵ grid ({best.status})"),
@@ -465,15 +471,9 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     for name, R, S, how in entries:
         rel = 20 * np.log10(np.abs(Loop(A, B, d, R, S, Ts).response("Syp", w_h)) / ref)
         rows = best_rows if name == "K_act_best" else [loop_margins(Ap, Bp, dp, R, S, Ts) for Ap, Bp, dp in plants]
-        fin = lambda v: v if math.isfinite(v) else None  # noqa: E731
-        controllers.append({
-            "name": name, "how": how, "R": R.tolist(), "S": S.tolist(),
-            "relative_db": [float(v) for v in rel], "worst_db": float(np.max(rel)),
-            "nominal": {"modulus": rows[0].modulus, "gain_db": fin(rows[0].gain_db), "phase_deg": fin(rows[0].phase_deg),
-                        "delay_s": fin(rows[0].delay_s)},
-            "worst": {"stable": all(m.stable for m in rows), "modulus": min(m.modulus for m in rows),
-                      "gain_db": fin(min(m.gain_db for m in rows)), "phase_deg": fin(min(m.phase_deg for m in rows)),
-                      "delay_s": fin(min(m.delay_s for m in rows))}})
+        controllers.append({"name": name, "how": how, "R": R.tolist(), "S": S.tolist(),
+                            "relative_db": [float(v) for v in rel], "worst_db": float(np.max(rel)),
+                            **margins_entry(rows)})
     return {"harmonics_hz": harmonics.tolist(), "constraints": {
                 "modulus_min": modulus_min, "box_modulus_min": box_modulus_min, "sup_max_db": 20 * math.log10(sup),
                 "plants": len(plants), "grid_points": int(grid.size), "check_points": int(check.size)},
@@ -488,8 +488,9 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
                            "starts": [{"from": name, "tau_db": r.tau_db, "feasible": r.feasible, "status": r.status}
                                       for name, r in zip(("K_RS3", "K_act_best"), tries)]},
             "time_s": {"K_act_best": sum(r.time_s for r in runs), "K_RS3_refined": refined.time_s,
-                       "K_RS3_refined_matched": sum(r.time_s for r in tries)},
-            "controllers": controllers}
+                       "K_RS3_refined_matched": sum(r.time_s for r in tries),
+                       "order_curve": sum(r["time_s"] for r in curve[1:])},
+            "controllers": controllers, "order_curve": curve}
 
 
 def fight_psd(loop: FocusLoop, fight: dict, discs: list[Disc], **psd) -> dict:

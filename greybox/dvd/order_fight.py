@@ -1,0 +1,233 @@
+"""The fair fight's matched refinement at every order: the order-versus-performance curve of the RS class.
+
+At order N the class is R = (1 + q⁻¹) R' with deg R' = N − 1 and S = (1 − q⁻¹) S' with S' monic of degree N − 1
+(:func:`rs_family`; N = 3 is K_RS3's class). Each order is solved by
+:func:`greybox.control_design.fixed_order.fixed_order_design` under the matched problem of
+:func:`greybox.dvd.study.fair_fight` (K_act_best's nominal and worst-case modulus, gain, phase and delay margins, the
+|S_up| bound, stability on every plant), started from the order-(N − 1) optimum padded as R·(1 + c q⁻¹),
+S·(1 + c q⁻¹) (the same controller, with a closed-loop pole at −c) and perturbed while every plant stays stable
+(:func:`greybox.control_design.order_design.padded_controller`). From order 4 on, S' is parameterised by its
+reflection coefficients (always stable, so a factor common to R and S is a stable closed-loop pole) and each solve
+is held in a box around its start (a trust region): both were needed, as measured (the docstring of
+:func:`matched_order_curve`). The unperturbed padding is a candidate as it is (checked by the same program's final
+check, :func:`~greybox.control_design.fixed_order.fixed_order_check`), so the curve never gets worse with the
+order. Each order is a local optimum of its class (stable S', near its start), not a bound on what the order can do.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from greybox.control_design.fixed_order import FixedOrderResult, fixed_order_check, fixed_order_design
+from greybox.control_design.order_design import padded_controller
+from greybox.control_design.reduction import divide_exact
+from greybox.control_design.sensitivity import Loop
+
+from .controllers import loop_margins
+
+__all__ = ["HR", "HS", "rs_family", "reflection_coefficients", "family_parameters", "margins_entry", "matched_order_curve"]
+
+HR = np.array([1.0, 1.0])  # the (1 + q⁻¹) of R: zero gain at Nyquist
+HS = np.array([1.0, -1.0])  # the integrator of S
+
+
+def rs_family(order: int, *, stable_s: bool = False) -> Callable:
+    """The order-N RS class as a :func:`~greybox.control_design.fixed_order.fixed_order_design` family.
+
+    Parameters
+    ----------
+    order : int
+        N ≥ 1: R = (1 + q⁻¹)(r'_0 + … + r'_{N−1} q⁻⁽ᴺ⁻¹⁾), S = (1 − q⁻¹)(1 + s'_1 q⁻¹ + … + s'_{N−1} q⁻⁽ᴺ⁻¹⁾).
+    stable_s : bool
+        False: x = (r'_0, …, r'_{N−1}, s'_1, …, s'_{N−1}), N = 3 being K_RS3's class. True: S' by its reflection
+        coefficients k_i = tanh z_i (Levinson's step-up recursion), x = (r'_0, …, r'_{N−1}, z_1, …, z_{N−1}): every
+        S' is stable, so a factor common to R and S (which the frequency-domain rows cannot see) is a stable
+        closed-loop pole. The coefficients allow an unstable near-cancelling pair, and IPOPT was measured to end
+        there from a padded start.
+
+    Returns
+    -------
+    callable
+        x (SX, 2N − 1) ↦ (R, S) as SX columns of N + 1 coefficients.
+    """
+    if int(order) != order or order < 1:
+        raise ValueError(f"order must be a positive integer, got {order!r}")
+    n = int(order)
+
+    def family(x):
+        import casadi as ca
+
+        r = [x[k] for k in range(n)]
+        if stable_s:
+            s = [1]
+            for k in range(n - 1):  # step-up: a ← [a, 0] + k_i [0, reversed(a)]
+                ki = ca.tanh(x[n + k])
+                s = [(s[j] if j < len(s) else 0) + ki * (s[len(s) - j] if j >= 1 else 0) for j in range(len(s) + 1)]
+        else:
+            s = [1] + [x[n + k] for k in range(n - 1)]
+        R = [(r[k] if k < n else 0) + (r[k - 1] if k >= 1 else 0) for k in range(n + 1)]
+        S = [(s[k] if k < n else 0) - (s[k - 1] if k >= 1 else 0) for k in range(n + 1)]
+        return ca.vertcat(*R), ca.vertcat(*S)
+
+    return family
+
+
+def reflection_coefficients(a: np.ndarray) -> np.ndarray:
+    """k_1, …, k_m of a monic polynomial 1 + a_1 q⁻¹ + … + a_m q⁻ᵐ (Levinson's step-down recursion; the inverse of
+    :func:`rs_family`'s step-up): all |k_i| < 1 exactly when every root lies inside the unit circle.
+
+    Raises
+    ------
+    ValueError
+        When a |k_i| ≥ 1 (a root on or outside the unit circle).
+    """
+    a = np.asarray(a, float) / a[0]
+    out = []
+    while a.size > 1:
+        k = a[-1]
+        if not abs(k) < 1:
+            raise ValueError(f"S' has a root on or outside the unit circle (reflection coefficient {k:.6g})")
+        out.append(k)
+        a = (a[:-1] - k * a[:0:-1]) / (1 - k * k)
+    return np.array(out[::-1])
+
+
+def family_parameters(R: np.ndarray, S: np.ndarray, *, stable_s: bool = False) -> np.ndarray:
+    """x of :func:`rs_family` for a controller with the fixed parts: R' = R/(1 + q⁻¹) and S' = S/(1 − q⁻¹), both
+    divided by s'_0 (the same controller with S' monic).
+
+    Parameters
+    ----------
+    R, S : numpy.ndarray
+        The controller, of equal degree N, q⁰ term first.
+    stable_s : bool
+        As :func:`rs_family` (S' must then be stable).
+
+    Returns
+    -------
+    numpy.ndarray
+        2N − 1 parameters.
+    """
+    Rp = divide_exact(np.asarray(R, float), HR, name="R", factor="1 + q⁻¹")
+    Sp = divide_exact(np.asarray(S, float), HS, name="S", factor="1 − q⁻¹")
+    tail = np.arctanh(reflection_coefficients(Sp)) if stable_s else Sp[1:] / Sp[0]
+    return np.concatenate([Rp / Sp[0], tail])
+
+
+def margins_entry(rows: Sequence) -> dict:
+    """Nominal margins (``rows[0]``) and the worst over every plant, JSON-ready (an infinite margin is None).
+
+    Parameters
+    ----------
+    rows : sequence of Margins
+        :func:`~greybox.dvd.controllers.loop_margins` of each plant, the nominal one first.
+
+    Returns
+    -------
+    dict
+        ``nominal`` and ``worst`` (modulus, gain_db, phase_deg, delay_s; ``worst`` also ``stable``).
+    """
+    fin = lambda v: v if math.isfinite(v) else None  # noqa: E731
+    return {"nominal": {"modulus": rows[0].modulus, "gain_db": fin(rows[0].gain_db), "phase_deg": fin(rows[0].phase_deg),
+                        "delay_s": fin(rows[0].delay_s)},
+            "worst": {"stable": all(m.stable for m in rows), "modulus": min(m.modulus for m in rows),
+                      "gain_db": fin(min(m.gain_db for m in rows)), "phase_deg": fin(min(m.phase_deg for m in rows)),
+                      "delay_s": fin(min(m.delay_s for m in rows))}}
+
+
+_CHECK_KEYS = ("Ts", "modulus_min", "sup_max", "check_hz", "gain_margin_min_db", "phase_margin_min_deg",
+               "delay_margin_min_s")
+
+
+def matched_order_curve(plants: Sequence[tuple], problem: dict, start: FixedOrderResult, *, orders: Sequence[int],
+                        harmonics_hz: Sequence[float], reference_syp: np.ndarray, best_relative_db: Sequence[float],
+                        start_time_s: float = 0.0, start_status: str | None = None, seed: int = 0,
+                        perturbation: float = 1e-7, box: float = 0.1, box_z: float = 0.5,
+                        max_iter: int = 100) -> list[dict]:
+    """The matched refinement at every order, each from the previous order's optimum padded.
+
+    Parameters
+    ----------
+    plants : sequence of (A, B, d)
+        The nominal plant first, then the uncertainty grid's.
+    problem : dict
+        The keyword arguments of :func:`~greybox.control_design.fixed_order.fixed_order_design` (Ts, objective,
+        reference, margins, grids) of the matched refinement.
+    start : FixedOrderResult
+        The order-``orders[0]`` result (the fair fight's matched refinement at order 3).
+    orders : sequence of int
+        Consecutive increasing orders, the first one ``start``'s.
+    harmonics_hz : sequence of float
+        The objective's harmonics.
+    reference_syp : numpy.ndarray
+        |S_yp| of K_act at the harmonics (the row's ``relative_db`` is against it).
+    best_relative_db : sequence of float
+        K_act_best's |S_yp| relative to K_act at each harmonic, dB: ``vs_best_db`` is the smallest of
+        best − row over the harmonics (positive: below K_act_best at every harmonic).
+    start_time_s, start_status : optional
+        What the first row reports as its time and status (``start``'s own when None).
+    seed : int
+        The perturbations' seed (order N draws with seed + N).
+    perturbation : float
+        The relative perturbation of the padded coefficients (halved until every plant is stable). R' is large and
+        ill-conditioned here (|r'| ~ 50 with near-double roots): 1e-5 moved τ by up to 0.06 dB and left the start
+        outside the margins, 1e-7 does not.
+    box : float
+        Each r'_k stays within ± ``box``·|r'_k| of the start (the largest |r'_k| × 1e-3 at least), and each
+        reflection coefficient's z_k within ± ``box_z``: a trust region. Without it IPOPT was measured to end at
+        points unstable on the nominal plant (a near-cancelling pole pair of S' and zero of R at Nyquist, its
+        closed-loop pole just outside the unit circle, invisible to the frequency rows).
+    box_z : float
+        See ``box``.
+    max_iter : int
+        IPOPT's iterations per solve.
+
+    Returns
+    -------
+    list of dict
+        Per order: ``order``, ``R``, ``S``, ``tau_db`` (worst vs K_act), ``relative_db``, ``vs_best_db``, the
+        margins (:func:`margins_entry`), ``feasible``, ``status``, ``from`` (which start the row keeps), ``c``
+        and ``perturbation`` (the padding), ``time_s`` (the order's solves and checks).
+    """
+    orders = [int(o) for o in orders]
+    if any(b != a + 1 for a, b in zip(orders, orders[1:])) or start.R.size - 1 != orders[0]:
+        raise ValueError(f"orders must be consecutive from the start's order {start.R.size - 1}, got {orders}")
+    A, B, d = plants[0]
+    Ts = problem["Ts"]
+    w_h = 2 * math.pi * np.asarray(harmonics_hz, float) * Ts
+    best_rel = np.asarray(best_relative_db, float)
+
+    def row(order, result, how, time_s, **extra):
+        rel = 20 * np.log10(np.abs(Loop(A, B, d, result.R, result.S, Ts).response("Syp", w_h)) / reference_syp)
+        margins = [loop_margins(Ap, Bp, dp, result.R, result.S, Ts) for Ap, Bp, dp in plants]
+        return {"order": order, "R": result.R.tolist(), "S": result.S.tolist(), "tau_db": float(np.max(rel)),
+                "relative_db": rel.tolist(), "vs_best_db": float(np.min(best_rel - rel)), **margins_entry(margins),
+                "feasible": bool(result.feasible), "status": result.status, "from": how, "time_s": time_s, **extra}
+
+    rows = [row(orders[0], start, "the fair fight's matched refinement", start_time_s,
+                **({"status": start_status} if start_status is not None else {}), c=None, perturbation=None)]
+    kept = start
+    for order in orders[1:]:
+        t0 = time.perf_counter()
+        c, size, Rc, Sc, Rt, St = padded_controller(kept.R, kept.S, plants, HR=HR, HS=HS,
+                                                    rng=np.random.default_rng(seed + order), size=perturbation)
+        x0 = family_parameters(Rt, St, stable_s=True)
+        r_abs = np.abs(x0[:order])
+        half = np.concatenate([box * np.maximum(r_abs, 1e-3 * r_abs.max()), box_z * np.ones(order - 1)])
+        solved = fixed_order_design(plants, rs_family(order, stable_s=True), x0, **problem, lbx=x0 - half,
+                                    ubx=x0 + half, max_iter=max_iter)
+        if solved.feasible and (solved.tau_db < kept.tau_db or not kept.feasible):
+            kept, how = solved, "the padded optimum perturbed, refined"
+        else:  # the padding itself: the previous optimum, checked again at this order
+            why = fixed_order_check(plants, Rc, Sc, **{k: problem[k] for k in _CHECK_KEYS if k in problem})
+            kept = dataclasses.replace(kept, x=family_parameters(Rc, Sc, stable_s=True), R=Rc, S=Sc,
+                                       feasible=why is None, status=solved.status)
+            how = f"the order-{order - 1} optimum padded, as it is"
+        rows.append(row(order, kept, how, time.perf_counter() - t0, status=solved.status, c=float(c),
+                        perturbation=size))
+    return rows

@@ -222,7 +222,9 @@ def matched_order_curve(plants: Sequence[tuple], problem: dict, start: FixedOrde
         solved = fixed_order_design(plants, rs_family(order, stable_s=True), x0, **problem, lbx=x0 - half,
                                     ubx=x0 + half, max_iter=max_iter)
         if solved.feasible and (solved.tau_db < kept.tau_db or not kept.feasible):
-            kept, how = solved, "the padded optimum perturbed, refined"
+            how = ("the padded optimum perturbed (IPOPT's point rejected)" if "the start kept" in solved.status
+                   else "the padded optimum perturbed, refined")
+            kept = solved
         else:  # the padding itself: the previous optimum, checked again at this order
             why = fixed_order_check(plants, Rc, Sc, **{k: problem[k] for k in _CHECK_KEYS if k in problem})
             kept = dataclasses.replace(kept, x=family_parameters(Rc, Sc, stable_s=True), R=Rc, S=Sc,

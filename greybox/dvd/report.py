@@ -97,11 +97,53 @@ def _fair_fight(ff: dict, signal: str) -> list[str]:
             lines.append(f"Held to K_act_best's margins, the refinement is {side(g)} K_act_best at its worst harmonic"
                          + (f", with {'; '.join(worse)}" if worse else
                             ", with no margin below K_act_best's (nominal and worst case)") + ".")
-            why = ([f"it misses by {1.0 - g:.2f} dB"] if g < 1.0 else []) + (
-                ["the margins above fall short"] if worse else [])
-            verdict = "met." if met else "not met: " + " and ".join(why) + "."
-            lines.append(f"**Goal (≥ 1 dB below K_act_best at every harmonic, no worse worst-case margins): "
-                         f"{verdict}**")
+            if ff.get("order_curve"):
+                lines += [""] + _order_curve(ff, best)
+            else:
+                why = ([f"it misses by {1.0 - g:.2f} dB"] if g < 1.0 else []) + (
+                    ["the margins above fall short"] if worse else [])
+                verdict = "met." if met else "not met: " + " and ".join(why) + "."
+                lines.append(f"**Goal (≥ 1 dB below K_act_best at every harmonic, no worse worst-case margins): "
+                             f"{verdict}**")
+    return lines
+
+
+def _order_curve(ff: dict, best: dict, goal_db: float = 1.0) -> list[str]:
+    """The matched refinement's order curve (table) and the goal's verdict computed from its rows."""
+    curve = ff["order_curve"]
+    us = lambda v: _fmt(None if v is None else v * 1e6, ".2f")  # noqa: E731
+    lo, hi = curve[0]["order"], curve[-1]["order"]
+    lines = [f"The same matched program at orders {lo} to {hi} (`greybox.dvd.order_fight`): R = (1 + q⁻¹)R', "
+             "S = (1 − q⁻¹)S' with deg R' = deg S' = N − 1, S' monic; from order 4 on S' is held stable (its "
+             "reflection coefficients are the variables), and each order starts from the previous one's optimum "
+             "padded as R·(1 + c q⁻¹), S·(1 + c q⁻¹) (the same controller) with its coefficients perturbed by "
+             "1e-7 relative, IPOPT kept within a box around that start; the padding itself is kept when the solve "
+             "is not better, so the curve never gets worse with the order. Every row is checked on the fine grid "
+             "and by the closed-loop roots of every plant "
+             f"({ff['time_s'].get('order_curve', 0.0):.1f} s for orders {lo + 1} to {hi}).", "",
+             "| order | worst vs K_act (dB) | below K_act_best at its worst harmonic (dB) | nominal ΔM / gain / phase "
+             "/ delay | worst ΔM / gain / phase / delay over the grid | feasible | kept |", "|---|---|---|---|---|---|---|"]
+    for r in curve:
+        n, w = r["nominal"], r["worst"]
+        kept = ("refined" if r["from"].endswith("refined") else "perturbed padding" if "rejected" in r["from"]
+                else "padding" if "padded" in r["from"] else "the fight's")
+        lines.append(f"| {r['order']} | {r['tau_db']:+.3f} | {r['vs_best_db']:+.3f} | {n['modulus']:.4f} / "
+                     f"{_fmt(n['gain_db'], '.3f')} dB / {_fmt(n['phase_deg'], '.2f')}° / {us(n['delay_s'])} µs | "
+                     f"{w['modulus']:.4f} / {_fmt(w['gain_db'], '.3f')} dB / {_fmt(w['phase_deg'], '.2f')}° / "
+                     f"{us(w['delay_s'])} µs | {'yes' if r['feasible'] else 'NO'} | {kept} |")
+    ok = [r for r in curve if r["feasible"] and not _worse_margins(r, best)]
+    met = [r for r in ok if r["vs_best_db"] >= goal_db]
+    head = (f"**Goal (≥ {goal_db:g} dB below K_act_best at every harmonic, no worse nominal or worst-case margins), "
+            f"orders {lo} to {hi}: ")
+    if met:
+        r = met[0]
+        lines += ["", head + f"met from order {r['order']}, {r['vs_best_db']:.2f} dB below K_act_best.**"]
+    elif ok:
+        r = max(ok, key=lambda r: r["vs_best_db"])
+        lines += ["", head + f"not met: the best, order {r['order']}, is {r['vs_best_db']:.2f} dB below K_act_best "
+                  f"at its worst harmonic and misses by {goal_db - r['vs_best_db']:.2f} dB.**"]
+    else:
+        lines += ["", head + "not met: no order keeps K_act_best's margins.**"]
     return lines
 
 

@@ -373,7 +373,7 @@ def _lead_lag_grid(plants, family, x_center, step, *, Ts, objective_hz, referenc
 def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, relative: dict, *, points: int = 3,
                f_rot_hz: Sequence[float] = (15.0, 33.0),
                modulus_min: float = 0.5, box_modulus_min: float = 0.29, starts: int = 4,
-               grid_step: float = 0.7, max_order: int = 8) -> dict:
+               grid_step: float = 0.7, max_order: int = 6) -> dict:
     """K_act as the rule tunes it, K_act_best, K_RS3 and K_RS3 refined, under the same constraints.
 
     The objective is the worst |S_yp| ratio to K_act's over the disc's harmonics f_rot·1..4 (dB; the e_F PSD at a
@@ -388,15 +388,18 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     Youla-and-reduction K_RS3 and never worse than it; K_RS3 refined matched is that refinement held, in addition,
     to K_act_best's own margins: its nominal modulus, gain, phase and delay margins on the nominal plant and its
     worst ones over the grid on every other plant (gain, phase and delay margins exactly, at their crossings),
-    started from K_RS3 and from K_act_best itself, the better kept. Margins (nominal and worst over the grid, delay
-    margin included) are recomputed for each result. ``loop`` is a
+    started from K_RS3 and from K_act_best itself, the better kept; the same matched program at orders 3 to
+    ``max_order`` (:func:`greybox.dvd.order_fight.matched_order_curve`, each order from the previous optimum padded)
+    is the order curve. Margins (nominal and worst over the grid, delay margin included) are recomputed for each
+    result. ``loop`` is a
     :class:`~greybox.dvd.focus_loop.FocusLoop` or a :class:`~greybox.dvd.radial_loop.RadialLoop`.
 
     Returns
     -------
     dict
         ``controllers``: per controller name, R, S, ``relative_db`` per harmonic, ``worst_db``, nominal margins and
-        the worst margins over the grid; the settings; the time of each optimisation.
+        the worst margins over the grid; ``order_curve``: one row per order (its margins, τ against K_act and
+        ``vs_best_db`` against K_act_best); the settings; the time of each optimisation.
     """
     import math
 

@@ -30,7 +30,8 @@ from greybox.control_design.sensitivity import Loop
 
 from .controllers import loop_margins
 
-__all__ = ["HR", "HS", "rs_family", "reflection_coefficients", "family_parameters", "margins_entry", "matched_order_curve"]
+__all__ = ["HR", "HS", "rs_family", "reflection_coefficients", "family_parameters", "margins_entry", "matched_order_curve",
+           "matched_bound"]
 
 HR = np.array([1.0, 1.0])  # the (1 + q⁻¹) of R: zero gain at Nyquist
 HS = np.array([1.0, -1.0])  # the integrator of S
@@ -233,3 +234,68 @@ def matched_order_curve(plants: Sequence[tuple], problem: dict, start: FixedOrde
         rows.append(row(order, kept, how, time.perf_counter() - t0, status=solved.status, c=float(c),
                         perturbation=size))
     return rows
+
+
+def matched_bound(plants: Sequence[tuple], problem: dict, R: np.ndarray, S: np.ndarray, *, order: int = 32,
+                  pole: float = 0.9) -> dict:
+    """The LTI bound of the matched problem's convex relaxation (:mod:`greybox.control_design.lti_bound`): the
+    smallest τ = max_h |S_yp(ω_h)|/ref_h over every stable Youla parameter (a Laguerre basis) around (R, S), with the
+    fixed parts 1 + q⁻¹ and 1 − q⁻¹, on the nominal plant alone (the objective is there only).
+
+    Two programs: ``relaxed`` holds the nominal modulus margin and the |S_up| bound (on the verification grid): every
+    controller of the matched problem meets them, so no controller of any order beats its τ (up to the basis'
+    convergence). ``with_discs`` also holds the gain and phase margins by their exclusion disc
+    (:func:`~greybox.control_design.lti_bound.margin_disc`) and the delay margin by its |S_yr| template: conservative
+    sets, so its τ bounds the problem with those sets, not with the exact margins.
+
+    Parameters
+    ----------
+    plants : sequence of (A, B, d)
+        The nominal plant first (the others are not used).
+    problem : dict
+        The matched problem (:func:`matched_order_curve`).
+    R, S : numpy.ndarray
+        A controller that stabilises the nominal plant (the central solution).
+    order : int
+        The basis order M (reported at M/2 and M).
+    pole : float
+        The Laguerre pole.
+
+    Returns
+    -------
+    dict
+        ``relaxed`` and ``with_discs`` (:meth:`~greybox.control_design.lti_bound.PlantBound.to_dict`, ``tau_db``
+        = t in dB, None when the program could not be built), ``order``, ``pole``.
+    """
+    from greybox.control_design.design import verification_grid
+    from greybox.control_design.lti_bound import BoundRow, central_from_controller, margin_disc, plant_bound
+    from greybox.errors import GreyboxError
+
+    A, B, d = plants[0]
+    Ts = problem["Ts"]
+    central = central_from_controller(A, B, d, R, S, HR=HR, HS=HS, Ts=Ts)
+    w = verification_grid()
+    w_h = 2 * math.pi * np.asarray(problem["objective_hz"], float) * Ts
+    rows = [BoundRow("Syp", w_h, np.asarray(problem["reference_syp"], float), label="the harmonics"),
+            BoundRow("Syp", w, 1 / problem["modulus_min"][0], objective=False, label="modulus margin"),
+            BoundRow("Sup", w, problem["sup_max"], objective=False, label="|S_up| bound")]
+    out = {"order": order, "pole": pole}
+    extra = []
+    try:
+        s0, rho = margin_disc(problem["gain_margin_min_db"][0], problem["phase_margin_min_deg"][0])
+        extra.append(BoundRow("Syp", w, rho, objective=False, center=s0, label="gain and phase margin disc"))
+    except (GreyboxError, KeyError):
+        pass
+    delay = problem.get("delay_margin_min_s", [0.0])[0]
+    if delay > 0:
+        gap = np.abs(1 - np.exp(-1j * w * delay / Ts))
+        extra.append(BoundRow("Syr", w, np.where(gap > 0, 1 / np.maximum(gap, 1e-300), np.inf), objective=False,
+                              label="delay margin template"))
+    for name, these in (("relaxed", rows), ("with_discs", rows + extra)):
+        try:
+            bound = plant_bound(central, these, order=order, pole=pole, name="nominal plant")
+            out[name] = {**bound.to_dict(), "tau_db": bound.t_db,
+                         "by_order_db": {str(k): 20 * math.log10(v) for k, v in sorted(bound.by_order.items())}}
+        except GreyboxError as error:
+            out[name] = {"tau_db": None, "error": str(error)}
+    return out

@@ -131,6 +131,11 @@ def _order_curve(ff: dict, best: dict, goal_db: float = 1.0) -> list[str]:
                      f"{_fmt(n['gain_db'], '.3f')} dB / {_fmt(n['phase_deg'], '.2f')}° / {us(n['delay_s'])} µs | "
                      f"{w['modulus']:.4f} / {_fmt(w['gain_db'], '.3f')} dB / {_fmt(w['phase_deg'], '.2f')}° / "
                      f"{us(w['delay_s'])} µs | {'yes' if r['feasible'] else 'NO'} | {kept} |")
+    bound = ff.get("lti_bound")
+    if bound and bound.get("relaxed", {}).get("tau_db") is not None:
+        top = min(r["tau_db"] for r in curve)
+        lines += [""] + _bound_lines(bound, next(r for r in curve if r["tau_db"] <= top + 1e-6),
+                                     len(ff["harmonics_hz"]))
     ok = [r for r in curve if r["feasible"] and not _worse_margins(r, best)]
     met = [r for r in ok if r["vs_best_db"] >= goal_db]
     head = (f"**Goal (≥ {goal_db:g} dB below K_act_best at every harmonic, no worse nominal or worst-case margins), "
@@ -139,7 +144,8 @@ def _order_curve(ff: dict, best: dict, goal_db: float = 1.0) -> list[str]:
         r = met[0]
         lines += ["", head + f"met from order {r['order']}, {r['vs_best_db']:.2f} dB below K_act_best.**"]
     elif ok:
-        r = max(ok, key=lambda r: r["vs_best_db"])
+        top = max(r["vs_best_db"] for r in ok)
+        r = next(r for r in ok if r["vs_best_db"] >= top - 1e-6)  # the lowest order at the best value
         lines += ["", head + f"not met: the best, order {r['order']}, is {r['vs_best_db']:.2f} dB below K_act_best "
                   f"at its worst harmonic and misses by {goal_db - r['vs_best_db']:.2f} dB.**"]
     else:
@@ -430,3 +436,31 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
     ]
     lines += [f"- [{'x' if ok else ' '}] {text}" for text, ok in checks]
     return "\n".join(lines) + "\n"
+
+
+def _bound_lines(bound: dict, best_row: dict, harmonics: int) -> list[str]:
+    """The LTI bound of the matched problem's convex relaxation next to the curve's best order."""
+    relaxed, discs = bound["relaxed"], bound.get("with_discs", {})
+    values = lambda b: " and ".join(f"{v:+.1f} dB at M = {k}" for k, v in b["by_order_db"].items())  # noqa: E731
+    M = max(int(k) for k in relaxed["by_order_db"])
+    top = relaxed["by_order_db"][str(M)]
+    moving = relaxed["converged_db"] > 1.0
+    text = ("The LTI bound (`greybox.control_design.lti_bound`): every stable Youla parameter around the matched "
+            f"controller in a Laguerre basis (pole {bound['pole']:g}), the fixed parts 1 + q⁻¹ and 1 − q⁻¹ kept, on "
+            "the nominal plant alone (the objective is there only). Held to the nominal modulus margin and the "
+            "|S_up| bound only, a relaxation of the matched problem (no controller that meets it does better), the "
+            f"worst harmonic vs K_act reaches {values(relaxed)}")
+    if discs.get("tau_db") is not None:
+        text += (f"; with the gain and phase margins as an exclusion disc and the delay margin as its |S_yr| template "
+                 f"as well (conservative sets), {values(discs)}")
+    text += (f". Order {best_row['order']} reaches {best_row['tau_db']:+.2f} dB of the bound's {top:+.1f} dB at "
+             f"M = {M}")
+    if moving:
+        text += (f", and the bound has not converged (it fell {relaxed['converged_db']:.1f} dB from M = {M // 2} to "
+                 f"M = {M}): the objective is |S_yp| at {harmonics} single frequencies, which an LTI controller "
+                 "of high enough order can notch (an internal model of each harmonic) without giving up these "
+                 "margins, so the bound keeps falling with the basis and gives no finite number to measure the "
+                 "fixed orders against; the curve measures the fixed-order classes only.")
+    else:
+        text += "."
+    return [text]

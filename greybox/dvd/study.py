@@ -402,10 +402,11 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
         ``vs_best_db`` against K_act_best); the settings; the time of each optimisation.
     """
     import math
+    import time
 
     from greybox.control_design.fixed_order import fixed_order_design, tustin_lead_lag
 
-    from .order_fight import margins_entry, matched_order_curve
+    from .order_fight import margins_entry, matched_bound, matched_order_curve
 
     A, B, d = loop.design_plant()
     Ts = loop.Ts
@@ -462,6 +463,9 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
     curve = matched_order_curve(plants, matched_kw, matched, orders=range(3, max_order + 1), harmonics_hz=harmonics,
                                 reference_syp=ref, best_relative_db=rel_best,
                                 start_time_s=sum(r.time_s for r in tries))
+    t_bound = time.perf_counter()
+    bound = matched_bound(plants, matched_kw, matched.R, matched.S)
+    t_bound = time.perf_counter() - t_bound
     entries = [("K_act", K_act.R, K_act.S, "the rule (f_c, phase margin, PI zero at f_c/10)"),
                ("K_act_best", best.R, best.S, f"lead-lag optimised from the rule's tuning and the {len(runs) - 1} best "
                 f"feasible points of a 3⁵ grid ({best.status})"),
@@ -492,8 +496,8 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
                                       for name, r in zip(("K_RS3", "K_act_best"), tries)]},
             "time_s": {"K_act_best": sum(r.time_s for r in runs), "K_RS3_refined": refined.time_s,
                        "K_RS3_refined_matched": sum(r.time_s for r in tries),
-                       "order_curve": sum(r["time_s"] for r in curve[1:])},
-            "controllers": controllers, "order_curve": curve}
+                       "order_curve": sum(r["time_s"] for r in curve[1:]), "lti_bound": t_bound},
+            "controllers": controllers, "order_curve": curve, "lti_bound": bound}
 
 
 def fight_psd(loop: FocusLoop, fight: dict, discs: list[Disc], **psd) -> dict:

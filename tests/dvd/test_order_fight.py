@@ -153,7 +153,7 @@ def test_curve_on_the_focus_loop_never_worse_and_its_margins_recomputed():
     from greybox.control_design.fixed_order import fixed_order_design
     from greybox.control_design.sensitivity import Loop
     from greybox.dvd.controllers import loop_margins
-    from greybox.dvd.order_fight import matched_order_curve
+    from greybox.dvd.order_fight import matched_bound, matched_order_curve
 
     setup, plants = _focus_plants()
     plants = plants[:3]
@@ -180,6 +180,12 @@ def test_curve_on_the_focus_loop_never_worse_and_its_margins_recomputed():
     for row in curve[1:]:
         if "as it is" in row["from"]:  # the padding kept: the previous row's controller, one order up
             assert row["tau_db"] == pytest.approx(curve[row["order"] - 4]["tau_db"], abs=1e-6)
+    # the LTI bound: Q = 0 (the start itself) is in the basis, the relaxation drops rows, the bases are nested
+    bound = matched_bound(plants, problem, start.R, start.S, order=16)
+    relaxed, discs = bound["relaxed"], bound["with_discs"]
+    assert relaxed["tau_db"] <= discs["tau_db"] + 1e-3 <= curve[0]["tau_db"] + 2e-3
+    for b in (relaxed, discs):
+        assert b["by_order_db"]["16"] <= b["by_order_db"]["8"] + 1e-3
 
 
 def _case_study():

@@ -8,7 +8,7 @@ report docs/dvd_case_study.md with every number.
 
 :func:`greybox.dvd.run_case_study` does the work (S-curve fit, K_act and K_RS3 designs, the nonlinear simulations);
 this script writes what it returns, as ``greybox case-study dvd data/dvd_focus.toml --out-dir docs/dvd_case_study
---report docs/dvd_case_study.md`` does. About 70 s on two cores.
+--report docs/dvd_case_study.md`` does. About 2 minutes on two cores.
 
 Run from anywhere: python examples/dvd_focus_case_study.py [--config CFG] [--out-dir DIR] [--report REPORT.md]
 """

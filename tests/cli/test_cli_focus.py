@@ -132,6 +132,10 @@ def test_case_study_writes_figures_json_and_report(tmp_path):
                 assert matched[scope][key] >= best[scope][key] * (1 - 1e-6), (scope, key)
         assert matched["worst_db"] <= best["worst_db"] + 1e-9  # K_act_best is in the class: never worse
         assert ff["grid_search"]["feasible"] > 0 and ff["grid_search"]["best_tau_db"] >= best["worst_db"] - 1e-9
+        curve = ff["order_curve"]  # from the matched refinement at order 3, never worse, every row feasible
+        assert curve[0]["order"] == 3 and curve[0]["tau_db"] == pytest.approx(matched["worst_db"], abs=1e-9)
+        assert all(r["feasible"] for r in curve)
+        assert all(b["tau_db"] <= a["tau_db"] + 1e-6 for a, b in zip(curve, curve[1:]))
     report = (tmp_path / "docs" / "report.md").read_text()
     # every target of the checklist met, except the run time's, which depends on the machine's load (its goal is
     # benchmarks/bench_focus.py's); it is there, ticked or not

@@ -162,3 +162,20 @@ def test_gain_and_phase_margins_hold_exactly_when_required(problem):
     with pytest.raises(Exception, match="one finite value per plant"):
         fixed_order_design(p["plants"], _rs3, x0, Ts=p["Ts"], objective_hz=HARMONICS, reference_syp=p["ref"],
                            modulus_min=p["mods"], sup_max=p["sup"], grid_hz=p["grid"], gain_margin_min_db=[1.0])
+
+
+def test_fixed_order_check_agrees_with_an_independent_check(problem):
+    """fixed_order_check (the design's final check for a given controller) against `meets` (stability by the
+    closed-loop roots, min|1 + L| and max|S_up| on the same grid), for K_act as it is, with a modulus margin above its
+    own, and with its gain × 50 (unstable)."""
+    from greybox.control_design.fixed_order import fixed_order_check
+
+    p = problem
+    K = p["std"].controller
+    kw = dict(Ts=p["Ts"], sup_max=p["sup"], check_hz=p["grid"])
+    assert meets(p, K.R, K.S, p["grid"]) == (fixed_order_check(p["plants"], K.R, K.S, modulus_min=p["mods"], **kw)
+                                             is None)
+    own = min(np.abs(1 + Loop(*p["plants"][0], K.R, K.S, p["Ts"]).open_loop(2 * np.pi * p["grid"] * p["Ts"])))
+    why = fixed_order_check(p["plants"], K.R, K.S, modulus_min=[own * 1.01] + p["mods"][1:], **kw)
+    assert why is not None and why.startswith("modulus margin") and why.endswith("on plant 0 between grid points")
+    assert fixed_order_check(p["plants"], 50 * K.R, K.S, modulus_min=p["mods"], **kw).startswith("unstable on plant")

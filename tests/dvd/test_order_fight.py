@@ -136,11 +136,12 @@ def _check_rows_against_independent_margins(rows, plants, Ts, harmonics_hz, refe
         previous = row
 
 
-def _focus_plants():
+def _focus_plants(radial=False):
     from greybox.dvd.actuator import uncertainty_set
     from greybox.dvd.case_study import setup_focus
+    from greybox.dvd.radial_study import setup_radial
 
-    setup = setup_focus(DATA / "dvd_focus.toml")
+    setup = (setup_radial if radial else setup_focus)(DATA / "dvd_focus.toml")
     cfg, loop = setup.config, setup.loop
     thetas = uncertainty_set(loop.actuator, cfg.uncertainty_box, points=cfg["robustness"]["points"])
     return setup, [loop.design_plant()] + [loop.design_plant(t) for t in thetas[1:]]
@@ -193,14 +194,16 @@ def _case_study():
     return json.loads(path.read_text())
 
 
-def test_the_reported_focus_curve_rows_recomputed():
-    """The committed case study's focus order curve: every row's margins, τ and the never-worse property checked
-    against numpy on the plants rebuilt from the configuration."""
+@pytest.mark.parametrize("radial", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["focus", "radial"])
+def test_the_reported_curve_rows_recomputed(radial):
+    """The committed case study's order curves: every row's margins, τ and the never-worse property checked against
+    numpy on the plants rebuilt from the configuration."""
     from greybox.control_design.sensitivity import Loop
 
-    ff = _case_study()["fair_fight"]
+    data = _case_study()
+    ff = data["radial"]["fair_fight"] if radial else data["fair_fight"]
     assert "order_curve" in ff, "the case study JSON predates the order curve"
-    setup, plants = _focus_plants()
+    setup, plants = _focus_plants(radial)
     K = setup.standard.controller
     A, B, d = plants[0]
     Ts = setup.loop.Ts

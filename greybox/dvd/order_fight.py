@@ -180,7 +180,8 @@ def matched_order_curve(plants: Sequence[tuple], problem: dict, start: FixedOrde
         outside the margins, 1e-7 does not.
     box : float
         Each r'_k stays within ± ``box``·|r'_k| of the start (the largest |r'_k| × 1e-3 at least), and each
-        reflection coefficient's z_k within ± ``box_z``: a trust region. Without it IPOPT was measured to end at
+        reflection coefficient's z_k within ± ``box_z`` (each s'_k within ± ``box``·|s'_k| when the start's S' is
+        not stable and S' is searched by its coefficients): a trust region. Without it IPOPT was measured to end at
         points unstable on the nominal plant (a near-cancelling pole pair of S' and zero of R at Nyquist, its
         closed-loop pole just outside the unit circle, invisible to the frequency rows).
     box_z : float
@@ -217,10 +218,16 @@ def matched_order_curve(plants: Sequence[tuple], problem: dict, start: FixedOrde
         t0 = time.perf_counter()
         c, size, Rc, Sc, Rt, St = padded_controller(kept.R, kept.S, plants, HR=HR, HS=HS,
                                                     rng=np.random.default_rng(seed + order), size=perturbation)
-        x0 = family_parameters(Rt, St, stable_s=True)
+        try:  # S' by its reflection coefficients while the start's S' is stable, by its coefficients otherwise
+            stable = True
+            x0 = family_parameters(Rt, St, stable_s=True)
+        except ValueError:
+            stable = False
+            x0 = family_parameters(Rt, St)
         r_abs = np.abs(x0[:order])
-        half = np.concatenate([box * np.maximum(r_abs, 1e-3 * r_abs.max()), box_z * np.ones(order - 1)])
-        solved = fixed_order_design(plants, rs_family(order, stable_s=True), x0, **problem, lbx=x0 - half,
+        tail = box_z * np.ones(order - 1) if stable else box * np.maximum(np.abs(x0[order:]), 1e-3)
+        half = np.concatenate([box * np.maximum(r_abs, 1e-3 * r_abs.max()), tail])
+        solved = fixed_order_design(plants, rs_family(order, stable_s=stable), x0, **problem, lbx=x0 - half,
                                     ubx=x0 + half, max_iter=max_iter)
         if solved.feasible and (solved.tau_db < kept.tau_db or not kept.feasible):
             how = ("the padded optimum perturbed (IPOPT's point rejected)" if "the start kept" in solved.status
@@ -228,7 +235,7 @@ def matched_order_curve(plants: Sequence[tuple], problem: dict, start: FixedOrde
             kept = solved
         else:  # the padding itself: the previous optimum, checked again at this order
             why = fixed_order_check(plants, Rc, Sc, **{k: problem[k] for k in _CHECK_KEYS if k in problem})
-            kept = dataclasses.replace(kept, x=family_parameters(Rc, Sc, stable_s=True), R=Rc, S=Sc,
+            kept = dataclasses.replace(kept, x=family_parameters(Rc, Sc, stable_s=stable), R=Rc, S=Sc,
                                        feasible=why is None, status=solved.status)
             how = f"the order-{order - 1} optimum padded, as it is"
         rows.append(row(order, kept, how, time.perf_counter() - t0, status=solved.status, c=float(c),

@@ -117,7 +117,8 @@ def _order_curve(ff: dict, best: dict, goal_db: float = 1.0) -> list[str]:
              "S = (1 − q⁻¹)S' with deg R' = deg S' = N − 1, S' monic; from order 4 on S' is held stable (its "
              "reflection coefficients are the variables), and each order starts from the previous one's optimum "
              "padded as R·(1 + c q⁻¹), S·(1 + c q⁻¹) (the same controller) with its coefficients perturbed by "
-             "1e-7 relative, IPOPT kept within a box around that start; the padding itself is kept when the solve "
+             + " / ".join(sorted({f"{r['perturbation']:.0e}" for r in curve if r.get("perturbation")}) or ["0"])
+             + " relative, IPOPT kept within a box around that start; the padding itself is kept when the solve "
              "is not better, so the curve never gets worse with the order. Every row is checked on the fine grid "
              "and by the closed-loop roots of every plant "
              f"({ff['time_s'].get('order_curve', 0.0):.1f} s for orders {lo + 1} to {hi}).", "",

@@ -78,6 +78,8 @@ gallery_arguments = {
     "cd_arm.py": ["--plot", "{out}/cd_arm.png"],
 }
 gallery_not_run = {
+    "scurve_wave_map.py": "it computes 15 wave-optics curves and fits (about 3 minutes); its table is in "
+    ":doc:`/scurve_fit`.",
     "dvd_focus_case_study.py": "it takes about 70 s and writes docs/dvd_case_study.md and docs/dvd_case_study/; "
     "its committed report is :doc:`/dvd_case_study`.",
 }

@@ -51,6 +51,9 @@ MAX_ORDER_WORK              1.5·10⁶      Σ order³ over the orders × plants
                                          (the NLP's dense derivatives; order 40 on three plants, four templates: 215 s)
 MAX_BOUND_ORDER             256          basis order M of the Youla parameter in the LTI bound (`design --bound-order`)
 MAX_BOUND_WORK              2·10⁵        plants × M² of the LTI bound (each plant's cone programs at M/2 and M)
+MAX_REFERENCE_POINTS        100 000      [scan] points of a wave-optics reference curve (`scurve-reference`)
+MAX_WAVE_WORK               5·10¹⁰       points × (pupil nodes² × detector nodes + pupil nodes × detector nodes²) of a
+                                         wave-optics curve (its two matrix products per point)
 MAX_SCURVE_EXACT            200 000      points × starts of the fits on all the points of an S-curve fit with the exact
                                          Hessian (about 1.7 ms each; the Gauss–Newton fit takes a 17th of that)
 ==========================  ===========  =====================================================================
@@ -68,7 +71,7 @@ __all__ = ["MAX_DELAY", "MAX_DIMENSION", "MAX_PARAMETERS", "MAX_COEFFICIENTS", "
            "MAX_DESIGN_SIZE", "MAX_PSD_SAMPLES", "MAX_GAMMA_JACOBIAN", "MAX_STEP_WORK", "MAX_IDENTIFY_WORK",
            "MAX_OE_WORK", "MAX_OE_START_SAMPLES", "MAX_SCURVE_EXACT",
            "MAX_ROBUST_SIZE", "MAX_ROBUST_WORK", "MAX_ROBUSTNESS_WORK", "MAX_ORDER", "MAX_ORDER_WORK", "check_order_work",
-           "MAX_BOUND_ORDER", "MAX_BOUND_WORK",
+           "MAX_BOUND_ORDER", "MAX_BOUND_WORK", "MAX_REFERENCE_POINTS", "MAX_WAVE_WORK",
            "check_cap", "check_product", "check_identify_work",
            "check_design_work", "check_psd_work", "check_model_work", "step_work", "check_step_work",
            "check_oe_work", "check_robust_work"]
@@ -108,6 +111,8 @@ MAX_ORDER = 60
 MAX_ORDER_WORK = 1_500_000
 MAX_BOUND_ORDER = 256
 MAX_BOUND_WORK = 200_000
+MAX_REFERENCE_POINTS = 100_000
+MAX_WAVE_WORK = 50_000_000_000
 MAX_ROBUST_SIZE = 8_000_000
 MAX_ROBUST_WORK = 30_000_000
 MAX_ROBUSTNESS_WORK = 80_000_000_000

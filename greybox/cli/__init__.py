@@ -16,7 +16,7 @@ import os
 import sys
 
 try:  # a Ctrl-C while the console script imports this package: one line and 130, as main() does once it runs
-    from . import codegen, design, fit_scurve, focus, identify, model, reduce
+    from . import codegen, design, fit_scurve, focus, identify, model, reduce, scurve_reference
     from .common import Parser, check_output_options, interrupted, quiet_streams, run
 except KeyboardInterrupt:
     if os.path.basename(sys.argv[0] if sys.argv else "") == "greybox":
@@ -26,7 +26,7 @@ except KeyboardInterrupt:
 
 __all__ = ["main", "build_parser"]
 
-SUBCOMMANDS = (model, fit_scurve, identify, design, reduce, codegen, focus)
+SUBCOMMANDS = (model, fit_scurve, scurve_reference, identify, design, reduce, codegen, focus)
 
 
 def build_parser() -> Parser:

@@ -58,14 +58,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from greybox.errors import InputError
+from greybox.limits import MAX_REFERENCE_POINTS, MAX_WAVE_WORK
 from greybox.results import Result, figure_axes
 
-__all__ = ["WaveOptics", "WaveCurve", "wave_scurve", "gaussian_radii", "pupil_nodes", "ZERNIKE_TERMS",
-           "MAX_WAVE_WORK"]
+__all__ = ["WaveOptics", "WaveCurve", "wave_scurve", "gaussian_radii", "pupil_nodes", "ReferenceConfig",
+           "load_reference", "reference_curve", "ZERNIKE_TERMS"]
 
 ZERNIKE_TERMS = ("defocus", "astig_0", "astig_45", "coma_x", "coma_y", "spherical")
 DEFOCUS_MODELS = ("paraxial", "exact")
-MAX_WAVE_WORK = 4e11  # Δz points × (pupil samples² × nodes + pupil samples × nodes²): about 60 s at the cap
 
 
 @dataclass(frozen=True)
@@ -364,12 +364,15 @@ class WaveCurve(Result):
         (n, 4): the power fractions of quadrants A, B, C, D.
     optics : WaveOptics
         What was computed.
+    noise_v : float
+        The rms of the white noise added to e_F and Σ (0: the noise-free curve; the quadrants stay noise-free).
     """
     dz_um: np.ndarray
     focus_error: np.ndarray
     sum: np.ndarray
     quadrants: np.ndarray
     optics: WaveOptics
+    noise_v: float = 0.0
 
     def summary(self) -> str:
         """Points, range, the peaks and the zero crossing.
@@ -382,7 +385,7 @@ class WaveCurve(Result):
         i_max, i_min = int(np.argmax(e)), int(np.argmin(e))
         return (f"{self.dz_um.size} points on [{self.dz_um[0]:g}, {self.dz_um[-1]:g}] µm, peaks {e[i_max]:+.4f} V at "
                 f"{self.dz_um[i_max]:+.3f} µm and {e[i_min]:+.4f} V at {self.dz_um[i_min]:+.3f} µm, "
-                f"defocus {self.optics.defocus}")
+                f"defocus {self.optics.defocus}" + (f", noise {1e3 * self.noise_v:g} mV rms" if self.noise_v else ""))
 
     def to_dict(self) -> dict:
         """dz_um, focus_error, sum, the quadrant fractions and the optics, JSON-ready.
@@ -393,7 +396,7 @@ class WaveCurve(Result):
         """
         o = self.optics
         return {"dz_um": self.dz_um.tolist(), "focus_error": self.focus_error.tolist(), "sum": self.sum.tolist(),
-                "quadrants": self.quadrants.tolist(),
+                "quadrants": self.quadrants.tolist(), "noise_v": self.noise_v,
                 "optics": {f.name: (list(getattr(o, f.name)) if f.name == "spot_offset_um"
                                     else dict(o.zernike) if f.name == "zernike"
                                     else getattr(o, f.name) if not (isinstance(getattr(o, f.name), float)
@@ -410,6 +413,17 @@ class WaveCurve(Result):
         o = self.optics
         g = np.array([1 + o.imbalance, 1 - o.imbalance, 1 + o.imbalance, 1 - o.imbalance]) * abs(o.gain)
         return self.quadrants * g
+
+    def rows(self) -> list[dict]:
+        """The curve as CSV rows: dz_um, e_F and sum, what ``greybox fit-scurve`` reads (the quadrant powers, noise-free,
+        are in :meth:`to_dict`).
+
+        Returns
+        -------
+        list of dict
+        """
+        return [{"dz_um": f"{z:.6g}", "e_F": f"{e:.9g}", "sum": f"{t:.9g}"}
+                for z, e, t in zip(self.dz_um, self.focus_error, self.sum)]
 
     def plot(self, ax: object = None):
         """e_F and Σ against Δz.
@@ -452,7 +466,7 @@ def wave_scurve(dz_um: ArrayLike, optics: WaveOptics | None = None, *, progress=
     Raises
     ------
     InputError
-        When Δz is not a finite 1-D array or the work exceeds :data:`MAX_WAVE_WORK`.
+        When Δz is not a finite 1-D array or the work exceeds :data:`greybox.limits.MAX_WAVE_WORK`.
     """
     optics = optics or WaveOptics()
     dz = np.asarray(dz_um, float)
@@ -463,8 +477,9 @@ def wave_scurve(dz_um: ArrayLike, optics: WaveOptics | None = None, *, progress=
     n_nodes, n_p = 2 * xn.size, pupil_nodes(optics, float(np.max(np.abs(dz - optics.dz0_um))))
     work = dz.size * (n_p**2 * n_nodes + n_p * n_nodes**2)
     if work > MAX_WAVE_WORK:
-        raise InputError(f"wave S-curve: Δz points × sampling = {work:.3g} exceeds the cap of {MAX_WAVE_WORK:.3g} "
-                         "(fewer points, pupil_samples or a longer panel_um)")
+        raise InputError(f"wave S-curve: Δz points × (pupil nodes² × detector nodes + pupil nodes × detector nodes²) = "
+                         f"{work:.3g} exceeds the cap of {MAX_WAVE_WORK:.3g} (MAX_WAVE_WORK; fewer points, a smaller "
+                         "detector or a longer panel_um); see greybox.limits")
     # detector nodes on each axis (the negative half, then the positive one), relative to the spot centre
     nodes = np.concatenate([-xn[::-1], xn]) * 1e-6
     weights = np.concatenate([xw[::-1], xw]) * 1e-6
@@ -504,3 +519,97 @@ def with_sampling(optics: WaveOptics, factor: float, dz_max_um: float) -> WaveOp
     """
     return replace(optics, pupil_samples=int(round(pupil_nodes(optics, dz_max_um) * factor)),
                    panel_um=optics.panel_um / factor)
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """A reference curve to compute: the pick-up, the Δz scan and the noise.
+
+    Attributes
+    ----------
+    optics : WaveOptics
+        ``[optics]``: any :class:`WaveOptics` key.
+    dz_um : numpy.ndarray
+        ``[scan]``: ``dz_min_um``, ``dz_max_um``, ``points`` (at most :data:`greybox.limits.MAX_REFERENCE_POINTS`).
+    noise_v : float
+        ``[scan] noise_mv`` / 1000: white noise on e_F and Σ (default 0).
+    seed : int
+        ``[scan] seed`` of the noise (default 0).
+    source : str
+        The file.
+    """
+    optics: WaveOptics
+    dz_um: np.ndarray
+    noise_v: float = 0.0
+    seed: int = 0
+    source: str = ""
+
+
+def load_reference(path) -> ReferenceConfig:
+    """Read a reference configuration (TOML: ``[optics]`` and ``[scan]``), naming the file and key of any error.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file.
+
+    Returns
+    -------
+    ReferenceConfig
+
+    Raises
+    ------
+    InputError
+        On an unreadable file, an unknown table or key, or a bad value.
+    """
+    from greybox.inputs import read_toml
+    from greybox.validate import whole
+
+    doc = read_toml(path, what="reference configuration")
+    for key in doc:
+        if key not in ("optics", "scan"):
+            raise InputError(f"{path}: unknown table [{key}] (a reference configuration has [optics] and [scan])")
+    optics_doc = doc.get("optics", {})
+    if not isinstance(optics_doc, Mapping):
+        raise InputError(f"{path}: [optics] must be a table")
+    optics = WaveOptics.from_mapping(optics_doc, where=f"{path}: [optics]")
+    scan = doc.get("scan", {})
+    if not isinstance(scan, Mapping):
+        raise InputError(f"{path}: [scan] must be a table")
+    known = {"dz_min_um", "dz_max_um", "points", "noise_mv", "seed"}
+    for key in scan:
+        if key not in known:
+            raise InputError(f"{path}: [scan] unknown key {key!r} (known: {', '.join(sorted(known))})")
+    lo, hi = scan.get("dz_min_um", -20.0), scan.get("dz_max_um", 20.0)
+    for name, value in (("dz_min_um", lo), ("dz_max_um", hi)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(f"{path}: [scan] {name} must be a finite number of µm, got {value!r}")
+    if not lo < hi:
+        raise InputError(f"{path}: [scan] dz_min_um {lo!r} must be below dz_max_um {hi!r}")
+    points = whole(scan.get("points", 401), f"{path}: [scan] points", minimum=2, maximum=MAX_REFERENCE_POINTS)
+    noise = scan.get("noise_mv", 0.0)
+    if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not (math.isfinite(noise) and noise >= 0):
+        raise InputError(f"{path}: [scan] noise_mv must be a number ≥ 0, got {noise!r}")
+    seed = whole(scan.get("seed", 0), f"{path}: [scan] seed", minimum=0)
+    return ReferenceConfig(optics, np.linspace(lo, hi, points), noise / 1000.0, seed, str(path))
+
+
+def reference_curve(config: ReferenceConfig, *, progress=None) -> WaveCurve:
+    """The configuration's curve (:func:`wave_scurve`), with its white noise added to e_F and Σ.
+
+    Parameters
+    ----------
+    config : ReferenceConfig
+    progress : callable, optional
+        ``progress(done, total)``.
+
+    Returns
+    -------
+    WaveCurve
+    """
+    curve = wave_scurve(config.dz_um, config.optics, progress=progress)
+    if not config.noise_v:
+        return curve
+    rng = np.random.default_rng(config.seed)
+    return replace(curve, focus_error=curve.focus_error + config.noise_v * rng.standard_normal(curve.dz_um.size),
+                   sum=curve.sum + config.noise_v * rng.standard_normal(curve.dz_um.size), noise_v=config.noise_v)

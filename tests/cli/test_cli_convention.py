@@ -28,8 +28,8 @@ def subparsers():
 
 
 def test_every_subcommand_is_walked():
-    assert set(subparsers()) == {"model", "fit-scurve", "identify", "design", "reduce", "codegen", "simulate",
-                                 "design-dvd", "case-study"}
+    assert set(subparsers()) == {"model", "fit-scurve", "scurve-reference", "identify", "design", "reduce", "codegen",
+                                 "simulate", "design-dvd", "case-study"}
 
 
 @pytest.mark.parametrize("name", sorted(subparsers()))
@@ -92,6 +92,9 @@ MISSING = [  # (argv, the option, the path): an output in a folder that does not
     (["fit-scurve", DATA / "scurve_example.csv", "--json", "nosuch/f.json"], "--json", "nosuch/f.json"),
     (["fit-scurve", DATA / "scurve_example.csv", "--sensitivity-plot", "nosuch/s.png"], "--sensitivity-plot",
      "nosuch/s.png"),
+    (["scurve-reference", DATA / "wave_reference.toml", "--out", "nosuch/c.csv"], "--out", "nosuch/c.csv"),
+    (["scurve-reference", DATA / "wave_reference.toml", "--out", "c.csv", "--json", "nosuch/c.json"], "--json",
+     "nosuch/c.json"),
     ([*IDENTIFY, "--json", "nosuch/i.json"], "--json", "nosuch/i.json"),
     ([*IDENTIFY, "--algorithm", "oe", "--plot", "nosuch/i.png"], "--plot", "nosuch/i.png"),
     (["design", DATA / "design_example.toml", "--plot", "nosuch/d.png"], "--plot", "nosuch/d.png"),

@@ -57,7 +57,8 @@ _DESCRIBE = {
 }
 
 
-def parse_expression(text: str, symbols: Mapping[str, ca.SX], *, where: str = "expression") -> ca.SX:
+def parse_expression(text: str, symbols: Mapping[str, ca.SX], *, where: str = "expression",
+                     names: str = "parameters") -> ca.SX:
     """Parse ``text`` into a scalar CasADi SX expression of ``symbols``.
 
     Parameters
@@ -68,6 +69,8 @@ def parse_expression(text: str, symbols: Mapping[str, ca.SX], *, where: str = "e
         The names the expression may use (the parameters).
     where : str
         Where the text came from, for messages, e.g. ``"plant.toml: [matrices] A[0][1]"``.
+    names : str
+        What the symbols are, for the message of an undefined name ("parameters").
 
     Returns
     -------
@@ -92,7 +95,7 @@ def parse_expression(text: str, symbols: Mapping[str, ca.SX], *, where: str = "e
         raise InputError(f"{where}: invalid expression {_around(text.strip(), exc.offset)}: {exc.msg}{col}") from None
     except (RecursionError, MemoryError, ValueError):
         raise InputError(f"{where}: expression {text[:40]!r}... is too deeply nested or malformed") from None
-    return _Walker(text.strip(), symbols, where).visit(tree.body, 0)
+    return _Walker(text.strip(), symbols, where, names).visit(tree.body, 0)
 
 
 def _around(text: str, column: int | None, width: int = 80) -> str:
@@ -106,8 +109,8 @@ def _around(text: str, column: int | None, width: int = 80) -> str:
 
 
 class _Walker:
-    def __init__(self, text: str, symbols: Mapping[str, ca.SX], where: str):
-        self.text, self.symbols, self.where = text, symbols, where
+    def __init__(self, text: str, symbols: Mapping[str, ca.SX], where: str, names: str = "parameters"):
+        self.text, self.symbols, self.where, self.names = text, symbols, where, names
 
     def fail(self, node: ast.AST, what: str) -> InputError:
         token = ast.get_source_segment(self.text, node) or type(node).__name__
@@ -137,7 +140,7 @@ class _Walker:
             if node.id in FUNCTIONS:
                 raise self.fail(node, "function used without a call")
             known = ", ".join(sorted(self.symbols)) or "(none)"
-            raise InputError(f"{self.where}: undefined name '{node.id}' (parameters: {known})")
+            raise InputError(f"{self.where}: undefined name '{node.id}' ({self.names}: {known})")
         if isinstance(node, ast.BinOp):
             op = _BINARY.get(type(node.op))
             if op is None:

@@ -161,3 +161,24 @@ def test_output_into_a_closed_pipe_still_writes_files(tmp_path):
     assert proc.returncode == 0, err
     assert b"Traceback" not in err and b"internal error" not in err
     assert json.loads((tmp_path / "o.json").read_text())["gamma"]["a"] == pytest.approx([-1.5, 0.7])
+
+
+def test_a_nonlinear_model_is_linearised_and_its_linear_file_reads_back(tmp_path):
+    import tomllib
+
+    proc = run("model", DATA / "friction_axis.toml", "--at", "v=0.05", "u=0.3", "--linear-out", "lin.toml",
+               "--json", "m.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "nonlinear model 'friction axis': 2 states (q, v)" in proc.stdout
+    assert "not an equilibrium" in proc.stdout and "poles (z):" in proc.stdout
+    lin = tomllib.loads((tmp_path / "lin.toml").read_text())
+    # ∂v'/∂v = −(Fv + Fc/ε·(1 − tanh²(v/ε)))/M at v = 0.05, ε = 1e-3; ∂v'/∂u = 35.15/M
+    M, Fv, Fc, eps = 95.11, 203.5, 20.39, 1e-3
+    assert abs(lin["matrices"]["F"][1][1] + (Fv + Fc / eps * (1 - np.tanh(0.05 / eps) ** 2)) / M) < 1e-12
+    assert abs(lin["matrices"]["G"][1][0] - 35.15 / M) < 1e-12
+    again = run("model", "lin.toml", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    bad = run("model", DATA / "friction_axis.toml", "--at", "w=1", cwd=tmp_path)
+    assert_one_line_error(bad, 2, "--at w", "states: q, v; inputs: u")
+    linear = run("model", DATA / "seed_plant.toml", "--at", "x=1", cwd=tmp_path)
+    assert_one_line_error(linear, 2, "--at and --linear-out are for nonlinear model files")

@@ -1,8 +1,9 @@
 """The forms a user hands to identification and validation, made into one each: a :class:`greybox.record.Record`
 (from a Record, a mapping of arrays, a pandas DataFrame or a CSV path), an RS controller (from an
 :class:`greybox.rs.RSController`, ``(R, S)``, ``(R, S, Ts)``, a discrete python-control or scipy system, a
-controller file, or None for open loop) and θ with its covariance (from an array, a dict by name, or a report that
-holds them)."""
+controller file, or None for open loop), a state-space controller ``(A_c, B_c, C_c, D_c)`` for the MIMO law, the
+place of the excitation (:func:`loop_excitation`: the reference unless told otherwise, the plant input in open loop)
+and θ with its covariance (from an array, a dict by name, or a report that holds them)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,10 @@ from greybox.record import Record
 from greybox.rs import RSController, load_controller
 from greybox.statespace import ParametricStateSpace
 
-__all__ = ["as_record", "as_controller", "theta_and_covariance", "same_period"]
+__all__ = ["as_record", "as_controller", "as_state_space", "is_state_space", "loop_excitation", "rs_state_space",
+           "theta_and_covariance", "same_period"]
+
+EXCITATIONS = ("reference", "input")
 
 
 def same_period(a: float | None, b: float | None) -> bool:
@@ -107,6 +111,92 @@ def as_controller(controller: object, Ts: float | None = None, *, name: str = "K
     if not same_period(K.Ts, Ts):
         raise InputError(f"controller {K.name}: Ts = {K.Ts:.6g} s differs from the model's {Ts:.6g} s")
     return K
+
+
+def loop_excitation(excitation: str | None, closed_loop: bool) -> str:
+    """Where the excitation enters the loop: the reference by default (the seed's closed-loop output-error scheme,
+    S u = R (r − y)); in open loop the only excitation is the plant input u.
+
+    Parameters
+    ----------
+    excitation : {"reference", "input"} or None
+        As given; None for the default.
+    closed_loop : bool
+        A controller closes the loop.
+
+    Returns
+    -------
+    str
+        "reference" or "input".
+
+    Raises
+    ------
+    InputError
+        When ``excitation`` is not one of them, or open loop is asked with the excitation at the reference.
+    """
+    if excitation is None:
+        return "reference" if closed_loop else "input"
+    if excitation not in EXCITATIONS:
+        raise InputError(f"excitation must be 'reference' or 'input', got {excitation!r}")
+    if not closed_loop and excitation != "input":
+        raise InputError("open loop (controller=None) takes the input u: excitation must be 'input'")
+    return excitation
+
+
+def is_state_space(controller: object) -> bool:
+    """The controller is given in state space: a tuple ``(A_c, B_c, C_c, D_c)`` (what the MIMO law takes)."""
+    return isinstance(controller, (tuple, list)) and len(controller) == 4
+
+
+def rs_state_space(R: object, S: object) -> tuple:
+    """An RS controller u = (R/S) e in state space (A_c, B_c, C_c, D_c), by :func:`scipy.signal.tf2ss`.
+
+    Parameters
+    ----------
+    R, S : array_like
+        Polynomials in q⁻¹, q⁰ term first.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+    """
+    import scipy.signal as ss
+
+    R, S = np.asarray(R, dtype=float).ravel(), np.asarray(S, dtype=float).ravel()
+    n = max(R.size, S.size)
+    return ss.tf2ss(np.pad(R, (0, n - R.size)), np.pad(S, (0, n - S.size)))
+
+
+def as_state_space(controller: object, model: ParametricStateSpace) -> tuple:
+    """The controller e ↦ u in state space for the MIMO law: ``(A_c, B_c, C_c, D_c)`` as given, or an RS controller
+    (any form of :func:`as_controller`) of a SISO model converted by :func:`rs_state_space`.
+
+    Parameters
+    ----------
+    controller : tuple (A_c, B_c, C_c, D_c), or an RS controller form (SISO model)
+        The controller.
+    model : ParametricStateSpace
+        The model (its outputs and inputs).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+
+    Raises
+    ------
+    InputError
+        When an RS controller is given for a model with several inputs or outputs, or the matrices are not numeric.
+    """
+    if is_state_space(controller):
+        try:
+            return tuple(np.atleast_2d(np.asarray(v, dtype=float)) for v in controller)
+        except (TypeError, ValueError):
+            raise InputError("a state-space controller (A_c, B_c, C_c, D_c) needs numeric matrices") from None
+    if not model.is_siso:
+        raise InputError("an RS controller is SISO; give a state-space controller (A_c, B_c, C_c, D_c) for a model "
+                         f"with {model.n_outputs} outputs and {model.n_inputs} inputs")
+    K = as_controller(controller, Ts=model.Ts)
+    return rs_state_space(K.R, K.S)
 
 
 def theta_and_covariance(model: ParametricStateSpace, theta: object,

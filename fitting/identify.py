@@ -379,19 +379,66 @@ class IdentificationReport(Result):
         return fig
 
 
+_WARNED: set[str] = set()
+
+
+def _deprecated(old: str, new: str) -> None:
+    """One DeprecationWarning per old call form and process."""
+    if old not in _WARNED:
+        import warnings
+
+        _WARNED.add(old)
+        warnings.warn(f"{old} is deprecated; use {new}", DeprecationWarning, stacklevel=3)
+
+
 def _law_settings(algorithm: str | None, settings: PAASettings | AdaptationLaw | None):
-    """The adaptation law from ``algorithm`` or ``settings`` (refused when they disagree)."""
+    """The adaptation law from ``algorithm`` or ``settings`` (refused when they disagree); "mimo" is RLS-2's."""
     from greybox.errors import InputError
 
+    law = "rls2" if algorithm == "mimo" else algorithm
     if settings is None:
-        if algorithm is not None and algorithm not in LAWS:
-            raise InputError(f"algorithm must be one of {', '.join(LAWS)} (the recursive laws) or 'oe' (the "
-                             f"offline output-error fit), got {algorithm!r}; a MIMO model: identify_mimo()")
-        return PAASettings(algorithm=algorithm or "rls2")
+        if law is not None and law not in LAWS:
+            raise InputError(f"algorithm must be one of {', '.join(LAWS)} (the recursive laws), 'mimo' (the "
+                             f"multivariable RLS (2.30)) or 'oe' (the offline output-error fit), got {algorithm!r}")
+        return PAASettings(algorithm=law or "rls2")
     name = settings.algorithm if isinstance(settings, PAASettings) else getattr(settings, "name", None)
-    if algorithm is not None and name is not None and name != algorithm:
+    if law is not None and name is not None and name != law:
         raise InputError(f"algorithm={algorithm!r} but the settings are for {name!r}: give one of them")
     return settings
+
+
+def _rows(rec, name: str, count: int) -> np.ndarray:
+    """``count`` signals of a record as rows: ``name`` alone for one, else name1 … name<count>."""
+    names = [name] if count == 1 else [f"{name}{i}" for i in range(1, count + 1)]
+    return np.vstack([rec.signal(n) for n in names])
+
+
+def _is_pair(record: object) -> bool:
+    return isinstance(record, (tuple, list)) and len(record) == 2
+
+
+def _siso_record(record: object, model: ParametricStateSpace, w_name: str, y_name: str):
+    """A :class:`greybox.record.Record` of a SISO record: any form of :func:`.forms.as_record`, or a pair (w, y)."""
+    from greybox.record import Record
+
+    from .forms import as_record
+
+    if _is_pair(record):
+        return Record({w_name: np.ravel(record[0]), y_name: np.ravel(record[1])}, Ts=model.Ts)
+    return as_record(record, Ts=model.Ts)
+
+
+def _record_arrays(record: object, model: ParametricStateSpace, w_name: str, w_rows: int, y_name: str,
+                   data_source: str | None) -> tuple[np.ndarray, np.ndarray, str]:
+    """(w, y, source) as rows × N arrays from a pair of arrays (w, y) or a record whose signals are w/y or w1…, y1…."""
+    from .forms import as_record
+
+    if _is_pair(record):
+        w, y = (np.atleast_2d(np.asarray(v, dtype=float)) for v in record)
+        return w, y, "<arrays>" if data_source is None else data_source
+    rec = as_record(record, Ts=model.Ts)
+    return (_rows(rec, w_name, w_rows), _rows(rec, y_name, model.n_outputs),
+            rec.source if data_source is None else data_source)
 
 
 def identify(model: ParametricStateSpace, record: object, controller: object = None, *legacy: ArrayLike,
@@ -401,32 +448,37 @@ def identify(model: ParametricStateSpace, record: object, controller: object = N
              settle_tolerance: float = SETTLE_TOLERANCE, theta_true: ArrayLike | None = None,
              covariance: bool = True, model_source: str = "<model>", data_source: str | None = None,
              **oe_options: object) -> IdentificationReport | OEReport:
-    """Identify θ of a SISO model from a record and its controller, then validate and give the verdict
-    (:func:`verdict`).
+    """Identify θ of a model from a record and its controller, then validate and give the verdict (:func:`verdict`):
+    one call for the SISO laws, the multivariable law and the offline output-error fit.
 
-    The recursive closed-loop output-error laws (``algorithm`` "rls2", "igm1", "igm2", "gm2", "gm2n") need the
-    controller; ``algorithm="oe"`` is the offline output-error fit (:func:`greybox.fitting.oe.fit_output_error`), in
-    closed loop or, with ``controller=None``, in open loop from the record's u. The old form
-    ``identify(model, R, S, r, y, ...)`` still works.
+    The recursive closed-loop output-error laws (``algorithm`` "rls2", "igm1", "igm2", "gm2", "gm2n") need an RS
+    controller and a SISO model; "mimo" (the default for a model with several inputs or outputs, or a state-space
+    controller) is the multivariable RLS (2.30); ``algorithm="oe"`` is the offline output-error fit
+    (:func:`greybox.fitting.oe.fit_output_error`), in closed loop or, with ``controller=None``, in open loop from the
+    record's u. The old form ``identify(model, R, S, r, y, ...)`` still works, with a DeprecationWarning.
 
     Parameters
     ----------
     model : ParametricStateSpace
-        Strictly proper SISO model (a feedthrough is allowed for "oe"); θ̂(0) is its parameter values unless
-        ``theta0`` is given.
-    record : Record, mapping, pandas.DataFrame, str or Path
-        The data (:func:`greybox.fitting.forms.as_record`): signals r and y in closed loop, u and y in open loop. A
-        closed-loop record that also holds u is checked against the controller (:func:`controller_match`).
-    controller : RSController, (R, S), (R, S, Ts), control.TransferFunction, scipy.signal.dlti, str, Path or None
-        The controller e ↦ u (:func:`greybox.fitting.forms.as_controller`); None for open loop ("oe" only).
+        Strictly proper model (a feedthrough is allowed for "oe"); θ̂(0) is its parameter values unless ``theta0`` is
+        given.
+    record : Record, mapping, pandas.DataFrame, str, Path or (w, y)
+        The data (:func:`greybox.fitting.forms.as_record`): signals r and y in closed loop, u and y in open loop
+        (several channels: r1 …, u1 …, y1 …), or a pair of arrays (w, y), rows × N. A SISO closed-loop record that
+        also holds u is checked against the controller (:func:`controller_match`).
+    controller : RSController, (R, S), (R, S, Ts), control.TransferFunction, scipy.signal.dlti, str, Path, \
+(A_c, B_c, C_c, D_c) or None
+        The controller e ↦ u: an RS form (:func:`greybox.fitting.forms.as_controller`), a state-space controller
+        (:func:`greybox.fitting.forms.as_state_space`; "mimo" and "oe"), or None for open loop ("oe" only).
     *legacy : array_like
-        r, y of the old form ``identify(model, R, S, r, y)`` (then ``record`` is R and ``controller`` is S).
+        r, y of the deprecated form ``identify(model, R, S, r, y)`` (then ``record`` is R and ``controller`` is S).
     algorithm : str, optional
-        A law of :data:`greybox.fitting.laws.LAWS` ("rls2" (default), "igm1", "igm2", "gm2", "gm2n") or "oe".
+        A law of :data:`greybox.fitting.laws.LAWS` ("rls2" (default), "igm1", "igm2", "gm2", "gm2n"), "mimo" or "oe".
     settings : PAASettings or AdaptationLaw, optional
-        The adaptation law and its gains (``algorithm`` alone gives the law's defaults).
+        The adaptation law and its gains (``algorithm`` alone gives the law's defaults; "mimo" takes RLS-2's).
     excitation : {"reference", "input"}, optional
-        Where r enters (default: the reference in closed loop, the input in open loop).
+        Where r enters (:func:`greybox.fitting.forms.loop_excitation`: the reference in closed loop, the input in open
+        loop).
     signals : (str, str), optional
         The names of the excitation and output signals in the record (default ("r", "y"), open loop ("u", "y")).
     theta0 : array_like or dict, optional
@@ -443,7 +495,7 @@ def identify(model: ParametricStateSpace, record: object, controller: object = N
     theta_true : array_like, optional
         The true θ (drawn dashed in the plot).
     covariance : bool
-        Compute θ̂'s output-error covariance σ̂²(JᵀJ)⁻¹ (then ``report.theta[name].std``).
+        Compute θ̂'s output-error covariance σ̂²(JᵀJ)⁻¹ (then ``report.theta[name].std``; SISO laws).
     model_source, data_source : str
         Names for the report (``data_source`` defaults to the record's source).
     **oe_options
@@ -465,35 +517,41 @@ def identify(model: ParametricStateSpace, record: object, controller: object = N
     """
     from greybox.errors import InputError
 
-    from .forms import as_controller, as_record, theta_and_covariance
+    from .forms import as_controller, is_state_space, loop_excitation, theta_and_covariance
     from .responses import output_error_covariance
 
     if legacy:
         if len(legacy) != 2:
             raise InputError("the old form is identify(model, R, S, r, y): give r and y, or a Record")
+        _deprecated("identify(model, R, S, r, y)", "identify(model, {'r': r, 'y': y}, (R, S))")
         R, S = record, controller
         record, controller = {"r": legacy[0], "y": legacy[1]}, (R, S)
         r_arr, y_arr = (np.asarray(v, dtype=float).ravel() for v in legacy)
         if r_arr.size != y_arr.size:
             raise InputError(f"r has {r_arr.size} samples, y has {y_arr.size}")
-    rec = as_record(record, Ts=model.Ts)
-    K = as_controller(controller, Ts=model.Ts)
+    algorithm = algorithm.lower() if isinstance(algorithm, str) else algorithm
+    multivariable = algorithm == "mimo" or (algorithm != "oe" and (not model.is_siso or is_state_space(controller)))
+    w_name, y_name = signals or ("r", "y")
+    if algorithm != "oe" and not multivariable:  # the SISO laws: record and controller checked before anything else
+        rec = _siso_record(record, model, w_name, y_name)
+        K = as_controller(controller, Ts=model.Ts)
     if theta0 is not None:  # a vector of the d0 free parameters or a dict by name, finite: checked before any work
         theta0 = theta_and_covariance(model, theta0)[0]
-    algorithm = algorithm.lower() if isinstance(algorithm, str) else algorithm
-    excitation = excitation or ("input" if K is None else "reference")
-    source = rec.source if data_source is None else data_source
     if algorithm == "oe":
-        return _identify_oe(model, rec, K, excitation, signals, theta0, model_source, source, oe_options)
+        excitation = loop_excitation(excitation, controller is not None)
+        return _identify_oe(model, record, controller, excitation, signals, theta0, model_source, data_source,
+                            oe_options)
     if oe_options:
         raise InputError(f"{', '.join(oe_options)}: options of algorithm='oe' only")
-    if K is None:
+    if controller is None:
         raise InputError("controller=None (open loop) is for algorithm='oe'; the recursive laws identify in closed loop "
                          "with a known controller")
-    if not model.is_siso:
-        raise InputError("identify() is SISO; use identify_mimo() for a model with several inputs or outputs")
+    excitation = loop_excitation(excitation, True)
     settings = _law_settings(algorithm, settings)
-    w_name, y_name = signals or ("r", "y")
+    if multivariable:
+        return _identify_mimo(model, record, controller, settings, excitation, (w_name, y_name), theta0, passes,
+                              history, progress, settle_tolerance, model_source, data_source)
+    source = rec.source if data_source is None else data_source
     r, y = np.array(rec.signal(w_name)), np.array(rec.signal(y_name))
     R, S = K.R, K.S
     memory = predictor_memory(model.n_states, model.delay, R, S)
@@ -539,10 +597,12 @@ def identify(model: ParametricStateSpace, record: object, controller: object = N
                                 theta_true=truth)
 
 
-def _identify_oe(model, rec, K, excitation, signals, theta0, model_source, source, options) -> OEReport:
+def _identify_oe(model, record, controller, excitation, signals, theta0, model_source, data_source,
+                 options) -> OEReport:
     """``identify(..., algorithm="oe")``: the offline output-error fit and its validation by simulation."""
     from greybox.errors import InputError
 
+    from .forms import as_controller, as_state_space, is_state_space
     from .oe import fit_output_error, validate_simulation
 
     allowed = {"estimate_x0", "starts", "seed", "weights", "max_iter"}
@@ -551,24 +611,54 @@ def _identify_oe(model, rec, K, excitation, signals, theta0, model_source, sourc
         raise InputError(f"unknown option {unknown[0]!r} of algorithm='oe' (it takes {', '.join(sorted(allowed))})")
     if theta0 is not None:
         model = model.with_parameters(model.parameters.with_theta(np.asarray(theta0, float)))
-    w_name, y_name = signals or (("u", "y") if K is None else ("r", "y"))
-    w, y = np.atleast_2d(rec.signal(w_name)), np.atleast_2d(rec.signal(y_name))
-    loop = None if K is None else (K.R, K.S)
+    if controller is None:
+        loop, description = None, "open loop"
+    elif is_state_space(controller) or not model.is_siso:
+        loop = as_state_space(controller, model)
+        description = f"closed loop with a state-space controller, excitation at the {excitation}"
+    else:
+        K = as_controller(controller, Ts=model.Ts)
+        loop, description = (K.R, K.S), f"closed loop with {K.name}, excitation at the {excitation}"
+    w_name, y_name = signals or (("u", "y") if loop is None else ("r", "y"))
+    rows = model.n_inputs if loop is None or excitation == "input" else model.n_outputs
+    w, y, source = _record_arrays(record, model, w_name, rows, y_name, data_source)
     result = fit_output_error(model, w, y, controller=loop, excitation=excitation, **options)
     validation = validate_simulation(model, result.theta, w, y, controller=loop, excitation=excitation,
                                      estimate_x0=bool(options.get("estimate_x0", False)), source=f"{source} (training)")
-    description = "open loop" if K is None else f"closed loop with {K.name}, excitation at the {excitation}"
     return OEReport(model=model_source, data=source, names=model.parameters.free_names, result=result,
                     loop=description, validation=validation)
 
 
+def _identify_mimo(model, record, controller, settings, excitation, signals, theta0, passes, history, progress,
+                   settle_tolerance, model_source, data_source) -> IdentificationReport:
+    """``identify`` with the multivariable law (2.30): the run, the uncorrelation test per output, D_s, SPR and the
+    verdict."""
+    from .forms import as_state_space
+
+    loop = as_state_space(controller, model)
+    rows = model.n_inputs if excitation == "input" else model.n_outputs
+    r, y, source = _record_arrays(record, model, signals[0], rows, signals[1], data_source)
+    check_record(r, model.d0, model.delay + model.n_states, passes)
+    check_identify_work(f"{source}: identify", model.delay, r.shape[1], passes)
+    check_step_work(f"{source}: identify", model.n_states, model.n_inputs, model.n_outputs, model.d0, r.shape[1],
+                    passes)
+    ident = MultivariableIdentifier(model, loop, excitation=excitation, settings=settings)
+    result = ident.run(r, y, theta0=theta0, passes=passes, history=history, progress=progress)
+    A, B = model.polynomials(result.theta)
+    check = validate_mimo(model, result.theta, ident.controller, r, y, excitation=excitation)
+    validation = {**check, "spr": spr_check_mimo(model, result.theta, ident.controller, ident.law.lambda2_max)}
+    status, checks = verdict(result, check["in_Ds"], check["uncorrelation"], _at_bounds(model, result.theta),
+                             settle_tolerance=settle_tolerance)
+    return IdentificationReport(model=model_source, data=source, result=result, law=ident.law.to_dict(),
+                                parameter_names=model.parameters.free_names,
+                                gamma={"a": A[1:].tolist(), "b": B[:, :, 1:].tolist()}, validation=validation,
+                                status=status, checks=checks, outputs=model.n_outputs,
+                                warnings=_run_warnings(result, None))
+
+
 def identify_mimo(model: ParametricStateSpace, controller: tuple, r: ArrayLike, y: ArrayLike, *,
-                  settings: PAASettings | None = None, excitation: str = "reference", theta0: ArrayLike | None = None,
-                  passes: int = 1, history: bool = True, progress: Callable | None = None,
-                  settle_tolerance: float = SETTLE_TOLERANCE, model_source: str = "<model>",
-                  data_source: str = "<data>") -> IdentificationReport:
-    """The multivariable adaptation (2.30) with a state-space controller, then the uncorrelation test per output,
-    D_s, SPR and the verdict (:func:`verdict`).
+                  data_source: str = "<data>", **options: object) -> IdentificationReport:
+    """Deprecated: ``identify(model, (r, y), controller, algorithm="mimo", ...)``.
 
     Parameters
     ----------
@@ -578,102 +668,49 @@ def identify_mimo(model: ParametricStateSpace, controller: tuple, r: ArrayLike, 
         (A_c, B_c, C_c, D_c) of the controller e ↦ u.
     r, y : array_like
         Records, (m or p) × N and p × N.
-    settings : PAASettings, optional
-        RLS-2 gains and schedule.
-    excitation : {"reference", "input"}
-        Where r enters.
-    theta0 : array_like, optional
-        θ̂(0).
-    passes : int
-        Passes over the record.
-    history : bool
-        Keep θ̂(k) and ε°(k) (for the plot).
-    progress : callable, optional
-        ``progress(done, total)``.
-    settle_tolerance : float
-        The relative drift of θ̂ below which it has settled.
-    model_source, data_source : str
-        Names for the report.
+    data_source : str
+        The record's name for the report.
+    **options
+        The keywords of :func:`identify`.
 
     Returns
     -------
     IdentificationReport
-
-    Raises
-    ------
-    InputError
-        When the model, controller or record are not valid.
-    ComputationError
-        When θ̂ diverges.
     """
-    settings = PAASettings() if settings is None else settings
-    r, y = np.atleast_2d(np.asarray(r, dtype=float)), np.atleast_2d(np.asarray(y, dtype=float))
-    check_record(r, model.d0, model.delay + model.n_states, passes)
-    check_identify_work("identify_mimo", model.delay, r.shape[1], passes)
-    check_step_work("identify_mimo", model.n_states, model.n_inputs, model.n_outputs, model.d0, r.shape[1], passes)
-    ident = MultivariableIdentifier(model, controller, excitation=excitation, settings=settings)
-    result = ident.run(r, y, theta0=theta0, passes=passes, history=history, progress=progress)
-    A, B = model.polynomials(result.theta)
-    check = validate_mimo(model, result.theta, ident.controller, r, y, excitation=excitation)
-    validation = {**check, "spr": spr_check_mimo(model, result.theta, ident.controller, settings.law().lambda2_max)}
-    status, checks = verdict(result, check["in_Ds"], check["uncorrelation"], _at_bounds(model, result.theta),
-                             settle_tolerance=settle_tolerance)
-    return IdentificationReport(model=model_source, data=data_source, result=result, law=settings.law().to_dict(),
-                                parameter_names=model.parameters.free_names,
-                                gamma={"a": A[1:].tolist(), "b": B[:, :, 1:].tolist()}, validation=validation,
-                                status=status, checks=checks, outputs=model.n_outputs,
-                                warnings=_run_warnings(result, None))
+    _deprecated("identify_mimo(model, controller, r, y)", "identify(model, (r, y), controller, algorithm='mimo')")
+    return identify(model, (r, y), tuple(controller), algorithm="mimo", data_source=data_source, **options)
 
 
-def _identify_record(model_text: str, model_source: str, R, S, record: str, content: bytes, settings,
-                     excitation: str, theta0, passes: int, settle_tolerance: float = SETTLE_TOLERANCE) -> dict:
-    """Worker: parse the model and the record from what the client sent, identify, return the report's JSON."""
-    import tomllib
-
-    from greybox.inputs import decode_text
-    from greybox.modelfile import model_from_dict
-
-    from .io import read_closed_loop_csv
-
-    model = model_from_dict(tomllib.loads(model_text), source=model_source)
-    data = read_closed_loop_csv(record, min_samples=10 * model.d0, text=decode_text(record, content, encoding="utf-8-sig"),
-                                Ts=model.Ts)
-    signals = {"r": data.r, "y": data.y} if data.u is None else {"r": data.r, "y": data.y, "u": data.u}
-    report = identify(model, signals, (R, S), settings=settings, excitation=excitation, theta0=theta0,
-                      passes=passes, history=False, settle_tolerance=settle_tolerance, model_source=model_source,
-                      data_source=record)
-    return report.to_dict()
+def _identify_task(model: ParametricStateSpace, record: object, controller: object, options: dict) -> dict:
+    """Worker: one record's identification, its report's JSON."""
+    return identify(model, record, controller, history=False, **options).to_dict()
 
 
-def identify_records(model_path, R, S, records: list, *, settings: PAASettings | None = None,
-                     excitation: str = "reference", theta0=None, passes: int = 1, executor=None,
-                     on_result=None, progress=None, settle_tolerance: float = SETTLE_TOLERANCE) -> list:
-    """Identify one model from several closed-loop records, one task per record (see :mod:`greybox.parallel`).
+def identify_records(model: ParametricStateSpace, records: list, controller: object, *, algorithm: str | None = None,
+                     settings: PAASettings | AdaptationLaw | None = None, excitation: str | None = None,
+                     theta0: ArrayLike | None = None, passes: int = 1, settle_tolerance: float = SETTLE_TOLERANCE,
+                     model_source: str | None = None, executor=None, on_result=None, progress=None) -> list:
+    """:func:`identify` of one model on several records, one task per record (see :mod:`greybox.parallel`).
 
     Parameters
     ----------
-    model_path : str or Path
-        The model file; its text is sent to the workers, which parse it and compile the step once each.
-    R, S : array_like
-        The controller, the same for every record.
-    records : list of str or Path
-        The CSV records; their bytes are sent to the workers (which need not see this machine's disk).
-    settings : PAASettings, optional
-        The adaptation law.
-    excitation : {"reference", "input"}
-        Where r enters.
-    theta0 : array_like, optional
-        θ̂(0).
-    passes : int
-        Passes over each record.
+    model : ParametricStateSpace
+        The model (pickled to the workers, which compile the step once each).
+    records : list
+        The records, each a form :func:`identify` takes (a :class:`greybox.record.Record`, a mapping, a pair of
+        arrays; the caller reads the files).
+    controller : object
+        The controller, the same for every record (any form of :func:`identify` but None).
+    algorithm, settings, excitation, theta0, passes, settle_tolerance
+        As for :func:`identify` (the recursive laws and "mimo").
+    model_source : str, optional
+        The model's name in the reports (default: the model's source).
     executor : concurrent.futures.Executor, optional
         Where the tasks run (this process by default).
     on_result : callable, optional
         ``on_result(index, result)`` as each record finishes (write its JSON here).
     progress : callable, optional
         ``progress(done, total, index)``.
-    settle_tolerance : float
-        The relative drift of θ̂ below which it has settled.
 
     Returns
     -------
@@ -683,20 +720,18 @@ def identify_records(model_path, R, S, records: list, *, settings: PAASettings |
     Raises
     ------
     InputError
-        When the model file or a record cannot be read.
+        For ``algorithm="oe"`` (its report has no verdict row: fit one record at a time).
     """
-
-    from greybox.inputs import read_bytes, read_text
+    from greybox.errors import InputError
     from greybox.parallel import SerialExecutor, run_tasks
 
-    text = read_text(model_path, what="TOML model file", encoding="utf-8-sig")
-    settings = PAASettings() if settings is None else settings
-    arguments = []
-    for record in records:
-        content = read_bytes(record, what="CSV file")
-        arguments.append((text, str(model_path), np.asarray(R, float), np.asarray(S, float), str(record), content,
-                          settings, excitation, theta0, passes, settle_tolerance))
-    return run_tasks(executor or SerialExecutor(), _identify_record, arguments, on_result=on_result,
+    if isinstance(algorithm, str) and algorithm.lower() == "oe":
+        raise InputError("identify_records runs the recursive laws; fit output error one record at a time")
+    options = {"algorithm": algorithm, "settings": settings, "excitation": excitation, "theta0": theta0,
+               "passes": passes, "settle_tolerance": settle_tolerance,
+               "model_source": model_source or model.source or "<model>"}
+    arguments = [(model, record, controller, options) for record in records]
+    return run_tasks(executor or SerialExecutor(), _identify_task, arguments, on_result=on_result,
                      progress=progress)
 
 

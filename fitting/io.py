@@ -16,6 +16,8 @@ from greybox.limits import MAX_DIMENSION, MAX_RECORD, check_cap
 from greybox.record import check_sample_index, check_time_column, check_unique_columns
 from greybox.rs import read_controller
 
+from .forms import rs_state_space
+
 __all__ = ["ClosedLoopData", "OpenLoopData", "read_closed_loop_csv", "read_open_loop_record",
            "read_state_space_controller"]
 
@@ -254,7 +256,4 @@ def read_state_space_controller(path: str | Path, n_outputs: int, n_inputs: int)
     R, S = read_controller(path)
     if n_outputs != 1 or n_inputs != 1:
         raise InputError(f"{path}: an RS controller is SISO; give [controller] A, B, C, D for this MIMO model")
-    import scipy.signal as ss
-
-    n = max(R.size, S.size)
-    return ss.tf2ss(np.pad(R, (0, n - R.size)), np.pad(S, (0, n - S.size)))
+    return rs_state_space(R, S)

@@ -35,6 +35,7 @@ from greybox.limits import MAX_OE_SAMPLES, MAX_SOLVER_ITERATIONS, MAX_STARTS, ch
 from greybox.statespace import ParametricStateSpace
 from greybox.validate import whole
 
+from .forms import loop_excitation
 from .oe_report import OEReport, OEResult, compare_figure, fit_percent, json_validation, split_record, validate_simulation
 from .oe_simulator import LoopSimulator
 
@@ -55,8 +56,9 @@ class OutputErrorFit:
         Excitation (the input u in open loop) rows × N, and measured outputs p × N.
     controller : None or tuple
         See :class:`~greybox.fitting.oe_simulator.LoopSimulator`.
-    excitation : {"input", "reference"}
-        Where w enters.
+    excitation : {"reference", "input"}, optional
+        Where w enters in closed loop (:func:`~greybox.fitting.forms.loop_excitation`: the reference by default; the
+        input in open loop).
     estimate_x0 : bool
         Estimate the plant's initial state too.
     weights : {"variance", "equal"}
@@ -71,8 +73,10 @@ class OutputErrorFit:
     """
 
     def __init__(self, model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *, controller: tuple | None = None,
-                 excitation: str = "input", estimate_x0: bool = False, weights: str = "variance", max_iter: int = 200):
+                 excitation: str | None = None, estimate_x0: bool = False, weights: str = "variance",
+                 max_iter: int = 200):
         w, y = np.atleast_2d(np.asarray(w, float)), np.atleast_2d(np.asarray(y, float))
+        excitation = loop_excitation(excitation, controller is not None)
         if weights not in WEIGHTS:
             raise InputError(f"weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
         max_iter = whole(max_iter, "max_iter", minimum=1)
@@ -218,7 +222,7 @@ class OutputErrorFit:
 
 
 def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *, controller: tuple | None = None,
-                     excitation: str = "input", estimate_x0: bool = False, starts: int = 1, seed: int = 0,
+                     excitation: str | None = None, estimate_x0: bool = False, starts: int = 1, seed: int = 0,
                      weights: str = "variance", max_iter: int = 200, progress: Callable | None = None) -> OEResult:
     """Fit θ (and x0) by output error over the whole record, from ``starts`` starts; the best cost wins.
 
@@ -230,8 +234,9 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
         Excitation (rows × N: the inputs u in open loop, r in closed loop) and outputs (p × N).
     controller : None or tuple
         None (open loop), (R, S) or (A_c, B_c, C_c, D_c).
-    excitation : {"input", "reference"}
-        Where w enters in closed loop.
+    excitation : {"reference", "input"}, optional
+        Where w enters in closed loop (:func:`~greybox.fitting.forms.loop_excitation`: the reference by default; the
+        input in open loop).
     estimate_x0 : bool
         Estimate the plant's initial state.
     starts : int

@@ -17,6 +17,7 @@ from greybox.errors import InputError
 from greybox.results import Estimate, Result
 from greybox.statespace import ParametricStateSpace
 
+from .forms import loop_excitation
 from .oe_simulator import LoopSimulator
 
 __all__ = ["OEResult", "OEReport", "fit_percent", "validate_simulation", "json_validation", "compare_figure",
@@ -127,7 +128,7 @@ class OEResult(Result):
 
 
 def validate_simulation(model: ParametricStateSpace, theta: ArrayLike, w: ArrayLike, y: ArrayLike, *,
-                        controller: tuple | None = None, excitation: str = "input", estimate_x0: bool = False,
+                        controller: tuple | None = None, excitation: str | None = None, estimate_x0: bool = False,
                         source: str = "<validation>") -> dict:
     """Validation by simulation from the excitation alone: NRMSE fit per output, x0 by least squares on these data
     when ``estimate_x0`` (zero otherwise), the residual autocorrelation with its 2.17/√N bound.
@@ -142,8 +143,9 @@ def validate_simulation(model: ParametricStateSpace, theta: ArrayLike, w: ArrayL
         Excitation (rows × N) and outputs (p × N) of the validation data.
     controller : None or tuple
         The loop (see :class:`~greybox.fitting.oe_simulator.LoopSimulator`).
-    excitation : {"input", "reference"}
-        Where w enters.
+    excitation : {"reference", "input"}, optional
+        Where w enters in closed loop (:func:`~greybox.fitting.forms.loop_excitation`: the reference by default; the
+        input in open loop).
     estimate_x0 : bool
         Estimate x0 on these data.
     source : str
@@ -156,7 +158,7 @@ def validate_simulation(model: ParametricStateSpace, theta: ArrayLike, w: ArrayL
         ``bound``) and, for the plot, ``y`` and ``y_hat`` (not JSON: :func:`json_validation` drops them).
     """
     w, y = np.atleast_2d(np.asarray(w, float)), np.atleast_2d(np.asarray(y, float))
-    sim = LoopSimulator(model, controller, excitation, y.shape[1])
+    sim = LoopSimulator(model, controller, loop_excitation(excitation, controller is not None), y.shape[1])
     theta = np.asarray(theta, float)
     x0 = sim.initial_state(theta, w, y) if estimate_x0 else None
     y_hat = sim.simulate_numeric(theta, w, x0)

@@ -144,6 +144,14 @@ class ParametricStateSpace:
         self._sx = mats
         self.n_states, self.n_inputs, self.n_outputs = n, nu, ny
 
+    def __reduce__(self):
+        """Pickled as its parameters, its matrices (CasADi's serialisation of one SX Function of the symbols) and its
+        time base, so that a model can go to worker processes (:mod:`greybox.parallel`); caches are rebuilt there."""
+        keys = tuple(self._sx)
+        matrices = ca.Function("model_matrices", [self.symbols], [self._sx[k] for k in keys])
+        return (_rebuild_model, (self.parameters, matrices.serialize(), keys, self.time, self.Ts, self.discretization,
+                                 self.delay, self.name, self.source))
+
     # -- structure --------------------------------------------------------------------------------------------------
     @property
     def is_siso(self) -> bool:
@@ -370,3 +378,12 @@ class ParametricStateSpace:
             f"inputs={self.n_inputs}, outputs={self.n_outputs}, Ts={self.Ts:g}, delay={self.delay}, "
             f"parameters={list(self.parameters.names)!r})"
         )
+
+
+def _rebuild_model(parameters, matrices: str, keys: tuple, time: str, Ts: float, discretization: str, delay: int,
+                   name: str, source: str) -> ParametricStateSpace:
+    """A model from :meth:`ParametricStateSpace.__reduce__`."""
+    f = ca.Function.deserialize(matrices)
+    symbols = f.sx_in(0)
+    return ParametricStateSpace(parameters=parameters, symbols=symbols, matrices=dict(zip(keys, f.call([symbols]))),
+                                time=time, Ts=Ts, discretization=discretization, delay=delay, name=name, source=source)

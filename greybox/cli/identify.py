@@ -150,6 +150,8 @@ def _run_batch(args: argparse.Namespace) -> int:
     from greybox.parallel import open_executor
     from greybox.rs import load_controller
 
+    from .identify_oe import closed_loop_record
+
     if args.json or args.plot:
         raise InputError("in batch mode use --out-dir (one JSON per record and summary.csv), not --json/--plot")
     if wanted(args):
@@ -187,11 +189,20 @@ def _run_batch(args: argparse.Namespace) -> int:
         bar(count, total)
         interrupt.check()
 
+    loaded = []  # (index, Record): the files are read here, a record that cannot be read is its row's error
+    for i, path in enumerate(records):
+        try:
+            loaded.append((i, closed_loop_record(path, model, min_samples=10 * model.d0)))
+        except InputError as exc:
+            rows[i] = record_row(str(path), exc)
+    unread = len(records) - len(loaded)
     try:
         with batch_interrupt() as interrupt, open_executor(args.scheduler, jobs=args.jobs) as executor:
-            identify_records(args.model, controller.R, controller.S, records, settings=settings,
+            identify_records(model, [rec for _, rec in loaded], controller, settings=settings,
                              excitation=args.excitation, theta0=start, passes=args.passes, executor=executor,
-                             on_result=collect, progress=progress, settle_tolerance=args.settle_tol)
+                             on_result=lambda j, result: collect(loaded[j][0], result),
+                             progress=lambda count, total, j: progress(unread + count, len(records), loaded[j][0]),
+                             settle_tolerance=args.settle_tol, model_source=str(args.model))
     except KeyboardInterrupt:
         return batch_interrupted(rows, records, "data", summary, out / "summary.csv", "records identified")
     summary(rows)
@@ -200,7 +211,7 @@ def _run_batch(args: argparse.Namespace) -> int:
 
 def _run_one(args: argparse.Namespace) -> int:
     from greybox.errors import InputError
-    from greybox.fitting.identify import identify, identify_mimo
+    from greybox.fitting.identify import identify
     from greybox.fitting.oe import json_validation, split_record, validate_simulation
     from greybox.modelfile import load_model
     from greybox.outputs import commit_together, save_figure, write_json
@@ -233,7 +244,7 @@ def _run_one(args: argparse.Namespace) -> int:
     common = dict(excitation=args.excitation, theta0=start, passes=args.passes, model_source=str(args.model),
                   data_source=str(args.data), history=bool(args.plot), progress=bar, settle_tolerance=args.settle_tol)
     if args.algorithm == "mimo":
-        report = identify_mimo(model, controller, r, y, settings=settings, **common)
+        report = identify(model, (r, y), controller, algorithm="mimo", settings=settings, **common)
     else:
         signals = {"r": r[0], "y": y[0]} if u is None else {"r": r[0], "y": y[0], "u": u[: r.shape[1]]}
         report = identify(model, signals, controller, settings=settings, **common)

@@ -7,7 +7,7 @@ import argparse
 
 from .common import DelayedProgress, say, warn
 
-__all__ = ["run_oe", "record", "loop_of"]
+__all__ = ["run_oe", "record", "closed_loop_record", "loop_of"]
 
 
 def loop_of(args: argparse.Namespace, model, *, state_space: bool = False):
@@ -38,6 +38,16 @@ def record(path, model, controller, min_samples: int, *, with_u: bool = False):
     if with_u:
         return np.atleast_2d(data.r), np.atleast_2d(data.y), data.u
     return np.atleast_2d(data.r), np.atleast_2d(data.y)
+
+
+def closed_loop_record(path, model, min_samples: int):
+    """A SISO closed-loop CSV record (r, y, optional u) as a :class:`greybox.record.Record` at the model's Ts."""
+    from greybox.fitting.io import read_closed_loop_csv
+    from greybox.record import Record
+
+    data = read_closed_loop_csv(path, min_samples=min_samples, Ts=model.Ts)
+    signals = {"r": data.r, "y": data.y} if data.u is None else {"r": data.r, "y": data.y, "u": data.u}
+    return Record(signals, Ts=model.Ts, source=str(path))
 
 
 def run_oe(args: argparse.Namespace, model, start) -> str:

@@ -33,8 +33,19 @@ def loop():
 
 @pytest.fixture(scope="module")
 def old(loop):
+    """The deprecated positional form: it still works, and says once that it is deprecated."""
+    from greybox.fitting.identify import _WARNED
+
     model, r, y, _ = loop
-    return identify(model, R, S, r, y, theta0=START)
+    _WARNED.clear()
+    with pytest.warns(DeprecationWarning, match=r"identify\(model, R, S, r, y\) is deprecated"):
+        report = identify(model, R, S, r, y, theta0=START)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)  # once: the second call is silent
+        identify(model, R, S, r[:600], y[:600], theta0=START, history=False, covariance=False)
+    return report
 
 
 def test_every_controller_form_gives_the_old_forms_estimate(loop, old):
@@ -46,6 +57,9 @@ def test_every_controller_form_gives_the_old_forms_estimate(loop, old):
         np.testing.assert_allclose(report.result.theta, old.result.theta, rtol=1e-9, atol=1e-12)
     by_name = identify(model, {"r": r, "y": y}, (R, S), theta0=START, algorithm="rls2")
     np.testing.assert_allclose(by_name.result.theta, old.result.theta, rtol=1e-9, atol=1e-12)
+    arrays = identify(model, (r, y), (R, S), theta0=START)  # a pair of arrays (w, y) is a record too
+    np.testing.assert_array_equal(arrays.result.theta, by_name.result.theta)
+    assert arrays.data == "<arrays>"
     assert np.allclose(old.result.theta, TRUTH, atol=0.01)
 
 
@@ -141,7 +155,7 @@ def test_theta0_and_algorithm_misuse_are_input_errors_naming_what_is_expected():
         identify(model, rec, K, theta0={"nope": 1.0})
     with pytest.raises(InputError, match="finite"):
         identify(model, rec, K, theta0=[float("nan"), 1.0, 0.0, -0.5])
-    with pytest.raises(InputError, match=r"rls2, igm1, igm2, gm2, gm2n .* or 'oe'.*identify_mimo"):
+    with pytest.raises(InputError, match=r"rls2, igm1, igm2, gm2, gm2n .*'mimo' .* or 'oe'"):
         identify(model, rec, K, algorithm="nope")
     # a dict by name sets those entries and leaves the others at the model file's values
     by_name = identify(model, rec, K, theta0={"theta1": 0.3}, history=False, covariance=False)

@@ -17,7 +17,7 @@ import scipy.signal as ss
 from conftest import DATA, ROOT
 
 from greybox import ComputationError, InputError, Parameter, ParameterSet, ParametricStateSpace, Record
-from greybox.fitting.identify import identify, identify_mimo
+from greybox.fitting.identify import identify
 from greybox.fitting.mimo import MultivariableIdentifier
 from greybox.fitting.paa import (
     GAIN_SAFETY,
@@ -91,17 +91,17 @@ def test_gm2_diverges_below_the_estimate_and_the_caution_covers_it(alpha, sample
     assert bound["caution_above"] == pytest.approx(bound["bound"] / GAIN_SAFETY, rel=1e-12)
     with pytest.raises(ComputationError, match=rf"gm2: θ̂ diverged at sample {sample} .*alpha = {alpha:g} is above "
                        r"1/3 of the stable-gain estimate 0.09\d* from the record, which is not a divergence threshold"):
-        identify(model, R, S, r, y, theta0=START, settings=PAASettings(algorithm="gm2", alpha=alpha), history=False)
+        identify(model, (r, y), (R, S), theta0=START, settings=PAASettings(algorithm="gm2", alpha=alpha), history=False)
 
 
 def test_gm2_caution_is_a_warning_when_it_does_not_diverge():
     """α = 0.04: above 0.093/3, it does not diverge on the shipped record; the report carries the warning."""
     model = load_model(DATA / "seed_plant.toml")
     r, y = shipped_record()
-    report = identify(model, R, S, r, y, theta0=START, settings=PAASettings(algorithm="gm2", alpha=0.04),
+    report = identify(model, (r, y), (R, S), theta0=START, settings=PAASettings(algorithm="gm2", alpha=0.04),
                       history=False, covariance=False)
     assert any("alpha = 0.04 is above 1/3 of the stable-gain estimate" in w for w in report.warnings)
-    default = identify(model, R, S, r, y, theta0=START, settings=PAASettings(algorithm="gm2"), history=False,
+    default = identify(model, (r, y), (R, S), theta0=START, settings=PAASettings(algorithm="gm2"), history=False,
                        covariance=False)
     assert not any("stable-gain estimate" in w for w in default.warnings)
 
@@ -265,23 +265,23 @@ def test_bounds_are_respected_during_adaptation_and_reported(seed_record, tmp_pa
     assert res.bound_hits["theta2"] > 100 and set(res.bound_hits) == {"theta2"}
     np.testing.assert_allclose(res.theta_history[:500], run_numpy(ident, r[:500], y[:500], theta0=START)[0],
                                rtol=1e-9, atol=1e-10)
-    report = identify(model, R, S, r, y, theta0=START)
+    report = identify(model, (r, y), (R, S), theta0=START)
     assert "θ̂ ends on a bound of the model file: theta2 = 2" in report.status
     assert any("held at a bound of theta2" in w for w in report.warnings)
 
 
 def test_verdict_names_each_failed_check(seed_record):
     model, r, y = seed_record
-    good = identify(model, R, S, r, y, theta0=START)
+    good = identify(model, (r, y), (R, S), theta0=START)
     assert good.converged and good.checks["settled"]["passed"] and good.checks["uncorrelation"]["passed"]
-    stalled = identify(model, R, S, r, y, theta0=START, settings=PAASettings(algorithm="gm2n", alpha1=0.5))
+    stalled = identify(model, (r, y), (R, S), theta0=START, settings=PAASettings(algorithm="gm2n", alpha1=0.5))
     assert stalled.status.startswith("not converged: uncorrelation test failed, max |RN| 0.65")
-    moving = identify(model, R, S, r[:1000], y[:1000], theta0=START, settings=PAASettings(algorithm="igm2",
+    moving = identify(model, (r[:1000], y[:1000]), (R, S), theta0=START, settings=PAASettings(algorithm="igm2",
                                                                                          alpha1=0.005))
     assert "θ̂ has not settled" in moving.status and not moving.checks["settled"]["passed"]
     assert moving.checks["settled"]["drift"] > 0.01
     # the final ε° rms is over the last pass and the same with or without histories
-    light = identify(model, R, S, r, y, theta0=START, history=False)
+    light = identify(model, (r, y), (R, S), theta0=START, history=False)
     assert light.result.final_eps_rms == good.result.final_eps_rms
     assert light.result.final_eps_rms == pytest.approx(np.sqrt(np.mean(good.result.eps_prior ** 2)), rel=1e-12)
 
@@ -294,10 +294,10 @@ def test_mimo_verdict_when_theta_does_not_move():
     rng = np.random.default_rng(5)
     r = np.vstack([np.repeat(np.sign(rng.standard_normal(1000)), 2), np.zeros(2000)])
     y = simulate_mimo(plant, truth, controller, r) + 0.01 * rng.standard_normal((2, 2000))
-    stuck = identify_mimo(plant, controller, r, y, theta0=[-0.3, 0.5, 0.1], settings=PAASettings(f0=1e-9))
+    stuck = identify(plant, (r, y), controller, algorithm="mimo", theta0=[-0.3, 0.5, 0.1], settings=PAASettings(f0=1e-9))
     assert stuck.checks["settled"]["passed"] and not stuck.converged
     assert "uncorrelation test failed" in stuck.status
-    good = identify_mimo(plant, controller, r, y, theta0=[-0.3, 0.5, 0.1], settings=PAASettings(f0=10.0))
+    good = identify(plant, (r, y), controller, algorithm="mimo", theta0=[-0.3, 0.5, 0.1], settings=PAASettings(f0=10.0))
     assert good.converged, good.status
     np.testing.assert_allclose(good.result.theta, truth, atol=0.01)
 

@@ -80,7 +80,7 @@ from greybox.limits import (
 from greybox.polynomials import poly_mul
 from greybox.validate import check_keys, flag, polynomial, real, shorten, whole
 
-from .templates import Template, delay_template, modulus_template
+from .templates import TEMPLATE_KINDS, Template
 
 __all__ = ["PlantSpec", "DesignSpec", "RobustnessSpec", "load_spec", "spec_from_dict", "spec_from_system"]
 
@@ -90,7 +90,6 @@ _CHECK = {"delay", "A", "B", "model", "theta", "name", "continuous", "system"}
 _DESIGN = {"HS", "HR", "integrator", "internal_model", "nyquist_opening", "notches", "poles", "youla_order", "robust",
            "objective", "objective_band_hz", "reduce_to", "grid_points", "robust_iterations",
            "youla_method", "order"}
-_TEMPLATE = {"function", "upper_db", "f_min_hz", "f_max_hz", "name"}
 _ROBUST = {"method", "points", "samples", "seed", "parameters"}
 
 
@@ -330,6 +329,32 @@ def _resonant_pair(frequency_hz: float, damping: float, Ts: float) -> np.ndarray
     return np.array([1.0, -2 * rho * math.cos(w), rho * rho])
 
 
+def _templates(doc: Mapping, source: str, Ts: float) -> list[Template]:
+    """The templates of a spec: the ``[margins]`` kinds, then one per ``[[template]]`` table, each read and built by
+    its declaration in :data:`.templates.TEMPLATE_KINDS`."""
+    margin_kinds = [k for k in TEMPLATE_KINDS.values() if k.section == "margins"]
+    table_kind = next(k for k in TEMPLATE_KINDS.values() if k.section == "template")
+    margins = doc.get("margins", {})
+    check_keys(margins, {key for k in margin_kinds for key in k.keys}, f"{source}: [margins]")
+    given = [(k, k.read(margins, f"{source}: [margins]")) for k in margin_kinds if any(key in margins for key in k.keys)]
+    templates = []
+    try:
+        templates += [k.make(values, Ts) for k, values in given]
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+    raw_templates = doc.get("template", [])
+    if not isinstance(raw_templates, list):
+        raise InputError(f"{source}: [[template]] must be an array of tables")
+    for i, t in enumerate(raw_templates):
+        where = f"{source}: [[template]] {i}"
+        values = table_kind.read(t, where)
+        try:
+            templates.append(table_kind.make(values, Ts))
+        except InputError as exc:
+            raise InputError(f"{where}: {exc}") from None
+    return templates
+
+
 def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".")) -> DesignSpec:
     """A design spec from its parsed TOML document.
 
@@ -449,42 +474,7 @@ def spec_from_dict(doc: Mapping, *, source: str = "<spec>", base: Path = Path(".
         raise InputError(f"{source}: [design].youla_method = \"cutting\" is not available with robust = true (the "
                          "multi-model iteration holds the dense design grid)")
 
-    templates = []
-    margins = doc.get("margins", {})
-    check_keys(margins, {"modulus", "delay_s"}, f"{source}: [margins]")
-    modulus = real(margins["modulus"], f"{source}: [margins].modulus") if "modulus" in margins else None
-    delay_s = real(margins["delay_s"], f"{source}: [margins].delay_s") if "delay_s" in margins else None
-    try:
-        if modulus is not None:
-            templates.append(modulus_template(modulus))
-        if delay_s is not None:
-            templates.append(delay_template(delay_s, Ts))
-    except InputError as exc:
-        raise InputError(f"{source}: {exc}") from None
-    raw_templates = doc.get("template", [])
-    if not isinstance(raw_templates, list):
-        raise InputError(f"{source}: [[template]] must be an array of tables")
-    for i, t in enumerate(raw_templates):
-        where = f"{source}: [[template]] {i}"
-        check_keys(t, _TEMPLATE, where)
-        for key in ("function", "upper_db"):
-            if key not in t:
-                raise InputError(f"{where}: missing {key}")
-        f_max = t.get("f_max_hz")
-        upper = real(t["upper_db"], f"{where}.upper_db")
-        f_min = real(t.get("f_min_hz", 0.0), f"{where}.f_min_hz", minimum=0)
-        f_max = None if f_max is None else real(f_max, f"{where}.f_max_hz", positive=True)
-        try:
-            template = Template(t["function"], upper, f_min, f_max, name=str(t.get("name", "")))
-        except InputError as exc:
-            raise InputError(f"{where}: {exc}") from None
-        if f_min >= 0.5 / Ts:
-            raise InputError(f"{where}: f_min_hz = {f_min:g} is at or above the Nyquist frequency {0.5 / Ts:g} Hz "
-                             "(the band would be empty)")
-        if f_max is not None and f_max > 0.5 / Ts * (1 + 1e-12):
-            raise InputError(f"{where}: f_max_hz = {f_max:g} is above the Nyquist frequency {0.5 / Ts:g} Hz (the "
-                             "discrete loop has no frequency there)")
-        templates.append(template)
+    templates = _templates(doc, source, Ts)
     robustness = None
     if "robustness" in doc:
         robustness = _robustness(doc["robustness"], source, plant)

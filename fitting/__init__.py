@@ -9,9 +9,12 @@ on validation (:mod:`.identify`), offline output-error fitting with IPOPT, open 
 Identification Toolbox does with an identified model (:mod:`.sitb`: ``compare``, k-step ``predict``, ``simulate``,
 ``step`` and ``bode`` with ±σ bands, ``resid``) against black-box baselines (:mod:`.baselines`: ARX, N4SID).
 
-``identify(model, record, controller)`` takes a :class:`greybox.Record` and any controller form (an
-:class:`greybox.RSController`, ``(R, S)``, ``(R, S, Ts)``, a discrete ``control.TransferFunction``, or None for
-open loop with ``algorithm="oe"``).
+``identify(model, record, controller, *, algorithm=...)`` is the one entry point of the SISO laws, the
+multivariable law (``algorithm="mimo"``) and the output-error fit (``algorithm="oe"``). It takes a
+:class:`greybox.Record` (or a pair of arrays) and any controller form (an :class:`greybox.RSController`, ``(R, S)``,
+``(R, S, Ts)``, a discrete ``control.TransferFunction``, a state-space ``(A_c, B_c, C_c, D_c)``, or None for open
+loop with ``algorithm="oe"``); the excitation is at the reference unless told otherwise (:mod:`.forms`).
+:func:`.identify.identify_records` runs it on several records.
 """
 
 from . import baselines

@@ -190,13 +190,13 @@ def _run_batch(args: argparse.Namespace) -> int:
         interrupt.check()
 
     loaded = []  # (index, Record): the files are read here, a record that cannot be read is its row's error
-    for i, path in enumerate(records):
-        try:
-            loaded.append((i, closed_loop_record(path, model, min_samples=10 * model.d0)))
-        except InputError as exc:
-            rows[i] = record_row(str(path), exc)
-    unread = len(records) - len(loaded)
     try:
+        for i, path in enumerate(records):
+            try:
+                loaded.append((i, closed_loop_record(path, model, min_samples=10 * model.d0)))
+            except InputError as exc:
+                rows[i] = record_row(str(path), exc)
+        unread = len(records) - len(loaded)
         with batch_interrupt() as interrupt, open_executor(args.scheduler, jobs=args.jobs) as executor:
             identify_records(model, [rec for _, rec in loaded], controller, settings=settings,
                              excitation=args.excitation, theta0=start, passes=args.passes, executor=executor,

@@ -73,18 +73,18 @@ def bench_cutting(repeat):
 
 def bench_krs3(repeat):
     from greybox.dvd.actuator import uncertainty_set
-    from greybox.dvd.case_study import setup_focus
+    from greybox.dvd.case_study import setup
     from greybox.dvd.controllers import designed_controller
 
-    setup = setup_focus(ROOT / "data" / "dvd_focus.toml", procedure="startup")  # the loop, without designing
-    loop, cfg = setup.loop, setup.config
+    focus = setup(ROOT / "data" / "dvd_focus.toml", "focus", procedure="startup")  # the loop, without designing
+    loop, cfg = focus.loop, focus.config
     A, B, d = loop.design_plant()
     thetas = uncertainty_set(loop.actuator, cfg.uncertainty_box, points=cfg["robustness"]["points"])
     checks = [loop.design_plant(t) for t in thetas[1:]]
     kw = {k: v for k, v in cfg["designed"].items() if k != "youla_method"}
     rows = []
     for method in ("cutting", "dense"):
-        t, res = median_time(lambda m=method: designed_controller(A, B, d, loop.Ts, setup.standard.controller,
+        t, res = median_time(lambda m=method: designed_controller(A, B, d, loop.Ts, focus.standard.controller,
                                                                   check_plants=checks, youla_method=m, **kw),
                              repeat if method == "cutting" else max(1, repeat // 2))
         rows.append((method, t, res))

@@ -26,6 +26,7 @@ import numpy as np
 from _common import median_time
 
 from greybox.dvd import focus_loop as fl
+from greybox.dvd import loop_engine
 from greybox.dvd.actuator import load_actuator
 from greybox.dvd.controllers import standard_controller
 from greybox.dvd.disc import Disc
@@ -47,7 +48,7 @@ def main() -> int:
     disc = Disc(f_rot_hz=33.0)
     n = 88200
     t = np.arange(n) * loop.Ts
-    zd = disc.vertical_deviation(t) * fl.smooth_start(t, 0.05)
+    zd = disc.vertical_deviation(t) * loop_engine.smooth_start(t, 0.05)
     noise = disc.noise(n)
     loop.simulate(zd[:100], main=kact, disc=disc)  # compile (or load from the cache) outside the timing
     ours, run = median_time(lambda: loop.simulate(zd, main=kact, disc=disc, noise=noise), args.repeat)
@@ -65,7 +66,7 @@ def main() -> int:
 
     key = (loop.step_kind, loop.matrices()[0].shape[0], loop.delay, max(kact.R.size, kact.S.size, 2), 1)
     compiled_runner = fl._chunk_runner(key[0], *key[1:])
-    vm = fl.chunk_function(fl._step(*key), "focus_vm")
+    vm = loop_engine.chunk_function(fl._step(*key), "focus_vm")
     fl._chunk_runner.cache_clear()
     original = fl._chunk_runner
     fl._chunk_runner = lambda *a: vm  # noqa: E731
@@ -91,7 +92,7 @@ def main() -> int:
     radial = RadialLoop(load_actuator(ROOT / "data" / "dvd_radial_actuator.toml"))
     Ar, Br, dr = radial.design_plant()
     kact_r = standard_controller(Ar, Br, dr, radial.Ts).controller
-    xt = disc.radial_deviation(t) * fl.smooth_start(t, 0.05)
+    xt = disc.radial_deviation(t) * loop_engine.smooth_start(t, 0.05)
     te_noise = radial.detector.noise(n)
     radial.simulate(xt[:100], main=kact_r)  # compile (or load) outside the timing
     r_ours, r_run = median_time(lambda: radial.simulate(xt, main=kact_r, noise=te_noise), args.repeat)

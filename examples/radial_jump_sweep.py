@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from greybox.dvd.radial_loop import RadialSequence, run_track_jump
-from greybox.dvd.radial_study import setup_radial
+from greybox.dvd.case_study import setup
+from greybox.dvd.procedures import run_track_jump
+from greybox.dvd.radial_loop import RadialSequence
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,10 +27,10 @@ if __name__ == "__main__":
     parser.add_argument("--config", default=str(ROOT / "data" / "dvd_focus.toml"))
     parser.add_argument("--controller", choices=("standard", "designed"), default="standard")
     args = parser.parse_args()
-    setup = setup_radial(args.config, procedure="track-jump" if args.controller == "standard" else "radial-psd")
-    main = setup.standard.controller if args.controller == "standard" else setup.chosen
-    cfg = setup.config
-    print(f"{main.name}: {setup.describe()}")
+    radial = setup(args.config, "radial", procedure="track-jump" if args.controller == "standard" else "radial-psd")
+    main = radial.standard.controller if args.controller == "standard" else radial.chosen
+    cfg = radial.config
+    print(f"{main.name}: {radial.describe()}")
     print("f_rot (Hz)  tracks  landed on target  jump time (ms)")
     failures = 0
     for f_rot in cfg["psd"]["f_rot_hz"]:
@@ -37,7 +38,7 @@ if __name__ == "__main__":
         for tracks in (1, 3, -10, 50, -200):
             ok, times = 0, []
             for at in 0.08 + np.arange(12) / (12 * f_rot):
-                r = run_track_jump(setup.loop, main=main, capture=setup.standard.capture, disc=disc,
+                r = run_track_jump(radial.loop, main=main, capture=radial.standard.capture, disc=disc,
                                    sequence=RadialSequence(), tracks=tracks, kick_V=cfg["track_jump"]["kick_V"],
                                    jump_at_s=float(at), duration_s=float(at) + 0.03)
                 ok += r.relocked

@@ -56,22 +56,20 @@ def register(sub) -> None:
 
 def simulate(args: argparse.Namespace) -> int:
     """Run one procedure and print, write JSON and the plot."""
-    from greybox.dvd.case_study import setup_focus
-    from greybox.dvd.radial_study import RADIAL_PROCEDURES, setup_radial
+    from greybox.dvd.case_study import LOOPS, setup
     from greybox.outputs import commit_together, save_figure, write_json
 
-    radial = args.procedure in RADIAL_PROCEDURES
-    guard(_inputs(args, radial=radial), {"--json": args.json, "--plot": args.plot}, ["--plot"])
-    progress = DelayedProgress(f"designing the {'radial' if radial else 'focus'} K_RS3 (margin iterations)")
-    setup = (setup_radial if radial else setup_focus)(args.config, args.controller, procedure=args.procedure,
-                                                      progress=progress)
-    warn(setup.warnings)
-    say(setup.describe())
+    loop = "radial" if args.procedure in LOOPS["radial"].procedures else "focus"
+    guard(_inputs(args, radial=loop == "radial"), {"--json": args.json, "--plot": args.plot}, ["--plot"])
+    progress = DelayedProgress(f"designing the {loop} K_RS3 (margin iterations)")
+    configured = setup(args.config, loop, args.controller, procedure=args.procedure, progress=progress)
+    warn(configured.warnings)
+    say(configured.describe())
     if args.procedure in ("psd", "radial-psd"):
-        result = setup.psd(progress=LazyProgress("simulating"))
+        result = configured.psd(progress=LazyProgress("simulating"))
     else:
         method = {"startup": "startup", "jump": "jump", "track-capture": "capture", "track-jump": "jump"}
-        result = getattr(setup, method[args.procedure])()
+        result = getattr(configured, method[args.procedure])()
     say(result.text())
     with commit_together():  # both outputs or neither
         if args.json:
@@ -86,8 +84,7 @@ CONTROLLER_FILES = ("K_act", "K_capture", "K_RS3")
 
 def design_dvd(args: argparse.Namespace) -> int:
     """Design K_act and K_RS3, print their margins, save the controller files and the JSON."""
-    from greybox.dvd.case_study import setup_focus
-    from greybox.dvd.radial_study import setup_radial
+    from greybox.dvd.case_study import setup
     from greybox.outputs import commit_together, write_json, write_text
 
     radial = args.loop == "radial"
@@ -96,12 +93,11 @@ def design_dvd(args: argparse.Namespace) -> int:
     guard(_inputs(args, radial=radial), {**files, "--json": args.json}, folders={"--out-dir": folder})
     t0 = time.perf_counter()
     progress = DelayedProgress(f"designing the {args.loop} K_RS3 (margin iterations)")
-    setup = (setup_radial(args.config, procedure="radial-psd", progress=progress) if radial
-             else setup_focus(args.config, procedure="psd", progress=progress))
+    configured = setup(args.config, args.loop, progress=progress)  # the loop's PSD study: K_RS3 designed
     elapsed = time.perf_counter() - t0
-    warn(setup.warnings)
-    say(setup.describe())
-    std, des = setup.standard, setup.designed
+    warn(configured.warnings)
+    say(configured.describe())
+    std, des = configured.standard, configured.designed
     m = std.margins
     say(f"{std.controller.name}: {std.controller.description}; modulus margin {m.modulus:.4f}, phase "
         f"{m.phase_deg:.1f}°, gain {m.gain_db:.2f} dB")
@@ -117,7 +113,7 @@ def design_dvd(args: argparse.Namespace) -> int:
             write_json(args.json, {"config": str(args.config), "loop": args.loop,
                                    "controllers": {n: c.to_dict() for n, c in controllers.items()},
                                    "standard": {"margins": m.to_dict(), "continuous": std.continuous},
-                                   "designed": des.to_dict(), "time_s": elapsed, "warnings": list(setup.warnings)})
+                                   "designed": des.to_dict(), "time_s": elapsed, "warnings": list(configured.warnings)})
     if folder is not None:
         say(f"controllers written to {folder}: " + ", ".join(f"{n}.toml" for n in controllers)
             + f" (simulate --controller {folder / 'K_RS3.toml'} uses K_RS3 without designing it)")

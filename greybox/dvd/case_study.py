@@ -1,11 +1,14 @@
-"""The DVD focus loop from a configuration file: set-up, the three procedures, and the whole case study.
+"""The DVD pick-up from a configuration file: one set-up for either loop, the focus procedures, and the case study.
 
-:func:`setup_focus` reads a focus configuration (``data/dvd_focus.toml``), builds the loop (the actuator sampled at fs,
-the S-curve fitted to a CSV file or given by parameters), designs K_act and, unless a controller file replaces it or
-the procedure runs the standard controller, K_RS3 against the actuator's uncertainty set. The result is a
-:class:`FocusSetup` whose methods run the start-up, the focus jump and the PSD comparison with the configured
-settings. :func:`run_case_study` runs all of them plus the failure modes and returns a :class:`CaseStudy` with its
-figures, JSON and Markdown report.
+:func:`setup` reads a pick-up configuration (``data/dvd_focus.toml``) and builds one loop with its controllers, by one
+chain for both: K_act by the standard rule, then (unless a controller file replaces it or the procedure runs the
+standard controller) K_RS3 designed against the actuator's uncertainty set. What differs between the loops is one row
+of :data:`LOOPS`: how the loop is built (:func:`focus_loop_from_config`: the actuator and the S-curve fitted to a CSV
+file or given by parameters; :func:`greybox.dvd.radial_study.radial_loop_from_config`: the tracking actuator and the
+push-pull detector), its set-up class, its procedures and its configuration sections. A :class:`FocusSetup` runs the
+start-up, the focus jump and the PSD comparison with the configured settings. :func:`run_case_study` runs all of them
+plus the failure modes, and the radial part, and returns a :class:`CaseStudy` with its figures, JSON and Markdown
+report.
 """
 
 from __future__ import annotations
@@ -25,7 +28,14 @@ from .controllers import RSDesign, StandardDesign, designed_controller, standard
 from .focus_loop import FocusLoop
 from .optics import SCurveModel, default_parameters
 from .procedures import JumpResult, StartupResult, run_jump, run_startup
-from .radial_study import RADIAL_FIGURES, RadialCaseStudy, run_radial_study
+from .radial_study import (
+    RADIAL_FIGURES,
+    RADIAL_PROCEDURES,
+    RadialCaseStudy,
+    RadialSetup,
+    radial_loop_from_config,
+    run_radial_study,
+)
 from .report import case_study_markdown
 from .study import (
     ControllerComparison,
@@ -44,7 +54,8 @@ from .study import (
     summarise_measured,
 )
 
-__all__ = ["FocusSetup", "PSDStudy", "CaseStudy", "setup_focus", "run_case_study", "case_study_outputs", "PROCEDURES"]
+__all__ = ["FocusSetup", "PSDStudy", "CaseStudy", "LoopKind", "LOOPS", "setup", "focus_loop_from_config",
+           "run_case_study", "case_study_outputs", "PROCEDURES"]
 
 PROCEDURES = ("startup", "jump", "psd")
 MEASURED_COHERENCE = 0.9  # the measured |S_yp| is compared with the model where the coherence exceeds this
@@ -215,39 +226,27 @@ class PSDStudy:
         return plot_syp_and_psd(self.setup.loop, self.comparison, self.setup.config["psd"]["f_rot_hz"])
 
 
-def setup_focus(config_path: str | Path, controller_path: str | Path | None = None, *,
-                procedure: str = "psd", progress: Callable | None = None) -> FocusSetup:
-    """Read a focus configuration and build the loop and its controllers.
-
-    K_RS3 is designed unless a controller file replaces it or ``procedure`` runs the standard controller
-    (``[startup]`` / ``[jump]`` ``controller = "standard"``).
+def focus_loop_from_config(cfg: FocusConfig) -> tuple[FocusLoop, dict, list[str]]:
+    """The focus loop of a configuration (its row of :data:`LOOPS`): the actuator of ``[loop]`` sampled at fs with the
+    computation delay, the S-curve fitted to ``[scurve] csv`` or given by its parameters, and the DAC limit.
 
     Parameters
     ----------
-    config_path : str or Path
-        The focus configuration (TOML; ``data/dvd_focus.toml`` documents every key).
-    controller_path : str or Path, optional
-        An RS controller file (TOML ``[controller] R, S`` or design JSON) to use instead of K_RS3; a file at another
-        Ts is refused.
-    procedure : {"startup", "jump", "psd"}
-        What will be run.
-    progress : callable, optional
-        ``progress(iteration, max_iterations)`` of K_RS3's margin iterations.
+    cfg : FocusConfig
+        The configuration.
 
     Returns
     -------
-    FocusSetup
+    tuple
+        (the loop, ``{"scurve_source": ...}`` for :class:`FocusSetup`, the S-curve fit's warnings).
 
     Raises
     ------
     InputError
-        When the configuration, the actuator model, the S-curve data or the controller file is not valid.
+        When the actuator model or the S-curve data is not valid.
     ComputationError
-        When the S-curve fit or a controller design fails.
+        When the S-curve fit fails.
     """
-    if procedure not in PROCEDURES:
-        raise InputError(f"procedure must be one of {', '.join(PROCEDURES)}, got {procedure!r}")
-    cfg = load_focus_config(config_path)
     lp, sc = cfg["loop"], cfg["scurve"]
     actuator = load_actuator(cfg.actuator_path, Ts=cfg.Ts, delay=lp["computation_delay"],
                              theta=lp["actuator_theta"] or None)
@@ -268,20 +267,108 @@ def setup_focus(config_path: str | Path, controller_path: str | Path | None = No
         scurve = SCurveModel(sc["model"], default_parameters(sc["model"]).with_values(sc["parameters"]))
         source = f"given parameters ({sc['model']})"
     loop = FocusLoop(actuator, scurve, lp["dac_limit_V"], scurve_table=sc["evaluation"] == "table")
-    A, B, d = loop.design_plant()
-    standard = standard_controller(A, B, d, loop.Ts, **cfg["standard"])
-    designed, chosen = None, None
-    if controller_path is not None:
-        chosen = load_controller(controller_path, Ts=loop.Ts)
-    elif procedure == "psd" or cfg[procedure]["controller"] == "designed":
-        thetas = uncertainty_set(actuator, cfg.uncertainty_box, points=cfg["robustness"]["points"])
-        designed = designed_controller(A, B, d, loop.Ts, standard.controller,
-                                       check_plants=[loop.design_plant(t) for t in thetas[1:]], progress=progress,
-                                       **cfg["designed"])
-        warnings += designed.warnings
-        chosen = designed.controller
-    return FocusSetup(cfg, loop, source, standard, designed, chosen, from_file=controller_path is not None,
-                      warnings=warnings)
+    return loop, {"scurve_source": source}, warnings
+
+
+@dataclass(frozen=True)
+class LoopKind:
+    """One loop's row of the set-up table :data:`LOOPS`.
+
+    Attributes
+    ----------
+    name : {"focus", "radial"}
+        The loop.
+    build : callable
+        ``build(config) -> (loop, extra setup fields, warnings)``: the actuator and the detector of the loop.
+    setup : type
+        The set-up class (:class:`FocusSetup`, :class:`~greybox.dvd.radial_study.RadialSetup`).
+    procedures : tuple of str
+        What it runs; the last one, its PSD study, designs K_RS3 always.
+    controller_sections : dict
+        Procedure → the configuration section whose ``controller`` key chooses "designed" or "standard".
+    standard, designed : str
+        The configuration sections of K_act's rule and of K_RS3's design.
+    """
+
+    name: str
+    build: Callable
+    setup: type
+    procedures: tuple
+    controller_sections: dict
+    standard: str
+    designed: str
+
+    def make(self, cfg: FocusConfig, controller_path: str | Path | None = None, *, procedure: str | None = None,
+             progress: Callable | None = None) -> FocusSetup | RadialSetup:
+        """The set-up of this loop from a configuration already read (:func:`setup` documents the arguments)."""
+        procedure = self.procedures[-1] if procedure is None else procedure
+        if procedure not in self.procedures:
+            raise InputError(f"procedure must be one of {', '.join(self.procedures)}, got {procedure!r}")
+        loop, extra, warnings = self.build(cfg)
+        A, B, d = loop.design_plant()
+        standard = standard_controller(A, B, d, loop.Ts, **cfg[self.standard])
+        designed, chosen = None, None
+        if controller_path is not None:
+            chosen = load_controller(controller_path, Ts=loop.Ts)
+        elif procedure == self.procedures[-1] or cfg[self.controller_sections[procedure]]["controller"] == "designed":
+            thetas = uncertainty_set(loop.actuator, cfg.uncertainty_box, points=cfg["robustness"]["points"])
+            designed = designed_controller(A, B, d, loop.Ts, standard.controller,
+                                           check_plants=[loop.design_plant(t) for t in thetas[1:]],
+                                           progress=progress, **cfg[self.designed])
+            warnings = warnings + designed.warnings
+            chosen = designed.controller
+        return self.setup(config=cfg, loop=loop, standard=standard, designed=designed, chosen=chosen,
+                          from_file=controller_path is not None, warnings=warnings, **extra)
+
+
+#: The per-loop table of :func:`setup`: what differs between the focus and the radial loop's set-ups.
+LOOPS = {
+    "focus": LoopKind("focus", focus_loop_from_config, FocusSetup, PROCEDURES, {"startup": "startup", "jump": "jump"},
+                      "standard", "designed"),
+    "radial": LoopKind("radial", radial_loop_from_config, RadialSetup, RADIAL_PROCEDURES,
+                       {"track-capture": "track_capture", "track-jump": "track_jump"}, "radial_standard",
+                       "radial_designed"),
+}
+
+
+def setup(config: str | Path | FocusConfig, loop: str = "focus", controller_path: str | Path | None = None, *,
+          procedure: str | None = None, progress: Callable | None = None) -> FocusSetup | RadialSetup:
+    """Read a pick-up configuration and build one loop and its controllers: K_act by the standard rule, then K_RS3
+    designed against the actuator's uncertainty box, or the controller of a file instead.
+
+    K_RS3 is designed unless a controller file replaces it or ``procedure`` runs the standard controller
+    (its section's ``controller = "standard"``).
+
+    Parameters
+    ----------
+    config : str, Path or FocusConfig
+        The configuration (TOML; ``data/dvd_focus.toml`` documents every key), or one already read.
+    loop : {"focus", "radial"}
+        Which loop (a row of :data:`LOOPS`).
+    controller_path : str or Path, optional
+        An RS controller file (TOML ``[controller] R, S`` or design JSON) to use instead of K_RS3; a file at another
+        Ts is refused.
+    procedure : str, optional
+        What will be run (one of the loop's ``procedures``; default its PSD study).
+    progress : callable, optional
+        ``progress(iteration, max_iterations)`` of K_RS3's margin iterations.
+
+    Returns
+    -------
+    FocusSetup or RadialSetup
+
+    Raises
+    ------
+    InputError
+        When the loop or procedure is unknown, or the configuration, an actuator model, the S-curve data or the
+        controller file is not valid.
+    ComputationError
+        When the S-curve fit or a controller design fails.
+    """
+    if loop not in LOOPS:
+        raise InputError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
+    cfg = config if isinstance(config, FocusConfig) else load_focus_config(config)
+    return LOOPS[loop].make(cfg, controller_path, procedure=procedure, progress=progress)
 
 
 @dataclass
@@ -417,12 +504,13 @@ def run_case_study(config_path: str | Path, controller_path: str | Path | None =
     Raises
     ------
     InputError
-        As :func:`setup_focus`.
+        As :func:`setup`.
     ComputationError
         When a design or the S-curve fit fails.
     """
     t0 = time.perf_counter()
-    setup = setup_focus(config_path, controller_path)
+    config = load_focus_config(config_path)
+    setup = LOOPS["focus"].make(config, controller_path)
     fast_rate = 6 * setup.config["startup"]["ramp_rate_V_per_s"]
     startup = setup.startup()
     no_disc = setup.startup(present=False)
@@ -441,7 +529,7 @@ def run_case_study(config_path: str | Path, controller_path: str | Path | None =
         fight_psd(setup.loop, fight, [cfg.disc(f_rot_hz=f) for f in p["f_rot_hz"]], duration_s=p["duration_s"],
                   settle_s=p["settle_s"], fade_s=p["fade_s"], segment_target=p["segment_samples"],
                   seed=cfg["disc"]["seed"])
-    radial = run_radial_study(config_path) if setup.config["radial"]["actuator"] is not None else None
+    radial = run_radial_study(LOOPS["radial"].make(config)) if config["radial"]["actuator"] is not None else None
     return CaseStudy(setup, startup, no_disc, fast, fast_linear, jump, psd, elapsed_s=time.perf_counter() - t0,
                      fair_fight=fight, radial=radial)
 

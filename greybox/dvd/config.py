@@ -32,7 +32,8 @@ from greybox.limits import (
 from greybox.validate import check_keys, flag, real, table
 
 from .disc import Disc
-from .focus_loop import Sequence, segment_length
+from .focus_loop import Sequence
+from .loop_engine import segment_length
 from .radial_loop import MAX_TRACKS
 
 __all__ = ["FocusConfig", "load_focus_config", "focus_config_from_dict", "SCHEMA", "RANGES"]

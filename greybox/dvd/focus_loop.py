@@ -27,13 +27,15 @@ brake      u_base − kick for n_brake samples → reclose
 reclose    open loop at u_base; → capture as soon as Σ ≥ threshold (the target layer's S-curve)
 =========  ==========================================================================================
 
-In capture and locked, Σ < threshold means focus is lost and the sequencer returns to search.
+In capture and locked, Σ < threshold means focus is lost and the sequencer returns to search. The procedures that
+run the sequencer and judge its runs (start-up, focus jump) are in :mod:`greybox.dvd.procedures`.
 
-The step is one CasADi SX Function (state, input_k, constants) ↦ (state_next, outputs_k); ``mapaccum`` runs it over
-chunks of 4096 samples, natively compiled (:mod:`greybox.compiled`) and cached. The constants (plant matrices,
+The step is one CasADi SX Function (state, input_k, constants) ↦ (state_next, outputs_k); the loop engine
+(:mod:`greybox.dvd.loop_engine`) runs it over chunks of 4096 samples, natively compiled (:mod:`greybox.compiled`) and
+cached. The constants (plant matrices,
 controller coefficients, thresholds, timings) are inputs of the compiled Function, so one library serves every
-controller and configuration of the same sizes. :func:`run_python_loop` calls the same step once per sample: the
-baseline of ``benchmarks/bench_focus.py`` and a check in the tests.
+controller and configuration of the same sizes. :func:`~greybox.dvd.loop_engine.run_python_loop` calls the same step once per
+sample: the baseline of ``benchmarks/bench_focus.py`` and a check in the tests.
 """
 
 from __future__ import annotations
@@ -44,24 +46,21 @@ from functools import cache, cached_property
 import casadi as ca
 import numpy as np
 
-from greybox.compiled import bind, compiled
+from greybox.compiled import compiled
 from greybox.errors import ComputationError, InputError
 from greybox.rs import RSController
 from greybox.statespace import ParametricStateSpace
 
 from .disc import Disc
+from .loop_engine import ActuatorLoop, Layout, LoopSignals, chunk_function, run_chunks, run_inputs, run_python_loop
 from .optics import N_PARAMETERS, SCurveModel
 from .scurve_features import scurve_features
 from .scurve_table import build_table, table_by_key, table_function
 
-__all__ = [
-    "MODES", "ActuatorLoop", "FocusLoop", "Sequence", "SimulationResult", "run_python_loop", "run_chunks",
-    "chunk_function", "run_inputs", "CHUNK",
-]
+__all__ = ["MODES", "FocusLoop", "Sequence", "SimulationResult"]
 
 MODES = ("search", "armed", "peak", "capture", "locked", "kick", "coast", "brake", "reclose")
 SEARCH, ARMED, PEAK, CAPTURE, LOCKED, KICK, COAST, BRAKE, RECLOSE = range(len(MODES))
-CHUNK = 4096
 
 
 @dataclass(frozen=True)
@@ -110,33 +109,11 @@ class Sequence:
             raise InputError(f"integrator_delay_s must be non-negative, got {self.integrator_delay_s!r}")
 
 
-class _Layout:
-    """Named slices of one flat vector: one list of (name, size) serves the SX views and the numpy packing."""
-
-    def __init__(self, items):
-        self.slices, start = {}, 0
-        for name, size in items:
-            self.slices[name] = slice(start, start + size)
-            start += size
-        self.size = start
-
-    def views(self, v):
-        return {name: v[s] for name, s in self.slices.items()}
-
-    def pack(self, **values) -> np.ndarray:
-        out = np.zeros(self.size)
-        for name, s in self.slices.items():
-            if name not in values:
-                raise KeyError(name)
-            out[s] = np.ravel(values[name])
-        return out
-
-
 def _layouts(nx: int, nd: int, nc: int):
     h = nc - 1
-    state = _Layout([("x", nx), ("ubuf", nd), ("eh", h), ("uh", h), ("mode", 1), ("timer", 1), ("ramp", 1),
+    state = Layout([("x", nx), ("ubuf", nd), ("eh", h), ("uh", h), ("mode", 1), ("timer", 1), ("ramp", 1),
                      ("dir", 1), ("ubase", 1)])
-    const = _Layout([("A0", nx * nx), ("B0", nx), ("C0", nx), ("scurve", N_PARAMETERS), ("offset", 1), ("polarity", 1),
+    const = Layout([("A0", nx * nx), ("B0", nx), ("C0", nx), ("scurve", N_PARAMETERS), ("offset", 1), ("polarity", 1),
                      ("layer_dz", 2), ("rho", 2), ("Rc", nc), ("Sc", nc), ("Rm", nc), ("Sm", nc), ("ramp", 3),
                      ("sigma_thr", 1), ("peak_level", 1), ("n_int", 1), ("u_limit", 1), ("kick", 1),
                      ("n_kick", 1), ("n_coast", 1), ("n_brake", 1)])
@@ -212,17 +189,6 @@ def _step(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
     return ca.Function(f"focus_step_{name}", [xs, w, ps], [nxt, y], ["x", "w", "p"], ["x_next", "y"])
 
 
-def chunk_function(step: ca.Function, name: str) -> ca.Function:
-    """(x, w[·×CHUNK], p) ↦ (the state after the chunk, y[·×CHUNK]) for a loop step (x, w, p) ↦ (x_next, y): the
-    constants p go in once (not one column per sample) and only the last state comes back, so a call converts no more
-    than the chunk's signals. The focus and the radial loops run their steps through it."""
-    acc = step.mapaccum(f"{name}_acc", CHUNK)
-    x, w = ca.MX.sym("x", step.nnz_in(0)), ca.MX.sym("w", step.size1_in(1), CHUNK)
-    p = ca.MX.sym("p", step.nnz_in(2))
-    X, Y = acc(x, w, ca.repmat(p, 1, CHUNK))
-    return ca.Function(name, [x, w, p], [X[:, -1], Y], ["x", "w", "p"], ["x_last", "y"])
-
-
 @cache
 def _chunk_runner(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.Function:
     """The focus step's :func:`chunk_function`, natively compiled."""
@@ -231,7 +197,7 @@ def _chunk_runner(kind: str, nx: int, nd: int, nc: int, layers: int = 2) -> ca.F
 
 
 @dataclass(frozen=True)
-class SimulationResult:
+class SimulationResult(LoopSignals):
     """Signals of one run, per sample.
 
     Attributes
@@ -268,6 +234,9 @@ class SimulationResult:
     sigma_threshold: float
     controller: str = ""
 
+    CAPTURE_MODE = CAPTURE
+    LOCKED_MODE = LOCKED
+
     @property
     def defocus_um(self) -> np.ndarray:
         """z_d − z relative to the lock point (the zero crossing of layer 0), in µm."""
@@ -286,77 +255,6 @@ class SimulationResult:
 
         """
         return bool(np.all(self.mode == LOCKED))
-
-    def first(self, mode: int, after: int = 0) -> int | None:
-        """The first sample at or after ``after`` in ``mode``, or None.
-
-        """
-        hits = np.nonzero(self.mode[after:] == mode)[0]
-        return int(hits[0]) + after if hits.size else None
-
-
-class ActuatorLoop:
-    """What the focus and radial loops share: an actuator sampled at the loop's Ts with its computation delay, and
-    a detector slope ``slope_V_per_um`` (defined by the loop) that makes the design plant q⁻ᵈ k B/A."""
-
-    actuator: ParametricStateSpace
-
-    @property
-    def Ts(self) -> float:
-        """The sampling period, 1/fs.
-
-        """
-        return self.actuator.Ts
-
-    @property
-    def delay(self) -> int:
-        """The computation delay in samples.
-
-        """
-        return self.actuator.delay
-
-    @cached_property
-    def _sampled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        m = self.actuator.discrete_matrices()
-        return np.asarray(m.A), np.asarray(m.B).ravel(), np.asarray(m.C).ravel()
-
-    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A0, B0 (1-D), C0 (1-D) of the actuator sampled at Ts (evaluated once per loop)."""
-        return self._sampled
-
-    def design_plant(self, theta: dict | None = None) -> tuple[np.ndarray, np.ndarray, int]:
-        """(A, B, d) of the loop q⁻ᵈ k B/A from u to minus the error signal (B with the q⁰ term first, b0 = 0), at
-        actuator θ; k is the detector's slope at the lock point."""
-        A, B = self.actuator.siso_polynomials(theta)
-        return np.asarray(A, float), np.asarray(B, float) * self.slope_V_per_um, self.delay
-
-    def dc_gain_um_per_V(self) -> float:
-        """The actuator's DC gain, µm per volt.
-
-        """
-        A0, B0, C0 = self.matrices()
-        return float(C0 @ np.linalg.solve(np.eye(A0.shape[0]) - A0, B0))
-
-    def refuse_unstable(self, controller: RSController, *, from_file: bool, what: str) -> None:
-        """Refuse to simulate with a controller that does not stabilise the linearised loop (the nonlinear run would
-        only show it as a failed lock). ``what`` names the loop in the message.
-
-        Raises
-        ------
-        InputError
-            When a controller from a file does not stabilise the loop.
-        ComputationError
-            When a designed one does not.
-        """
-        from greybox.control_design.sensitivity import Loop
-
-        A, B, d = self.design_plant()
-        loop = Loop(A, B, d, controller.R, controller.S, self.Ts)
-        if not loop.is_stable():
-            radius = max(abs(p) for p in loop.closed_loop_poles())
-            text = (f"{controller.name} does not stabilise the linearised {what} (closed-loop pole at |z| = "
-                    f"{radius:.4f}); nothing to simulate")
-            raise (InputError if from_file else ComputationError)(text)
 
 
 @dataclass
@@ -547,126 +445,3 @@ class FocusLoop(ActuatorLoop):
         return SimulationResult(t=t, e=Y[0], sigma=Y[1], z=Y[2], zd=zd + focus_offset_um, u=Y[3],
                                 mode=Y[4].astype(int), Ts=self.Ts, zero_crossing_um=self.zero_crossing_um,
                                 sigma_threshold=seq.sigma_fraction * self._sigma_focus, controller=main.name)
-
-
-def run_inputs(Ts: float, controllers, signal, what: str, **per_sample) -> tuple[np.ndarray, ...]:
-    """The checked inputs of a loop run: every controller at the loop's ``Ts``, ``signal`` a non-empty finite 1-D
-    array, and each of ``per_sample`` (None: zeros) finite with as many samples; returned in that order.
-
-    Raises
-    ------
-    InputError
-        Naming the controller, ``what`` or the per-sample input that is wrong.
-    """
-    for c in controllers:
-        if abs(c.Ts - Ts) > 1e-9 * Ts:
-            raise InputError(f"controller {c.name} has Ts = {c.Ts:g} s, the loop {Ts:g} s")
-    x = np.asarray(signal, dtype=float).ravel()
-    if x.size == 0 or not np.all(np.isfinite(x)):
-        raise InputError(f"{what} must be a non-empty array of finite numbers")
-    out = [x]
-    for name, v in per_sample.items():
-        v = np.zeros(x.size) if v is None else np.asarray(v, float).ravel()
-        if v.size != x.size or not np.all(np.isfinite(v)):
-            raise InputError(f"{name} must have {x.size} finite samples like {what}")
-        out.append(v)
-    return tuple(out)
-
-
-def run_chunks(runner: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Run the compiled chunk function over W. CasADi's buffer interface binds numpy memory to the function's inputs
-    and outputs (no DM conversion, which otherwise costs more than the loop itself); plain calls where it is missing."""
-    n = W.shape[1]
-    out = np.empty((runner.size1_out(1), n))
-    x = np.array(x0, dtype=float)
-    x_next = np.empty_like(x)
-    block = np.empty((W.shape[0], CHUNK), order="F")
-    y = np.empty((CHUNK, runner.size1_out(1)))  # row-major CHUNK × m is CasADi's column-major m × CHUNK
-    p = np.ascontiguousarray(p, dtype=float)
-    evaluate = bind(runner, [x, block, p], [x_next, y])
-    for start in range(0, n, CHUNK):
-        m = min(CHUNK, n - start)
-        block[:, :m] = W[:, start:start + m]
-        if m < CHUNK:
-            block[:, m:] = W[:, start + m - 1 : start + m]
-        if evaluate is not None:
-            evaluate()
-            out[:, start:start + m] = y[:m].T
-            x[:] = x_next  # a partial chunk is the last one: its padded state is not used
-        else:
-            X, Y = runner(x, block, p)
-            out[:, start:start + m] = np.asarray(Y)[:, :m]
-            x = np.asarray(X).ravel()
-    return out
-
-
-def run_python_loop(step: ca.Function, x0: np.ndarray, W: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """The reference: the same step called once per sample from Python (slow; for tests and benchmarks)."""
-    x = ca.DM(x0)
-    out = np.empty((step.size1_out(1), W.shape[1]))
-    pd = ca.DM(p)
-    for k in range(W.shape[1]):
-        x, y = step(x, ca.DM(W[:, k]), pd)
-        out[:, k] = np.asarray(y).ravel()
-    return out
-
-
-def smooth_start(t: np.ndarray, fade_s: float) -> np.ndarray:
-    """0 → 1 raised-cosine fade over [0, fade_s] (the disc deviation eased in so the loop starts in lock)."""
-    if fade_s <= 0:
-        return np.ones_like(t)
-    return np.where(t < fade_s, 0.5 * (1 - np.cos(np.pi * np.clip(t / fade_s, 0, 1))), 1.0)
-
-
-def kick_brake_samples(loop: FocusLoop, distance_um: float, kick_V: float) -> tuple[int, int, float]:
-    """Kick and brake lengths (samples) that move the lens by ``distance_um`` and leave it nearly at rest.
-
-    The actuator's own step response s(k) (exact, with its spring) gives the position after a kick of n_k samples and a
-    brake of n_b samples: kick·(s(n_k + n_b) − 2 s(n_b)); velocity likewise. The pair minimising the miss distance plus
-    the residual velocity times one millisecond is chosen on a grid up to four times the double-integrator estimate
-    √(D/a) (vectorised). Returns (n_k, n_b, predicted miss in µm).
-    """
-    if kick_V == 0 or distance_um == 0:
-        raise InputError("a focus jump needs a non-zero distance and kick voltage")
-    if np.sign(kick_V) * np.sign(distance_um) * np.sign(loop.dc_gain_um_per_V()) < 0:
-        raise InputError("kick_V must push the lens towards the target layer (same sign as the distance)")
-    A0, B0, C0 = loop.matrices()
-    # acceleration per volt above the resonance: from two steps of the step response (s(2) ≈ a Ts² for a ZOH input)
-    x, s = np.zeros_like(B0), []
-    estimate = None
-    while estimate is None or len(s) < 4 * estimate + 20:
-        s.append(float(C0 @ x))
-        x = A0 @ x + B0
-        if estimate is None and len(s) > 8:
-            a = abs(s[-1]) * 2 / ((len(s) - 1 - loop.delay) * loop.Ts) ** 2 * abs(kick_V)
-            estimate = int(np.ceil(np.sqrt(abs(distance_um) / a) / loop.Ts)) if a > 0 else 1000
-            estimate = min(estimate, 1500)
-    s = np.asarray(s)
-    k = np.arange(1, (s.size - 2) // 2 + 1)
-    nk, nb = np.meshgrid(k, k, indexing="ij")
-    pos = kick_V * (s[nk + nb] - 2 * s[nb])
-    vel = kick_V * ((s[nk + nb] - s[nk + nb - 1]) - 2 * (s[nb] - s[nb - 1])) / loop.Ts  # µm/s
-    cost = np.abs(pos - distance_um) + np.abs(vel) * 1e-3
-    i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    return int(nk[i, j]), int(nb[i, j]), float(pos[i, j] - distance_um)
-
-
-def welch_psd(x: np.ndarray, Ts: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
-    """One-sided PSD by Welch's method (Hann window, 50 % overlap, mean removed): (f Hz, PSD units²/Hz)."""
-    from scipy.signal import welch
-
-    return welch(x, fs=1.0 / Ts, window="hann", nperseg=int(nperseg), noverlap=int(nperseg) // 2, detrend="constant")
-
-
-def psd_at(f: np.ndarray, psd: np.ndarray, f_hz: float, *, bins: int = 1) -> float:
-    """The PSD peak within ± ``bins`` bins of f_hz."""
-    k = int(round(f_hz / (f[1] - f[0])))
-    lo, hi = max(k - bins, 0), min(k + bins + 1, f.size)
-    return float(np.max(psd[lo:hi]))
-
-
-def segment_length(fs: float, f_rot: float, target: int = 32768) -> int:
-    """A Welch segment that holds a whole number m of revolutions (harmonics on bins), with about ``target`` samples."""
-    per_rev = fs / f_rot
-    m = max(1, int(round(target / per_rev)))
-    return int(round(m * per_rev))

@@ -1,34 +1,26 @@
-"""The DVD radial (tracking) loop from a configuration file: set-up, track capture, track jump and the PSD study.
+"""The DVD radial (tracking) loop from a configuration file: its loop, set-up, track capture, track jump and PSD study.
 
-:func:`setup_radial` reads the ``[radial]`` sections of a pick-up configuration (``data/dvd_focus.toml``), builds the
-loop (the tracking actuator sampled at fs, the push-pull detector, the DAC limit) and designs its controllers with the
-focus loop's chain: K_act by the same rule (``[radial_standard]``) and K_RS3 by Youla shaping and reduction against
-the actuator's uncertainty box (``[radial_designed]``, ``[robustness]``), unless a controller file replaces it.
-:class:`RadialSetup` runs the track capture, the multi-track jump and the PSD comparison (TE PSD at f_rot and its
-harmonics with the worst-case eccentric disc, robustness over the box), with the same JSON conventions as focus.
+:func:`radial_loop_from_config` builds the loop from the ``[radial]`` section of a pick-up configuration (the tracking
+actuator sampled at fs, the push-pull detector, the DAC limit); :func:`greybox.dvd.case_study.setup` with
+``loop="radial"`` designs its controllers with the focus loop's chain: K_act by the same rule (``[radial_standard]``)
+and K_RS3 by Youla shaping and reduction against the actuator's uncertainty box (``[radial_designed]``,
+``[robustness]``), unless a controller file replaces it. :class:`RadialSetup` runs the track capture, the multi-track
+jump and the PSD comparison (TE PSD at f_rot and its harmonics with the worst-case eccentric disc, robustness over the
+box), with the same JSON conventions as focus.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
-from greybox.errors import InputError
-from greybox.rs import RSController, load_controller
+from greybox.rs import RSController
 
-from .actuator import load_actuator, uncertainty_set
-from .config import FocusConfig, load_focus_config
-from .controllers import RSDesign, StandardDesign, designed_controller, standard_controller
-from .radial_loop import (
-    PushPull,
-    RadialLoop,
-    RadialSequence,
-    TrackCaptureResult,
-    TrackJumpResult,
-    run_track_capture,
-    run_track_jump,
-)
+from .actuator import load_actuator
+from .config import FocusConfig
+from .controllers import RSDesign, StandardDesign
+from .procedures import TrackCaptureResult, TrackJumpResult, run_track_capture, run_track_jump
+from .radial_loop import LOCKED, PushPull, RadialLoop, RadialSequence
 from .study import (
     ControllerComparison,
     compare_psd,
@@ -39,7 +31,7 @@ from .study import (
     robustness_over_actuator,
 )
 
-__all__ = ["RadialSetup", "RadialPSDStudy", "RadialCaseStudy", "setup_radial", "run_radial_study",
+__all__ = ["RadialSetup", "RadialPSDStudy", "RadialCaseStudy", "radial_loop_from_config", "run_radial_study",
            "RADIAL_PROCEDURES", "RADIAL_FIGURES"]
 
 RADIAL_PROCEDURES = ("track-capture", "track-jump", "radial-psd")
@@ -123,7 +115,7 @@ class RadialSetup:
         comparison = compare_psd(self.loop, controllers, [cfg.disc(f_rot_hz=f) for f in p["f_rot_hz"]],
                                  duration_s=p["duration_s"], settle_s=p["settle_s"], fade_s=p["fade_s"],
                                  segment_target=p["segment_samples"], seed=cfg["disc"]["seed"],
-                                 depth_of_focus_um=cfg["radial"]["tracking_tolerance_um"], progress=progress)
+                                 tracking_tolerance_um=cfg["radial"]["tracking_tolerance_um"], progress=progress)
         harmonics = [k * f for f in p["f_rot_hz"] for k in range(1, 5)]
         robustness = robustness_over_actuator(self.loop, controllers, cfg.uncertainty_box,
                                               points=cfg["robustness"]["points"], harmonics_hz=harmonics)
@@ -154,7 +146,7 @@ class RadialPSDStudy:
     setup : RadialSetup
         The loop and controllers compared.
     comparison : ControllerComparison
-        Margins and TE PSD cases (``depth_of_focus_um`` holds the tracking tolerance).
+        Margins and TE PSD cases, judged against the tracking tolerance.
     robustness : dict
         Stability, margins and |S_yp| at the harmonics over the actuator's uncertainty box.
     """
@@ -166,9 +158,6 @@ class RadialPSDStudy:
     def to_dict(self) -> dict:
         """Controllers (margins, rms and max tracking error, harmonics), robustness and both designs."""
         out = self.comparison.to_dict()
-        out["tracking_tolerance_um"] = out.pop("depth_of_focus_um")
-        for c in out["controllers"]:
-            c["within_tracking_tolerance"] = c.pop("within_depth_of_focus")
         designed = self.setup.designed
         return {**out, "robustness": self.robustness, "standard": self.setup.standard.to_dict(),
                 "designed": designed.to_dict() if designed else None}
@@ -176,7 +165,7 @@ class RadialPSDStudy:
     def text(self) -> str:
         """Margins, tracking error, TE PSD at the harmonics and robustness, one line per controller and case."""
         lines = []
-        tol = self.comparison.depth_of_focus_um
+        tol = self.comparison.tolerance_um
         for c in self.to_dict()["controllers"]:
             m = c["margins"]
             lines.append(f"{c['name']} (order {c['order']}): modulus margin {m['modulus']:.3f}, phase margin "
@@ -196,57 +185,31 @@ class RadialPSDStudy:
                                 signal="TE", title="Output sensitivity of the radial loop")
 
 
-def setup_radial(config_path: str | Path, controller_path: str | Path | None = None, *,
-                 procedure: str = "radial-psd", progress: Callable | None = None) -> RadialSetup:
-    """Read a pick-up configuration and build the radial loop and its controllers.
-
-    K_RS3 is designed unless a controller file replaces it or ``procedure`` runs the standard controller.
+def radial_loop_from_config(cfg: FocusConfig) -> tuple[RadialLoop, dict, list[str]]:
+    """The radial loop of a configuration (its row of :data:`greybox.dvd.case_study.LOOPS`): the tracking actuator
+    of ``[radial] actuator`` sampled at fs with the computation delay, the push-pull detector and the DAC limit.
 
     Parameters
     ----------
-    config_path : str or Path
-        The configuration (TOML; ``data/dvd_focus.toml`` documents the ``[radial…]`` and ``[track_…]`` keys).
-    controller_path : str or Path, optional
-        An RS controller file to use instead of K_RS3; a file at another Ts is refused.
-    procedure : {"track-capture", "track-jump", "radial-psd"}
-        What will be run.
-    progress : callable, optional
-        ``progress(iteration, max_iterations)`` of K_RS3's margin iterations.
+    cfg : FocusConfig
+        The configuration.
 
     Returns
     -------
-    RadialSetup
+    tuple
+        (the loop, no extra fields of :class:`RadialSetup`, no warnings).
 
     Raises
     ------
     InputError
-        When the configuration, the actuator model or the controller file is not valid.
-    ComputationError
-        When a controller design fails.
+        When the actuator model is missing or not valid.
     """
-    if procedure not in RADIAL_PROCEDURES:
-        raise InputError(f"procedure must be one of {', '.join(RADIAL_PROCEDURES)}, got {procedure!r}")
-    cfg = load_focus_config(config_path)
     rad = cfg["radial"]
     actuator = load_actuator(cfg.radial_actuator_path, Ts=cfg.Ts, delay=cfg["loop"]["computation_delay"],
                              theta=rad["actuator_theta"] or None)
     detector = PushPull(pitch_um=rad["track_pitch_um"], amplitude_V=rad["te_amplitude_V"],
                         on_track_modulation=rad["on_track_modulation"], noise_rms_V=rad["te_noise_rms_V"])
-    loop = RadialLoop(actuator, detector, rad["dac_limit_V"])
-    A, B, d = loop.design_plant()
-    standard = standard_controller(A, B, d, loop.Ts, **cfg["radial_standard"])
-    designed, chosen, warnings = None, None, []
-    if controller_path is not None:
-        chosen = load_controller(controller_path, Ts=loop.Ts)
-    elif procedure == "radial-psd" or cfg[_SECTION[procedure]]["controller"] == "designed":
-        thetas = uncertainty_set(actuator, cfg.uncertainty_box, points=cfg["robustness"]["points"])
-        designed = designed_controller(A, B, d, loop.Ts, standard.controller,
-                                       check_plants=[loop.design_plant(t) for t in thetas[1:]], progress=progress,
-                                       **cfg["radial_designed"])
-        warnings += designed.warnings
-        chosen = designed.controller
-    return RadialSetup(cfg, loop, standard, designed, chosen, from_file=controller_path is not None,
-                       warnings=warnings)
+    return RadialLoop(actuator, detector, rad["dac_limit_V"]), {}, []
 
 
 RADIAL_FIGURES = ("fig_radial_capture.png", "fig_radial_jump.png", "fig_radial_psd.png")
@@ -324,8 +287,6 @@ def mark_relock(fig, jump: TrackJumpResult, *, command_s: float, tolerance_um: f
     """
     import numpy as np
 
-    from .radial_loop import LOCKED
-
     axes = fig.axes[:1] + [a for a in fig.axes[1:] if a.get_ylabel() in ("tracking error (nm)", "u (V)")]
     mode_axes = [a for a in fig.axes if a.get_yticklabels() and a.get_yticklabels()[-1].get_text() == "reclose"]
     axes += mode_axes
@@ -355,13 +316,13 @@ def mark_relock(fig, jump: TrackJumpResult, *, command_s: float, tolerance_um: f
     return fig
 
 
-def run_radial_study(config_path: str | Path) -> RadialCaseStudy:
-    """The radial loop's part of the case study: design, track capture, jump, PSD study and fair fight.
+def run_radial_study(setup: RadialSetup) -> RadialCaseStudy:
+    """The radial loop's part of the case study: track capture, jump, PSD study and fair fight.
 
     Parameters
     ----------
-    config_path : str or Path
-        The configuration (with ``[radial] actuator``).
+    setup : RadialSetup
+        The radial loop and its controllers (:func:`greybox.dvd.case_study.setup` with ``loop="radial"``).
 
     Returns
     -------
@@ -369,10 +330,7 @@ def run_radial_study(config_path: str | Path) -> RadialCaseStudy:
 
     Raises
     ------
-    InputError
-        As :func:`setup_radial`.
     ComputationError
-        When a design fails.
+        When a design of the fair fight fails.
     """
-    setup = setup_radial(config_path, procedure="radial-psd")
     return RadialCaseStudy(setup, setup.capture(), setup.jump(), setup.psd(), setup.fair_fight())

@@ -24,7 +24,7 @@ from greybox.rs import RSController
 from .actuator import uncertainty_set
 from .controllers import RSDesign, StandardDesign, loop_margins
 from .disc import Disc
-from .focus_loop import FocusLoop, psd_at, segment_length, smooth_start, welch_psd
+from .loop_engine import ActuatorLoop, psd_at, segment_length, smooth_start, welch_psd
 
 __all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_actuator", "robustness_lines",
            "plot_syp_and_psd", "fight_psd", "fixed_point_study",
@@ -34,7 +34,7 @@ __all__ = ["PSDCase", "ControllerComparison", "compare_psd", "robustness_over_ac
 HARMONICS = 4  # f_rot and its first three harmonics
 
 
-def syp_db(loop: FocusLoop, controller: RSController, f_hz) -> np.ndarray:
+def syp_db(loop: ActuatorLoop, controller: RSController, f_hz) -> np.ndarray:
     A, B, d = loop.design_plant()
     w = 2 * math.pi * np.asarray(f_hz, float) * loop.Ts
     return 20 * np.log10(np.abs(Loop(A, B, d, controller.R, controller.S, loop.Ts).response("Syp", w)))
@@ -68,16 +68,19 @@ class ControllerComparison:
         Name → Margins on the nominal loop.
     cases : dict
         Name → list of PSDCase, one per disc.
-    depth_of_focus_um : float
-        The accuracy requirement.
+    tolerance_um : float
+        The accuracy requirement: the focus loop's depth of focus or the radial loop's tracking tolerance.
     segment_samples : dict
         f_rot → samples per Welch segment.
+    tolerance : {"depth_of_focus", "tracking_tolerance"}
+        Which requirement ``tolerance_um`` is: the JSON names it ``<tolerance>_um`` and ``within_<tolerance>``.
     """
     controllers: list          # RSController
     margins: dict              # name → Margins
     cases: dict                # name → [PSDCase]
-    depth_of_focus_um: float
+    tolerance_um: float
     segment_samples: dict      # f_rot → samples per Welch segment
+    tolerance: str = "depth_of_focus"
 
     def to_dict(self) -> dict:
         """Per controller: order, R, S, margins, worst rms and max error, harmonics and cases.
@@ -91,13 +94,13 @@ class ControllerComparison:
                         "description": c.description, "margins": self.margins[c.name].to_dict(),
                         "rms_error_um": max(case.rms_error_um for case in cases),
                         "max_abs_error_um": max(case.max_abs_error_um for case in cases),
-                        "within_depth_of_focus": all(case.max_abs_error_um <= self.depth_of_focus_um for case in cases),
+                        f"within_{self.tolerance}": all(case.max_abs_error_um <= self.tolerance_um for case in cases),
                         "harmonics": harmonics, "cases": [case.to_dict() for case in cases]})
-        return {"controllers": out, "depth_of_focus_um": self.depth_of_focus_um,
+        return {"controllers": out, f"{self.tolerance}_um": self.tolerance_um,
                 "welch_segment_samples": {str(k): v for k, v in self.segment_samples.items()}}
 
 
-def _one_case(loop: FocusLoop, controller: RSController, disc: Disc, *, duration_s, settle_s, fade_s, segment, seed):
+def _one_case(loop: ActuatorLoop, controller: RSController, disc: Disc, *, duration_s, settle_s, fade_s, segment, seed):
     n = int(round(duration_s / loop.Ts))
     t = np.arange(n) * loop.Ts
     zd = loop.disturbance_um(disc, t) * smooth_start(t, fade_s)
@@ -126,14 +129,15 @@ def _one_case(loop: FocusLoop, controller: RSController, disc: Disc, *, duration
                    harmonics, run.held, f, psd)
 
 
-def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Disc], *, duration_s: float = 1.0,
+def compare_psd(loop: ActuatorLoop, controllers: list[RSController], discs: list[Disc], *, duration_s: float = 1.0,
                 settle_s: float = 0.1, fade_s: float = 0.05, segment_target: int = 32768, seed: int = 0,
-                depth_of_focus_um: float = 0.2, progress: Callable | None = None) -> ControllerComparison:
+                depth_of_focus_um: float | None = None, tracking_tolerance_um: float | None = None,
+                progress: Callable | None = None) -> ControllerComparison:
     """Simulate every controller with every disc (same noise for all controllers) and read the e_F PSD.
 
     Parameters
     ----------
-    loop : FocusLoop
+    loop : ActuatorLoop
         The nonlinear loop.
     controllers : list of RSController
         The controllers compared.
@@ -145,15 +149,25 @@ def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Di
         About this many samples per Welch segment (a whole number of revolutions).
     seed : int
         The noise seed.
-    depth_of_focus_um : float
-        The accuracy requirement reported beside the errors.
+    depth_of_focus_um, tracking_tolerance_um : float, optional
+        The accuracy requirement reported beside the errors, under its own name: the focus loop's depth of focus
+        (0.2 µm when neither is given) or the radial loop's tracking tolerance; not both.
     progress : callable, optional
         ``progress(done, total, None)`` after each simulation.
 
     Returns
     -------
     ControllerComparison
+
+    Raises
+    ------
+    InputError
+        When both tolerances are given, or a run is shorter than one Welch segment.
     """
+    if depth_of_focus_um is not None and tracking_tolerance_um is not None:
+        raise InputError("give depth_of_focus_um (focus) or tracking_tolerance_um (radial), not both")
+    tolerance = ("tracking_tolerance", tracking_tolerance_um) if tracking_tolerance_um is not None else (
+        "depth_of_focus", 0.2 if depth_of_focus_um is None else depth_of_focus_um)
     A, B, d = loop.design_plant()
     cases, segs = {c.name: [] for c in controllers}, {}
     mg = {c.name: loop_margins(A, B, d, c.R, c.S, loop.Ts) for c in controllers}
@@ -166,10 +180,10 @@ def compare_psd(loop: FocusLoop, controllers: list[RSController], discs: list[Di
             done += 1
             if progress:
                 progress(done, total, None)
-    return ControllerComparison(list(controllers), mg, cases, depth_of_focus_um, segs)
+    return ControllerComparison(list(controllers), mg, cases, tolerance[1], segs, tolerance[0])
 
 
-def robustness_over_actuator(loop: FocusLoop, controllers: list[RSController], relative: dict, *,
+def robustness_over_actuator(loop: ActuatorLoop, controllers: list[RSController], relative: dict, *,
                              points: int = 3, harmonics_hz: Sequence[float] = ()) -> dict:
     """Stability, margins and robust performance of each controller at every point of the actuator's uncertainty
     grid: with ``harmonics_hz``, |S_yp| of the linearised loop at those frequencies on every plant (the e_F PSD at a
@@ -177,7 +191,7 @@ def robustness_over_actuator(loop: FocusLoop, controllers: list[RSController], r
 
     Parameters
     ----------
-    loop : FocusLoop
+    loop : ActuatorLoop
         The nominal loop (its actuator model is varied).
     controllers : list of RSController
         The controllers.
@@ -228,7 +242,7 @@ def robustness_over_actuator(loop: FocusLoop, controllers: list[RSController], r
     return out
 
 
-def measured_syp(loop: FocusLoop, controller: RSController, *, duration_s: float = 3.0, rms_um: float = 0.08,
+def measured_syp(loop: ActuatorLoop, controller: RSController, *, duration_s: float = 3.0, rms_um: float = 0.08,
                  low_rms_um: float = 3.0, low_corner_hz: float = 300.0, segment: int = 8192,
                  noise_rms_V: float = 0.002, seed: int = 0) -> dict:
     """|S_yp| as a drive engineer measures it on the running (nonlinear) loop: a broadband disturbance p is added to
@@ -241,7 +255,7 @@ def measured_syp(loop: FocusLoop, controller: RSController, *, duration_s: float
 
     Parameters
     ----------
-    loop : FocusLoop
+    loop : ActuatorLoop
         The loop.
     controller : RSController
         The controller in the loop.
@@ -370,7 +384,7 @@ def _lead_lag_grid(plants, family, x_center, step, *, Ts, objective_hz, referenc
     return sorted(out, key=lambda item: item[0])
 
 
-def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, relative: dict, *, points: int = 3,
+def fair_fight(loop: ActuatorLoop, standard: StandardDesign, designed: RSDesign, relative: dict, *, points: int = 3,
                f_rot_hz: Sequence[float] = (15.0, 33.0),
                modulus_min: float = 0.5, box_modulus_min: float = 0.29, starts: int = 4,
                grid_step: float = 0.7) -> dict:
@@ -492,14 +506,14 @@ def fair_fight(loop: FocusLoop, standard: StandardDesign, designed: RSDesign, re
             "controllers": controllers}
 
 
-def fight_psd(loop: FocusLoop, fight: dict, discs: list[Disc], **psd) -> dict:
+def fight_psd(loop: ActuatorLoop, fight: dict, discs: list[Disc], **psd) -> dict:
     """The fair fight's controllers in the nonlinear loop: :func:`compare_psd` of each (same discs and noise), its
     error PSD at every harmonic written into its entry of ``fight`` (``psd_db``, ``rms_error_um``,
     ``max_abs_error_um``, ``held``).
 
     Parameters
     ----------
-    loop : FocusLoop or RadialLoop
+    loop : ActuatorLoop
         The loop of the fight.
     fight : dict
         The result of :func:`fair_fight` (updated in place and returned).
@@ -536,7 +550,7 @@ def _figure(ax, size=(8, 4.5)):
     return ax.figure, ax
 
 
-def plot_syp(loop: FocusLoop, controllers: list[RSController], *, f_rot=(15.0, 33.0), ax=None,
+def plot_syp(loop: ActuatorLoop, controllers: list[RSController], *, f_rot=(15.0, 33.0), ax=None,
              title: str = "Output sensitivity of the focus loop"):
     """|S_yp| of each loop against frequency (the analogue of seed Fig. 4.2), the rotation harmonics marked."""
     fig, ax = _figure(ax, size=(10, 4.5))
@@ -557,7 +571,7 @@ def plot_syp(loop: FocusLoop, controllers: list[RSController], *, f_rot=(15.0, 3
     return fig
 
 
-def plot_syp_and_psd(loop: FocusLoop, comparison: ControllerComparison, f_rots: Sequence[float], *,
+def plot_syp_and_psd(loop: ActuatorLoop, comparison: ControllerComparison, f_rots: Sequence[float], *,
                      band_hz: Sequence[float] | None = None, signal: str = "e_F",
                      title: str = "Output sensitivity of the focus loop"):
     """|S_yp| of the compared loops above the error PSD at each rotation frequency (one figure).
@@ -597,7 +611,7 @@ def _deg(v) -> str:
     return "—" if v is None else f"{v:.1f}°"
 
 
-def plot_sup(loop: FocusLoop, controllers: list[RSController], *, bound_db: float | None = None, ax=None):
+def plot_sup(loop: ActuatorLoop, controllers: list[RSController], *, bound_db: float | None = None, ax=None):
     """|S_up| (noise to the actuator voltage) of each loop, with the design bound."""
     fig, ax = _figure(ax, size=(10, 4.5))
     A, B, d = loop.design_plant()
@@ -650,7 +664,7 @@ def plot_psd(comparison: ControllerComparison, f_rot: float, *, ax: object = Non
     return fig
 
 
-def fixed_point_study(loop: FocusLoop, controllers: list[RSController], relative: dict, *, points: int = 3,
+def fixed_point_study(loop: ActuatorLoop, controllers: list[RSController], relative: dict, *, points: int = 3,
                       bits: int = 16, e_full_scale_V: float = 1.0) -> list[dict]:
     """Which controllers and forms a ``bits``-bit fixed-point DSP can run (the seed's point about the 4th-order
     controller), by :mod:`greybox.control_design.quantisation`.

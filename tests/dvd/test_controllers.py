@@ -162,12 +162,12 @@ def test_robust_design_meets_its_margin_over_the_uncertainty_set(loop, designs):
 def test_measured_syp_on_the_nonlinear_loop_matches_the_model():
     """Seed Fig. 4.2 as measured on a drive: Welch cross-spectra of an injected disturbance and e_F, within 1 dB of
     the model's |S_yp| wherever the coherence exceeds 0.9 (the case study's loop and controllers)."""
-    from greybox.dvd.case_study import setup_focus
+    from greybox.dvd.case_study import setup
     from greybox.dvd.study import measured_syp
 
-    setup = setup_focus(DATA / "dvd_focus.toml")
-    for c in (setup.standard.controller, setup.designed.controller):
-        m = measured_syp(setup.loop, c, seed=5)
+    focus = setup(DATA / "dvd_focus.toml", "focus")
+    for c in (focus.standard.controller, focus.designed.controller):
+        m = measured_syp(focus.loop, c, seed=5)
         good = m["coherence"] > 0.9
         assert good.sum() > 1000 and m["max_abs_defocus_um"] < 3.0  # well inside the S-curve's linear range
         assert m["f_hz"][good].max() > 30_000
@@ -175,8 +175,8 @@ def test_measured_syp_on_the_nonlinear_loop_matches_the_model():
         if c.name == "K_act":  # its rejected band stands above the FE noise down to the disc's harmonics
             assert m["f_hz"][good].min() < 60
         # the model curve is the independent python-control evaluation of the loop
-        A, B, d = setup.loop.design_plant()
+        A, B, d = focus.loop.design_plant()
         L = python_control_loop_for(A, B, d, c)
         f = m["f_hz"][::400]
-        ref = 20 * np.log10(np.abs(1 / (1 + L(np.exp(2j * np.pi * f * setup.loop.Ts)))))
+        ref = 20 * np.log10(np.abs(1 / (1 + L(np.exp(2j * np.pi * f * focus.loop.Ts)))))
         np.testing.assert_allclose(m["model_db"][::400], ref, atol=1e-6)

@@ -15,20 +15,10 @@ from conftest import DATA
 from greybox.dvd.actuator import load_actuator, uncertainty_set
 from greybox.dvd.controllers import standard_controller
 from greybox.dvd.disc import Disc
-from greybox.dvd.focus_loop import (
-    CAPTURE,
-    LOCKED,
-    SEARCH,
-    FocusLoop,
-    Sequence,
-    kick_brake_samples,
-    psd_at,
-    segment_length,
-    smooth_start,
-    welch_psd,
-)
+from greybox.dvd.focus_loop import CAPTURE, LOCKED, SEARCH, FocusLoop, Sequence
+from greybox.dvd.loop_engine import psd_at, segment_length, smooth_start, welch_psd
 from greybox.dvd.optics import SCurveModel, default_parameters
-from greybox.dvd.procedures import run_jump, run_startup
+from greybox.dvd.procedures import kick_brake_samples, run_jump, run_startup
 from greybox.errors import InputError
 from greybox.rs import RSController
 

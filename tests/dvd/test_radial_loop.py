@@ -15,21 +15,9 @@ from conftest import DATA
 from greybox.dvd.actuator import load_actuator
 from greybox.dvd.controllers import standard_controller
 from greybox.dvd.disc import Disc
-from greybox.dvd.focus_loop import smooth_start
-from greybox.dvd.radial_loop import (
-    BRAKE,
-    CAPTURE,
-    COAST,
-    KICK,
-    LOCKED,
-    OPEN,
-    PushPull,
-    RadialLoop,
-    RadialSequence,
-    eccentricity_table,
-    run_track_capture,
-    run_track_jump,
-)
+from greybox.dvd.loop_engine import smooth_start
+from greybox.dvd.procedures import eccentricity_table, run_track_capture, run_track_jump
+from greybox.dvd.radial_loop import BRAKE, CAPTURE, COAST, KICK, LOCKED, OPEN, PushPull, RadialLoop, RadialSequence
 from greybox.errors import InputError
 
 ACTUATOR = DATA / "dvd_radial_actuator.toml"

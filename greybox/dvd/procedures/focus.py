@@ -21,7 +21,8 @@ within tolerance of layer 1) are judged like a start-up.
 
 One definition of "locked" for the numbers and the figures: the lock (re-lock) time is the first sample from which the
 loop is closed — by the capture controller or the main one — and the defocus stays within ``lock_tolerance_um`` of the
-lock point to the end of the run (:func:`settled_from`). The sequencer's mode ``locked`` in the trace is a different
+lock point to the end of the run (:meth:`~greybox.dvd.loop_engine.LoopSignals.settled_from`, the one definition
+of both loops). The sequencer's mode ``locked`` in the trace is a different
 moment: the main controller (with its integrator) taking over, ``integrator_delay_s`` after the loop closed; the
 results report it too (``main_on_s``) and :func:`plot_trace` marks both.
 """
@@ -35,56 +36,11 @@ import numpy as np
 from greybox.errors import InputError
 from greybox.rs import RSController
 
-from .disc import Disc
-from .focus_loop import (
-    CAPTURE,
-    LOCKED,
-    MODES,
-    SEARCH,
-    FocusLoop,
-    Sequence,
-    SimulationResult,
-    kick_brake_samples,
-    smooth_start,
-)
+from ..disc import Disc
+from ..focus_loop import CAPTURE, LOCKED, MODES, SEARCH, FocusLoop, Sequence, SimulationResult
+from ..loop_engine import run_samples, smooth_start
 
-__all__ = ["StartupResult", "JumpResult", "run_startup", "run_jump", "settled_from", "main_on_from", "closings",
-           "plot_trace"]
-
-
-def settled_from(result: SimulationResult, reference_um: float, tolerance_um: float, *, after: int = 0) -> int | None:
-    """The first sample from which the loop is closed (capture or locked) and |defocus − reference| ≤ tolerance up to
-    the end, which must be locked (integrator on); None otherwise."""
-    closed = (result.mode == LOCKED) | (result.mode == CAPTURE)
-    ok = closed & (np.abs(result.defocus_um - reference_um) <= tolerance_um)
-    ok[:after] = False
-    if not ok[-1] or result.mode[-1] != LOCKED:
-        return None
-    bad = np.nonzero(~ok)[0]
-    return int(bad[-1]) + 1 if bad.size else 0
-
-
-def main_on_from(result: SimulationResult, *, after: int = 0) -> int | None:
-    """The first sample from which the sequencer stays in mode ``locked`` (main controller and integrator on) to the
-    end, not before ``after``; None when the run does not end locked.
-
-    Parameters
-    ----------
-    result : SimulationResult
-        The run.
-    after : int
-        The earliest sample counted.
-
-    Returns
-    -------
-    int or None
-    """
-    on = result.mode == LOCKED
-    on[:after] = False
-    if not on[-1]:
-        return None
-    off = np.nonzero(~on)[0]
-    return int(off[-1]) + 1 if off.size else 0
+__all__ = ["StartupResult", "JumpResult", "run_startup", "run_jump", "kick_brake_samples", "closings", "plot_trace"]
 
 
 def closings(mode: np.ndarray) -> np.ndarray:
@@ -286,9 +242,37 @@ class JumpResult:
                           tolerance_um=self.tolerance_um)
 
 
-def _residual(result: SimulationResult, start: int, reference_um: float = 0.0) -> tuple[float, float]:
-    err = result.defocus_um[start:] - reference_um
-    return float(np.sqrt(np.mean(err**2))), float(np.max(np.abs(err)))
+def kick_brake_samples(loop: FocusLoop, distance_um: float, kick_V: float) -> tuple[int, int, float]:
+    """Kick and brake lengths (samples) that move the lens by ``distance_um`` and leave it nearly at rest.
+
+    The actuator's own step response s(k) (exact, with its spring) gives the position after a kick of n_k samples and a
+    brake of n_b samples: kick·(s(n_k + n_b) − 2 s(n_b)); velocity likewise. The pair minimising the miss distance plus
+    the residual velocity times one millisecond is chosen on a grid up to four times the double-integrator estimate
+    √(D/a) (vectorised). Returns (n_k, n_b, predicted miss in µm).
+    """
+    if kick_V == 0 or distance_um == 0:
+        raise InputError("a focus jump needs a non-zero distance and kick voltage")
+    if np.sign(kick_V) * np.sign(distance_um) * np.sign(loop.dc_gain_um_per_V()) < 0:
+        raise InputError("kick_V must push the lens towards the target layer (same sign as the distance)")
+    A0, B0, C0 = loop.matrices()
+    # acceleration per volt above the resonance: from two steps of the step response (s(2) ≈ a Ts² for a ZOH input)
+    x, s = np.zeros_like(B0), []
+    estimate = None
+    while estimate is None or len(s) < 4 * estimate + 20:
+        s.append(float(C0 @ x))
+        x = A0 @ x + B0
+        if estimate is None and len(s) > 8:
+            a = abs(s[-1]) * 2 / ((len(s) - 1 - loop.delay) * loop.Ts) ** 2 * abs(kick_V)
+            estimate = int(np.ceil(np.sqrt(abs(distance_um) / a) / loop.Ts)) if a > 0 else 1000
+            estimate = min(estimate, 1500)
+    s = np.asarray(s)
+    k = np.arange(1, (s.size - 2) // 2 + 1)
+    nk, nb = np.meshgrid(k, k, indexing="ij")
+    pos = kick_V * (s[nk + nb] - 2 * s[nb])
+    vel = kick_V * ((s[nk + nb] - s[nk + nb - 1]) - 2 * (s[nb] - s[nb - 1])) / loop.Ts  # µm/s
+    cost = np.abs(pos - distance_um) + np.abs(vel) * 1e-3
+    i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    return int(nk[i, j]), int(nb[i, j]), float(pos[i, j] - distance_um)
 
 
 def run_startup(loop: FocusLoop, *, main: RSController, capture: RSController, disc: Disc, sequence: Sequence,
@@ -326,21 +310,15 @@ def run_startup(loop: FocusLoop, *, main: RSController, capture: RSController, d
     InputError
         When the duration is shorter than 10 samples.
     """
-    n = int(round(duration_s / loop.Ts))
-    if n < 10:
-        raise InputError(f"startup duration_s = {duration_s!r} is shorter than 10 samples")
-    t = np.arange(n) * loop.Ts
+    n, t = run_samples(duration_s, loop.Ts, "startup")
     result = loop.simulate(disc.vertical_deviation(t), main=main, capture=capture, sequence=sequence, disc=disc,
                            start="search", noise=disc.noise(n, seed=seed), focus_offset_um=focus_offset_um)
     attempts = _attempts(result)
     sigma_max = float(np.max(result.sigma))
-    k = settled_from(result, 0.0, lock_tolerance_um)
-    window = max(1, int(round(residual_window_s / loop.Ts)))
-    locked = k is not None and n - k >= window // 4
-    failure = None
-    rms = worst = None
+    k = result.settled_from(lock_tolerance_um)
+    locked, rms, worst = result.verdict(k, residual_window_s)
     if locked:
-        rms, worst = _residual(result, max(k, n - window))
+        failure = None
     elif sigma_max < result.sigma_threshold:
         gain = loop.dc_gain_um_per_V()
         reach = sorted((sequence.ramp_low_V * gain, sequence.ramp_high_V * gain))
@@ -365,7 +343,7 @@ def run_startup(loop: FocusLoop, *, main: RSController, capture: RSController, d
     settings = {"ramp_rate_V_per_s": sequence.ramp_rate_V_per_s, "ramp_V": [sequence.ramp_low_V, sequence.ramp_high_V],
                 "integrator_delay_s": sequence.integrator_delay_s, "focus_offset_um": focus_offset_um,
                 "lock_tolerance_um": lock_tolerance_um, "duration_s": duration_s, "disc_present": disc.present}
-    k_main = main_on_from(result) if locked else None
+    k_main = result.main_on_from() if locked else None
     return StartupResult(locked=locked, lock_time_s=float(t[k]) if locked else None, residual_rms_um=rms,
                          max_abs_error_um=worst, attempts=attempts, failure=failure, sigma_max=sigma_max,
                          signals=result, controller=main.name, settings=settings, note=note,
@@ -434,17 +412,14 @@ def run_jump(loop: FocusLoop, *, main: RSController, capture: RSController, disc
                            noise=disc.noise(n, seed=seed), commands=commands, lock_layer=from_layer)
     # locked on layer l, z_d + Δ_l − z = zero crossing: the defocus relative to layer 0's lock point is −Δ_l
     target = -disc.layer_offsets_um()[to_layer]
-    k = settled_from(result, target, lock_tolerance_um, after=k_jump + nk + nb)
-    window = max(1, int(round(residual_window_s / loop.Ts)))
-    relocked = k is not None and n - k >= window // 4
-    failure, rms, worst = None, None, None
-    if relocked:
-        rms, worst = _residual(result, max(k, n - window), target)
-    else:
+    k = result.settled_from(lock_tolerance_um, reference_um=target, after=k_jump + nk + nb)
+    relocked, rms, worst = result.verdict(k, residual_window_s, target)
+    failure = None
+    if not relocked:
         final = MODES[int(result.mode[-1])]
         failure = (f"did not re-lock on layer {to_layer} (final mode {final}, final defocus from layer {to_layer} "
                    f"{result.defocus_um[-1] - target:+.2f} µm)")
-    k_main = main_on_from(result, after=k_jump) if relocked else None
+    k_main = result.main_on_from(after=k_jump) if relocked else None
     return JumpResult(relocked=relocked, jump_time_s=float(t[k] - t[k_jump]) if relocked else None, kick_samples=nk,
                       brake_samples=nb, kick_V=kick_V, distance_um=distance_um, predicted_miss_um=miss,
                       residual_rms_um=rms, max_abs_error_um=worst, failure=failure, signals=result,

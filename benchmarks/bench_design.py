@@ -7,7 +7,7 @@ the DVD case study, balanced truncation (ours vs python-control's balred with sl
 2. The same program by cutting planes, checked on 20 000 log-spaced frequencies, against the dense 2000-point
    program at its fastest: clarabel handed the cones directly (no cvxpy compilation), and through cvxpy. Goal: the
    same t* within 1e-3 relative and ≥ 5× faster than the faster dense run.
-3. K_RS3 of data/dvd_focus.toml (Youla nQ = 60 on 1052 frequencies, margin iterations, reduction, 26 box plants):
+3. K_RS3 of data/dvd_pickup.toml (Youla nQ = 60 on 1052 frequencies, margin iterations, reduction, 26 box plants):
    cutting planes (the default) against the dense program (goal ≤ 2 s; the controllers agree).
 4. Balanced truncation of the 120-state SLICOT CD player (../shared/data) to 20 states (goal: within 1.5× of balred).
 5. Modulus, delay, phase and gain margins of the example loop on 10⁴ frequencies (goal ≤ 5 ms).
@@ -76,12 +76,12 @@ def bench_krs3(repeat):
     from greybox.dvd.case_study import setup
     from greybox.dvd.controllers import designed_controller
 
-    focus = setup(ROOT / "data" / "dvd_focus.toml", "focus", procedure="startup")  # the loop, without designing
+    focus = setup(ROOT / "data" / "dvd_pickup.toml", "focus", procedure="startup")  # the loop, without designing
     loop, cfg = focus.loop, focus.config
     A, B, d = loop.design_plant()
     thetas = uncertainty_set(loop.actuator, cfg.uncertainty_box, points=cfg["robustness"]["points"])
     checks = [loop.design_plant(t) for t in thetas[1:]]
-    kw = {k: v for k, v in cfg["designed"].items() if k != "youla_method"}
+    kw = {k: v for k, v in cfg["focus.designed"].items() if k != "youla_method"}
     rows = []
     for method in ("cutting", "dense"):
         t, res = median_time(lambda m=method: designed_controller(A, B, d, loop.Ts, focus.standard.controller,
@@ -126,7 +126,7 @@ def main() -> int:
     if rel > 1e-3:
         missed.append(f"Youla cutting planes: t* {rel:.1e} from the dense program (goal ≤ 1e-3)")
 
-    print("\n3. K_RS3 design of data/dvd_focus.toml")
+    print("\n3. K_RS3 design of data/dvd_pickup.toml")
     rows = bench_krs3(args.repeat)
     for method, t, res in rows:
         print(f"youla_method = {method:<8} {t:7.2f} s  ({res.iterations} margin iterations, Youla solver "

@@ -107,7 +107,7 @@ def main() -> int:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             script = Path(sys.executable).parent / "greybox"
-            subprocess.run([str(script), "case-study", "dvd", str(ROOT / "data" / "dvd_focus.toml"), "--out-dir", tmp],
+            subprocess.run([str(script), "case-study", "dvd", str(ROOT / "data" / "dvd_pickup.toml"), "--out-dir", tmp],
                            check=True, capture_output=True)
             elapsed = time.perf_counter() - t0
             print(f"full case study (greybox case-study dvd): {elapsed:.1f} s (goal < 120 s)")

@@ -7,7 +7,7 @@ against the best-tuned lead-lag, the radial loop (TE PSD, track capture, a 10-tr
 report docs/dvd_case_study.md with every number.
 
 :func:`greybox.dvd.run_case_study` does the work (S-curve fit, K_act and K_RS3 designs, the nonlinear simulations);
-this script writes what it returns, as ``greybox case-study dvd data/dvd_focus.toml --out-dir docs/dvd_case_study
+this script writes what it returns, as ``greybox case-study dvd data/dvd_pickup.toml --out-dir docs/dvd_case_study
 --report docs/dvd_case_study.md`` does. About 70 s on two cores.
 
 Run from anywhere: python examples/dvd_focus_case_study.py [--config CFG] [--out-dir DIR] [--report REPORT.md]
@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", default="data/dvd_focus.toml")
+    parser.add_argument("--config", default="data/dvd_pickup.toml")
     parser.add_argument("--out-dir", default="docs/dvd_case_study")
     parser.add_argument("--report", default="docs/dvd_case_study.md")
     args = parser.parse_args()

@@ -19,9 +19,9 @@ def register(sub) -> None:
                          "track-jump, radial-psd): a procedure, or the error PSD of K_RS3 against K_act",
                          description="Simulate the DVD focus loop (actuator sampled exactly, nonlinear S-curve, RS "
                          "controller, DAC, computation delay) or the radial loop (tracking actuator, push-pull TE "
-                         "sin(2π δ/p), eccentric disc) from a configuration file such as data/dvd_focus.toml.")
+                         "sin(2π δ/p), eccentric disc) from a configuration file such as data/dvd_pickup.toml.")
     sim.add_argument("procedure", choices=("startup", "jump", "psd", "track-capture", "track-jump", "radial-psd"))
-    sim.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration")
+    sim.add_argument("config", metavar="CONFIG.toml", help="pick-up configuration (data/dvd_pickup.toml)")
     sim.add_argument("--controller", metavar="CTRL", help="use this RS controller (R, S) instead of designing K_RS3: a "
                      "file of greybox design-dvd --out-dir, TOML [controller], or the JSON of greybox design")
     add_outputs(sim, plot_help="FE trace (startup, jump) or |S_yp| and PSD plots (psd)")
@@ -29,11 +29,11 @@ def register(sub) -> None:
 
     dd = sub.add_parser("design-dvd", help="design the DVD focus controllers once and save them for simulate",
                         description="Design K_act (the standard lead-lag) and K_RS3 (Youla shaping, reduction, margins "
-                        "over the uncertainty box) for a focus-loop configuration, and save each as a controller file "
+                        "over the uncertainty box) for a pick-up configuration, and save each as a controller file "
                         "that simulate --controller and case-study --controller read, so later runs skip the design.")
-    dd.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration")
+    dd.add_argument("config", metavar="CONFIG.toml", help="pick-up configuration (data/dvd_pickup.toml)")
     dd.add_argument("--loop", choices=("focus", "radial"), default="focus",
-                    help="which loop's controllers (default focus; radial uses the [radial…] sections)")
+                    help="which loop's controllers (default focus: the [focus.*] sections; radial: [radial.*])")
     dd.add_argument("--out-dir", metavar="DIR", help="write K_act.toml, K_capture.toml and K_RS3.toml here, created if "
                     "missing (default: not written)")
     renamed(dd, "--save-controllers", "--out-dir")
@@ -44,7 +44,7 @@ def register(sub) -> None:
                           description="Run the whole DVD focus case study (start-up, failure modes, focus jump, PSD "
                           "comparison, robustness) and write the analogues of the seed's Figs. 3.4, 4.2, 4.3 and 4.4.")
     case.add_argument("study", choices=("dvd",))
-    case.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration (data/dvd_focus.toml)")
+    case.add_argument("config", metavar="CONFIG.toml", help="pick-up configuration (data/dvd_pickup.toml)")
     case.add_argument("--out-dir", default="dvd_case_study", metavar="DIR", help="folder for the figures (and the "
                       "JSON and report unless given), created if missing")
     case.add_argument("--json", metavar="FILE", help="write the results as JSON (default DIR/case_study.json)")
@@ -147,8 +147,8 @@ def case_study(args: argparse.Namespace) -> int:
 
 def _inputs(args: argparse.Namespace, *, radial: bool = False) -> list:
     """The configuration, the files it names (actuator models, S-curve CSV) and the controller file."""
-    from greybox.dvd.config import load_focus_config
+    from greybox.dvd.config import load_pickup_config
 
-    cfg = load_focus_config(args.config)
+    cfg = load_pickup_config(args.config)
     named = [cfg.radial_actuator_path] if radial or cfg["radial"]["actuator"] is not None else []
     return [args.config, getattr(args, "controller", None), cfg.actuator_path, cfg.scurve_csv, *named]

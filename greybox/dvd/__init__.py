@@ -17,7 +17,7 @@
 from .actuator import load_actuator, uncertainty_set
 from .batch import BatchResult, collect_inputs, fit_files, summary_csv
 from .case_study import LOOPS, CaseStudy, FocusSetup, PSDStudy, run_case_study, setup
-from .config import FocusConfig, load_focus_config
+from .config import PickupConfig, load_pickup_config
 from .controllers import RSDesign, StandardDesign, designed_controller, standard_controller
 from .disc import Disc
 from .focus_loop import FocusLoop, Sequence, SimulationResult
@@ -43,12 +43,12 @@ from .study import ControllerComparison, compare_psd, robustness_over_actuator
 
 __all__ = [
     "LOOPS", "ActuatorLoop", "BatchResult", "CaseStudy", "ControllerComparison", "Disc", "FittedParameter",
-    "FittedParameters", "FocusConfig", "FocusLoop", "FocusSetup", "JumpResult", "LoopSignals", "PSDStudy", "PushPull",
+    "FittedParameters", "PickupConfig", "FocusLoop", "FocusSetup", "JumpResult", "LoopSignals", "PSDStudy", "PushPull",
     "RSDesign", "RadialCaseStudy", "RadialLoop", "RadialPSDStudy", "RadialResult", "RadialSequence", "RadialSetup",
     "SCurveData", "SCurveFeatures", "SCurveFit", "SCurveModel", "Sequence", "SimulationResult", "StandardDesign",
     "StartupResult", "StructureSelection", "TrackCaptureResult", "TrackJumpResult", "case_study_markdown",
     "collect_inputs", "compare_psd", "default_parameters", "designed_controller", "fit_files", "fit_scurve",
-    "load_actuator", "load_focus_config", "read_scurve_csv", "robustness_over_actuator", "run_case_study", "run_jump",
+    "load_actuator", "load_pickup_config", "read_scurve_csv", "robustness_over_actuator", "run_case_study", "run_jump",
     "run_startup", "run_track_capture", "run_track_jump", "scurve_features", "setup", "standard_controller",
     "summary_csv", "uncertainty_set",
 ]

@@ -1,6 +1,6 @@
 """The DVD pick-up from a configuration file: one set-up for either loop, the focus procedures, and the case study.
 
-:func:`setup` reads a pick-up configuration (``data/dvd_focus.toml``) and builds one loop with its controllers, by one
+:func:`setup` reads a pick-up configuration (``data/dvd_pickup.toml``) and builds one loop with its controllers, by one
 chain for both: K_act by the standard rule, then (unless a controller file replaces it or the procedure runs the
 standard controller) K_RS3 designed against the actuator's uncertainty set. What differs between the loops is one row
 of :data:`LOOPS`: how the loop is built (:func:`focus_loop_from_config`: the actuator and the S-curve fitted to a CSV
@@ -23,7 +23,7 @@ from greybox.errors import InputError
 from greybox.rs import RSController, load_controller
 
 from .actuator import load_actuator, uncertainty_set
-from .config import FocusConfig, load_focus_config
+from .config import PickupConfig, load_pickup_config
 from .controllers import RSDesign, StandardDesign, designed_controller, standard_controller
 from .focus_loop import FocusLoop
 from .optics import SCurveModel, default_parameters
@@ -67,7 +67,7 @@ class FocusSetup:
 
     Attributes
     ----------
-    config : FocusConfig
+    config : PickupConfig
         The parsed configuration.
     loop : FocusLoop
         Actuator, S-curve, DAC and computation delay.
@@ -85,7 +85,7 @@ class FocusSetup:
         From the S-curve fit and the designs.
     """
 
-    config: FocusConfig
+    config: PickupConfig
     loop: FocusLoop
     scurve_source: str
     standard: StandardDesign
@@ -97,7 +97,7 @@ class FocusSetup:
     def main_controller(self, procedure: str) -> RSController:
         """The controller that runs ``procedure`` ("startup" or "jump"): the file's or K_RS3 when the configuration
         says ``controller = "designed"``, K_act otherwise."""
-        if self.from_file or self.config[procedure]["controller"] == "designed":
+        if self.from_file or self.config[f"focus.{procedure}"]["controller"] == "designed":
             return self.chosen
         return self.standard.controller
 
@@ -130,7 +130,7 @@ class FocusSetup:
         """The configured start-up; ``present``, ``ramp_rate_V_per_s`` and ``loop`` override the configuration (the
         failure modes of the case study)."""
         self.check_stable("startup")
-        cfg, s = self.config, self.config["startup"]
+        cfg, s = self.config, self.config["focus.startup"]
         disc = cfg.disc(f_rot_hz=s["f_rot_hz"], deviation_um=s["deviation_um"],
                         present=s["disc_present"] if present is None else present)
         sequence = cfg.sequence()
@@ -144,7 +144,7 @@ class FocusSetup:
     def jump(self) -> JumpResult:
         """The configured focus jump on a dual-layer disc."""
         self.check_stable("jump")
-        cfg, j = self.config, self.config["jump"]
+        cfg, j = self.config, self.config["focus.jump"]
         disc = cfg.disc(f_rot_hz=j["f_rot_hz"], deviation_um=j["deviation_um"], layers=2)
         return run_jump(self.loop, main=self.main_controller("jump"), capture=self.standard.capture, disc=disc,
                         sequence=cfg.sequence(), distance_um=j["distance_um"], kick_V=j["kick_V"],
@@ -159,7 +159,7 @@ class FocusSetup:
         comparison = compare_psd(self.loop, controllers, [cfg.disc(f_rot_hz=f) for f in p["f_rot_hz"]],
                                  duration_s=p["duration_s"], settle_s=p["settle_s"], fade_s=p["fade_s"],
                                  segment_target=p["segment_samples"], seed=cfg["disc"]["seed"],
-                                 depth_of_focus_um=cfg["accuracy"]["depth_of_focus_um"], progress=progress)
+                                 depth_of_focus_um=cfg["focus"]["depth_of_focus_um"], progress=progress)
         harmonics = [k * f for f in p["f_rot_hz"] for k in range(1, 5)]
         robustness = robustness_over_actuator(self.loop, controllers, cfg.uncertainty_box,
                                               points=cfg["robustness"]["points"], harmonics_hz=harmonics)
@@ -226,13 +226,13 @@ class PSDStudy:
         return plot_syp_and_psd(self.setup.loop, self.comparison, self.setup.config["psd"]["f_rot_hz"])
 
 
-def focus_loop_from_config(cfg: FocusConfig) -> tuple[FocusLoop, dict, list[str]]:
-    """The focus loop of a configuration (its row of :data:`LOOPS`): the actuator of ``[loop]`` sampled at fs with the
-    computation delay, the S-curve fitted to ``[scurve] csv`` or given by its parameters, and the DAC limit.
+def focus_loop_from_config(cfg: PickupConfig) -> tuple[FocusLoop, dict, list[str]]:
+    """The focus loop of a configuration (its row of :data:`LOOPS`): the actuator of ``[focus]`` sampled at fs with the
+    computation delay, the S-curve fitted to ``[focus.scurve] csv`` or given by its parameters, and the DAC limit.
 
     Parameters
     ----------
-    cfg : FocusConfig
+    cfg : PickupConfig
         The configuration.
 
     Returns
@@ -247,8 +247,8 @@ def focus_loop_from_config(cfg: FocusConfig) -> tuple[FocusLoop, dict, list[str]
     ComputationError
         When the S-curve fit fails.
     """
-    lp, sc = cfg["loop"], cfg["scurve"]
-    actuator = load_actuator(cfg.actuator_path, Ts=cfg.Ts, delay=lp["computation_delay"],
+    lp, sc = cfg["focus"], cfg["focus.scurve"]
+    actuator = load_actuator(cfg.actuator_path, Ts=cfg.Ts, delay=cfg["sampling"]["computation_delay"],
                              theta=lp["actuator_theta"] or None)
     warnings: list[str] = []
     if cfg.scurve_csv is not None:
@@ -263,7 +263,7 @@ def focus_loop_from_config(cfg: FocusConfig) -> tuple[FocusLoop, dict, list[str]
         names = set(default_parameters(sc["model"]).names)
         for key in sc["parameters"]:
             if key not in names:
-                raise InputError(f"{cfg.source}: [scurve] parameters: unknown S-curve parameter {key!r}")
+                raise InputError(f"{cfg.source}: [focus.scurve] parameters: unknown S-curve parameter {key!r}")
         scurve = SCurveModel(sc["model"], default_parameters(sc["model"]).with_values(sc["parameters"]))
         source = f"given parameters ({sc['model']})"
     loop = FocusLoop(actuator, scurve, lp["dac_limit_V"], scurve_table=sc["evaluation"] == "table")
@@ -298,7 +298,7 @@ class LoopKind:
     standard: str
     designed: str
 
-    def make(self, cfg: FocusConfig, controller_path: str | Path | None = None, *, procedure: str | None = None,
+    def make(self, cfg: PickupConfig, controller_path: str | Path | None = None, *, procedure: str | None = None,
              progress: Callable | None = None) -> FocusSetup | RadialSetup:
         """The set-up of this loop from a configuration already read (:func:`setup` documents the arguments)."""
         procedure = self.procedures[-1] if procedure is None else procedure
@@ -323,15 +323,15 @@ class LoopKind:
 
 #: The per-loop table of :func:`setup`: what differs between the focus and the radial loop's set-ups.
 LOOPS = {
-    "focus": LoopKind("focus", focus_loop_from_config, FocusSetup, PROCEDURES, {"startup": "startup", "jump": "jump"},
-                      "standard", "designed"),
+    "focus": LoopKind("focus", focus_loop_from_config, FocusSetup, PROCEDURES,
+                      {"startup": "focus.startup", "jump": "focus.jump"}, "focus.standard", "focus.designed"),
     "radial": LoopKind("radial", radial_loop_from_config, RadialSetup, RADIAL_PROCEDURES,
-                       {"track-capture": "track_capture", "track-jump": "track_jump"}, "radial_standard",
-                       "radial_designed"),
+                       {"track-capture": "radial.capture", "track-jump": "radial.jump"}, "radial.standard",
+                       "radial.designed"),
 }
 
 
-def setup(config: str | Path | FocusConfig, loop: str = "focus", controller_path: str | Path | None = None, *,
+def setup(config: str | Path | PickupConfig, loop: str = "focus", controller_path: str | Path | None = None, *,
           procedure: str | None = None, progress: Callable | None = None) -> FocusSetup | RadialSetup:
     """Read a pick-up configuration and build one loop and its controllers: K_act by the standard rule, then K_RS3
     designed against the actuator's uncertainty box, or the controller of a file instead.
@@ -341,8 +341,8 @@ def setup(config: str | Path | FocusConfig, loop: str = "focus", controller_path
 
     Parameters
     ----------
-    config : str, Path or FocusConfig
-        The configuration (TOML; ``data/dvd_focus.toml`` documents every key), or one already read.
+    config : str, Path or PickupConfig
+        The configuration (TOML; ``data/dvd_pickup.toml`` documents every key), or one already read.
     loop : {"focus", "radial"}
         Which loop (a row of :data:`LOOPS`).
     controller_path : str or Path, optional
@@ -367,7 +367,7 @@ def setup(config: str | Path | FocusConfig, loop: str = "focus", controller_path
     """
     if loop not in LOOPS:
         raise InputError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
-    cfg = config if isinstance(config, FocusConfig) else load_focus_config(config)
+    cfg = config if isinstance(config, PickupConfig) else load_pickup_config(config)
     return LOOPS[loop].make(cfg, controller_path, procedure=procedure, progress=progress)
 
 
@@ -411,13 +411,13 @@ class CaseStudy:
         """File name → matplotlib figure: the analogues of seed Figs. 3.4, 4.2, 4.3 and 4.4, |S_up| and the jump."""
         loop, comparison = self.setup.loop, self.psd.comparison
         f_rots = self.setup.config["psd"]["f_rot_hz"]
-        bound = None if self.setup.from_file else self.setup.config["designed"]["sup_max_db"]
+        bound = None if self.setup.from_file else self.setup.config["focus.designed"]["sup_max_db"]
         figures = {"fig_3_4_startup.png": self.startup.plot(), "fig_3_4_startup_fast_ramp.png": self.startup_fast_ramp.plot(),
                    "fig_4_2_syp.png": plot_syp(loop, comparison.controllers, f_rot=f_rots),
                    "fig_4_2_measured_syp.png": plot_measured_syp(self.psd.measured, coherence_min=MEASURED_COHERENCE),
                    "fig_sup.png": plot_sup(loop, comparison.controllers, bound_db=bound),
                    "fig_jump.png": self.jump.plot()}
-        band = None if self.setup.from_file else self.setup.config["designed"]["band_hz"]
+        band = None if self.setup.from_file else self.setup.config["focus.designed"]["band_hz"]
         for k, f in enumerate(f_rots):
             figures[f"fig_4_{3 + k}_psd_{f:g}hz.png"] = plot_psd(comparison, f, band_hz=band)
         if self.radial is not None:
@@ -452,7 +452,7 @@ class CaseStudy:
                          + ([self.radial.text()] if self.radial is not None else []))
 
 
-def _figure_names(cfg: FocusConfig) -> list[str]:
+def _figure_names(cfg: PickupConfig) -> list[str]:
     names = ["fig_3_4_startup.png", "fig_3_4_startup_fast_ramp.png", "fig_4_2_syp.png", "fig_4_2_measured_syp.png",
              "fig_sup.png",
              "fig_jump.png"] + [f"fig_4_{3 + k}_psd_{f:g}hz.png" for k, f in enumerate(cfg["psd"]["f_rot_hz"])]
@@ -478,7 +478,7 @@ def case_study_outputs(config_path: str | Path) -> list[str]:
     InputError
         When the configuration is not valid.
     """
-    return [*_figure_names(load_focus_config(config_path)), "case_study.json"]
+    return [*_figure_names(load_pickup_config(config_path)), "case_study.json"]
 
 
 def run_case_study(config_path: str | Path, controller_path: str | Path | None = None, *,
@@ -509,9 +509,9 @@ def run_case_study(config_path: str | Path, controller_path: str | Path | None =
         When a design or the S-curve fit fails.
     """
     t0 = time.perf_counter()
-    config = load_focus_config(config_path)
+    config = load_pickup_config(config_path)
     setup = LOOPS["focus"].make(config, controller_path)
-    fast_rate = 6 * setup.config["startup"]["ramp_rate_V_per_s"]
+    fast_rate = 6 * setup.config["focus.startup"]["ramp_rate_V_per_s"]
     startup = setup.startup()
     no_disc = setup.startup(present=False)
     fast = setup.startup(ramp_rate_V_per_s=fast_rate)
@@ -523,8 +523,8 @@ def run_case_study(config_path: str | Path, controller_path: str | Path | None =
         cfg = setup.config
         fight = fair_fight(setup.loop, setup.standard, setup.designed, cfg.uncertainty_box,
                            points=cfg["robustness"]["points"], f_rot_hz=cfg["psd"]["f_rot_hz"],
-                           modulus_min=cfg["designed"]["modulus_margin"],
-                           box_modulus_min=cfg["designed"]["robust_modulus_margin"])
+                           modulus_min=cfg["focus.designed"]["modulus_margin"],
+                           box_modulus_min=cfg["focus.designed"]["robust_modulus_margin"])
         p = cfg["psd"]
         fight_psd(setup.loop, fight, [cfg.disc(f_rot_hz=f) for f in p["f_rot_hz"]], duration_s=p["duration_s"],
                   settle_s=p["settle_s"], fade_s=p["fade_s"], segment_target=p["segment_samples"],

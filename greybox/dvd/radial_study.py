@@ -2,8 +2,8 @@
 
 :func:`radial_loop_from_config` builds the loop from the ``[radial]`` section of a pick-up configuration (the tracking
 actuator sampled at fs, the push-pull detector, the DAC limit); :func:`greybox.dvd.case_study.setup` with
-``loop="radial"`` designs its controllers with the focus loop's chain: K_act by the same rule (``[radial_standard]``)
-and K_RS3 by Youla shaping and reduction against the actuator's uncertainty box (``[radial_designed]``,
+``loop="radial"`` designs its controllers with the focus loop's chain: K_act by the same rule (``[radial.standard]``)
+and K_RS3 by Youla shaping and reduction against the actuator's uncertainty box (``[radial.designed]``,
 ``[robustness]``), unless a controller file replaces it. :class:`RadialSetup` runs the track capture, the multi-track
 jump and the PSD comparison (TE PSD at f_rot and its harmonics with the worst-case eccentric disc, robustness over the
 box), with the same JSON conventions as focus.
@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from greybox.rs import RSController
 
 from .actuator import load_actuator
-from .config import FocusConfig
+from .config import PickupConfig
 from .controllers import RSDesign, StandardDesign
 from .procedures import TrackCaptureResult, TrackJumpResult, run_track_capture, run_track_jump
 from .radial_loop import LOCKED, PushPull, RadialLoop, RadialSequence
@@ -35,7 +35,7 @@ __all__ = ["RadialSetup", "RadialPSDStudy", "RadialCaseStudy", "radial_loop_from
            "RADIAL_PROCEDURES", "RADIAL_FIGURES"]
 
 RADIAL_PROCEDURES = ("track-capture", "track-jump", "radial-psd")
-_SECTION = {"track-capture": "track_capture", "track-jump": "track_jump"}
+_SECTION = {"track-capture": "radial.capture", "track-jump": "radial.jump"}
 
 
 @dataclass
@@ -44,7 +44,7 @@ class RadialSetup:
 
     Attributes
     ----------
-    config : FocusConfig
+    config : PickupConfig
         The parsed configuration.
     loop : RadialLoop
         Tracking actuator, push-pull detector and DAC.
@@ -60,7 +60,7 @@ class RadialSetup:
         From the designs.
     """
 
-    config: FocusConfig
+    config: PickupConfig
     loop: RadialLoop
     standard: StandardDesign
     designed: RSDesign | None
@@ -82,14 +82,14 @@ class RadialSetup:
 
     def _sequence(self, section: dict) -> RadialSequence:
         return RadialSequence(max_crossing_speed_um_per_s=section["max_crossing_speed_um_per_s"],
-                              integrator_delay_s=self.config["track_capture"]["integrator_delay_s"],
-                              max_jump_speed_um_per_s=self.config["track_jump"]["max_jump_speed_um_per_s"])
+                              integrator_delay_s=self.config["radial.capture"]["integrator_delay_s"],
+                              max_jump_speed_um_per_s=self.config["radial.jump"]["max_jump_speed_um_per_s"])
 
     def capture(self) -> TrackCaptureResult:
         """The configured track capture: loop open, lens at rest, the eccentric disc turning."""
         main = self.main_controller("track-capture")
         self.loop.refuse_unstable(main, from_file=self.from_file, what="radial loop")
-        c = self.config["track_capture"]
+        c = self.config["radial.capture"]
         return run_track_capture(self.loop, main=main, capture=self.standard.capture,
                                  disc=self.config.disc(f_rot_hz=c["f_rot_hz"]), sequence=self._sequence(c),
                                  duration_s=c["duration_s"], lock_tolerance_um=c["lock_tolerance_um"],
@@ -99,7 +99,7 @@ class RadialSetup:
         """The configured multi-track jump."""
         main = self.main_controller("track-jump")
         self.loop.refuse_unstable(main, from_file=self.from_file, what="radial loop")
-        j = self.config["track_jump"]
+        j = self.config["radial.jump"]
         return run_track_jump(self.loop, main=main, capture=self.standard.capture,
                               disc=self.config.disc(f_rot_hz=j["f_rot_hz"]), sequence=self._sequence(j),
                               tracks=int(j["tracks"]), kick_V=j["kick_V"], jump_at_s=j["jump_at_s"],
@@ -130,8 +130,8 @@ class RadialSetup:
         cfg, p = self.config, self.config["psd"]
         fight = fair_fight(self.loop, self.standard, self.designed, cfg.uncertainty_box,
                            points=cfg["robustness"]["points"], f_rot_hz=p["f_rot_hz"],
-                           modulus_min=cfg["radial_designed"]["modulus_margin"],
-                           box_modulus_min=cfg["radial_designed"]["robust_modulus_margin"])
+                           modulus_min=cfg["radial.designed"]["modulus_margin"],
+                           box_modulus_min=cfg["radial.designed"]["robust_modulus_margin"])
         return fight_psd(self.loop, fight, [cfg.disc(f_rot_hz=f) for f in p["f_rot_hz"]], duration_s=p["duration_s"],
                          settle_s=p["settle_s"], fade_s=p["fade_s"], segment_target=p["segment_samples"],
                          seed=cfg["disc"]["seed"])
@@ -180,18 +180,18 @@ class RadialPSDStudy:
 
     def plot(self):
         """|S_yp| of both radial loops above the TE PSD at each rotation frequency."""
-        band = None if self.setup.from_file else self.setup.config["radial_designed"]["band_hz"]
+        band = None if self.setup.from_file else self.setup.config["radial.designed"]["band_hz"]
         return plot_syp_and_psd(self.setup.loop, self.comparison, self.setup.config["psd"]["f_rot_hz"], band_hz=band,
                                 signal="TE", title="Output sensitivity of the radial loop")
 
 
-def radial_loop_from_config(cfg: FocusConfig) -> tuple[RadialLoop, dict, list[str]]:
+def radial_loop_from_config(cfg: PickupConfig) -> tuple[RadialLoop, dict, list[str]]:
     """The radial loop of a configuration (its row of :data:`greybox.dvd.case_study.LOOPS`): the tracking actuator
     of ``[radial] actuator`` sampled at fs with the computation delay, the push-pull detector and the DAC limit.
 
     Parameters
     ----------
-    cfg : FocusConfig
+    cfg : PickupConfig
         The configuration.
 
     Returns
@@ -205,7 +205,7 @@ def radial_loop_from_config(cfg: FocusConfig) -> tuple[RadialLoop, dict, list[st
         When the actuator model is missing or not valid.
     """
     rad = cfg["radial"]
-    actuator = load_actuator(cfg.radial_actuator_path, Ts=cfg.Ts, delay=cfg["loop"]["computation_delay"],
+    actuator = load_actuator(cfg.radial_actuator_path, Ts=cfg.Ts, delay=cfg["sampling"]["computation_delay"],
                              theta=rad["actuator_theta"] or None)
     detector = PushPull(pitch_um=rad["track_pitch_um"], amplitude_V=rad["te_amplitude_V"],
                         on_track_modulation=rad["on_track_modulation"], noise_rms_V=rad["te_noise_rms_V"])
@@ -242,7 +242,7 @@ class RadialCaseStudy:
     def figures(self) -> dict:
         """File name → figure: the capture and jump traces (the jump's re-lock marked, :func:`mark_relock`), |S_yp|
         over the TE PSD."""
-        j = self.setup.config["track_jump"]
+        j = self.setup.config["radial.jump"]
         jump = mark_relock(self.jump.plot(), self.jump, command_s=j["jump_at_s"], tolerance_um=j["lock_tolerance_um"])
         return dict(zip(RADIAL_FIGURES, (self.capture.plot(), jump, self.psd.plot())))
 

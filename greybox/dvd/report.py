@@ -148,8 +148,8 @@ def _radial(r: dict, fig) -> tuple[list[str], list[tuple[str, bool]]]:
              f"- **Disc**: eccentricity {r['eccentricity_um']:g} µm peak at f_rot with harmonics 2–4 at {ecc} of "
              "the fundamental (an assumption: the spiral's offset from the spindle is once per revolution).",
              f"- **Tracking accuracy** ±{tol * 1e3:g} nm (the DVD requirement on the tracking error).",
-             "- **Controllers**: the focus chain as is, on the radial plant q⁻ᵈ k_TE B/A (`[radial_standard]`, "
-             "`[radial_designed]`): " + f"{ctrls[a]['description']}; {ctrls[b]['description']}.", "",
+             "- **Controllers**: the focus chain as is, on the radial plant q⁻ᵈ k_TE B/A (`[radial.standard]`, "
+             "`[radial.designed]`): " + f"{ctrls[a]['description']}; {ctrls[b]['description']}.", "",
              "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for label, cell in (("modulus margin", lambda c: f"{c['margins']['modulus']:.3f}"),
                         ("phase margin", lambda c: f"{c['margins']['phase_deg']:.1f}°"),
@@ -249,7 +249,7 @@ def case_study_markdown(data: dict, *, figure_dir: str = ".") -> str:
         "below are measured from the lock point.",
         "- **Disc**: worst case z_d,max = 0.5 mm at f_rot = 15 and 33 Hz, harmonics 2–4 at 10 %, 5 %, 2.5 % of the "
         "fundamental (an assumption: run-out is dominated by the once-per-revolution warp), white FE noise.",
-        f"- **Focus accuracy**: ±{psd['depth_of_focus_um']:g} µm (`[accuracy] depth_of_focus_um`, an assumed "
+        f"- **Focus accuracy**: ±{psd['depth_of_focus_um']:g} µm (`[focus] depth_of_focus_um`, an assumed "
         "requirement). For reference, the optical (Rayleigh) depth of focus of a DVD pick-up is ±λ/(2 NA²) = "
         "±0.65/(2·0.6²) = ±0.90 µm; drives keep the residual focus error to a fraction of it. The DVD-ROM standard "
         "(ECMA-267) sets the drive's axial tracking-error limit; its value is not restated here.",

@@ -98,11 +98,11 @@ MISSING = [  # (argv, the option, the path): an output in a folder that does not
     (["reduce", "sys.npz", "--order", "3", "--npz", "nosuch/r.npz"], "--npz", "nosuch/r.npz"),
     (["codegen", CONTROLLER, "--numeric", "q15", "--out-dir", "gen", "--json", "nosuch/q.json"], "--json",
      "nosuch/q.json"),
-    (["simulate", "psd", DATA / "dvd_focus.toml", "--json", "nosuch/p.json"], "--json", "nosuch/p.json"),
-    (["simulate", "track-jump", DATA / "dvd_focus.toml", "--plot", "nosuch/j.png"], "--plot", "nosuch/j.png"),
-    (["design-dvd", DATA / "dvd_focus.toml", "--json", "nosuch/d.json"], "--json", "nosuch/d.json"),
-    (["case-study", "dvd", DATA / "dvd_focus.toml", "--report", "nosuch/r.md"], "--report", "nosuch/r.md"),
-    (["case-study", "dvd", DATA / "dvd_focus.toml", "--json", "nosuch/c.json"], "--json", "nosuch/c.json"),
+    (["simulate", "psd", DATA / "dvd_pickup.toml", "--json", "nosuch/p.json"], "--json", "nosuch/p.json"),
+    (["simulate", "track-jump", DATA / "dvd_pickup.toml", "--plot", "nosuch/j.png"], "--plot", "nosuch/j.png"),
+    (["design-dvd", DATA / "dvd_pickup.toml", "--json", "nosuch/d.json"], "--json", "nosuch/d.json"),
+    (["case-study", "dvd", DATA / "dvd_pickup.toml", "--report", "nosuch/r.md"], "--report", "nosuch/r.md"),
+    (["case-study", "dvd", DATA / "dvd_pickup.toml", "--json", "nosuch/c.json"], "--json", "nosuch/c.json"),
 ]
 
 
@@ -125,8 +125,8 @@ def test_output_in_a_missing_folder_is_refused_before_any_work(argv, option, pat
     ["fit-scurve", "a.csv", "b.csv", "--out-dir", "file.txt"],
     [*IDENTIFY[:2], "a.csv", "b.csv", "--controller", CONTROLLER, "--out-dir", "file.txt"],
     ["codegen", CONTROLLER, "--numeric", "q15", "--out-dir", "file.txt"],
-    ["design-dvd", DATA / "dvd_focus.toml", "--out-dir", "file.txt/K"],
-    ["case-study", "dvd", DATA / "dvd_focus.toml", "--out-dir", "file.txt"],
+    ["design-dvd", DATA / "dvd_pickup.toml", "--out-dir", "file.txt/K"],
+    ["case-study", "dvd", DATA / "dvd_pickup.toml", "--out-dir", "file.txt"],
 ])
 def test_an_out_dir_that_cannot_be_created_is_refused_before_any_work(argv, tmp_path):
     (tmp_path / "file.txt").write_text("not a folder\n")

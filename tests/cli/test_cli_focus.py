@@ -10,17 +10,21 @@ from conftest import DATA
 
 from greybox.testing import to_toml
 
-CONFIG = DATA / "dvd_focus.toml"
+CONFIG = DATA / "dvd_pickup.toml"
 
 
 def config(tmp_path, name="c.toml", **sections):
-    """The shipped configuration with absolute file paths and some keys overridden: section={key: value}."""
+    """The shipped configuration with absolute file paths and some keys overridden: section={key: value}, a
+    subsection by its dotted name (``**{"focus.startup": {...}}``)."""
     doc = tomllib.loads(CONFIG.read_text())
-    doc["loop"]["actuator"] = str(DATA / "dvd_focus_actuator.toml")
-    doc["scurve"]["csv"] = str(DATA / "scurve_example.csv")
+    doc["focus"]["actuator"] = str(DATA / "dvd_focus_actuator.toml")
+    doc["focus"]["scurve"]["csv"] = str(DATA / "scurve_example.csv")
     doc["radial"]["actuator"] = str(DATA / "dvd_radial_actuator.toml")
     for section, values in sections.items():
-        doc.setdefault(section, {}).update(values)
+        table = doc
+        for part in section.split("."):
+            table = table.setdefault(part, {})
+        table.update(values)
     path = tmp_path / name
     path.write_text(to_toml(doc))
     return path
@@ -39,7 +43,7 @@ def test_simulate_startup_json_and_plot(tmp_path):
 
 
 def test_simulate_startup_without_disc_reports_no_lock(tmp_path):
-    cfg = config(tmp_path, startup={"disc_present": False, "controller": "standard"})
+    cfg = config(tmp_path, **{"focus.startup": {"disc_present": False, "controller": "standard"}})
     proc = run("simulate", "startup", cfg, "--json", "s.json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     data = json.loads((tmp_path / "s.json").read_text())
@@ -47,7 +51,7 @@ def test_simulate_startup_without_disc_reports_no_lock(tmp_path):
 
 
 def test_simulate_jump_with_the_standard_controller(tmp_path):
-    cfg = config(tmp_path, jump={"controller": "standard"})
+    cfg = config(tmp_path, **{"focus.jump": {"controller": "standard"}})
     proc = run("simulate", "jump", cfg, "--json", "j.json", "--plot", "j.png", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     data = json.loads((tmp_path / "j.json").read_text())
@@ -81,11 +85,12 @@ def test_simulate_psd_json_keys_and_a_controller_file(tmp_path):
 
 
 @pytest.mark.parametrize("section, values, fragment", [
-    ("startup", {"ramp_rate_V_per_s": -1.0}, "[startup] ramp_rate_V_per_s"),
+    ("focus.startup", {"ramp_rate_V_per_s": -1.0}, "[focus.startup] ramp_rate_V_per_s"),
     ("psd", {"f_rot": [15.0]}, "unknown key 'f_rot'"),
-    ("designed", {"band_hz": [200.0, 100.0]}, "[designed] band_hz"),
-    ("loop", {"actuator": "missing.toml"}, "missing.toml: file not found"),
-    ("scurve", {"parameters": {"gain": 1.0}}, "exactly one of csv"),
+    ("focus.designed", {"band_hz": [200.0, 100.0]}, "[focus.designed] band_hz"),
+    ("focus", {"actuator": "missing.toml"}, "missing.toml: file not found"),
+    ("focus.scurve", {"parameters": {"gain": 1.0}}, "exactly one of csv"),
+    ("sampling", {"fs_hz": -1.0}, "[sampling] fs_hz"),
     ("psd", {"duration_s": 0.2}, "fewer than one Welch segment"),
 ])
 def test_bad_configuration_is_one_line_exit_2(tmp_path, section, values, fragment):
@@ -94,11 +99,22 @@ def test_bad_configuration_is_one_line_exit_2(tmp_path, section, values, fragmen
     assert_one_line_error(proc, 2, fragment)
 
 
+def test_the_old_focus_named_layout_is_refused_naming_the_new_sections(tmp_path):
+    # the layout of the old data/dvd_focus.toml: unprefixed focus sections, [radial_*] and [track_*]
+    old = tmp_path / "dvd_focus.toml"
+    old.write_text('[loop]\nactuator = "a.toml"\nfs_hz = 88200.0\n[scurve]\ncsv = "s.csv"\n[startup]\n'
+                   'duration_s = 0.08\n[radial_designed]\norder = 3\n[track_jump]\ntracks = 10\n')
+    proc = run("simulate", "startup", old, cwd=tmp_path)
+    assert_one_line_error(proc, 2, "dvd_focus.toml", "old dvd_focus.toml layout", "[loop] → [sampling] and [focus]",
+                          "[scurve] → [focus.scurve]", "[startup] → [focus.startup]",
+                          "[radial_designed] → [radial.designed]", "[track_jump] → [radial.jump]")
+
+
 def test_bad_inputs_name_the_file(tmp_path):
     (tmp_path / "bad.toml").write_text("[loop\nactuator = 1")
     assert_one_line_error(run("simulate", "psd", "bad.toml", cwd=tmp_path), 2, "bad.toml", "invalid TOML")
     (tmp_path / "bad.csv").write_text("dz_um,e_F\n0,abc\n")
-    cfg = config(tmp_path, scurve={"csv": str(tmp_path / "bad.csv")})
+    cfg = config(tmp_path, **{"focus.scurve": {"csv": str(tmp_path / "bad.csv")}})
     assert_one_line_error(run("simulate", "startup", cfg, cwd=tmp_path), 2, "bad.csv")
     (tmp_path / "c.json").write_text(json.dumps({"R": [1.0], "S": [0.0, 1.0]}))
     assert_one_line_error(run("simulate", "startup", CONFIG, "--controller", "c.json", cwd=tmp_path), 2, "c.json", "s0")
@@ -183,7 +199,7 @@ def test_radial_track_capture_and_jump_json_and_plots(tmp_path):
     assert data["crossing_speed_um_per_s"] <= data["settings"]["max_crossing_speed_um_per_s"]
     assert data["max_abs_error_um"] < 0.022
     assert "push-pull TE" in proc.stdout and "locked at" in proc.stdout
-    proc = run("simulate", "track-jump", config(tmp_path, track_jump={"tracks": -25, "controller": "standard"}),
+    proc = run("simulate", "track-jump", config(tmp_path, **{"radial.jump": {"tracks": -25, "controller": "standard"}}),
                "--json", "j.json", "--plot", "j.png", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     data = json.loads((tmp_path / "j.json").read_text())
@@ -227,12 +243,12 @@ def test_design_dvd_radial_saves_controllers_the_radial_procedures_reuse(tmp_pat
 
 
 @pytest.mark.parametrize("section, values, fragment", [
-    ("track_jump", {"tracks": 0}, "[track_jump] tracks"),
-    ("track_jump", {"tracks": 2.5}, "[track_jump] tracks"),
-    ("track_jump", {"tracks": 501}, "[track_jump] tracks"),
+    ("radial.jump", {"tracks": 0}, "[radial.jump] tracks"),
+    ("radial.jump", {"tracks": 2.5}, "[radial.jump] tracks"),
+    ("radial.jump", {"tracks": 501}, "[radial.jump] tracks"),
     ("radial", {"on_track_modulation": 1.5}, "[radial] on_track_modulation"),
     ("radial", {"bogus": 1}, "bogus"),
-    ("track_capture", {"controller": "best"}, "[track_capture] controller"),
+    ("radial.capture", {"controller": "best"}, "[radial.capture] controller"),
 ])
 def test_bad_radial_configuration_is_one_line_exit_2(tmp_path, section, values, fragment):
     proc = run("simulate", "track-jump", config(tmp_path, **{section: values}), cwd=tmp_path)

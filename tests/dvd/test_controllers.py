@@ -165,7 +165,7 @@ def test_measured_syp_on_the_nonlinear_loop_matches_the_model():
     from greybox.dvd.case_study import setup
     from greybox.dvd.study import measured_syp
 
-    focus = setup(DATA / "dvd_focus.toml", "focus")
+    focus = setup(DATA / "dvd_pickup.toml", "focus")
     for c in (focus.standard.controller, focus.designed.controller):
         m = measured_syp(focus.loop, c, seed=5)
         good = m["coherence"] > 0.9

@@ -47,9 +47,9 @@ def standard_inputs(folder: Path, design_json: dict) -> None:
     (folder / "rec.csv").write_text("r,y\n" + "\n".join(f"{a:g},{b:.6g}" for a, b in zip(r, y)) + "\n")
     shutil.copy(DATA / "scurve_example.csv", folder / "s.csv")
     shutil.copy(DATA / "design_example.toml", folder / "spec.toml")
-    for name in ("dvd_focus.toml", "dvd_focus_actuator.toml", "dvd_radial_actuator.toml", "scurve_example.csv"):
+    for name in ("dvd_pickup.toml", "dvd_focus_actuator.toml", "dvd_radial_actuator.toml", "scurve_example.csv"):
         shutil.copy(DATA / name, folder / name)
-    os.rename(folder / "dvd_focus.toml", folder / "cfg.toml")
+    os.rename(folder / "dvd_pickup.toml", folder / "cfg.toml")
     A = np.diag([0.9, 0.8, -0.5, 0.3, 0.6, 0.2])
     A[0, 1] = 0.1
     np.savez(folder / "x.npz", A=A, B=np.ones((6, 1)), C=np.arange(1.0, 7.0)[None, :], D=np.zeros((1, 1)), dt=0.1)
@@ -119,12 +119,16 @@ BOM = "\ufeff"
 
 
 def config(**sections) -> Callable[[Path], None]:
-    """A focus configuration c2.toml: the shipped actuator and S-curve, plus ``sections`` (section → {key: value})."""
+    """A pick-up configuration c2.toml: the shipped actuator and S-curve, plus ``sections`` (section → {key: value},
+    a subsection by its dotted name, "focus.startup")."""
     from greybox.modelfile import model_to_toml
 
-    doc = {"loop": {"actuator": "dvd_focus_actuator.toml"}, "scurve": {"csv": "scurve_example.csv"}}
+    doc = {"focus": {"actuator": "dvd_focus_actuator.toml", "scurve": {"csv": "scurve_example.csv"}}}
     for name, keys in sections.items():
-        doc.setdefault(name, {}).update(keys)
+        table = doc
+        for part in name.split("."):
+            table = table.setdefault(part, {})
+        table.update(keys)
     return write("c2.toml", model_to_toml(doc))
 
 
@@ -221,22 +225,23 @@ def cases() -> list[Case]:
     add(Case("cap-design-robustness-samples", ["design", "d.toml"], 2, ("samples",), setup=write("d.toml", spec_text(
         plant='model = "model.toml"', extra='[robustness]\nmethod = "monte_carlo"\nsamples = 100000000\n'
         '[robustness.parameters]\ntheta1 = {min=0, max=1}'))))
-    for section, key, value in [("psd", "duration_s", 1e6), ("startup", "duration_s", 1e5), ("jump", "duration_s", 1e5),
-                                ("loop", "computation_delay", 10**9), ("robustness", "points", 200),
-                                ("designed", "youla_order", 10**6), ("psd", "segment_samples", 10**9)]:
+    for section, key, value in [("psd", "duration_s", 1e6), ("focus.startup", "duration_s", 1e5),
+                                ("focus.jump", "duration_s", 1e5), ("sampling", "computation_delay", 10**9),
+                                ("robustness", "points", 200), ("focus.designed", "youla_order", 10**6),
+                                ("psd", "segment_samples", 10**9)]:
         add(Case(f"cap-simulate-{section}-{key}", ["simulate", "psd", "c2.toml"], 2, (key,),
                  setup=config(**{section: {key: value}})))
     radial = {"actuator": "dvd_radial_actuator.toml"}
-    for procedure, section, key, value in [("track-jump", "track_jump", "tracks", 10**6),
-                                           ("track-jump", "track_jump", "duration_s", 1e5),
-                                           ("track-capture", "track_capture", "duration_s", 1e5),
-                                           ("radial-psd", "radial_designed", "youla_order", 10**6)]:
+    for procedure, section, key, value in [("track-jump", "radial.jump", "tracks", 10**6),
+                                           ("track-jump", "radial.jump", "duration_s", 1e5),
+                                           ("track-capture", "radial.capture", "duration_s", 1e5),
+                                           ("radial-psd", "radial.designed", "youla_order", 10**6)]:
         add(Case(f"cap-simulate-{section}-{key}", ["simulate", procedure, "c2.toml"], 2, (key,),
                  setup=config(radial=radial, **{section: {key: value}})))
     add(Case("message-radial-without-actuator", ["simulate", "track-capture", "c2.toml"], 2, ("[radial] actuator",),
              setup=config()))
     add(Case("message-radial-jump-too-fast-to-count", ["simulate", "track-jump", "c2.toml"], 2, ("too fast to count",),
-             setup=config(radial=radial, track_jump={"max_jump_speed_um_per_s": 50000.0})))
+             setup=config(radial=radial, **{"radial.jump": {"max_jump_speed_um_per_s": 50000.0}})))
     add(Case("cap-csv-cell", ["fit-scurve", "c.csv"], 2, ("line 2",), setup=write("c.csv", "dz_um,e_F\n" + "1" * 200000
                                                                                   + ",0.1\n")))
     add(Case("cap-csv-cell-long-number", ["identify", "model.toml", "c.csv", "--controller", "ctrl.toml"], 2,
@@ -276,8 +281,8 @@ def cases() -> list[Case]:
     add(Case("internal-spec-big-int-Ts", ["design", "d.toml"], 2, ("Ts",),
              setup=write("d.toml", spec_text(plant=f"Ts = {BIG_INT}\nA = [1, -0.5]\nB = [1.0]"))))
     add(Case("internal-config-big-int", ["simulate", "psd", "c2.toml"], 2, ("fs_hz",),
-             setup=both(config(), lambda f: (f / "c2.toml").write_text((f / "c2.toml").read_text().replace(
-                 "[loop]", f"[loop]\nfs_hz = {BIG_INT}")))))
+             setup=both(config(), lambda f: (f / "c2.toml").write_text(f"[sampling]\nfs_hz = {BIG_INT}\n"
+                                                                       + (f / "c2.toml").read_text()))))
     for command in (["model", "deep.toml"], ["design", "deep.toml"], ["simulate", "psd", "deep.toml"]):
         add(Case(f"internal-deep-toml-{command[0]}", command, 2, ("nested too deeply",), setup=write("deep.toml",
                                                                                                     DEEP_TOML)))
@@ -385,18 +390,18 @@ def cases() -> list[Case]:
                  setup=write("d.toml", spec_text(design).replace("poles = [{ z = 0.5, multiplicity = 3 }]\n", "")
                              if label == "poles-not-list" else spec_text(design))))
     for label, section, keys, fragment in [
-        ("fs-negative", "loop", {"fs_hz": -1.0}, "fs_hz"), ("delay-float", "loop", {"computation_delay": 1.5},
-                                                             "computation_delay"),
+        ("fs-negative", "sampling", {"fs_hz": -1.0}, "fs_hz"),
+        ("delay-float", "sampling", {"computation_delay": 1.5}, "computation_delay"),
         ("unknown-key", "psd", {"f_rot": [15.0]}, "unknown key 'f_rot'"),
-        ("ramp-order", "startup", {"ramp_V": [1.0, 0.0]}, "ramp_V"),
-        ("controller-choice", "startup", {"controller": "best"}, "controller"),
-        ("band-above-nyquist", "designed", {"band_hz": [12.0, 1e9]}, "band_hz"),
+        ("ramp-order", "focus.startup", {"ramp_V": [1.0, 0.0]}, "ramp_V"),
+        ("controller-choice", "focus.startup", {"controller": "best"}, "controller"),
+        ("band-above-nyquist", "focus.designed", {"band_hz": [12.0, 1e9]}, "band_hz"),
         ("harmonics-string", "disc", {"harmonics": "many"}, "harmonics"),
         ("settle-longer", "psd", {"settle_s": 5.0}, "settle_s"),
         ("unknown-section", "extra", {"x": 1}, "unknown section"),
-        ("scurve-both", "scurve", {"parameters": {"gain": 1.0}}, "exactly one"),
-        ("actuator-missing", "loop", {"actuator": "nowhere.toml"}, "nowhere.toml"),
-        ("scurve-csv-missing", "scurve", {"csv": "nowhere.csv"}, "nowhere.csv"),
+        ("scurve-both", "focus.scurve", {"parameters": {"gain": 1.0}}, "exactly one"),
+        ("actuator-missing", "focus", {"actuator": "nowhere.toml"}, "nowhere.toml"),
+        ("scurve-csv-missing", "focus.scurve", {"csv": "nowhere.csv"}, "nowhere.csv"),
     ]:
         add(Case(f"types-config-{label}", ["simulate", "psd", "c2.toml"], 2, (fragment,),
                  setup=config(**{section: keys})))

@@ -159,24 +159,24 @@ def cases() -> list[Case]:
 
     # -- DVD configuration values far outside any drive ----------------------------------------------------------
     for label, sections, fragment in [
-        ("focus-offset-huge", {"startup": {"focus_offset_um": 1e300}}, "[startup] focus_offset_um"),
-        ("startup-f-rot-huge", {"startup": {"f_rot_hz": 1e9}}, "[startup] f_rot_hz"),
-        ("jump-f-rot-huge", {"jump": {"f_rot_hz": 1e9}}, "[jump] f_rot_hz"),
+        ("focus-offset-huge", {"focus.startup": {"focus_offset_um": 1e300}}, "[focus.startup] focus_offset_um"),
+        ("startup-f-rot-huge", {"focus.startup": {"f_rot_hz": 1e9}}, "[focus.startup] f_rot_hz"),
+        ("jump-f-rot-huge", {"focus.jump": {"f_rot_hz": 1e9}}, "[focus.jump] f_rot_hz"),
         ("psd-f-rot-huge", {"psd": {"f_rot_hz": [15.0, 1e9]}}, "[psd] f_rot_hz"),
-        ("startup-deviation-huge", {"startup": {"deviation_um": 1e300}}, "[startup] deviation_um"),
-        ("jump-deviation-huge", {"jump": {"deviation_um": 1e300}}, "[jump] deviation_um"),
+        ("startup-deviation-huge", {"focus.startup": {"deviation_um": 1e300}}, "[focus.startup] deviation_um"),
+        ("jump-deviation-huge", {"focus.jump": {"deviation_um": 1e300}}, "[focus.jump] deviation_um"),
         ("eccentricity-huge", {"disc": {"eccentricity_um": 1e300}}, "[disc] eccentricity_um"),
         ("layer-spacing-huge", {"disc": {"layer_spacing_um": 1e9}}, "[disc] layer_spacing_um"),
         ("track-pitch-huge", {"radial": {"track_pitch_um": 1e6}}, "[radial] track_pitch_um"),
-        ("fs-huge", {"loop": {"fs_hz": 1e12}}, "[loop] fs_hz"),
-        ("jump-fade-longer", {"jump": {"fade_s": 1.0}}, "[jump] fade_s"),
+        ("fs-huge", {"sampling": {"fs_hz": 1e12}}, "[sampling] fs_hz"),
+        ("jump-fade-longer", {"focus.jump": {"fade_s": 1.0}}, "[focus.jump] fade_s"),
         ("psd-fade-longer", {"psd": {"fade_s": 5.0}}, "[psd] fade_s"),
-        ("track-jump-fade-longer", {"track_jump": {"fade_s": 1.0}}, "[track_jump] fade_s"),
-        ("fs-too-slow-for-seek", {"loop": {"fs_hz": 44100.0}}, "[loop] fs_hz = 44100"),
+        ("track-jump-fade-longer", {"radial.jump": {"fade_s": 1.0}}, "[radial.jump] fade_s"),
+        ("fs-too-slow-for-seek", {"sampling": {"fs_hz": 44100.0}}, "[sampling] fs_hz = 44100"),
     ]:
         add(Case(f"valid-config-{label}", ["simulate", "psd", "c2.toml"], 2, (fragment,), setup=config(**sections)))
     add(Case("valid-config-range-named", ["simulate", "startup", "c2.toml"], 2, ("accepted range [-5000, 5000]",),
-             setup=config(startup={"focus_offset_um": -1e4})))
+             setup=config(**{"focus.startup": {"focus_offset_um": -1e4}})))
 
     # -- a continuous mode above Nyquist ------------------------------------------------------------------------
     add(Case("valid-model-resonance-above-nyquist", ["model", "m.toml"], 2, ("4999", "Nyquist frequency 500 Hz"),

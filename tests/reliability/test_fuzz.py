@@ -75,10 +75,12 @@ def test_design_specs(doc):
 @FUZZ
 @given(st.data())
 def test_focus_configs(data):
-    from greybox.dvd.config import SCHEMA, focus_config_from_dict
+    from greybox.dvd.config import SCHEMA, SUBSECTIONS, pickup_config_from_dict
 
-    doc = data.draw(document({name: list(keys) for name, keys in SCHEMA.items()}))
-    only_input_errors(lambda: focus_config_from_dict(doc, source="fuzz.toml"))
+    # the top-level sections; [focus] and [radial] also hold their subsections' names ([focus.scurve] is "scurve")
+    doc = data.draw(document({name: list(keys) + list(SUBSECTIONS.get(name, ())) for name, keys in SCHEMA.items()
+                              if "." not in name}))
+    only_input_errors(lambda: pickup_config_from_dict(doc, source="fuzz.toml"))
 
 
 @FUZZ

@@ -33,7 +33,7 @@ def leftovers(folder: Path) -> list[str]:
 
 @pytest.fixture
 def inputs(tmp_path):
-    for name in ("design_example.toml", "dvd_focus.toml", "dvd_focus_actuator.toml", "dvd_radial_actuator.toml",
+    for name in ("design_example.toml", "dvd_pickup.toml", "dvd_focus_actuator.toml", "dvd_radial_actuator.toml",
                  "scurve_example.csv", "seed_plant.toml"):
         shutil.copy(DATA / name, tmp_path / name)
     return tmp_path
@@ -138,7 +138,7 @@ def test_design_dvd_json_to_dev_full_leaves_no_controllers(inputs):
     (inputs / "old").mkdir()
     (inputs / "old" / "K_RS3.toml").write_text(OLD)
     for folder in ("o", "old"):
-        proc = run(["design-dvd", "dvd_focus.toml", "--out-dir", folder, "--json", "/dev/full"], inputs)
+        proc = run(["design-dvd", "dvd_pickup.toml", "--out-dir", folder, "--json", "/dev/full"], inputs)
         assert proc.returncode == 1 and "disk is full" in proc.stderr.splitlines()[-1], proc.stderr
     assert not (inputs / "o").exists()
     assert sorted(p.name for p in (inputs / "old").iterdir()) == ["K_RS3.toml"]
@@ -147,7 +147,7 @@ def test_design_dvd_json_to_dev_full_leaves_no_controllers(inputs):
 
 @pytest.mark.slow
 def test_simulate_plot_to_dev_full_leaves_no_json(inputs):
-    proc = run(["simulate", "startup", "dvd_focus.toml", "--json", "s.json", "--plot", "/dev/full"], inputs)
+    proc = run(["simulate", "startup", "dvd_pickup.toml", "--json", "s.json", "--plot", "/dev/full"], inputs)
     assert proc.returncode == 1 and "disk is full" in proc.stderr, proc.stderr
     assert not (inputs / "s.json").exists() and leftovers(inputs) == []
 
@@ -223,8 +223,8 @@ def test_help_into_head():
 
 @pytest.mark.slow
 def test_design_dvd_into_head_keeps_the_controllers(inputs):
-    """The issue's reproduction: `design-dvd dvd_focus.toml --out-dir o --json d.json 2>&1 | head -c 1`."""
-    script = f"'{greybox()}' design-dvd dvd_focus.toml --out-dir o --json d.json 2>&1 | head -c 1; exit ${{PIPESTATUS[0]}}"
+    """The issue's reproduction: `design-dvd dvd_pickup.toml --out-dir o --json d.json 2>&1 | head -c 1`."""
+    script = f"'{greybox()}' design-dvd dvd_pickup.toml --out-dir o --json d.json 2>&1 | head -c 1; exit ${{PIPESTATUS[0]}}"
     proc = subprocess.run(["bash", "-c", script], cwd=inputs, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout
     assert sorted(p.name for p in (inputs / "o").iterdir()) == ["K_RS3.toml", "K_act.toml", "K_capture.toml"]

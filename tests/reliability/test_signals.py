@@ -57,7 +57,7 @@ def test_ctrl_c_stops_an_ipopt_fit(slow_scurve, tmp_path):
 
 @pytest.mark.slow
 def test_ctrl_c_stops_a_simulation(tmp_path):
-    code, err, waited = interrupt_after(["simulate", "psd", DATA / "dvd_focus.toml", "--json", "o.json"], tmp_path, 3.0)
+    code, err, waited = interrupt_after(["simulate", "psd", DATA / "dvd_pickup.toml", "--json", "o.json"], tmp_path, 3.0)
     assert code == 130 and "interrupted" in err, err
     assert waited < 3.0  # between Youla solves, or between simulation chunks
     assert not (tmp_path / "o.json").exists()

@@ -159,14 +159,17 @@ def test_csv_records_with_a_repeated_column_are_refused(tmp_path_factory, header
                         for k in keys]),
        st.one_of(st.floats(-1e308, 1e308), st.floats(-1e4, 1e4)))
 def test_a_config_value_is_accepted_only_in_its_range(entry, value):
-    from greybox.dvd.config import RANGES, SCHEMA, focus_config_from_dict
+    from greybox.dvd.config import RANGES, SCHEMA, pickup_config_from_dict
 
     section, key = entry
     low, high = RANGES[section][key]
-    doc = {"loop": {"actuator": "a.toml"}, "scurve": {"parameters": {"gain": 1.0}}}
-    doc.setdefault(section, {})[key] = value
+    doc = {"focus": {"actuator": "a.toml", "scurve": {"parameters": {"gain": 1.0}}}}
+    table = doc
+    for part in section.split("."):  # [focus.startup] is the table "startup" inside [focus]
+        table = table.setdefault(part, {})
+    table[key] = value
     try:
-        config = focus_config_from_dict(doc)
+        config = pickup_config_from_dict(doc)
     except InputError as exc:
         if not low <= value <= high:
             assert f"[{section}] {key}" in str(exc) and "accepted range" in str(exc) or "positive" in str(exc) \
@@ -177,21 +180,21 @@ def test_a_config_value_is_accepted_only_in_its_range(entry, value):
 
 
 def test_fade_longer_than_the_run_is_refused():
-    from greybox.dvd.config import focus_config_from_dict
+    from greybox.dvd.config import pickup_config_from_dict
 
-    doc = {"loop": {"actuator": "a.toml"}, "scurve": {"parameters": {"gain": 1.0}}, "jump": {"fade_s": 0.05}}
-    with pytest.raises(InputError, match=r"\[jump\] fade_s"):
-        focus_config_from_dict(doc)  # duration_s defaults to 0.05
-    doc["jump"]["fade_s"] = 0.049
-    focus_config_from_dict(doc)
+    doc = {"focus": {"actuator": "a.toml", "scurve": {"parameters": {"gain": 1.0}}, "jump": {"fade_s": 0.05}}}
+    with pytest.raises(InputError, match=r"\[focus.jump\] fade_s"):
+        pickup_config_from_dict(doc)  # duration_s defaults to 0.05
+    doc["focus"]["jump"]["fade_s"] = 0.049
+    pickup_config_from_dict(doc)
 
 
 def test_a_slow_fs_is_named_as_the_cause():
-    from greybox.dvd.config import focus_config_from_dict
+    from greybox.dvd.config import pickup_config_from_dict
 
-    doc = {"loop": {"actuator": "a.toml", "fs_hz": 44100.0}, "scurve": {"parameters": {"gain": 1.0}}}
-    with pytest.raises(InputError, match=r"\[loop\] fs_hz = 44100 is too slow.*at least 64865 Hz"):
-        focus_config_from_dict(doc)  # 8000 µm/s · 6 / 0.74 µm = 64 865 Hz
+    doc = {"sampling": {"fs_hz": 44100.0}, "focus": {"actuator": "a.toml", "scurve": {"parameters": {"gain": 1.0}}}}
+    with pytest.raises(InputError, match=r"\[sampling\] fs_hz = 44100 is too slow.*at least 64865 Hz"):
+        pickup_config_from_dict(doc)  # 8000 µm/s · 6 / 0.74 µm = 64 865 Hz
 
 
 # -- the design spec ----------------------------------------------------------------------------------------------

@@ -333,11 +333,13 @@ def pickup_config_from_dict(doc: Mapping, *, source: str = "<pick-up config>",
     Returns
     -------
     PickupConfig
+        Every section, defaults filled in.
 
     Raises
     ------
     InputError
-        Naming the section and key that is wrong; the old focus-named layout with the sections that replace its own.
+        For the first wrong section or key, named; for the old focus-named layout, with the sections that replace
+        its own.
     """
     doc = _flat_sections(doc, source)
     sections = {}

@@ -16,7 +16,7 @@ import textwrap
 
 import pytest
 
-PACKAGES = ("greybox", "greybox.fitting", "greybox.control_design", "greybox.dvd")
+PACKAGES = ("greybox", "greybox.fitting", "greybox.control_design", "greybox.dvd", "greybox.dvd.procedures")
 
 
 def public_objects():

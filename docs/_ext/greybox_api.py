@@ -30,7 +30,7 @@ from sphinx.util.nodes import nested_parse_with_titles
 logger = logging.getLogger(__name__)
 
 #: The public packages: each one and its (non-private) submodules are documented.
-PACKAGES = ("greybox", "greybox.fitting", "greybox.control_design", "greybox.dvd")
+PACKAGES = ("greybox", "greybox.fitting", "greybox.control_design", "greybox.dvd", "greybox.dvd.procedures")
 #: Packages of which only the package's own ``__all__`` is documented (the command line's entry point).
 ENTRY_POINTS = ("greybox.cli",)
 API_DIR = "api"

@@ -44,7 +44,18 @@ __all__ = ["StartupResult", "JumpResult", "run_startup", "run_jump", "kick_brake
 
 
 def closings(mode: np.ndarray) -> np.ndarray:
-    """Samples at which the loop closes (the sequencer enters capture from an open-loop mode)."""
+    """Samples at which the loop closes (the sequencer enters capture from an open-loop mode).
+
+    Parameters
+    ----------
+    mode : numpy.ndarray
+        The focus sequencer's mode per sample.
+
+    Returns
+    -------
+    numpy.ndarray
+        The sample indices.
+    """
     return np.nonzero((mode[1:] == CAPTURE) & (mode[:-1] != CAPTURE) & (mode[:-1] != LOCKED))[0] + 1
 
 
@@ -248,7 +259,26 @@ def kick_brake_samples(loop: FocusLoop, distance_um: float, kick_V: float) -> tu
     The actuator's own step response s(k) (exact, with its spring) gives the position after a kick of n_k samples and a
     brake of n_b samples: kick·(s(n_k + n_b) − 2 s(n_b)); velocity likewise. The pair minimising the miss distance plus
     the residual velocity times one millisecond is chosen on a grid up to four times the double-integrator estimate
-    √(D/a) (vectorised). Returns (n_k, n_b, predicted miss in µm).
+    √(D/a) (vectorised).
+
+    Parameters
+    ----------
+    loop : FocusLoop
+        The loop (its sampled actuator).
+    distance_um : float
+        The jump, signed.
+    kick_V : float
+        The pulse, signed like the lens travel it causes.
+
+    Returns
+    -------
+    tuple of (int, int, float)
+        (n_k, n_b, the predicted miss in µm).
+
+    Raises
+    ------
+    InputError
+        When the distance or the kick is zero, or the kick pushes away from the target.
     """
     if kick_V == 0 or distance_um == 0:
         raise InputError("a focus jump needs a non-zero distance and kick voltage")
@@ -428,16 +458,36 @@ def run_jump(loop: FocusLoop, *, main: RSController, capture: RSController, disc
                       tolerance_um=float(lock_tolerance_um))
 
 
-def plot_trace(result: SimulationResult, axes=None, *, title: str = "", reference_um: float = 0.0,
+def plot_trace(result: SimulationResult, axes: object = None, *, title: str = "", reference_um: float = 0.0,
                settled_s: float | None = None, main_on_s: float | None = None, command_s: float | None = None,
-               tolerance_um: float | None = None):
+               tolerance_um: float | None = None) -> object:
     """The FE trace of a run (the analogue of seed Fig. 3.4): e_F and Σ, the defocus with u, the sequencer's mode,
     and a zoom of e_F and Σ over ±1.5 ms around the first closing of the loop (the S-curve as the lens passes focus).
     ``axes``: four axes to draw into, or None for a new figure.
 
     ``settled_s`` (the lock time of the verdict: closed and within ± ``tolerance_um`` to the end), ``main_on_s`` (the
     sequencer's mode ``locked``: the main controller on) and ``command_s`` (a jump command), in seconds from the start
-    of the run, are marked on the defocus and mode panels and named in the legend with the times the text reports."""
+    of the run, are marked on the defocus and mode panels and named in the legend with the times the text reports.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run.
+    axes : sequence of matplotlib Axes, optional
+        Four axes to draw into (a new figure when None).
+    title : str
+        The title of the first panel.
+    reference_um : float
+        The target's lock point (a jump's layer) on the defocus panel.
+    settled_s, main_on_s, command_s : float, optional
+        The moments marked (see above).
+    tolerance_um : float, optional
+        The lock tolerance, drawn as a band around ``reference_um``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     import matplotlib
 
     if axes is None:

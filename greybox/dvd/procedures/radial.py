@@ -381,9 +381,26 @@ def _plot_around(result: RadialResult, mode: int, before_s: float, title: str, e
                              window_s=(result.t[k] - before_s, result.t[k] + 6e-3))
 
 
-def plot_radial_trace(result: RadialResult, axes=None, *, title: str = "", window_s: tuple | None = None):
+def plot_radial_trace(result: RadialResult, axes: object = None, *, title: str = "",
+                      window_s: tuple | None = None) -> object:
     """TE and OT, the tracking error and the track index, u, and the sequencer's mode of a radial run, over
-    ``window_s`` = (start, end) in seconds (the whole run when None)."""
+    ``window_s`` = (start, end) in seconds (the whole run when None).
+
+    Parameters
+    ----------
+    result : RadialResult
+        The run.
+    axes : sequence of matplotlib Axes, optional
+        Four axes to draw into (a new figure when None).
+    title : str
+        The title of the first panel.
+    window_s : tuple of float, optional
+        (start, end) of the time shown.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     import matplotlib
 
     if axes is None:

@@ -19,9 +19,9 @@ def register(sub) -> None:
                          "track-jump, radial-psd): a procedure, or the error PSD of K_RS3 against K_act",
                          description="Simulate the DVD focus loop (actuator sampled exactly, nonlinear S-curve, RS "
                          "controller, DAC, computation delay) or the radial loop (tracking actuator, push-pull TE "
-                         "sin(2π δ/p), eccentric disc) from a configuration file such as data/dvd_focus.toml.")
+                         "sin(2π δ/p), eccentric disc) from a configuration file such as data/dvd_pickup.toml.")
     sim.add_argument("procedure", choices=("startup", "jump", "psd", "track-capture", "track-jump", "radial-psd"))
-    sim.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration")
+    sim.add_argument("config", metavar="CONFIG.toml", help="pick-up configuration (data/dvd_pickup.toml)")
     sim.add_argument("--controller", metavar="CTRL", help="use this RS controller (R, S) instead of designing K_RS3: a "
                      "file of greybox design-dvd --out-dir, TOML [controller], or the JSON of greybox design")
     add_outputs(sim, plot_help="FE trace (startup, jump) or |S_yp| and PSD plots (psd)")
@@ -29,11 +29,11 @@ def register(sub) -> None:
 
     dd = sub.add_parser("design-dvd", help="design the DVD focus controllers once and save them for simulate",
                         description="Design K_act (the standard lead-lag) and K_RS3 (Youla shaping, reduction, margins "
-                        "over the uncertainty box) for a focus-loop configuration, and save each as a controller file "
+                        "over the uncertainty box) for a pick-up configuration, and save each as a controller file "
                         "that simulate --controller and case-study --controller read, so later runs skip the design.")
-    dd.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration")
+    dd.add_argument("config", metavar="CONFIG.toml", help="pick-up configuration (data/dvd_pickup.toml)")
     dd.add_argument("--loop", choices=("focus", "radial"), default="focus",
-                    help="which loop's controllers (default focus; radial uses the [radial…] sections)")
+                    help="which loop's controllers (default focus: the [focus.*] sections; radial: [radial.*])")
     dd.add_argument("--out-dir", metavar="DIR", help="write K_act.toml, K_capture.toml and K_RS3.toml here, created if "
                     "missing (default: not written)")
     renamed(dd, "--save-controllers", "--out-dir")
@@ -44,7 +44,7 @@ def register(sub) -> None:
                           description="Run the whole DVD focus case study (start-up, failure modes, focus jump, PSD "
                           "comparison, robustness) and write the analogues of the seed's Figs. 3.4, 4.2, 4.3 and 4.4.")
     case.add_argument("study", choices=("dvd",))
-    case.add_argument("config", metavar="CONFIG.toml", help="focus-loop configuration (data/dvd_focus.toml)")
+    case.add_argument("config", metavar="CONFIG.toml", help="pick-up configuration (data/dvd_pickup.toml)")
     case.add_argument("--out-dir", default="dvd_case_study", metavar="DIR", help="folder for the figures (and the "
                       "JSON and report unless given), created if missing")
     case.add_argument("--json", metavar="FILE", help="write the results as JSON (default DIR/case_study.json)")
@@ -56,22 +56,20 @@ def register(sub) -> None:
 
 def simulate(args: argparse.Namespace) -> int:
     """Run one procedure and print, write JSON and the plot."""
-    from greybox.dvd.case_study import setup_focus
-    from greybox.dvd.radial_study import RADIAL_PROCEDURES, setup_radial
+    from greybox.dvd.case_study import LOOPS, setup
     from greybox.outputs import commit_together, save_figure, write_json
 
-    radial = args.procedure in RADIAL_PROCEDURES
-    guard(_inputs(args, radial=radial), {"--json": args.json, "--plot": args.plot}, ["--plot"])
-    progress = DelayedProgress(f"designing the {'radial' if radial else 'focus'} K_RS3 (margin iterations)")
-    setup = (setup_radial if radial else setup_focus)(args.config, args.controller, procedure=args.procedure,
-                                                      progress=progress)
-    warn(setup.warnings)
-    say(setup.describe())
+    loop = "radial" if args.procedure in LOOPS["radial"].procedures else "focus"
+    guard(_inputs(args, radial=loop == "radial"), {"--json": args.json, "--plot": args.plot}, ["--plot"])
+    progress = DelayedProgress(f"designing the {loop} K_RS3 (margin iterations)")
+    configured = setup(args.config, loop, args.controller, procedure=args.procedure, progress=progress)
+    warn(configured.warnings)
+    say(configured.describe())
     if args.procedure in ("psd", "radial-psd"):
-        result = setup.psd(progress=LazyProgress("simulating"))
+        result = configured.psd(progress=LazyProgress("simulating"))
     else:
         method = {"startup": "startup", "jump": "jump", "track-capture": "capture", "track-jump": "jump"}
-        result = getattr(setup, method[args.procedure])()
+        result = getattr(configured, method[args.procedure])()
     say(result.text())
     with commit_together():  # both outputs or neither
         if args.json:
@@ -86,8 +84,7 @@ CONTROLLER_FILES = ("K_act", "K_capture", "K_RS3")
 
 def design_dvd(args: argparse.Namespace) -> int:
     """Design K_act and K_RS3, print their margins, save the controller files and the JSON."""
-    from greybox.dvd.case_study import setup_focus
-    from greybox.dvd.radial_study import setup_radial
+    from greybox.dvd.case_study import setup
     from greybox.outputs import commit_together, write_json, write_text
 
     radial = args.loop == "radial"
@@ -96,12 +93,11 @@ def design_dvd(args: argparse.Namespace) -> int:
     guard(_inputs(args, radial=radial), {**files, "--json": args.json}, folders={"--out-dir": folder})
     t0 = time.perf_counter()
     progress = DelayedProgress(f"designing the {args.loop} K_RS3 (margin iterations)")
-    setup = (setup_radial(args.config, procedure="radial-psd", progress=progress) if radial
-             else setup_focus(args.config, procedure="psd", progress=progress))
+    configured = setup(args.config, args.loop, progress=progress)  # the loop's PSD study: K_RS3 designed
     elapsed = time.perf_counter() - t0
-    warn(setup.warnings)
-    say(setup.describe())
-    std, des = setup.standard, setup.designed
+    warn(configured.warnings)
+    say(configured.describe())
+    std, des = configured.standard, configured.designed
     m = std.margins
     say(f"{std.controller.name}: {std.controller.description}; modulus margin {m.modulus:.4f}, phase "
         f"{m.phase_deg:.1f}°, gain {m.gain_db:.2f} dB")
@@ -117,7 +113,7 @@ def design_dvd(args: argparse.Namespace) -> int:
             write_json(args.json, {"config": str(args.config), "loop": args.loop,
                                    "controllers": {n: c.to_dict() for n, c in controllers.items()},
                                    "standard": {"margins": m.to_dict(), "continuous": std.continuous},
-                                   "designed": des.to_dict(), "time_s": elapsed, "warnings": list(setup.warnings)})
+                                   "designed": des.to_dict(), "time_s": elapsed, "warnings": list(configured.warnings)})
     if folder is not None:
         say(f"controllers written to {folder}: " + ", ".join(f"{n}.toml" for n in controllers)
             + f" (simulate --controller {folder / 'K_RS3.toml'} uses K_RS3 without designing it)")
@@ -151,8 +147,8 @@ def case_study(args: argparse.Namespace) -> int:
 
 def _inputs(args: argparse.Namespace, *, radial: bool = False) -> list:
     """The configuration, the files it names (actuator models, S-curve CSV) and the controller file."""
-    from greybox.dvd.config import load_focus_config
+    from greybox.dvd.config import load_pickup_config
 
-    cfg = load_focus_config(args.config)
+    cfg = load_pickup_config(args.config)
     named = [cfg.radial_actuator_path] if radial or cfg["radial"]["actuator"] is not None else []
     return [args.config, getattr(args, "controller", None), cfg.actuator_path, cfg.scurve_csv, *named]

@@ -138,13 +138,12 @@ def _check_rows_against_independent_margins(rows, plants, Ts, harmonics_hz, refe
 
 def _focus_plants(radial=False):
     from greybox.dvd.actuator import uncertainty_set
-    from greybox.dvd.case_study import setup_focus
-    from greybox.dvd.radial_study import setup_radial
+    from greybox.dvd.case_study import setup
 
-    setup = (setup_radial if radial else setup_focus)(DATA / "dvd_focus.toml")
-    cfg, loop = setup.config, setup.loop
+    chosen = setup(DATA / "dvd_pickup.toml", loop="radial" if radial else "focus")
+    cfg, loop = chosen.config, chosen.loop
     thetas = uncertainty_set(loop.actuator, cfg.uncertainty_box, points=cfg["robustness"]["points"])
-    return setup, [loop.design_plant()] + [loop.design_plant(t) for t in thetas[1:]]
+    return chosen, [loop.design_plant()] + [loop.design_plant(t) for t in thetas[1:]]
 
 
 @pytest.mark.slow

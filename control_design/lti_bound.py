@@ -42,7 +42,7 @@ from .verification import verification_grid
 from .youla import CentralSolution, _Family, _solve_families
 
 __all__ = ["BoundRow", "PlantBound", "LTIBound", "margin_disc", "central_from_controller", "plant_bound",
-           "pointwise_floor", "spec_bound"]
+           "pointwise_floor", "modulus_floor", "spec_bound"]
 
 
 @dataclass(frozen=True)
@@ -172,8 +172,8 @@ class PlantBound(Result):
     time_s : float
         Wall time.
     floor_t : float
-        The certified floor of t from :func:`pointwise_floor`: no controller of any order does better on this plant
-        (0 when the rows do not tie T and 1 − T together anywhere).
+        The floor of t no controller of any order goes below on this plant: the larger of :func:`pointwise_floor`
+        and :func:`modulus_floor` (0 when neither applies).
     """
     name: str
     t: float
@@ -303,6 +303,37 @@ def pointwise_floor(central: CentralSolution, rows: Sequence[BoundRow]) -> float
     return float(np.max(np.where(both, hi, 0.0)))
 
 
+def modulus_floor(central: CentralSolution, rows: Sequence[BoundRow]) -> float:
+    """A floor on t from the maximum-modulus principle: with a delay in the loop (no q⁰ term in q⁻ᵈB), S_yp = A S/P is
+    1 at q⁻¹ = 0 for every controller, so max_ω |S_yp| ≥ 1, and an objective row |S_yp| ≤ t·b(ω) over the whole
+    circle needs t ≥ 1/max b. (The program holds the row on a grid; the peak between grid points is taken as on it.)
+
+    Parameters
+    ----------
+    central : CentralSolution
+        The plant.
+    rows : sequence of BoundRow
+        The rows; only objective rows on S_yp without a centre whose grid spans (10⁻³, π] rad/sample count.
+
+    Returns
+    -------
+    float
+        The floor (0 when no row qualifies or the loop has no delay).
+    """
+    from greybox.rs import delayed
+
+    if abs(float(delayed(central.B, central.d)[0])) > 0:
+        return 0.0
+    floor = 0.0
+    for row in rows:
+        om = np.atleast_1d(np.asarray(row.omega, float))
+        b = np.broadcast_to(np.asarray(row.bound, float), om.shape)
+        if (row.function == "Syp" and row.objective and row.center is None and np.all(np.isfinite(b))
+                and om.min() <= 1e-3 and om.max() >= math.pi * (1 - 1e-9)):
+            floor = max(floor, 1.0 / float(np.max(b)))
+    return floor
+
+
 def plant_bound(central: CentralSolution, rows: Sequence[BoundRow], *, order: int = 64, pole: float = 0.0,
                 name: str = "plant", method: str = "cutting") -> PlantBound:
     """minimise t over Q (``order`` + 1 coefficients, and order/2 + 1 to show convergence) with the objective rows'
@@ -358,7 +389,8 @@ def plant_bound(central: CentralSolution, rows: Sequence[BoundRow], *, order: in
         if (f.scaled and np.max(r) >= t * (1 - 1e-4)) or (not f.scaled and np.max(r) >= 1 - 1e-3):
             tops.append(label)
     return PlantBound(name, t, by_order, "; ".join(dict.fromkeys(tops)), solved.status, float(pole),
-                      np.asarray(solved.Q, float), time.perf_counter() - t0, pointwise_floor(central, rows))
+                      np.asarray(solved.Q, float), time.perf_counter() - t0,
+                      max(pointwise_floor(central, rows), modulus_floor(central, rows)))
 
 
 @dataclass(frozen=True, repr=False)
@@ -423,10 +455,10 @@ class LTIBound(Result):
         str
         """
         ceiling = min(self.plants, key=lambda p: -p.floor_t)
-        return (f"LTI bound: no controller of any order exceeds {self.ceiling_db:+.3f} dB (the pointwise limit, "
-                f"{ceiling.name}); each plant alone reaches {self.margin_db:+.3f} dB or more ({self.limiting.name} "
-                f"the lowest; a Youla parameter of basis order {self.order}, +{self.converged_db:.3f} dB over order "
-                f"{self.order // 2})")
+        return (f"LTI bound: no controller of any order exceeds {self.ceiling_db:+.3f} dB (the ceiling, "
+                f"{ceiling.name}); {self.limiting.name}, the lowest, reaches {self.margin_db:+.3f} dB on its own with a "
+                f"Youla parameter of basis order {self.order} (+{self.converged_db:.3f} dB over order "
+                f"{self.order // 2}: its optimum is a little higher)")
 
     def text(self) -> str:
         """The summary, each plant's own values, and what the bound assumes.
@@ -436,7 +468,7 @@ class LTIBound(Result):
         str
         """
         lines = [self.summary()]
-        lines += [f"  {p.name} alone: reaches {-p.t_db:+.3f} dB, pointwise limit "
+        lines += [f"  {p.name} alone: reaches {-p.t_db:+.3f} dB, ceiling "
                   + (f"{-20 * math.log10(p.floor_t):+.3f} dB" if p.floor_t > 0 else "none")
                   + f" (binding: {p.binding})" for p in self.plants]
         lines += [f"  {note}" for note in self.notes]
@@ -451,11 +483,15 @@ class LTIBound(Result):
         """
         return {"margin_db": self.margin_db, "ceiling_db": self.ceiling_db if math.isfinite(self.ceiling_db) else None,
                 "order": self.order, "converged_db": self.converged_db, "limiting": self.limiting.name,
-                "plants": [p.to_dict() for p in self.plants], "notes": self.notes}
+                "plants": [{**p.to_dict(), "margin_db": -p.t_db,
+                            "ceiling_db": -20 * math.log10(p.floor_t) if p.floor_t > 0 else None}
+                           for p in self.plants], "notes": self.notes}
 
 
-SPEC_NOTES = ["the pointwise limit: at each frequency every sensitivity is a function of T alone (S_yp = 1 − T, "
-              "S_up = T/G), so |S_yp| ≤ a and |T| ≤ b need a + b ≥ 1 whatever the controller",
+SPEC_NOTES = ["the ceiling: at each frequency every sensitivity is a function of T alone (S_yp = 1 − T, "
+              "S_up = T/G), so |S_yp| ≤ a and |T| ≤ b need a + b ≥ 1 whatever the controller; and with a delay in the "
+              "loop S_yp = 1 at q⁻¹ = 0, so max |S_yp| ≥ 1 (maximum modulus): the modulus-margin template can never "
+              "have more than −20 log10 ΔM to spare",
               "each plant alone over every stable Youla parameter (all its templates, the margin templates "
               "included, as objective rows on the 20 000-point verification grid); a controller for every plant does "
               "no better than the lowest plant optimum, which is a little above the value reached",
@@ -474,8 +510,12 @@ def spec_bound(spec: DesignSpec, R=None, S=None, *, order: int = 64, pole: float
         The spec.
     R, S : array_like, optional
         A controller that stabilises every plant (fixed parts included), the central controller of every plant's
-        parametrization: the program starts at its value (Q = 0) and converges faster in the basis than from the
-        pole placement, which is used when it is not given ([design] poles on each plant).
+        parametrization: the program starts at its value (Q = 0), so each plant's value is at least what that
+        controller reaches. Pass the best controller you have (``greybox design --orders`` passes the curve's
+        best): without it the pole placement ([design] poles on each plant) is the central controller, and a small
+        basis then reaches much less than a good fixed-order design (measured on the flexible transmission at
+        M = 16: +2.37 dB against +5.15 dB from the order-12 controller). ``margin_db`` is a value reached, not a
+        ceiling; the ceiling is ``ceiling_db``.
     order : int
         The basis order M of Q (also solved at M/2 to show convergence).
     pole : float

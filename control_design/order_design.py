@@ -46,7 +46,7 @@ from greybox.errors import ComputationError, InputError
 from greybox.interrupt import _StopCallback
 from greybox.ipopt import IpoptSolver
 from greybox.polynomials import freq_response, poly_mul
-from greybox.results import Result, figure_axes
+from greybox.results import Result
 from greybox.rs import delayed
 
 from .reduction import divide_exact
@@ -241,8 +241,9 @@ class OrderCurve(Result):
             share = self.bound.fraction(best.objective_db)
             ceiling = self.bound.ceiling_db
             lines.append(f"order {best.order} reaches {best.objective_db:+.3f} dB: "
-                         + (f"{100 * share:.0f} % of the plants' own {self.bound.margin_db:+.3f} dB"
-                            if share is not None else f"the plants alone reach {self.bound.margin_db:+.3f} dB")
+                         f"{self.bound.margin_db - best.objective_db:.3f} dB below what {self.bound.limiting.name} "
+                         f"reaches alone ({self.bound.margin_db:+.3f} dB"
+                         + (f", {100 * share:.0f} % of it" if share is not None else "") + ")"
                          + (f", {ceiling - best.objective_db:.3f} dB below the ceiling {ceiling:+.3f} dB"
                             if math.isfinite(ceiling) else ""))
         return "\n".join(lines)
@@ -259,52 +260,57 @@ class OrderCurve(Result):
                 "lti_bound": self.bound.to_dict() if self.bound is not None else None}
 
     def plot(self, ax: object = None) -> Figure:
-        """The objective and the worst modulus margin over the plants against the order, the lowest order marked.
+        """The objective against the order (the LTI bound's two lines, the lowest order meeting everything, the
+        orders with no stabilising start shaded) and, below it, the worst modulus margin over the plants.
 
         Parameters
         ----------
         ax : matplotlib Axes, optional
-            Where to draw; a new figure when None.
+            Where to draw the objective (then the ΔM panel is left out); a new two-panel figure when None.
 
         Returns
         -------
         matplotlib.figure.Figure
         """
+        import matplotlib.pyplot as plt
         from matplotlib.ticker import MaxNLocator
 
-        fig, ax = figure_axes(ax, size=(7, 4.6))
+        if ax is None:
+            fig, (ax, low) = plt.subplots(2, 1, figsize=(7, 6), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+        else:
+            fig, low = ax.figure, None
         orders = [r.order for r in self.rows]
         ax.plot(orders, [r.objective_db for r in self.rows], "o-", color="C0", lw=2, zorder=3,
-                label="smallest template margin (dB, left axis)")
+                label="smallest template margin")
         ax.axhline(0.0, color="grey", lw=0.8)
         if self.bound is not None:
             ax.axhline(self.bound.margin_db, color="C0", ls="--", lw=1,
-                       label=f"each plant alone, LTI ({self.bound.margin_db:+.2f} dB, {self.bound.limiting.name})")
+                       label=f"reached by {self.bound.limiting.name} alone, LTI ({self.bound.margin_db:+.2f} dB)")
             if math.isfinite(self.bound.ceiling_db):
-                ax.axhline(self.bound.ceiling_db, color="C0", ls=":", lw=1,
+                ax.axhline(self.bound.ceiling_db, color="C3", ls=":", lw=1.2,
                            label=f"ceiling: no controller exceeds ({self.bound.ceiling_db:+.2f} dB)")
         if self.lowest_met is not None:
             ax.axvline(self.lowest_met, color="C2", ls=":", label=f"lowest order meeting everything ({self.lowest_met})")
-        if self.failed:  # orders without a controller that stabilises every plant: marked on the axis
-            ax.plot(sorted(self.failed), [0.0] * len(self.failed), "x", color="C3", ms=9, mew=2, clip_on=False,
-                    label="no start stabilises every plant")
-        right = ax.twinx()
-        right.plot(orders, [min(c.margins.modulus for c in r.plants) for r in self.rows], "s--", color="C1", ms=4,
-                   label="worst modulus margin ΔM over the plants (right axis)")
-        right.set_ylim(0.0, max(1.0, *(c.margins.modulus for r in self.rows for c in r.plants)) * 1.05)
-        right.set_ylabel("ΔM")
+        for k, order in enumerate(sorted(self.failed)):  # no controller there: shaded, not drawn as a value
+            for a_ in (ax, low) if low is not None else (ax,):
+                a_.axvspan(order - 0.4, order + 0.4, color="C3", alpha=0.12,
+                           label="no start stabilises every plant" if k == 0 and a_ is ax else None)
         every = sorted({*orders, *self.failed})
         ax.set_xlim(every[0] - 0.5, every[-1] + 0.5)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_xlabel("controller order nS")
-        ax.set_ylabel("dB")
+        ax.set_ylabel("smallest template margin (dB)")
         ax.set_title(f"{self.source}: order versus performance" if self.source else "order versus performance",
                      fontsize=10)
         ax.grid(True, alpha=0.3)
-        lines = ax.get_legend_handles_labels()
-        more = right.get_legend_handles_labels()
-        ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize="small", loc="upper center",
-                  bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
+        ax.legend(fontsize="small", loc="lower right")
+        if low is not None:
+            low.plot(orders, [min(c.margins.modulus for c in r.plants) for r in self.rows], "s-", color="C1", ms=4)
+            low.set_ylim(0.0, max(1.0, *(c.margins.modulus for r in self.rows for c in r.plants)) * 1.05)
+            low.set_ylabel("worst ΔM over the plants")
+            low.set_xlabel("controller order nS")
+            low.grid(True, alpha=0.3)
+        else:
+            ax.set_xlabel("controller order nS")
         fig.tight_layout()
         return fig
 
@@ -402,6 +408,8 @@ class _Program:
         if np.all(np.isfinite(x1)) and self.stable(x1):
             return x1, status, iterations
         if tracker.best is not None:
+            if status == "User_Requested_Stop" and tracker.unstable >= tracker.patience:
+                status = f"stopped after {tracker.patience} iterates that destabilise a loop"
             return tracker.best[1], f"{status}; the best stable iterate kept", iterations
         return x1, status, iterations
 

@@ -141,6 +141,15 @@ def test_cli_modules_are_short():
         assert lines <= 300, f"{path.relative_to(ROOT)} has {lines} lines"
 
 
+MAX_MODULE_LINES = 800  # a module one can read: past this, split it along its seams
+
+
+def test_no_module_is_over_800_lines():
+    long = {str(p.relative_to(ROOT)): n for p in library_files()
+            if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert not long, long
+
+
 # Import cycles left for another pass, each named: a new cycle fails, and so does one of these once it is gone.
 KNOWN_CYCLES: set = set()  # none: design ↔ order_design was broken by control_design.verification
 

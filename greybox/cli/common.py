@@ -184,7 +184,7 @@ def named_values(items: list[str] | None, option: str) -> dict[str, float]:
     return out
 
 
-FILE_OPTIONS = ("json", "plot", "sensitivity_plot", "npz", "report")  # every output file option of every subcommand
+FILE_OPTIONS = ("json", "plot", "sensitivity_plot", "npz", "report", "out", "linear_out")  # every output file option
 FOLDER_OPTIONS = ("out_dir",)  # every output folder option
 
 

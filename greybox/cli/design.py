@@ -26,7 +26,7 @@ def register(sub) -> None:
                        "every order from A to B (table, --json, --plot), the lowest order meeting everything marked, "
                        "and the LTI bound next to it")
     p.add_argument("--bound-order", type=int, default=64, metavar="M", help="with --orders: the basis order of the "
-                   "Youla parameter in the LTI bound, even (0: no bound; default 64; MAX_BOUND_ORDER, MAX_BOUND_WORK)")
+                   "Youla parameter in the LTI bound, even, 2 to 256 (0: no bound; default 64)")
     p.set_defaults(func=run)
 
 
@@ -72,9 +72,9 @@ def run(args: argparse.Namespace) -> int:
         if orders is not None and args.bound_order:
             from greybox.limits import MAX_BOUND_ORDER, MAX_BOUND_WORK, check_product
 
-            whole(args.bound_order, "--bound-order", minimum=2, maximum=MAX_BOUND_ORDER)
-            if args.bound_order % 2:
-                raise InputError(f"--bound-order must be even (the bound is also solved at M/2), got {args.bound_order}")
+            if args.bound_order < 0 or args.bound_order % 2 or args.bound_order > MAX_BOUND_ORDER:
+                raise InputError(f"--bound-order must be 0 (no bound) or an even number from 2 to {MAX_BOUND_ORDER} "
+                                 f"(the bound is also solved at M/2), got {args.bound_order}")
             check_product({"plants": 1 + len(spec.checks), "--bound-order²": args.bound_order**2}, MAX_BOUND_WORK,
                           "--bound-order: plants × M²")
         spec = dataclasses.replace(spec, order=args.order, reduce_to=None)

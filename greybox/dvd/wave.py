@@ -123,11 +123,11 @@ class WaveOptics:
                     "fill", "panel_um")
         for name in positive:
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and value > 0 and not math.isnan(value)):
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and value > 0 and not math.isnan(value)):
                 raise InputError(f"wave optics: {name} must be a positive number, got {value!r}")
         for name in ("gap_mm", "detector_shift_um", "gain", "offset", "dz0_um", "imbalance", "gap_um"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value)):
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)):
                 raise InputError(f"wave optics: {name} must be a finite number, got {value!r}")
         if not self.NA < 1:
             raise InputError(f"wave optics: NA must be below 1, got {self.NA!r}")
@@ -169,15 +169,25 @@ class WaveOptics:
         InputError
             On an unknown key or a bad value.
         """
-        known = {f.name for f in fields(cls)}
+        known = [f.name for f in fields(cls)]
         for key in doc:
             if key not in known:
-                raise InputError(f"{where}: unknown key {key!r}")
+                raise InputError(f"{where}: unknown key {key!r} (known: {', '.join(known)})")
         values = dict(doc)
+        if "truncate" in values and not isinstance(values["truncate"], bool):
+            raise InputError(f"{where}: truncate must be true or false, got {values['truncate']!r}")
         if "spot_offset_um" in values:
-            values["spot_offset_um"] = tuple(values["spot_offset_um"])
+            v = values["spot_offset_um"]
+            if (not isinstance(v, (list, tuple)) or len(v) != 2
+                    or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v)):
+                raise InputError(f"{where}: spot_offset_um must be two numbers [x', y'] in µm, got {v!r}")
+            values["spot_offset_um"] = tuple(float(c) for c in v)
         if "zernike" in values and not isinstance(values["zernike"], Mapping):
-            raise InputError(f"{where}: zernike must be a table of coefficients in waves")
+            raise InputError(f"{where}: zernike must be a table of coefficients in waves rms, e.g. "
+                             "{ spherical = 0.05 }")
+        for name in ("pupil_samples",):
+            if name in values and (isinstance(values[name], bool) or not isinstance(values[name], int)):
+                raise InputError(f"{where}: {name} must be a whole number, got {values[name]!r}")
         try:
             return cls(**values)
         except InputError as exc:
@@ -478,8 +488,10 @@ def wave_scurve(dz_um: ArrayLike, optics: WaveOptics | None = None, *, progress=
     work = dz.size * (n_p**2 * n_nodes + n_p * n_nodes**2)
     if work > MAX_WAVE_WORK:
         raise InputError(f"wave S-curve: Δz points × (pupil nodes² × detector nodes + pupil nodes × detector nodes²) = "
-                         f"{work:.3g} exceeds the cap of {MAX_WAVE_WORK:.3g} (MAX_WAVE_WORK; fewer points, a smaller "
-                         "detector or a longer panel_um); see greybox.limits")
+                         f"{dz.size} × ({n_p}² × {n_nodes} + {n_p} × {n_nodes}²) = {work:.3g} exceeds the cap of "
+                         f"{MAX_WAVE_WORK:.3g} (MAX_WAVE_WORK; the pupil nodes follow the phase across the pupil: the "
+                         "Δz range, the aberrations, the detector's size; fewer points, a narrower range, smaller "
+                         "aberrations or a longer panel_um); see greybox.limits")
     # detector nodes on each axis (the negative half, then the positive one), relative to the spot centre
     nodes = np.concatenate([-xn[::-1], xn]) * 1e-6
     weights = np.concatenate([xw[::-1], xw]) * 1e-6

@@ -137,7 +137,7 @@ def test_design_orders_prints_the_curve_and_writes_json_and_plot(tmp_path):
     bound = data["lti_bound"]
     assert bound["order"] == 64 and [p["name"] for p in bound["plants"]] == ["design plant", "heavy load"]
     assert bound["ceiling_db"] >= bound["margin_db"] >= max(r["objective_db"] for r in data["rows"]) - 1e-6
-    assert "LTI bound: no controller of any order exceeds" in proc.stdout and "of the plants' own" in proc.stdout
+    assert "LTI bound: no controller of any order exceeds" in proc.stdout and "reaches alone" in proc.stdout
 
 
 @pytest.mark.parametrize("args, fragment", [(["--orders", "3..4", "--bound-order", "7"], "even"),

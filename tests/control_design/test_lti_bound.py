@@ -15,6 +15,7 @@ from greybox.control_design.lti_bound import (
     BoundRow,
     central_from_controller,
     margin_disc,
+    modulus_floor,
     plant_bound,
     pointwise_floor,
     spec_bound,
@@ -188,4 +189,10 @@ def test_the_pointwise_floor_is_the_brute_force_minimum_over_t():
     fine = verification_grid()
     rows = [BoundRow("Syp", fine, a), BoundRow("Sup", fine, b)]
     bound = plant_bound(central, rows, order=16)
-    assert bound.t >= bound.floor_t * (1 - 1e-9) and bound.floor_t == pointwise_floor(central, rows)
+    assert bound.t >= bound.floor_t * (1 - 1e-9)
+    # the maximum-modulus floor: S_yp = 1 at q⁻¹ = 0 (a delayed loop), so max |S_yp| ≥ 1 and t ≥ 1/a
+    assert modulus_floor(central, rows) == pytest.approx(1 / a)
+    assert bound.floor_t == max(pointwise_floor(central, rows), 1 / a)
+    # no delay in the loop (b0 ≠ 0): S_yp(q⁻¹ = 0) = 1/(1 + b0 r0/s0) is free, no such floor
+    direct, _ = CentralSolution.solve([1.0, -0.5], [0.4], 0, [1.0], Ts=1.0)
+    assert modulus_floor(direct, rows) == 0.0

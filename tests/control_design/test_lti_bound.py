@@ -194,5 +194,5 @@ def test_the_pointwise_floor_is_the_brute_force_minimum_over_t():
     assert modulus_floor(central, rows) == pytest.approx(1 / a)
     assert bound.floor_t == max(pointwise_floor(central, rows), 1 / a)
     # no delay in the loop (b0 ≠ 0): S_yp(q⁻¹ = 0) = 1/(1 + b0 r0/s0) is free, no such floor
-    direct, _ = CentralSolution.solve([1.0, -0.5], [0.4], 0, [1.0], Ts=1.0)
+    direct, _ = CentralSolution.solve([1.0, -0.5], [0.4, 0.2], 0, [1.0, -0.2], Ts=1.0)
     assert modulus_floor(direct, rows) == 0.0

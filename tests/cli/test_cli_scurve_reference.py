@@ -46,6 +46,10 @@ def test_the_curve_is_the_library_s_and_fit_scurve_reads_it(tmp_path):
     ("[scan]\nnoise_mv = -1\n", "noise_mv"),
     ("[lens]\nNA = 0.5\n", "unknown table [lens]"),
     ("[optics\n", "ref.toml"),
+    ('[optics]\ntruncate = "no"\n', "ref.toml: [optics]: truncate must be true or false"),
+    ("[optics]\nspot_offset_um = 1.0\n", "ref.toml: [optics]: spot_offset_um must be two numbers"),
+    ('[optics]\nspot_offset_um = ["a", "b"]\n', "spot_offset_um must be two numbers"),
+    ("[optics]\nfil = 1\n", "unknown key 'fil' (known: wavelength_nm"),
 ])
 def test_bad_configurations_are_one_line_errors(tmp_path, text, fragment):
     (tmp_path / "ref.toml").write_text(text)
@@ -59,3 +63,12 @@ def test_the_output_may_not_be_the_input(tmp_path):
     proc = run("scurve-reference", "ref.toml", "--out", "ref.toml", cwd=tmp_path)
     assert_one_line_error(proc, 2, "ref.toml")
     assert (tmp_path / "ref.toml").read_text() == CONFIG
+
+
+def test_the_curve_alone_on_stdout(tmp_path):
+    (tmp_path / "ref.toml").write_text(CONFIG)
+    proc = run("scurve-reference", "ref.toml", "--out", "-", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0] == "dz_um,e_F,sum" and len(lines) == 26  # the header and 25 points, nothing else
+    assert "ref.toml: 25 points" in proc.stderr

@@ -122,12 +122,15 @@ def _order_curve(ff: dict, best: dict, goal_db: float = 1.0) -> list[str]:
              "is not better, so the curve never gets worse with the order. Every row is checked on the fine grid "
              "and by the closed-loop roots of every plant "
              f"({ff['time_s'].get('order_curve', 0.0):.1f} s for orders {lo + 1} to {hi}).", "",
-             "| order | worst vs K_act (dB) | below K_act_best at its worst harmonic (dB) | nominal ΔM / gain / phase "
-             "/ delay | worst ΔM / gain / phase / delay over the grid | feasible | kept |", "|---|---|---|---|---|---|---|"]
+             "| order | worst harmonic vs K_act (dB, negative: better) | margin over K_act_best at the worst harmonic "
+             "(dB, positive: better) | nominal ΔM / gain / phase / delay | worst ΔM / gain / phase / delay over the "
+             "grid | feasible | the row's controller |", "|---|---|---|---|---|---|---|"]
     for r in curve:
         n, w = r["nominal"], r["worst"]
-        kept = ("refined" if r["from"].endswith("refined") else "perturbed padding" if "rejected" in r["from"]
-                else "padding" if "padded" in r["from"] else "the fight's")
+        kept = ("refined at this order" if r["from"].endswith("refined") else
+                "the order below, padded and perturbed (no better solve)" if "rejected" in r["from"]
+                else "the order below, padded (no better solve)" if "padded" in r["from"]
+                else "K_RS3 refined matched (above)")
         lines.append(f"| {r['order']} | {r['tau_db']:+.3f} | {r['vs_best_db']:+.3f} | {n['modulus']:.4f} / "
                      f"{_fmt(n['gain_db'], '.3f')} dB / {_fmt(n['phase_deg'], '.2f')}° / {us(n['delay_s'])} µs | "
                      f"{w['modulus']:.4f} / {_fmt(w['gain_db'], '.3f')} dB / {_fmt(w['phase_deg'], '.2f')}° / "

@@ -40,12 +40,13 @@ detector is exact from the complex beam parameter, w² = (A w_p)² + (λB/(π w_
 quadrant powers are :func:`~greybox.dvd.optics.gaussian_quadrant_fraction` of those radii (tested to 1e-6 of the
 beam power), and for a large detector e_F/Σ = (4/π) atan(w_x/w_y) − 1. The Gaussian S-curve model uses one waist
 λL/(πa) for both planes, where the exact beam has λB_x/(πa) and λB_y/(πa): the difference between the two curves is
-that approximation, measured in the tests. Sampling: ``pupil_samples`` points across the pupil's bounding box in each
-of p, q (Gauss–Legendre on each chord of the pupil, so the hard edge is exact; :func:`pupil_nodes`) and the
+that approximation (0.11 % of the peak, tested). Sampling: ``pupil_samples`` Gauss–Legendre nodes along each of as
+many chords of the pupil (so the hard edge is exact; :func:`pupil_nodes` chooses them from the Δz range) and the
 detector panels; doubling both changes e_F by less than 1e-4 of its peak at the defaults (tested; measured 2e-10).
 
-numpy only: the integral is two matrix products per Δz, which is what a diffraction library would do for this
-geometry (LightPipes, diffractio and hcipy propagate on regular grids and would need the rotated quadrants resampled).
+numpy only: the integral is a tensor contraction and a matrix product per Δz. LightPipes, diffractio and hcipy
+propagate on regular grids: the quadrants at 45° to the astigmatism axes would need resampling, and a regular grid's
+hard pupil edge converges only to first order (measured: 1e-3 of the peak at 160 samples).
 """
 
 from __future__ import annotations

@@ -54,6 +54,7 @@ MAX_BOUND_WORK              2·10⁵        plants × M² of the LTI bound (each
 MAX_REFERENCE_POINTS        100 000      [scan] points of a wave-optics reference curve (`scurve-reference`)
 MAX_WAVE_WORK               5·10¹⁰       points × (pupil nodes² × detector nodes + pupil nodes × detector nodes²) of a
                                          wave-optics curve (its two matrix products per point)
+MAX_SUBSTEPS                1 000        rk4 steps per sample of a nonlinear model (each unrolled into its step function)
 MAX_SCURVE_EXACT            200 000      points × starts of the fits on all the points of an S-curve fit with the exact
                                          Hessian (about 1.7 ms each; the Gauss–Newton fit takes a 17th of that)
 ==========================  ===========  =====================================================================
@@ -71,7 +72,7 @@ __all__ = ["MAX_DELAY", "MAX_DIMENSION", "MAX_PARAMETERS", "MAX_COEFFICIENTS", "
            "MAX_DESIGN_SIZE", "MAX_PSD_SAMPLES", "MAX_GAMMA_JACOBIAN", "MAX_STEP_WORK", "MAX_IDENTIFY_WORK",
            "MAX_OE_WORK", "MAX_OE_START_SAMPLES", "MAX_SCURVE_EXACT",
            "MAX_ROBUST_SIZE", "MAX_ROBUST_WORK", "MAX_ROBUSTNESS_WORK", "MAX_ORDER", "MAX_ORDER_WORK", "check_order_work",
-           "MAX_BOUND_ORDER", "MAX_BOUND_WORK", "MAX_REFERENCE_POINTS", "MAX_WAVE_WORK",
+           "MAX_BOUND_ORDER", "MAX_BOUND_WORK", "MAX_REFERENCE_POINTS", "MAX_WAVE_WORK", "MAX_SUBSTEPS",
            "check_cap", "check_product", "check_identify_work",
            "check_design_work", "check_psd_work", "check_model_work", "step_work", "check_step_work",
            "check_oe_work", "check_robust_work"]
@@ -113,6 +114,7 @@ MAX_BOUND_ORDER = 256
 MAX_BOUND_WORK = 200_000
 MAX_REFERENCE_POINTS = 100_000
 MAX_WAVE_WORK = 50_000_000_000
+MAX_SUBSTEPS = 1000
 MAX_ROBUST_SIZE = 8_000_000
 MAX_ROBUST_WORK = 30_000_000
 MAX_ROBUSTNESS_WORK = 80_000_000_000

@@ -46,17 +46,15 @@ from numpy.typing import ArrayLike
 from .errors import ComputationError, InputError
 from .expressions import parse_expression
 from .inputs import read_toml
-from .limits import MAX_DIMENSION, MAX_RECORD, check_cap
+from .limits import MAX_DIMENSION, MAX_RECORD, MAX_SUBSTEPS, check_cap
 from .modelfile import _parameters
 from .parameters import ParameterSet
 from .results import Result
 from .validate import check_keys, is_real
 
-__all__ = ["NonlinearModel", "load_nonlinear", "nonlinear_from_dict", "is_nonlinear_file", "INTEGRATORS",
-           "MAX_SUBSTEPS"]
+__all__ = ["NonlinearModel", "load_nonlinear", "nonlinear_from_dict", "is_nonlinear_file", "INTEGRATORS"]
 
 INTEGRATORS = ("rk4", "cvodes")
-MAX_SUBSTEPS = 1000  # rk4 steps per sample: each is unrolled into the step function
 _TOP_KEYS = {"model", "parameters", "inputs", "states", "dynamics"}
 _MODEL_KEYS = {"name", "description", "time", "Ts", "integrator", "substeps"}
 _SMOOTH = {"abs": "sqrt(x**2 + eps**2) for |x|, or tanh(x/eps) for sign(x)"}

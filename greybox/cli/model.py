@@ -4,6 +4,7 @@ nonlinear model file is linearised at an operating point first."""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from .common import add_outputs, guard, named_values, say
 
@@ -28,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     """Evaluate the model and print, write and plot its summary."""
     from greybox.errors import InputError
     from greybox.inputs import read_toml
-    from greybox.modelfile import load_model
+    from greybox.modelfile import model_from_dict
     from greybox.nonlinear import is_nonlinear_file
     from greybox.outputs import commit_together, save_figure, write_json
     from greybox.report import describe_model, plot_bode
@@ -40,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
         return _nonlinear(args, doc, theta)
     if args.at or args.linear_out:
         raise InputError(f"--at and --linear-out are for nonlinear model files ([dynamics]); {args.file} is linear")
-    model = load_model(args.file)
+    model = model_from_dict(doc, source=str(Path(args.file)))  # the document already read (a FIFO reads once)
     for name in theta:
         if name not in model.parameters:
             raise InputError(f"--theta {name}: {args.file} has no parameter {name!r} "

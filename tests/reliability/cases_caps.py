@@ -200,8 +200,9 @@ def scurve(name: str, points: int) -> callable:
 def _psd(f_rot: str, duration: str) -> callable:
     def setup(folder: Path) -> None:
         text = (folder / "cfg.toml").read_text()
-        head, _, tail = text.partition("[psd]")
-        lines = tail.split("\n")
+        head, _, tail = text.partition("\n[psd]\n")  # the table's header line, not a comment naming it
+        head += "\n"
+        lines = ("\n" + tail).split("\n")
         for k, line in enumerate(lines):
             if line.startswith("f_rot_hz"):
                 lines[k] = f"f_rot_hz = {f_rot}"

@@ -15,10 +15,12 @@ How the number relates to the true optimum, stated once so every report can say 
   at M/2 and M, and the difference says how far it has converged.
 - The rows hold on a grid (every point of the 20 000-point verification grid with cutting planes): between grid
   points nothing is imposed, which can only make t* smaller.
-- With several plants a common controller is not affine in one Q: the bound of the robust problem is the **worst of
-  the plants' own bounds** (each plant alone, its rows only). Dropping plants or rows only enlarges the feasible
-  set, so that number is a valid bound for the robust problem (up to the basis' convergence), and usually a loose
-  one.
+- With several plants a common controller is not affine in one Q: the robust problem does no better than the
+  **lowest of the plants' own optima** (each plant alone, its rows only: dropping plants or rows only enlarges the
+  feasible set). What the basis reaches is a little below each optimum, so it estimates that bound from below.
+- A **certified ceiling** comes from what no controller escapes: at each frequency every sensitivity is a function
+  of T (:func:`pointwise_floor`), and with a delay in the loop S_yp = 1 at q⁻¹ = 0, so max |S_yp| ≥ 1
+  (:func:`modulus_floor`). It ignores most of the analyticity, so it is often loose.
 - Rows that hold only conservatively (the exclusion discs, the delay-margin template) shrink the feasible set: a
   bound computed with them is a bound for the problem *with those sets*, not for exact gain, phase or delay margins.
 """

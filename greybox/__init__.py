@@ -18,7 +18,21 @@ subpackages; ``import greybox`` alone loads the core only.
 """
 
 import os as _os
+import signal as _signal
 import sys as _sys
+
+
+def _startup_interrupt(signum, frame):  # pragma: no cover - runs in the console script's first ~0.3 s
+    """Ctrl-C while the console script imports its modules: nothing is written yet, so end at once. (Python's own
+    handler would raise KeyboardInterrupt wherever the import is, and inside an import lock's weakref callback that
+    is only printed as 'Exception ignored' and the command runs on.)"""
+    _os.write(2, b"greybox: interrupted\n")
+    _os._exit(130)
+
+
+if (_os.path.basename(_sys.argv[0] if _sys.argv else "") == "greybox"
+        and _signal.getsignal(_signal.SIGINT) is _signal.default_int_handler):  # an inherited SIG_IGN stays
+    _signal.signal(_signal.SIGINT, _startup_interrupt)  # main() puts Python's handler back once it runs
 
 try:  # a Ctrl-C while the console script starts (these imports take the first ~0.3 s): one line and 130, as its main()
     from .errors import ComputationError, GreyboxError, InputError

@@ -49,6 +49,12 @@ def main(argv: list[str] | None = None) -> int:
     A closed stdout or stderr pipe only silences the rest of the output (:class:`~greybox.cli.common.quiet_streams`);
     a Ctrl-C anywhere in here, the subcommand's imports included, is "greybox: interrupted" and exit 130."""
     entry = argv is None  # the console script: this process ends when main returns
+    import signal
+
+    from greybox import _startup_interrupt
+
+    if signal.getsignal(signal.SIGINT) is _startup_interrupt:  # the imports are done: Python's Ctrl-C from here on
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         argv = sys.argv[1:] if argv is None else list(argv)
 

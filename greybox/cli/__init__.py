@@ -18,6 +18,7 @@ import sys
 try:  # a Ctrl-C while the console script imports this package: one line and 130, as main() does once it runs
     from . import codegen, design, fit_scurve, focus, identify, model, reduce, scurve_reference
     from .common import Parser, check_output_options, interrupted, quiet_streams, run
+    from .wakeup import watch_sigint
 except KeyboardInterrupt:
     if os.path.basename(sys.argv[0] if sys.argv else "") == "greybox":
         print("greybox: interrupted", file=sys.stderr)
@@ -55,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
 
     if signal.getsignal(signal.SIGINT) is _startup_interrupt:  # the imports are done: Python's Ctrl-C from here on
         signal.signal(signal.SIGINT, signal.default_int_handler)
+    if entry:
+        watch_sigint()
     try:
         argv = sys.argv[1:] if argv is None else list(argv)
 

@@ -17,6 +17,7 @@ from greybox.errors import ComputationError, InputError
 from .parser import DefaultsFormatter, Parser
 from .progress import DelayedProgress, LazyProgress, ProgressBar
 from .streams import quiet_streams
+from .wakeup import sigint_seen
 
 __all__ = ["Parser", "DefaultsFormatter", "renamed", "say", "warn", "ProgressBar", "DelayedProgress", "LazyProgress",
            "add_outputs", "add_parallel", "batch_outcome", "batch_interrupt", "batch_interrupted", "is_batch", "out_dir",
@@ -268,6 +269,9 @@ def run(command, debug: bool) -> int:
         interrupted()
         return 130
     except Exception as exc:  # a bug: still one line unless --debug
+        if sigint_seen():  # a Ctrl-C that a library turned into another exception
+            interrupted()
+            return 130
         _report(exc, debug, prefix="internal error: ")
         return 1
 

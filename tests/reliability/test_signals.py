@@ -156,3 +156,30 @@ def test_an_ignored_sigint_stays_ignored():
             assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def test_an_error_a_library_raised_for_a_ctrl_c_is_reported_as_the_interruption():
+    """CasADi's argument conversion turns a KeyboardInterrupt into 'Wrong number or type of arguments' (seen once in
+    CI at a Ctrl-C during `simulate psd`); a SIGINT seen through the wake-up pipe makes that error exit 130."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os, signal, time\n"
+        "from greybox.cli.common import run\n"
+        "from greybox.cli.wakeup import watch_sigint\n"
+        "watch_sigint()\n"
+        "def command():\n"
+        "    try:\n"
+        "        os.kill(os.getpid(), signal.SIGINT); time.sleep(0.2)\n"
+        "    except KeyboardInterrupt:\n"
+        "        pass\n"
+        "    raise TypeError('Wrong number or type of arguments')\n"
+        "def plain():\n"
+        "    raise TypeError('a bug')\n"
+        "print(run(plain, False), flush=True)\n"
+        "print(run(command, False))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                          preexec_fn=as_at_a_terminal)
+    assert proc.stdout.split() == ["1", "130"], (proc.stdout, proc.stderr)
+    assert proc.stderr.splitlines() == ["greybox: error: internal error: a bug", "greybox: interrupted"], proc.stderr

@@ -18,62 +18,42 @@ subpackages; ``import greybox`` alone loads the core only.
 """
 
 import os as _os
-import signal as _signal
-import sys as _sys
 
-
-def _startup_interrupt(signum, frame):  # pragma: no cover - runs in the console script's first ~0.3 s
-    """Ctrl-C while the console script imports its modules: nothing is written yet, so end at once. (Python's own
-    handler would raise KeyboardInterrupt wherever the import is, and inside an import lock's weakref callback that
-    is only printed as 'Exception ignored' and the command runs on.)"""
-    _os.write(2, b"greybox: interrupted\n")
-    _os._exit(130)
-
-
-if (_os.path.basename(_sys.argv[0] if _sys.argv else "") == "greybox"
-        and _signal.getsignal(_signal.SIGINT) is _signal.default_int_handler):  # an inherited SIG_IGN stays
-    _signal.signal(_signal.SIGINT, _startup_interrupt)  # main() puts Python's handler back once it runs
-
-try:  # a Ctrl-C while the console script starts (these imports take the first ~0.3 s): one line and 130, as its main()
-    from .errors import ComputationError, GreyboxError, InputError
-    from .interop import (
-                          controller_from_system,
-                          controller_to_tf,
-                          is_continuous,
-                          model_document,
-                          model_from_system,
-                          model_to_dlti,
-                          model_to_statespace,
-                          plant_from_system,
-                          plant_table,
-                          polynomials_to_dlti,
-                          polynomials_to_tf,
-                          sample_zoh,
-    )
-    from .modelfile import load_model, model_from_dict, model_to_toml
-    from .parameters import Parameter, ParameterSet
-    from .polynomials import (
-                          faddeev_leverrier,
-                          freq_response,
-                          is_stable,
-                          poly_add,
-                          poly_eval,
-                          poly_mul,
-                          poly_roots,
-                          poly_sub,
-    )
-    from .record import Record
-    from .report import ModelReport, describe_model, plot_bode
-    from .results import Estimate, Result, figure_axes
-    from .rs import RSController, closed_loop_polynomial, delayed, frequency_grid, load_controller, read_controller
-    from .sampling import euler, expm, zoh
-    from .simulation import ClosedLoopResponse, simulate_closed_loop
-    from .statespace import DiscreteMatrices, ParametricStateSpace
-except KeyboardInterrupt:
-    if _os.path.basename(_sys.argv[0] if _sys.argv else "") == "greybox":
-        print("greybox: interrupted", file=_sys.stderr)
-        raise SystemExit(130) from None
-    raise
+from . import _startup  # noqa: F401  (first: a Ctrl-C during the imports below ends the console script at once)
+from .errors import ComputationError, GreyboxError, InputError
+from .interop import (
+                      controller_from_system,
+                      controller_to_tf,
+                      is_continuous,
+                      model_document,
+                      model_from_system,
+                      model_to_dlti,
+                      model_to_statespace,
+                      plant_from_system,
+                      plant_table,
+                      polynomials_to_dlti,
+                      polynomials_to_tf,
+                      sample_zoh,
+)
+from .modelfile import load_model, model_from_dict, model_to_toml
+from .parameters import Parameter, ParameterSet
+from .polynomials import (
+                      faddeev_leverrier,
+                      freq_response,
+                      is_stable,
+                      poly_add,
+                      poly_eval,
+                      poly_mul,
+                      poly_roots,
+                      poly_sub,
+)
+from .record import Record
+from .report import ModelReport, describe_model, plot_bode
+from .results import Estimate, Result, figure_axes
+from .rs import RSController, closed_loop_polynomial, delayed, frequency_grid, load_controller, read_controller
+from .sampling import euler, expm, zoh
+from .simulation import ClosedLoopResponse, simulate_closed_loop
+from .statespace import DiscreteMatrices, ParametricStateSpace
 
 # In a source checkout the methods live in the folders fitting/ and control_design/ beside greybox/ (the design card's
 # layout); installed, setuptools' package-dir puts them at greybox/fitting and greybox/control_design. Let a checkout

@@ -12,18 +12,11 @@ Exit codes: 0 success; 2 bad input (one line on stderr, no traceback); 1 the com
 
 from __future__ import annotations
 
-import os
 import sys
 
-try:  # a Ctrl-C while the console script imports this package: one line and 130, as main() does once it runs
-    from . import codegen, design, fit_scurve, focus, identify, model, reduce, scurve_reference
-    from .common import Parser, check_output_options, interrupted, quiet_streams, run
-    from .wakeup import watch_sigint
-except KeyboardInterrupt:
-    if os.path.basename(sys.argv[0] if sys.argv else "") == "greybox":
-        print("greybox: interrupted", file=sys.stderr)
-        raise SystemExit(130) from None
-    raise
+from . import codegen, design, fit_scurve, focus, identify, model, reduce, scurve_reference
+from .common import Parser, check_output_options, interrupted, quiet_streams, run
+from .wakeup import watch_sigint
 
 __all__ = ["main", "build_parser"]
 
@@ -52,9 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     entry = argv is None  # the console script: this process ends when main returns
     import signal
 
-    from greybox import _startup_interrupt
+    from greybox._startup import startup_interrupt
 
-    if signal.getsignal(signal.SIGINT) is _startup_interrupt:  # the imports are done: Python's Ctrl-C from here on
+    if signal.getsignal(signal.SIGINT) is startup_interrupt:  # the imports are done: Python's Ctrl-C from here on
         signal.signal(signal.SIGINT, signal.default_int_handler)
     if entry:
         watch_sigint()

@@ -42,11 +42,7 @@ def run(args: argparse.Namespace) -> int:
     if args.at or args.linear_out:
         raise InputError(f"--at and --linear-out are for nonlinear model files ([dynamics]); {args.file} is linear")
     model = model_from_dict(doc, source=str(Path(args.file)))  # the document already read (a FIFO reads once)
-    for name in theta:
-        if name not in model.parameters:
-            raise InputError(f"--theta {name}: {args.file} has no parameter {name!r} "
-                             f"(parameters: {', '.join(model.parameters.names) or 'none'})")
-    model.parameters.with_values(theta)  # an out-of-range value is an input error naming it
+    _check_theta(theta, model.parameters, args.file)
     report = describe_model(model, theta or None)
     say(report.text())
     with commit_together():  # both outputs or neither
@@ -66,11 +62,7 @@ def _nonlinear(args: argparse.Namespace, doc: dict, theta: dict) -> int:
     from greybox.report import describe_model, plot_bode
 
     model = nonlinear_from_dict(doc, source=args.file)
-    for name in theta:
-        if name not in model.parameters:
-            raise InputError(f"--theta {name}: {args.file} has no parameter {name!r} "
-                             f"(parameters: {', '.join(model.parameters.names) or 'none'})")
-    values = model.parameters.with_values(theta).values()
+    values = _check_theta(theta, model.parameters, args.file).values()
     point = named_values(args.at, "--at")
     for name in point:
         if name not in model.states and name not in model.inputs:
@@ -93,3 +85,15 @@ def _nonlinear(args: argparse.Namespace, doc: dict, theta: dict) -> int:
         if args.plot:
             save_figure(plot_bode(report), args.plot)
     return 0
+
+
+def _check_theta(theta: dict, parameters, path: str):
+    """The parameters with the ``--theta`` values: an unknown name or an out-of-range value is an input error naming
+    it (the same for linear and nonlinear files)."""
+    from greybox.errors import InputError
+
+    for name in theta:
+        if name not in parameters:
+            raise InputError(f"--theta {name}: {path} has no parameter {name!r} "
+                             f"(parameters: {', '.join(parameters.names) or 'none'})")
+    return parameters.with_values(theta)

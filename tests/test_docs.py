@@ -157,3 +157,14 @@ def test_site_builds_without_warnings(tmp_path):
     assert (out / "_images" / "seed_2_5.png").stat().st_size > 10_000
     for script in (ROOT / "examples").glob("*.py"):
         assert (out / "auto_examples" / f"{script.stem}.html").is_file(), script.name
+
+
+def test_cli_page_names_every_subcommand():
+    from greybox.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    text = (DOCS / "cli.md").read_text()
+    sentence = " ".join(text[text.index("Every subcommand ("):].split(")")[0].split())
+    listed = re.findall(r"`([a-z-]+)`", sentence)
+    assert sorted(listed) == sorted(sub.choices), f"docs/cli.md's first sentence lists {listed}"

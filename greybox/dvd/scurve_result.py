@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -422,8 +423,10 @@ class SCurveFit(Result):
         top.set_ylabel("e_F (V)")
         kept = [d["parameter"] for d in self.structure if d["kept"]]
         extra = f"; auto free set added {', '.join(kept)}" if kept else ""
-        top.set_title(f"{self.data.source}: rms residual {self.rms_residual:.3g}, R² {self.r2:.5f}{extra}",
-                      fontsize="medium")
+        title = f"{self.data.source}: rms residual {self.rms_residual:.3g}, R² {self.r2:.5f}{extra}"
+        inches = top.get_position().width * top.figure.get_figwidth()
+        width = max(40, int(inches * 12))  # characters per line at this font size: the title is never cut
+        top.set_title(textwrap.fill(title, width), fontsize="medium")
         top.legend(fontsize="small", loc="upper left")
         top.grid(alpha=0.3)
         if bottom is None:

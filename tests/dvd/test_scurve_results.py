@@ -149,3 +149,13 @@ def test_batch_rows_are_a_result(tmp_path):
     fig = rows.plot()
     assert isinstance(fig, matplotlib.figure.Figure)
     plt.close(fig)
+
+
+def test_plot_title_stays_inside_the_figure_for_a_long_source(tmp_path):
+    long = tmp_path / ("pickup_line_3_station_B_lot_2026_12_" * 2 + "scurve.csv")
+    long.write_bytes(EXAMPLE.read_bytes())
+    fig = fit_scurve(read_scurve_csv(long)).plot()
+    fig.canvas.draw()
+    box = fig.axes[0].title.get_window_extent(fig.canvas.get_renderer())
+    assert box.x0 >= 0 and box.x1 <= fig.bbox.width, (box, fig.bbox.width)
+    plt.close(fig)

@@ -35,7 +35,12 @@ def _fair_fight(ff: dict, signal: str) -> list[str]:
     c, gs = ff["constraints"], ff["grid_search"]
     byname = {x["name"]: x for x in ff["controllers"]}
     best_tau = byname["K_act_best"]["worst_db"]
-    lines = ["Every controller below is held to the same constraints, K_RS3's own: nominal modulus margin ≥ "
+    # the reference K_act is the rule's tuning, not optimised: say so when it misses a constraint the others meet
+    short = [f"{x['name']} (the rule's tuning, shown as it is: nominal ΔM {x['nominal']['modulus']:.3f}, worst "
+             f"{x['worst']['modulus']:.3f})" for x in ff["controllers"]
+             if x["nominal"]["modulus"] < c["modulus_min"] or x["worst"]["modulus"] < c["box_modulus_min"]]
+    who = "Every controller below" + (f" except {', '.join(short)}" if short else "")
+    lines = [f"{who} is held to the same constraints, K_RS3's own: nominal modulus margin ≥ "
              f"{c['modulus_min']:g}, max |S_up| ≤ {c['sup_max_db']:.1f} dB, stable with modulus margin ≥ "
              f"{c['box_modulus_min']:g} on all {c['plants']} plants of the uncertainty grid (imposed on "
              f"{c['grid_points']} frequencies, checked on {c['check_points']} and by the closed-loop roots). "

@@ -228,3 +228,24 @@ def test_the_reports_verdict_is_computed_from_the_curve():
     lower = {**margins, "worst": {**margins["worst"], "phase_deg": 16.0}}
     ff["order_curve"] += [row(6, 1.2, **lower), row(7, 1.3)]
     assert "met from order 7, 1.30 dB below K_act_best" in _order_curve(ff, best)[-1]
+
+
+@pytest.mark.parametrize("radial", [False, True], ids=["focus", "radial"])
+def test_the_fair_fights_constraint_sentence_names_who_misses_them(radial):
+    """K_act (the rule's tuning) is not optimised: the report must not say it meets the others' margins when its
+    worst ΔM is below the grid's bound (focus: 0.288 < 0.29); the committed page carries the same sentence."""
+    from greybox.dvd.report import _fair_fight
+
+    data = _case_study()
+    ff = data["radial"]["fair_fight"] if radial else data["fair_fight"]
+    c = ff["constraints"]
+    first = _fair_fight(ff, "TE" if radial else "e_F")[0]
+    opening = first[:first.index("K_RS3's own")]
+    misses = [x["name"] for x in ff["controllers"]
+              if x["nominal"]["modulus"] < c["modulus_min"] or x["worst"]["modulus"] < c["box_modulus_min"]]
+    assert misses == ([] if radial else ["K_act"])
+    for name in misses:
+        assert f"except {name} (the rule's tuning" in opening
+    if not misses:
+        assert opening.startswith("Every controller below is held")
+    assert opening in (ROOT / "docs" / "dvd_case_study.md").read_text()

@@ -41,6 +41,11 @@ class ClosedLoopData:
     u: np.ndarray | None
     source: str = "<data>"
 
+    def __repr__(self) -> str:
+        y = np.atleast_2d(self.y)
+        signals = f"{np.atleast_2d(self.r).shape[0]} r, {y.shape[0]} y" + ("" if self.u is None else ", u")
+        return f"<ClosedLoopData: {y.shape[1]} samples of {Path(self.source).name} ({signals})>"
+
 
 def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0, text: str | None = None,
                          Ts: float | None = None) -> ClosedLoopData:
@@ -142,6 +147,10 @@ class OpenLoopData:
     u: np.ndarray
     y: np.ndarray
     source: str = "<data>"
+
+    def __repr__(self) -> str:
+        u, y = np.atleast_2d(self.u), np.atleast_2d(self.y)
+        return f"<OpenLoopData: {y.shape[1]} samples of {Path(self.source).name} ({u.shape[0]} u, {y.shape[0]} y)>"
 
 
 def read_open_loop_record(path: str | Path, n_inputs: int, n_outputs: int, *, min_samples: int = 2,

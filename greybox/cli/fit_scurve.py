@@ -25,7 +25,8 @@ from .common import (
 
 __all__ = ["register"]
 
-FLAGS = {"starts": "--candidates", "dz_unit": "--dz-unit", "hessian": "--hessian", "jobs": "--jobs"}
+FLAGS = {"starts": "--candidates", "dz_unit": "--dz-unit", "hessian": "--hessian", "jobs": "--jobs",
+         "(columns)": "(--columns ROLE=NAME)"}
 
 
 def register(sub) -> None:
@@ -52,6 +53,10 @@ def register(sub) -> None:
                    help="IPOPT Hessian: gauss-newton (JᵀJ) or exact (default gauss-newton)")
     p.add_argument("--dz-unit", choices=("m", "mm", "um", "nm"), help="unit of a column named plain 'dz' (no default: "
                    "such a column needs it)")
+    p.add_argument("--columns", nargs="+", action="extend", metavar="ROLE=NAME",
+                   help="for a header with other names: which column is dz, e_F, sum or VA..VD, e.g. --columns "
+                   "'dz=Defocus [um]' e_F=FE (a unit in the named column's header is read; default: the standard "
+                   "names)")
     add_outputs(p, json_help="write the fit report as JSON",
                 plot_help="plot data, fit, residuals, linear gain and lock-on range")
     p.add_argument("--sensitivity-plot", metavar="FILE", help="plot the feature sensitivities")
@@ -72,7 +77,7 @@ def _run(args: argparse.Namespace) -> int:
     from greybox.dvd.batch import SUMMARY_NAME, collect_inputs, fit_files, summary_csv
     from greybox.dvd.scurve_features import plot_sensitivities
     from greybox.dvd.scurve_fit import fit_scurve
-    from greybox.dvd.scurve_io import read_scurve_csv
+    from greybox.dvd.scurve_io import column_roles, read_scurve_csv
     from greybox.errors import InputError
     from greybox.outputs import commit_together, output_stems, save_figure, write_json
     from greybox.parallel import open_executor
@@ -86,12 +91,16 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError(f"--fix {both[0]}=… and --free {both[0]}: a parameter is either fixed or free, not both")
     options = dict(model=args.model, free=free, fix=fix or None, starts=args.starts, hessian=args.hessian,
                    use_sum=not args.no_sum)
+    try:
+        columns = column_roles(_columns(args.columns))
+    except InputError as exc:
+        raise InputError(f"--{exc}") from None  # the library names its argument "columns"
     if not is_batch(args.inputs):
         if args.plots or args.out_dir:
             raise InputError("--plots and --out-dir are for batch mode (several files, a folder or a pattern)")
         guard(args.inputs, {"--json": args.json, "--plot": args.plot, "--sensitivity-plot": args.sensitivity_plot},
               ["--plot", "--sensitivity-plot"])
-        fit = fit_scurve(read_scurve_csv(args.inputs[0], dz_unit=args.dz_unit), **options)
+        fit = fit_scurve(read_scurve_csv(args.inputs[0], dz_unit=args.dz_unit, columns=columns), **options)
         warn(fit.warnings)
         say(fit.text())
         with commit_together():  # all three outputs or none
@@ -123,7 +132,8 @@ def _run(args: argparse.Namespace) -> int:
     try:
         with batch_interrupt() as interrupt, open_executor(args.scheduler, jobs=args.jobs) as executor:
             create_dir(folder)
-            rows = fit_files(paths, out_dir=folder, executor=executor, dz_unit=args.dz_unit, plots=args.plots,
+            rows = fit_files(paths, out_dir=folder, executor=executor, dz_unit=args.dz_unit, columns=columns,
+                             plots=args.plots,
                              progress=progress, **options)
     except KeyboardInterrupt:
         create_dir(folder)  # Ctrl-C may come while the executor starts (a Dask cluster takes seconds), before the folder
@@ -131,3 +141,18 @@ def _run(args: argparse.Namespace) -> int:
                                  folder / SUMMARY_NAME, "files fitted")
     summary_csv(rows, folder / SUMMARY_NAME)
     return batch_outcome(rows, folder / SUMMARY_NAME, "files fitted")
+
+
+def _columns(items: list[str] | None) -> dict[str, str]:
+    """--columns ROLE=NAME … as a dict (the names are checked against the header when the file is read)."""
+    from greybox.errors import InputError
+
+    out: dict[str, str] = {}
+    for item in items or []:
+        role, sep, name = item.partition("=")
+        if not sep or not role.strip() or not name.strip():
+            raise InputError(f"--columns {item!r}: expected ROLE=NAME, e.g. 'dz=Defocus [um]'")
+        if role.strip() in out:
+            raise InputError(f"--columns: {role.strip()} given twice")
+        out[role.strip()] = name.strip()
+    return out

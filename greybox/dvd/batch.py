@@ -8,7 +8,7 @@ The executor can be swapped: a ``ProcessPoolExecutor`` by default, or, for examp
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import Executor
 from contextlib import nullcontext
 from pathlib import Path
@@ -21,7 +21,7 @@ from greybox.results import Result, figure_axes
 
 from .scurve_features import refuse_path
 from .scurve_fit import fit_scurve
-from .scurve_io import read_scurve_csv
+from .scurve_io import column_roles, read_scurve_csv
 
 __all__ = ["fit_files", "BatchResult", "collect_inputs", "output_stems", "summary_csv", "SUMMARY_FIELDS",
            "SUMMARY_NAME", "SerialExecutor"]
@@ -136,7 +136,8 @@ def _fit_one(path: str, content: bytes, options: dict, stem: str) -> tuple[dict,
     row = {k: "" for k in SUMMARY_FIELDS}
     row["file"] = path
     try:
-        data = read_scurve_csv(path, dz_unit=options.get("dz_unit"), text=decode_text(path, content, encoding="utf-8-sig"))
+        data = read_scurve_csv(path, dz_unit=options.get("dz_unit"), columns=options.get("columns"),
+                               text=decode_text(path, content, encoding="utf-8-sig"))
         fit = fit_scurve(data, model=options["model"], free=options.get("free") or "auto", fix=options.get("fix"),
                          starts=options["starts"], hessian=options["hessian"], use_sum=options.get("use_sum", True))
         document = fit.to_dict()
@@ -180,6 +181,7 @@ def fit_files(
     hessian: str = "gauss-newton",
     use_sum: bool = True,
     dz_unit: str | None = None,
+    columns: Mapping[str, str] | None = None,
     plots: bool = False,
     jobs: int = 1,
     executor: Executor | None = None,
@@ -198,6 +200,8 @@ def fit_files(
         The fit's options, the same for every file.
     dz_unit : str, optional
         The unit of a plain ``dz`` column.
+    columns : mapping, optional
+        Role → column name for headers with other names (:func:`~greybox.dvd.scurve_io.read_scurve_csv`).
     plots : bool
         Also write ``<file>.png``.
     jobs : int
@@ -233,7 +237,7 @@ def fit_files(
     planned[str(out / SUMMARY_NAME)] = out / SUMMARY_NAME
     check_outputs({f"output {label}": path for label, path in planned.items()}, paths)
     options = {"model": model, "free": free, "fix": fix, "starts": starts, "hessian": hessian, "dz_unit": dz_unit,
-               "plots": plots, "use_sum": use_sum}
+               "columns": column_roles(columns), "plots": plots, "use_sum": use_sum}
     arguments = []
     for path, stem in zip(paths, stems):
         arguments.append((path, read_bytes(path, what="CSV file"), options, stem))

@@ -15,6 +15,7 @@ a curve passes before a fit); :meth:`SCurveData.from_arrays` takes Δz in a name
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,8 +26,8 @@ from greybox.errors import InputError
 from greybox.inputs import read_numeric_csv
 from greybox.limits import MAX_SCURVE_POINTS
 
-__all__ = ["SCurveData", "read_scurve_csv", "noise_level", "check_curve", "dz_unit", "DZ_UNITS", "MIN_POINTS",
-           "MIN_SPAN", "MAX_SPAN"]
+__all__ = ["SCurveData", "read_scurve_csv", "COLUMN_ROLES", "column_roles", "noise_level", "check_curve", "dz_unit",
+           "DZ_UNITS", "MIN_POINTS", "MIN_SPAN", "MAX_SPAN"]
 
 DZ_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "nm": 1e-9}
 
@@ -112,6 +113,12 @@ class SCurveData:
     warnings: tuple[str, ...] = field(default=())
     quadrants: np.ndarray | None = None
     sum_kind: str | None = None
+
+    def __repr__(self) -> str:
+        k = self.scale
+        signals = "e_F" + ("" if self.sigma is None else f" and Σ ({self.sum_kind})")
+        return (f"<SCurveData: {self.dz.size} points of {Path(self.source).name}, Δz {self.dz[0] / k:g} … "
+                f"{self.dz[-1] / k:g} {self.unit_label}, {signals}>")
 
     def __post_init__(self):
         unit = dz_unit(self.unit)
@@ -286,7 +293,42 @@ def check_curve(source: str, dz: np.ndarray, e: np.ndarray, unit: str, hint: str
     _check_s_shape(source, e, dz)
 
 
-def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str | None = None) -> SCurveData:
+COLUMN_ROLES = ("dz", "e_F", "sum", "VA", "VB", "VC", "VD")
+_ROLE_FAMILY = {"dz": ("dz", "dz_um", "dz_nm", "dz_mm", "dz_m"), "e_f": ("e_f", "ef")}
+
+
+def column_roles(columns: Mapping[str, str] | None) -> dict[str, str]:
+    """Checked ``columns`` of :func:`read_scurve_csv`: role (lower case) → the header's name for it.
+
+    Parameters
+    ----------
+    columns : mapping, optional
+        Role (one of :data:`COLUMN_ROLES`, any case) → column name.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    InputError
+        For an unknown role, an empty name, or one column given two roles.
+    """
+    out: dict[str, str] = {}
+    for role, name in (columns or {}).items():
+        key = str(role).strip().lower()
+        if key not in {r.lower() for r in COLUMN_ROLES}:
+            raise InputError(f"columns: unknown role {role!r}: expected one of {', '.join(COLUMN_ROLES)}")
+        if not isinstance(name, str) or not name.strip():
+            raise InputError(f"columns: {role}: give the column's name as written in the header")
+        if name.strip().lower() in {v.lower() for v in out.values()}:
+            raise InputError(f"columns: {name!r} is given two roles")
+        out[key] = name.strip()
+    return out
+
+
+def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str | None = None,
+                    columns: Mapping[str, str] | None = None) -> SCurveData:
     """Read and validate an S-curve CSV file.
 
     The dialect is sniffed (:func:`greybox.inputs.read_numeric_csv`: comma, semicolon, tab or whitespace separated,
@@ -301,6 +343,11 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str |
         The unit of a plain ``dz`` column.
     text : str, optional
         The file's content, already read; ``path`` then only names it.
+    columns : mapping, optional
+        For a file whose header uses other names: role → the column's name as written (with or without its unit),
+        e.g. ``{"dz": "Defocus [um]", "e_F": "FE"}``; roles ``dz``, ``e_F``, ``sum``, ``VA`` … ``VD``. A unit in the
+        named column's header is read as usual (``Defocus [um]`` is in µm; without one, give ``dz_unit``); other
+        columns that the default names would take for the same role are ignored.
 
     Returns
     -------
@@ -316,13 +363,30 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str |
     path = Path(path)
     layout: dict = {}
     given = None if dz_unit is None else _unit_option(dz_unit)
+    roles = column_roles(columns)
 
     def select(header) -> list[str]:
         names = [c.lower() for c in header]
         units = list(getattr(header, "units", [None] * len(header)))
         found = header.describe() if hasattr(header, "describe") else "header " + ", ".join(map(repr, header))
+        raw = list(getattr(header, "raw", header))
+        mapped = {}
+        for role, wanted in roles.items():
+            hits = [i for i, c in enumerate(raw) if wanted.lower() in (c.strip().lower(), names[i])]
+            if len(hits) != 1:
+                label = next(r for r in COLUMN_ROLES if r.lower() == role)
+                what = "is not in the header" if not hits else "names several columns"
+                raise InputError(f"{path}: the column given for {label}, {wanted!r}, {what}; {found}")
+            mapped[hits[0]] = role
+        for i, name in enumerate(names):
+            if i in mapped:
+                names[i] = mapped[i]
+            elif any(name.replace("µ", "u").replace("μ", "u") in _ROLE_FAMILY.get(role, (role,)) for role in roles):
+                names[i] = ""  # a column the default names would read for a role given explicitly: ignored
         index = {}
         for i, name in enumerate(names):
+            if not name:
+                continue
             if units[i] is not None and name == "dz":  # dz [um], dz (µm), dz/µm: the unit in the name
                 try:
                     name = "dz_" + _unit_option(units[i])
@@ -338,7 +402,8 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str |
         dz_columns = [n for n in ("dz_um", "dz_nm", "dz_mm", "dz_m", "dz") if n in index]
         if not dz_columns:
             raise InputError(f"{path}: missing Δz column: expected one of dz_um, dz_nm, dz_mm, dz_m, dz [um] (or "
-                             f"dz (µm), dz/µm), or dz with its unit (dz_unit); {found}")
+                             f"dz (µm), dz/µm), or dz with its unit (dz_unit), or say which column it is "
+                             f"(columns); {found}")
         if len(dz_columns) > 1:
             raise InputError(f"{path}: several Δz columns ({', '.join(dz_columns)}); keep one")
         dz_name = dz_columns[0]
@@ -363,8 +428,8 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str |
         else:
             have = [q.upper() for q in quadrants if q in index]
             hint = f" (found only {', '.join(have)})" if have else ""
-            raise InputError(f"{path}: missing signal column: expected e_F, or the four columns VA, VB, VC, VD{hint}; "
-                             f"{found}")
+            raise InputError(f"{path}: missing signal column: expected e_F, or the four columns VA, VB, VC, VD{hint}, "
+                             f"or say which column it is (columns); {found}")
         for name in signal:
             unit_of = units[index[name]]
             if unit_of is not None and unit_of.strip().lower() not in VOLTS:

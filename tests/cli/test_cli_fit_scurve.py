@@ -158,3 +158,29 @@ def test_batch_mode_by_glob(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "fits" / "a.png").exists() and (tmp_path / "fits" / "b.json").exists()
     assert_one_line_error(run("fit-scurve", "*.csv", "--json", "x.json", cwd=tmp_path), 2, "batch mode")
+
+
+def test_columns_option_reads_an_instruments_header_single_and_batch(tmp_path):
+    """A tab-separated export with its own names: --columns fits it to the same parameters as the standard file;
+    without it the one-line error names the option; a wrong name is exit 2 naming the column and the header."""
+    lines = EXAMPLE.read_text().splitlines()
+    rows = [r.replace(",", "\t") for r in lines[1:]]
+    (tmp_path / "in").mkdir()
+    for name in ("a.csv", "b.csv"):
+        (tmp_path / "in" / name).write_text("\n".join(["Defocus [um]\tFE [V]", *rows]) + "\n")
+    own = run("fit-scurve", "in/a.csv", "--columns", "dz=Defocus [um]", "e_F=FE", "--json", "own.json", cwd=tmp_path)
+    std = run("fit-scurve", EXAMPLE, "--json", "std.json", cwd=tmp_path)
+    assert own.returncode == 0 == std.returncode, own.stderr
+    a, b = (json.loads((tmp_path / f).read_text())["parameters"] for f in ("own.json", "std.json"))
+    for key, value in b.items():
+        assert a[key] == pytest.approx(value, rel=1e-9, abs=1e-15), key
+    assert_one_line_error(run("fit-scurve", "in/a.csv", cwd=tmp_path), 2, "missing Δz column",
+                          "(--columns ROLE=NAME)", "'Defocus [um]'")
+    assert_one_line_error(run("fit-scurve", "in/a.csv", "--columns", "dz=Defocus", "e_F=Focus", cwd=tmp_path), 2,
+                          "the column given for e_F, 'Focus', is not in the header", "'FE [V]'")
+    assert_one_line_error(run("fit-scurve", "in/a.csv", "--columns", "z=Defocus", cwd=tmp_path), 2,
+                          "--columns: unknown role 'z'")
+    batch = run("fit-scurve", "in", "--columns", "dz=Defocus", "e_F=FE", "--out-dir", "out", cwd=tmp_path)
+    assert batch.returncode == 0, batch.stderr
+    with open(tmp_path / "out" / "summary.csv") as f:
+        assert [r["status"] for r in csv.DictReader(f)] == ["ok", "ok"]

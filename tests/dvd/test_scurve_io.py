@@ -156,3 +156,36 @@ def test_noise_level_on_uneven_spacing_and_small_inputs():
     assert noise_level(y, x) == pytest.approx(0.02, rel=0.05)
     assert noise_level(np.arange(9.0)) == 0.0  # fewer than 2m + 2 points
     assert noise_level(3 * np.arange(50.0) ** 3 - np.arange(50.0)) == pytest.approx(0.0, abs=1e-6)  # a cubic: no noise
+
+
+def test_columns_name_the_roles_of_a_header_with_other_names(tmp_path):
+    """An instrument's export ('Defocus [um]', 'FE (V)', quadrant names of its own): the roles are given, the unit in
+    the named column's header is read, and a column the default names would take for the same role is ignored."""
+    dz, e = curve()
+    path = write(tmp_path, "Defocus [um],FE (V),dz_um", zip(dz, e, dz * 0 + 5))
+    data = read_scurve_csv(path, columns={"dz": "Defocus [um]", "e_F": "FE"})
+    np.testing.assert_allclose(data.dz, dz * 1e-6, rtol=1e-12)
+    np.testing.assert_allclose(data.e, e)
+    nm = read_scurve_csv(write(tmp_path, "pos,FE", zip(dz * 1e3, e), "nm.csv"), columns={"DZ": "pos", "e_f": "fe"}, dz_unit="nm")
+    np.testing.assert_allclose(nm.dz, dz * 1e-6, rtol=1e-12)
+    va = 0.3 + e / 4
+    quad = write(tmp_path, "z_um,A,B,C,D", zip(dz, va, 0.6 - va, va, 0.6 - va), "quad.csv")
+    q = read_scurve_csv(quad, columns={"dz": "z_um", "VA": "A", "VB": "B", "VC": "C", "VD": "D"}, dz_unit="um")
+    np.testing.assert_allclose(q.e, e, atol=1e-15)
+    np.testing.assert_allclose(q.sigma, 1.2)
+    with pytest.raises(InputError, match=r"column given for dz, 'Def', is not in the header; the header .* 'Defocus"):
+        read_scurve_csv(path, columns={"dz": "Def", "e_F": "FE"})
+    with pytest.raises(InputError, match="unknown role 'z': expected one of dz, e_F, sum, VA"):
+        read_scurve_csv(path, columns={"z": "Defocus"})
+    with pytest.raises(InputError, match="'fe' is given two roles"):
+        read_scurve_csv(path, columns={"dz": "FE", "e_F": "fe"})
+    with pytest.raises(InputError, match="missing Δz column: .*say which column it is"):
+        read_scurve_csv(write(tmp_path, "pos,e_F", zip(dz, e), "pos.csv"))
+
+
+def test_repr_is_one_line():
+    from greybox.results import REPR_MAX
+
+    dz, e = curve(401)
+    text = repr(read_scurve_csv.__globals__["SCurveData"].from_arrays(dz, e, unit="um", source="/x/line3.csv"))
+    assert text == "<SCurveData: 401 points of line3.csv, Δz -20 … 20 µm, e_F>" and len(text) <= REPR_MAX

@@ -172,3 +172,17 @@ def test_any_dialect_like_text_is_read_or_refused_as_input(parts):
             reader("fuzz.csv", text=text)
         except InputError as exc:
             assert str(exc).startswith(("fuzz.csv", "dz_unit")), str(exc)
+
+
+def test_records_repr_is_one_line(tmp_path):
+    """A record of thousands of samples prints as one line (the arrays are in its attributes), as results do."""
+    from greybox.fitting.io import read_open_loop_record
+    from greybox.results import REPR_MAX
+
+    text = repr(read_closed_loop_csv(DATA / "seed_record.csv"))
+    assert text == "<ClosedLoopData: 3000 samples of seed_record.csv (1 r, 1 y)>"
+    rng = np.random.default_rng(0)
+    rows = ["u1,u2,y1", *(",".join(f"{v:.4f}" for v in rng.standard_normal(3)) for _ in range(50))]
+    (tmp_path / "ol.csv").write_text("\n".join(rows) + "\n")
+    text = repr(read_open_loop_record(tmp_path / "ol.csv", 2, 1))
+    assert text == "<OpenLoopData: 50 samples of ol.csv (2 u, 1 y)>" and len(text) <= REPR_MAX

@@ -5,11 +5,13 @@ RS controller files (TOML ``[controller] R, S`` or design JSON) are read by :fun
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from greybox.columns import check_roles, rename
 from greybox.errors import InputError
 from greybox.inputs import read_numeric_csv, read_toml, read_whitespace_table
 from greybox.limits import MAX_DIMENSION, MAX_RECORD, check_cap
@@ -18,7 +20,7 @@ from greybox.rs import read_controller
 
 from .forms import rs_state_space
 
-__all__ = ["ClosedLoopData", "OpenLoopData", "read_closed_loop_csv", "read_open_loop_record",
+__all__ = ["ClosedLoopData", "OpenLoopData", "RECORD_ROLES", "read_closed_loop_csv", "read_open_loop_record",
            "read_state_space_controller"]
 
 
@@ -47,8 +49,11 @@ class ClosedLoopData:
         return f"<ClosedLoopData: {y.shape[1]} samples of {Path(self.source).name} ({signals})>"
 
 
+RECORD_ROLES = ("r", "y", "u", "k", "t")
+
+
 def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0, text: str | None = None,
-                         Ts: float | None = None) -> ClosedLoopData:
+                         Ts: float | None = None, columns: Mapping[str, str] | None = None) -> ClosedLoopData:
     """Columns ``r`` and ``y`` (SISO) or ``r1..rm`` and ``y1..yp`` (MIMO; then r and y are m × N and p × N arrays),
     optional ``u`` (or ``u1..``), ``k``, ``t``. Every problem names the column or line.
 
@@ -65,6 +70,9 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0, text: str | 
         The file's content, already read; ``path`` then only names it.
     Ts : float, optional
         The model's sampling period: a time column ``t`` that steps by another is refused.
+    columns : mapping, optional
+        For a header with other names: role (``r``, ``y``, ``u``, ``k``, ``t``, or ``r1``, ``y2``, …) → the column's
+        name as written, e.g. ``{"r": "setpoint", "y": "position [um]"}`` (:mod:`greybox.columns`).
 
     Returns
     -------
@@ -79,10 +87,11 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0, text: str | 
     """
     path = Path(path)
     layout = {}
+    roles = check_roles(columns, RECORD_ROLES, numbered=("r", "y", "u"))
 
     def select(header):
-        lower = [h.lower() for h in header]
         check_unique_columns(list(header), path)
+        lower = rename(header, roles, path)
         mimo = "r" not in lower and "y" not in lower and _numbered(path, lower, "r") and _numbered(path, lower, "y")
         if mimo:
             groups = {"r": _numbered(path, lower, "r"), "y": _numbered(path, lower, "y"),
@@ -91,7 +100,8 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0, text: str | 
             for name in ("r", "y"):
                 if name not in lower:
                     raise InputError(f"{path}: missing column {name!r}: expected columns r and y (optional u, k, t), "
-                                     f"or r1.., y1.. for a MIMO record; {_found(header)}")
+                                     f"or r1.., y1.. for a MIMO record, or say which column is which (columns); "
+                                     f"{_found(header)}")
             groups = {c: [c] for c in ("r", "y", "u") if c in lower}
         layout.update(mimo=bool(mimo), groups=groups, names=[c for names in groups.values() for c in names])
         extra = [c for c in ("k", "t") if c in lower]  # checked, not returned
@@ -154,7 +164,7 @@ class OpenLoopData:
 
 
 def read_open_loop_record(path: str | Path, n_inputs: int, n_outputs: int, *, min_samples: int = 2,
-                          text: str | None = None) -> OpenLoopData:
+                          text: str | None = None, columns: Mapping[str, str] | None = None) -> OpenLoopData:
     """An open-loop record for output-error fitting: a CSV file with columns ``u``/``u1..um`` and ``y``/``y1..yp``
     (others ignored), or a whitespace ``.dat`` file (DaISy) whose first m columns are the inputs and next p the
     outputs.
@@ -169,6 +179,9 @@ def read_open_loop_record(path: str | Path, n_inputs: int, n_outputs: int, *, mi
         The least number of samples accepted.
     text : str, optional
         A CSV file's content, already read.
+    columns : mapping, optional
+        A CSV file's roles (``u``, ``y``, ``u1``, ``y2``, …) → the columns' names as written
+        (:func:`read_closed_loop_csv`).
 
     Returns
     -------
@@ -180,6 +193,10 @@ def read_open_loop_record(path: str | Path, n_inputs: int, n_outputs: int, *, mi
         Naming the file (and line, column): missing or surplus channels, bad cells, too few samples.
     """
     path = Path(path)
+    roles = check_roles(columns, ("u", "y"), numbered=("u", "y"))
+    if roles and path.suffix.lower() == ".dat":
+        raise InputError(f"{path}: a .dat file has no header: its columns are the inputs, then the outputs (columns "
+                         "are for CSV files)")
     if path.suffix.lower() == ".dat":
         table = read_whitespace_table(path, max_rows=MAX_RECORD)
         if table.shape[1] != n_inputs + n_outputs:
@@ -190,15 +207,16 @@ def read_open_loop_record(path: str | Path, n_inputs: int, n_outputs: int, *, mi
         chosen: dict = {}
 
         def select(header):
-            lower = [h.lower() for h in header]
             check_unique_columns(list(header), path)
+            lower = rename(header, roles, path)
             for prefix, count in (("u", n_inputs), ("y", n_outputs)):
                 names = [prefix] if count == 1 and prefix in lower else _numbered(path, lower, prefix)
                 if len(names) != count:
                     want = prefix if count == 1 else f"{prefix}1..{prefix}{count}"
                     kind = "inputs" if prefix == "u" else "outputs"
                     raise InputError(f"{path}: the model has {count} {kind}: expected column{'s' if count > 1 else ''} "
-                                     f"{want}, found {', '.join(names) or 'none'} ({_found(header)})")
+                                     f"{want}, found {', '.join(names) or 'none'}, or say which column is which "
+                                     f"(columns) ({_found(header)})")
                 chosen[prefix] = [header[lower.index(c)] for c in names]
             return chosen["u"] + chosen["y"]
 

@@ -21,8 +21,8 @@ from .wakeup import sigint_seen
 
 __all__ = ["Parser", "DefaultsFormatter", "renamed", "say", "warn", "ProgressBar", "DelayedProgress", "LazyProgress",
            "add_outputs", "add_parallel", "batch_outcome", "batch_interrupt", "batch_interrupted", "is_batch", "out_dir",
-           "create_dir", "named_values", "flag_errors", "check_output_options", "guard", "run", "quiet_streams",
-           "interrupted", "folder_outputs"]
+           "create_dir", "named_values", "flag_errors", "check_output_options",
+           "guard", "run", "quiet_streams", "interrupted", "folder_outputs"]
 
 
 class _Renamed(argparse.Action):

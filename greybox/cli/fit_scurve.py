@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from .columns import add_columns_option, named_columns
 from .common import (
     ProgressBar,
     add_outputs,
@@ -53,10 +54,8 @@ def register(sub) -> None:
                    help="IPOPT Hessian: gauss-newton (JᵀJ) or exact (default gauss-newton)")
     p.add_argument("--dz-unit", choices=("m", "mm", "um", "nm"), help="unit of a column named plain 'dz' (no default: "
                    "such a column needs it)")
-    p.add_argument("--columns", nargs="+", action="extend", metavar="ROLE=NAME",
-                   help="for a header with other names: which column is dz, e_F, sum or VA..VD, e.g. --columns "
-                   "'dz=Defocus [um]' e_F=FE (a unit in the named column's header is read; default: the standard "
-                   "names)")
+    add_columns_option(p, "dz, e_F, sum or VA..VD (a unit in the named column's header is read)",
+                       "'dz=Defocus [um]' e_F=FE")
     add_outputs(p, json_help="write the fit report as JSON",
                 plot_help="plot data, fit, residuals, linear gain and lock-on range")
     p.add_argument("--sensitivity-plot", metavar="FILE", help="plot the feature sensitivities")
@@ -91,8 +90,9 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError(f"--fix {both[0]}=… and --free {both[0]}: a parameter is either fixed or free, not both")
     options = dict(model=args.model, free=free, fix=fix or None, starts=args.starts, hessian=args.hessian,
                    use_sum=not args.no_sum)
+    columns = named_columns(args.columns)
     try:
-        columns = column_roles(_columns(args.columns))
+        columns = column_roles(columns)
     except InputError as exc:
         raise InputError(f"--{exc}") from None  # the library names its argument "columns"
     if not is_batch(args.inputs):
@@ -142,17 +142,3 @@ def _run(args: argparse.Namespace) -> int:
     summary_csv(rows, folder / SUMMARY_NAME)
     return batch_outcome(rows, folder / SUMMARY_NAME, "files fitted")
 
-
-def _columns(items: list[str] | None) -> dict[str, str]:
-    """--columns ROLE=NAME … as a dict (the names are checked against the header when the file is read)."""
-    from greybox.errors import InputError
-
-    out: dict[str, str] = {}
-    for item in items or []:
-        role, sep, name = item.partition("=")
-        if not sep or not role.strip() or not name.strip():
-            raise InputError(f"--columns {item!r}: expected ROLE=NAME, e.g. 'dz=Defocus [um]'")
-        if role.strip() in out:
-            raise InputError(f"--columns: {role.strip()} given twice")
-        out[role.strip()] = name.strip()
-    return out

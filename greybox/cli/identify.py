@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from .choices import Lazy, add_law_option
+from .columns import add_columns_option
 from .common import (
     ProgressBar,
     add_outputs,
@@ -28,7 +29,8 @@ __all__ = ["register"]
 
 FLAGS = {"passes": "--passes", "algorithm": "--algorithm", "schedule": "--schedule", "f0": "--f0", "lambda1": "--lambda1",
          "lambda0": "--lambda0", "lambda2": "--lambda2", "alpha": "--alpha", "alpha1": "--alpha1", "alpha2": "--alpha2",
-         "guard": "--guard", "jobs": "--jobs", "max_iter": "--max-iter", "starts": "--starts"}
+         "guard": "--guard", "jobs": "--jobs", "max_iter": "--max-iter", "starts": "--starts",
+         "(columns)": "(--columns ROLE=NAME)"}
 # the adaptation laws' settings that have a flag: each flag's help names the laws that take it and their defaults
 GAINS = {"schedule": "gain schedule, one of %(choices)s", "lambda1": "forgetting factor λ1 (initial, for variable)",
          "lambda0": "variable-forgetting rate λ0", "lambda2": "λ2 in [0, 2)", "f0": "F(0) = f0·I",
@@ -55,6 +57,7 @@ def register(sub) -> None:
     p.add_argument("model", metavar="MODEL.toml")
     p.add_argument("data", metavar="DATA.csv", nargs="+", help="columns r and y (optional u, k, t); several files, a "
                    "folder or a pattern identify one record each (batch mode, SISO)")
+    add_columns_option(p, "r, y, u, t or k (r1, y2, … for MIMO; u and y in open loop)", "r=setpoint 'y=position [um]'")
     p.add_argument("--controller", required=True, metavar="CTRL", help="TOML [controller] R, S or design JSON; "
                    "'none' for an open-loop record (--algorithm oe, columns u/u1.. and y/y1.., or a DaISy .dat)")
     add_law_option(p, ("mimo", "oe"), help="one of %(choices)s (default rls2): the seed's laws (2.26)-(2.29); gm2n: "
@@ -150,7 +153,7 @@ def _run_batch(args: argparse.Namespace) -> int:
     from greybox.parallel import open_executor
     from greybox.rs import load_controller
 
-    from .identify_oe import closed_loop_record
+    from .identify_oe import closed_loop_record, record_columns
 
     if args.json or args.plot:
         raise InputError("in batch mode use --out-dir (one JSON per record and summary.csv), not --json/--plot")
@@ -160,6 +163,7 @@ def _run_batch(args: argparse.Namespace) -> int:
         raise InputError("batch mode runs the recursive SISO laws on closed-loop records; run --algorithm mimo or oe, "
                          "--controller none and --validation/--validate one record at a time")
     records = collect_inputs(args.data)
+    columns = record_columns(args, None)
     out = out_dir(args.out_dir, "identify_runs")
     stems = output_stems(records)
     planned = folder_outputs(out, [*(s + ".json" for s in stems), "summary.csv"])
@@ -193,7 +197,7 @@ def _run_batch(args: argparse.Namespace) -> int:
     try:
         for i, path in enumerate(records):
             try:
-                loaded.append((i, closed_loop_record(path, model, min_samples=10 * model.d0)))
+                loaded.append((i, closed_loop_record(path, model, min_samples=10 * model.d0, columns=columns)))
             except InputError as exc:
                 rows[i] = record_row(str(path), exc)
         unread = len(records) - len(loaded)
@@ -217,7 +221,7 @@ def _run_one(args: argparse.Namespace) -> int:
     from greybox.outputs import commit_together, save_figure, write_json
 
     from . import identify_analyses as analyses
-    from .identify_oe import loop_of, record
+    from .identify_oe import loop_of, record, record_columns
 
     inputs = [args.model, args.data] + ([args.controller] if args.controller.lower() != "none" else [])
     guard(inputs + ([args.validation] if args.validation else []), {"--json": args.json, "--plot": args.plot}, ["--plot"])
@@ -236,8 +240,9 @@ def _run_one(args: argparse.Namespace) -> int:
         else None
     if args.algorithm != "mimo" and not model.is_siso:
         raise InputError(f"{args.model} has several inputs or outputs: use --algorithm mimo (or oe)")
-    r, y, u = record(args.data, model, controller, min_samples=10 * model.d0, with_u=True)
-    other = record(args.validation, model, controller, 10) if args.validation else None
+    columns = record_columns(args, controller)
+    r, y, u = record(args.data, model, controller, min_samples=10 * model.d0, with_u=True, columns=columns)
+    other = record(args.validation, model, controller, 10, columns=columns) if args.validation else None
     r, y, rv, yv = split_record(r, y, fraction=args.validate, validation=other, remove_means=args.remove_means)
     total = y.shape[1] * args.passes
     bar = ProgressBar(total, "identifying") if total > 200_000 else None

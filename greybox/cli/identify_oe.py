@@ -7,7 +7,7 @@ import argparse
 
 from .common import DelayedProgress, say, warn
 
-__all__ = ["run_oe", "record", "closed_loop_record", "loop_of"]
+__all__ = ["run_oe", "record", "record_columns", "closed_loop_record", "loop_of"]
 
 
 def loop_of(args: argparse.Namespace, model, *, state_space: bool = False):
@@ -24,28 +24,44 @@ def loop_of(args: argparse.Namespace, model, *, state_space: bool = False):
     return read_state_space_controller(args.controller, model.n_outputs, model.n_inputs)
 
 
-def record(path, model, controller, min_samples: int, *, with_u: bool = False):
+def record_columns(args: argparse.Namespace, controller) -> dict:
+    """``--columns`` checked against the record's roles (u, y in open loop; r, y, u, k, t in closed loop)."""
+    from greybox.columns import check_roles
+    from greybox.errors import InputError
+    from greybox.fitting.io import RECORD_ROLES
+
+    from .columns import named_columns
+
+    columns = named_columns(getattr(args, "columns", None))
+    open_loop = getattr(args, "controller", "").lower() == "none"
+    try:
+        return check_roles(columns, ("u", "y") if open_loop else RECORD_ROLES, numbered=("r", "y", "u"))
+    except InputError as exc:
+        raise InputError(f"--{exc}" + (" (an open-loop record has u and y)" if open_loop else "")) from None
+
+
+def record(path, model, controller, min_samples: int, *, with_u: bool = False, columns=None):
     """(w, y) of a record: the inputs u in open loop, the excitation r in closed loop; (r, y, u or None) in closed
-    loop ``with_u``."""
+    loop ``with_u``. ``columns``: role → name for a header with other names."""
     import numpy as np
 
     from greybox.fitting.io import read_closed_loop_csv, read_open_loop_record
 
     if controller is None:
-        data = read_open_loop_record(path, model.n_inputs, model.n_outputs, min_samples=min_samples)
+        data = read_open_loop_record(path, model.n_inputs, model.n_outputs, min_samples=min_samples, columns=columns)
         return data.u, data.y
-    data = read_closed_loop_csv(path, min_samples=min_samples, Ts=model.Ts)
+    data = read_closed_loop_csv(path, min_samples=min_samples, Ts=model.Ts, columns=columns)
     if with_u:
         return np.atleast_2d(data.r), np.atleast_2d(data.y), data.u
     return np.atleast_2d(data.r), np.atleast_2d(data.y)
 
 
-def closed_loop_record(path, model, min_samples: int):
+def closed_loop_record(path, model, min_samples: int, *, columns=None):
     """A SISO closed-loop CSV record (r, y, optional u) as a :class:`greybox.record.Record` at the model's Ts."""
     from greybox.fitting.io import read_closed_loop_csv
     from greybox.record import Record
 
-    data = read_closed_loop_csv(path, min_samples=min_samples, Ts=model.Ts)
+    data = read_closed_loop_csv(path, min_samples=min_samples, Ts=model.Ts, columns=columns)
     signals = {"r": data.r, "y": data.y} if data.u is None else {"r": data.r, "y": data.y, "u": data.u}
     return Record(signals, Ts=model.Ts, source=str(path))
 
@@ -61,8 +77,9 @@ def run_oe(args: argparse.Namespace, model, start) -> str:
         model = model.with_parameters(model.parameters.with_theta(start))
     controller = loop_of(args, model)
     excitation = args.excitation
-    w, y = record(args.data, model, controller, min_samples=10)
-    other = record(args.validation, model, controller, 10) if args.validation else None
+    columns = record_columns(args, controller)
+    w, y = record(args.data, model, controller, min_samples=10, columns=columns)
+    other = record(args.validation, model, controller, 10, columns=columns) if args.validation else None
     w, y, wv, yv = split_record(w, y, fraction=args.validate, validation=other, remove_means=args.remove_means)
     bar = DelayedProgress("fitting (IPOPT iterations over all starts)")
     result = fit_output_error(model, w, y, controller=controller, excitation=excitation,

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
+from greybox.columns import check_roles, rename
 from greybox.errors import InputError
 from greybox.inputs import read_numeric_csv
 from greybox.limits import MAX_SCURVE_POINTS
@@ -298,7 +299,8 @@ _ROLE_FAMILY = {"dz": ("dz", "dz_um", "dz_nm", "dz_mm", "dz_m"), "e_f": ("e_f", 
 
 
 def column_roles(columns: Mapping[str, str] | None) -> dict[str, str]:
-    """Checked ``columns`` of :func:`read_scurve_csv`: role (lower case) → the header's name for it.
+    """Checked ``columns`` of :func:`read_scurve_csv` (:func:`greybox.columns.check_roles` over
+    :data:`COLUMN_ROLES`): role in lower case → the header's name for it.
 
     Parameters
     ----------
@@ -308,23 +310,8 @@ def column_roles(columns: Mapping[str, str] | None) -> dict[str, str]:
     Returns
     -------
     dict
-
-    Raises
-    ------
-    InputError
-        For an unknown role, an empty name, or one column given two roles.
     """
-    out: dict[str, str] = {}
-    for role, name in (columns or {}).items():
-        key = str(role).strip().lower()
-        if key not in {r.lower() for r in COLUMN_ROLES}:
-            raise InputError(f"columns: unknown role {role!r}: expected one of {', '.join(COLUMN_ROLES)}")
-        if not isinstance(name, str) or not name.strip():
-            raise InputError(f"columns: {role}: give the column's name as written in the header")
-        if name.strip().lower() in {v.lower() for v in out.values()}:
-            raise InputError(f"columns: {name!r} is given two roles")
-        out[key] = name.strip()
-    return out
+    return check_roles(columns, COLUMN_ROLES)
 
 
 def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str | None = None,
@@ -366,23 +353,9 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str |
     roles = column_roles(columns)
 
     def select(header) -> list[str]:
-        names = [c.lower() for c in header]
+        names = rename(header, roles, path, families=_ROLE_FAMILY, label={r.lower(): r for r in COLUMN_ROLES})
         units = list(getattr(header, "units", [None] * len(header)))
         found = header.describe() if hasattr(header, "describe") else "header " + ", ".join(map(repr, header))
-        raw = list(getattr(header, "raw", header))
-        mapped = {}
-        for role, wanted in roles.items():
-            hits = [i for i, c in enumerate(raw) if wanted.lower() in (c.strip().lower(), names[i])]
-            if len(hits) != 1:
-                label = next(r for r in COLUMN_ROLES if r.lower() == role)
-                what = "is not in the header" if not hits else "names several columns"
-                raise InputError(f"{path}: the column given for {label}, {wanted!r}, {what}; {found}")
-            mapped[hits[0]] = role
-        for i, name in enumerate(names):
-            if i in mapped:
-                names[i] = mapped[i]
-            elif any(name.replace("µ", "u").replace("μ", "u") in _ROLE_FAMILY.get(role, (role,)) for role in roles):
-                names[i] = ""  # a column the default names would read for a role given explicitly: ignored
         index = {}
         for i, name in enumerate(names):
             if not name:

@@ -195,3 +195,30 @@ def test_the_documented_command_on_the_shipped_record(tmp_path, algorithm, code,
                DATA / "seed_controller.toml", "--algorithm", algorithm, cwd=tmp_path)
     assert proc.returncode == code, proc.stderr
     assert fragment in proc.stdout.splitlines()[0]
+
+
+def test_columns_read_a_loggers_header_single_batch_and_oe(record):
+    """The same record with a logger's names: --columns gives the estimate of the standard file, in single and batch
+    mode and for --algorithm oe; without it the one-line error names the option; a bad role is exit 2."""
+    lines = (record / "clid.csv").read_text().splitlines()
+    (record / "logs").mkdir()
+    for name in ("a.csv", "b.csv"):
+        (record / "logs" / name).write_text("\n".join(["time [s],setpoint,position [um]", *lines[1:]]) + "\n")
+    roles = ["--columns", "t=time", "r=setpoint", "y=position"]
+    for algorithm in ("rls2", "oe"):
+        std = run("identify", DATA / "seed_plant.toml", "clid.csv", "--controller", "ctrl.toml", "--algorithm", algorithm,
+                  "--json", f"std_{algorithm}.json", cwd=record)
+        own = run("identify", DATA / "seed_plant.toml", "logs/a.csv", "--controller", "ctrl.toml", "--algorithm",
+                  algorithm, *roles, "--json", f"own_{algorithm}.json", cwd=record)
+        assert std.returncode == own.returncode == 0, own.stderr
+        a, b = (json.loads((record / f"{k}_{algorithm}.json").read_text())["theta"] for k in ("own", "std"))
+        assert a == pytest.approx(b, rel=1e-12)
+    batch = run("identify", DATA / "seed_plant.toml", "logs", "--controller", "ctrl.toml", *roles, "--out-dir", "out",
+                cwd=record)
+    assert batch.returncode == 0, batch.stderr
+    theta = json.loads((record / "out" / "a.json").read_text())["theta"]
+    assert theta == pytest.approx(json.loads((record / "std_rls2.json").read_text())["theta"], rel=1e-12)
+    assert_one_line_error(run("identify", DATA / "seed_plant.toml", "logs/a.csv", "--controller", "ctrl.toml",
+                              cwd=record), 2, "missing column 'r'", "(--columns ROLE=NAME)", "'setpoint'")
+    assert_one_line_error(run("identify", DATA / "seed_plant.toml", "logs/a.csv", "--controller", "ctrl.toml",
+                              "--columns", "x=setpoint", cwd=record), 2, "--columns: unknown role 'x'")

@@ -186,3 +186,31 @@ def test_records_repr_is_one_line(tmp_path):
     (tmp_path / "ol.csv").write_text("\n".join(rows) + "\n")
     text = repr(read_open_loop_record(tmp_path / "ol.csv", 2, 1))
     assert text == "<OpenLoopData: 50 samples of ol.csv (2 u, 1 y)>" and len(text) <= REPR_MAX
+
+
+def test_records_with_other_names_read_through_columns(tmp_path):
+    """A logger's export (time [s], setpoint, position [um], an unrelated column named r): with the roles given it
+    reads as the standard file; the errors name the column and the header."""
+    from greybox.fitting.io import read_open_loop_record
+
+    ref = read_closed_loop_csv(DATA / "seed_record.csv")
+    N = ref.y.size
+    rows = ["time [s],setpoint,position [um],r", *(f"{k * 1.0},{float(a)!r},{float(b)!r},9" for k, (a, b) in
+                                                    enumerate(zip(ref.r, ref.y)))]
+    (tmp_path / "log.csv").write_text("\n".join(rows) + "\n")
+    data = read_closed_loop_csv(tmp_path / "log.csv", columns={"t": "time", "r": "setpoint", "Y": "position [um]"},
+                                Ts=1.0)
+    np.testing.assert_array_equal(data.r, ref.r)
+    np.testing.assert_array_equal(data.y, ref.y)
+    assert data.u is None and data.y.size == N
+    ol = read_open_loop_record(tmp_path / "log.csv", 1, 1, columns={"u": "setpoint", "y": "position"})
+    np.testing.assert_array_equal(ol.u[0], ref.r)
+    with pytest.raises(InputError, match=r"the column given for y, 'pos', is not in the header; the header .*"
+                                         r"'position \[um\]'"):
+        read_closed_loop_csv(tmp_path / "log.csv", columns={"r": "setpoint", "y": "pos"})
+    with pytest.raises(InputError, match="unknown role 'q': expected one of r, y, u, k, t, r1, r2, …"):
+        read_closed_loop_csv(tmp_path / "log.csv", columns={"q": "setpoint"})
+    with pytest.raises(InputError, match="missing column 'y': .*say which column is which"):
+        read_closed_loop_csv(tmp_path / "log.csv", columns={"r": "setpoint"})
+    with pytest.raises(InputError, match="a .dat file has no header"):
+        read_open_loop_record(tmp_path / "x.dat", 1, 1, columns={"u": "a"})

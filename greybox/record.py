@@ -322,7 +322,8 @@ class Record(Result):
         return cls(signals, Ts=Ts, units={**found_units, **(units or {})}, source=source)
 
     @classmethod
-    def from_csv(cls, path: str | Path, *, Ts: float | None = None, columns: Sequence[str] | None = None,
+    def from_csv(cls, path: str | Path, *, Ts: float | None = None,
+                 columns: Sequence[str] | Mapping[str, str] | None = None,
                  units: Mapping[str, str] | None = None) -> Record:
         """A record from a CSV file with a header row (read by :func:`greybox.inputs.read_numeric_csv`, which names
         the line and column of a bad cell). Units may sit in the header (``y [um]``); Ts from the argument or a column
@@ -334,8 +335,10 @@ class Record(Result):
             The CSV file.
         Ts : float, optional
             Sampling period in seconds (overrides the time column).
-        columns : sequence of str, optional
-            The signals to read, by name without the unit (every column by default).
+        columns : sequence of str, or mapping, optional
+            The signals to read, by name without the unit (every column by default); a mapping reads and renames
+            them, signal → the column's name in the file (``{"r": "setpoint", "y": "position"}``: a logger's header
+            read as the record an identification takes).
         units : mapping of str to str, optional
             Units by signal name (override those of the header).
 
@@ -362,7 +365,8 @@ class Record(Result):
             names = [n for n, _ in split]
             lower = [n.lower() for n in names]
             check_unique_columns(names, path)
-            wanted = list(columns) if columns is not None else [n for n in names if n.lower() not in INDEX_COLUMNS]
+            wanted = (list(columns.values()) if isinstance(columns, Mapping) else list(columns)) if columns is not None \
+                else [n for n in names if n.lower() not in INDEX_COLUMNS]
             chosen = []
             for want in wanted:
                 if want.lower() not in lower:
@@ -380,11 +384,13 @@ class Record(Result):
             check_sample_index(table[:, -1], f"{path}: column {parsed['split'][parsed['index']][0]}")
             table = table[:, :-1]
         signals, found_units, time = {}, {}, None
+        renamed = list(columns) if isinstance(columns, Mapping) else None
         for j, i in enumerate(parsed["chosen"]):
             name, unit = parsed["split"][i]
-            if i == parsed["time"]:
+            if i == parsed["time"] and (renamed is None or j >= len(renamed)):
                 time = table[:, j]
                 continue
+            name = renamed[j] if renamed is not None else name
             signals[name] = table[:, j]
             if unit:
                 found_units[name] = unit

@@ -129,3 +129,18 @@ def test_plot_returns_a_figure_with_a_panel_per_signal():
     rec = Record(signals(20), Ts=0.1, units={"y": "V"})
     fig = rec.plot()
     assert len(fig.axes) == 3 and fig.axes[1].get_ylabel() == "y [V]" and fig.axes[-1].get_xlabel() == "t [s]"
+
+
+def test_from_csv_with_a_mapping_reads_and_renames(tmp_path):
+    """columns={signal: column}: a logger's names become the record's, units and Ts from the header kept, and an
+    unrelated column that happens to be called r is not read."""
+    t = np.arange(40) * 1e-3
+    r, y = np.sin(t * 300), np.cos(t * 300)
+    rows = ["time [s],setpoint,position [um],r", *(f"{a:.17g},{b:.17g},{c:.17g},9" for a, b, c in zip(t, r, y))]
+    (tmp_path / "log.csv").write_text("\n".join(rows) + "\n")
+    rec = Record.from_csv(tmp_path / "log.csv", columns={"r": "setpoint", "y": "position"})
+    assert rec.names == ("r", "y") and rec.Ts == pytest.approx(1e-3) and rec.units["y"] == "um"
+    np.testing.assert_array_equal(rec["r"], r)
+    np.testing.assert_array_equal(rec["y"], y)
+    with pytest.raises(InputError, match="no column 'pos'"):
+        Record.from_csv(tmp_path / "log.csv", columns={"y": "pos"})

@@ -20,8 +20,8 @@ from greybox.statespace import ParametricStateSpace
 from .forms import loop_excitation
 from .oe_simulator import LoopSimulator
 
-__all__ = ["OEResult", "OEReport", "fit_percent", "validate_simulation", "json_validation", "compare_figure",
-           "split_record"]
+__all__ = ["OEResult", "OEReport", "fit_percent", "validate_simulation", "simulation_summary", "json_validation",
+           "compare_figure", "split_record"]
 
 
 def fit_percent(y: ArrayLike, y_hat: ArrayLike) -> list[float]:
@@ -161,7 +161,28 @@ def validate_simulation(model: ParametricStateSpace, theta: ArrayLike, w: ArrayL
     sim = LoopSimulator(model, controller, loop_excitation(excitation, controller is not None), y.shape[1])
     theta = np.asarray(theta, float)
     x0 = sim.initial_state(theta, w, y) if estimate_x0 else None
-    y_hat = sim.simulate_numeric(theta, w, x0)
+    return simulation_summary(y, sim.simulate_numeric(theta, w, x0), source, x0)
+
+
+def simulation_summary(y: ArrayLike, y_hat: ArrayLike, source: str, x0: ArrayLike | None = None) -> dict:
+    """The validation dict of a simulation ŷ against y (any model, linear or not): NRMSE fit and rms per output, the
+    residual autocorrelation (lags 1…20) with its 2.17/√N bound, and y, ŷ for the plot.
+
+    Parameters
+    ----------
+    y, y_hat : array_like
+        Measured and simulated outputs, p × N.
+    source : str
+        Where the data came from.
+    x0 : array_like, optional
+        The initial state used (reported).
+
+    Returns
+    -------
+    dict
+        As :func:`validate_simulation`.
+    """
+    y, y_hat = np.atleast_2d(np.asarray(y, float)), np.atleast_2d(np.asarray(y_hat, float))
     e = y - y_hat
     lags = min(20, y.shape[1] - 1)
     acf = []
@@ -170,7 +191,7 @@ def validate_simulation(model: ParametricStateSpace, theta: ArrayLike, w: ArrayL
         denom = float(c @ c) or 1.0
         acf.append([float(c[i:] @ c[:-i] / denom) for i in range(1, lags + 1)])
     return {"data": source, "samples": int(y.shape[1]), "fit_percent": fit_percent(y, y_hat),
-            "rms": np.sqrt(np.mean(e**2, axis=1)).tolist(), "x0": None if x0 is None else x0.tolist(),
+            "rms": np.sqrt(np.mean(e**2, axis=1)).tolist(), "x0": None if x0 is None else np.asarray(x0).tolist(),
             "residual_autocorrelation": {"lags": list(range(1, lags + 1)), "values": acf,
                                          "bound": 2.17 / math.sqrt(y.shape[1])},
             "y": y, "y_hat": y_hat}

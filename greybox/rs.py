@@ -29,17 +29,22 @@ from .validate import check_keys, is_real, real, real_list
 if TYPE_CHECKING:  # pragma: no cover
     import control
 
-__all__ = ["RSController", "CONTROLLER_KEYS", "delayed", "closed_loop_polynomial", "loop_is_stable", "frequency_grid",
-           "load_controller", "read_controller"]
+__all__ = ["RSController", "CONTROLLER_KEYS", "RUNNING_KEYS", "delayed", "closed_loop_polynomial", "loop_is_stable",
+           "frequency_grid", "load_controller", "read_controller"]
 
 
 #: The keys of a TOML controller file's ``[controller]`` table (:func:`load_controller`; another key is refused).
 CONTROLLER_KEYS = ("name", "R", "S", "Ts", "description")
+#: The keys that say how a controller runs (S u = T r − R y with its own T, a saturation ±u_max, a one-sample
+#: computation delay): :func:`load_controller` reads them only with ``running=True`` (the nonlinear output-error fit,
+#: :mod:`greybox.fitting.nonlinear_fit`); every other tool runs S u = R (r − y) and refuses them.
+RUNNING_KEYS = ("T", "u_max", "delay")
 
 
 @dataclass(frozen=True)
 class RSController:
-    """S(q⁻¹) u = R(q⁻¹) e, polynomials in q⁻¹ with the q⁰ term first, sampled at Ts seconds.
+    """S(q⁻¹) u = R(q⁻¹) e, polynomials in q⁻¹ with the q⁰ term first, sampled at Ts seconds; with T given,
+    S u = T r − R y (a two-degree-of-freedom controller: the reference filtered by its own T).
 
     Parameters
     ----------
@@ -51,11 +56,13 @@ class RSController:
         Sampling period in seconds.
     description : str
         How the controller was made.
+    T : array_like, optional
+        The reference's polynomial (None: T = R, S u = R (r − y)). Only the nonlinear output-error fit reads it.
 
     Raises
     ------
     InputError
-        When R or S is empty or not finite, or s0 = 0.
+        When R, S or T is empty or not finite, or s0 = 0.
     """
 
     name: str
@@ -63,9 +70,10 @@ class RSController:
     S: np.ndarray
     Ts: float
     description: str = ""
+    T: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        for key in ("R", "S"):
+        for key in ("R", "S") + (("T",) if self.T is not None else ()):
             v = np.asarray(getattr(self, key), dtype=float).ravel()
             if v.size == 0 or not np.all(np.isfinite(v)):
                 raise InputError(f"controller {self.name}: {key} must be a non-empty list of finite numbers")
@@ -82,9 +90,12 @@ class RSController:
         return max(self.R.size, self.S.size) - 1
 
     def to_dict(self) -> dict:
-        """JSON-ready fields: name, order, R, S, Ts, description."""
-        return {"name": self.name, "order": self.order, "R": self.R.tolist(), "S": self.S.tolist(), "Ts": self.Ts,
-                "description": self.description}
+        """JSON-ready fields: name, order, R, S, Ts, description (and T when it is given)."""
+        out = {"name": self.name, "order": self.order, "R": self.R.tolist(), "S": self.S.tolist(), "Ts": self.Ts,
+               "description": self.description}
+        if self.T is not None:
+            out["T"] = self.T.tolist()
+        return out
 
     def to_toml(self) -> str:
         """The controller file :func:`load_controller` reads: ``[controller]`` with name, R, S, Ts (every coefficient
@@ -225,7 +236,8 @@ def frequency_grid(n: int = 4096, *, lowest: float = 1e-4, spacing: str = "both"
     return np.unique(np.concatenate(parts))
 
 
-def load_controller(path: str | Path, *, Ts: float | None = None, name: str | None = None) -> RSController:
+def load_controller(path: str | Path, *, Ts: float | None = None, name: str | None = None,
+                    running: bool = False) -> RSController:
     """Read an RS controller file: TOML ``[controller] R = [...], S = [...]`` (optional ``Ts``) or the JSON of
     ``greybox design`` (R, S and Ts).
 
@@ -238,6 +250,9 @@ def load_controller(path: str | Path, *, Ts: float | None = None, name: str | No
         used (1.0 s when it states none).
     name : str, optional
         The controller's name; the file's stem by default.
+    running : bool
+        Accept :data:`RUNNING_KEYS` (T is read into :attr:`RSController.T`; u_max and delay are the caller's to
+        read): the nonlinear fit's controller as it runs. Without it a file that holds them is refused, naming the key.
 
     Returns
     -------
@@ -257,7 +272,12 @@ def load_controller(path: str | Path, *, Ts: float | None = None, name: str | No
         doc = doc["controller"]
         if not isinstance(doc, dict):
             raise InputError(f"{path}: [controller] must be a table with R and S")
-        check_keys(doc, CONTROLLER_KEYS, f"{path}: [controller]")
+        extra = [key for key in RUNNING_KEYS if key in doc]
+        if extra and not running:
+            raise InputError(f"{path}: [controller] {extra[0]}: only the nonlinear output-error fit (greybox identify "
+                             "NONLINEAR.toml DATA --algorithm oe) runs a controller with T, u_max or delay; this tool "
+                             "runs S u = R (r − y)")
+        check_keys(doc, CONTROLLER_KEYS + (RUNNING_KEYS if running else ()), f"{path}: [controller]")
     if not isinstance(doc, dict):
         raise InputError(f"{path}: expected a JSON object with R and S")
     R, S = (np.array(_coefficients(doc, key, path)) for key in ("R", "S"))
@@ -267,7 +287,8 @@ def load_controller(path: str | Path, *, Ts: float | None = None, name: str | No
     if Ts is not None and file_Ts is not None and abs(file_Ts - Ts) > 1e-9 * Ts:
         raise InputError(f"{path}: Ts = {file_Ts:g} s, but the loop samples at {Ts:g} s (fs = {1 / Ts:g} Hz)")
     period = Ts if Ts is not None else (file_Ts if file_Ts is not None else 1.0)
-    return RSController(path.stem if name is None else name, R, S, period, f"from {path}")
+    T = np.array(_coefficients(doc, "T", path)) if running and "T" in doc else None
+    return RSController(path.stem if name is None else name, R, S, period, f"from {path}", T)
 
 
 def read_controller(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

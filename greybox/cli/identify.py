@@ -23,6 +23,8 @@ from .common import (
     warn,
 )
 from .identify_analyses import add_arguments, wanted
+from .identify_nonlinear import add_arguments as add_shooting
+from .identify_nonlinear import route
 
 __all__ = ["register"]
 
@@ -84,6 +86,7 @@ def register(sub) -> None:
     split.add_argument("--validation", metavar="DATA2", help="validation record (same columns): fit %% by simulation")
     split.add_argument("--validate", type=float, metavar="FRACTION", help="hold out the last FRACTION (in (0, 1)) of "
                        "the record for validation, or the last FRACTION samples when it is a whole number ≥ 1")
+    add_shooting(oe)
     add_arguments(p)
     add_outputs(p, json_help="write θ̂, Γ(θ̂), the validation, the status (and the --compare/--resid results) as JSON",
                 plot_help="parameter and ε° evolution (and the --compare/--resid panels)")
@@ -105,6 +108,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.controller.lower() == "none" and args.excitation == "reference":
         raise InputError("--controller none (open loop) needs the excitation at the input (--excitation input)")
     args.excitation = args.excitation or ("input" if args.controller.lower() == "none" else "reference")
+    if (code := route(args)) is not None:  # a nonlinear model file
+        return code
     if is_batch(args.data):
         return _run_batch(args)
     if args.out_dir:

@@ -1,0 +1,116 @@
+"""``greybox identify NONLINEAR.toml DATA --algorithm oe``: the offline output-error fit of a nonlinear model file
+(``[dynamics]``), open loop (``--controller none``) or in closed loop with a known controller as it runs (R, S, T,
+u_max, delay or A, B, C, D), by ``--shooting single`` or ``multiple`` (``--segments K``)."""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import DelayedProgress, guard, say, warn
+
+__all__ = ["add_arguments", "route"]
+
+
+def add_arguments(group) -> None:
+    """The shooting options of the output-error group."""
+    group.add_argument("--shooting", choices=("single", "multiple"), default="single",
+                       help="the output-error NLP of a nonlinear model file: single shooting over the record, or "
+                       "multiple shooting over --segments segments (default single)")
+    group.add_argument("--segments", type=int, default=None, metavar="K", help="segments of --shooting multiple "
+                       "(default one per 500 samples, at least 2)")
+
+
+def route(args: argparse.Namespace) -> int | None:
+    """Run the nonlinear fit when the model file is nonlinear (its exit code); None for a linear model file, after
+    refusing the options only the nonlinear fit has."""
+    from greybox.errors import InputError
+    from greybox.inputs import read_toml
+    from greybox.nonlinear import is_nonlinear_file
+
+    if not is_nonlinear_file(read_toml(args.model, what="model file")):
+        if args.shooting != "single" or args.segments is not None:
+            raise InputError("--shooting multiple and --segments are for nonlinear model files (the linear fit "
+                             "shoots once over the record)")
+        return None
+    return _run(args)
+
+
+def _refuse(args: argparse.Namespace) -> None:
+    from greybox.errors import InputError
+    from greybox.fitting.nonlinear_fit import RECURSIVE_REFUSAL
+
+    from .identify_analyses import wanted
+
+    if args.algorithm != "oe":
+        raise InputError(f"{args.model}: a nonlinear model (it has [dynamics]): {RECURSIVE_REFUSAL}")
+    if len(args.data) > 1:
+        raise InputError(f"{args.model}: a nonlinear model is fitted one record at a time")
+    if args.shooting == "single" and args.segments is not None:
+        raise InputError("--segments is for --shooting multiple")
+    for flag, given in (("--starts", args.starts != 1), ("--remove-means", args.remove_means),
+                        ("--compare/--resid/--baseline/--horizon", wanted(args)), ("--out-dir", bool(args.out_dir)),
+                        ("--passes", args.passes != 1)):
+        if given:
+            raise InputError(f"{flag} is not available for a nonlinear model (one start from the file's values or "
+                             "--theta0; the loop's means are part of the model)")
+
+
+def _record(path, model, controller, min_samples: int):
+    import numpy as np
+
+    from greybox.fitting.io import read_closed_loop_csv, read_open_loop_record
+
+    if controller is None:
+        data = read_open_loop_record(path, len(model.inputs), int(model.g.shape[0]), min_samples=min_samples)
+        return data.u, data.y
+    data = read_closed_loop_csv(path, min_samples=min_samples, Ts=model.Ts)
+    return np.atleast_2d(data.r), np.atleast_2d(data.y)
+
+
+def _run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from greybox.fitting.nonlinear_fit import fit_nonlinear, validate_nonlinear
+    from greybox.fitting.nonlinear_loop import read_known_controller
+    from greybox.fitting.oe_report import OEReport, split_record
+    from greybox.nonlinear import load_nonlinear
+    from greybox.outputs import commit_together, save_figure, write_json
+
+    from .identify import _outcome, _theta0
+
+    _refuse(args)
+    args.data = args.data[0]
+    closed = args.controller.lower() != "none"
+    inputs = [args.model, args.data] + ([args.controller] if closed else [])
+    guard(inputs + ([args.validation] if args.validation else []), {"--json": args.json, "--plot": args.plot},
+          ["--plot"])
+    model = load_nonlinear(args.model)
+    start = _theta0(args, model)
+    if start is not None:
+        model = dataclasses.replace(model, parameters=model.parameters.with_theta(start))
+    controller = read_known_controller(args.controller, model) if closed else None
+    w, y = _record(args.data, model, controller, 10)
+    other = _record(args.validation, model, controller, 10) if args.validation else None
+    w, y, wv, yv = split_record(w, y, fraction=args.validate, validation=other)
+    result = fit_nonlinear(model, w, y, controller=controller, excitation=args.excitation, shooting=args.shooting,
+                           segments=args.segments, estimate_x0=args.estimate_x0, weights=args.weights,
+                           max_iter=args.max_iter, progress=DelayedProgress("fitting (IPOPT iterations)"))
+    if wv is not None:
+        source = args.validation or f"{args.data} (last {args.validate:g})"
+        x0 = None  # the validation record starts from the model file's x0 (its own x0 is not estimated)
+    else:
+        source, wv, yv, x0 = f"{args.data} (training)", w, y, result.x0
+    validation = validate_nonlinear(model, result.theta, wv, yv, controller=controller, excitation=args.excitation,
+                                    x0=x0, source=source)
+    how = "single shooting" if args.shooting == "single" else f"multiple shooting ({args.segments or 'default'} segments)"
+    loop = "open loop" if controller is None else f"closed loop with the {controller.describe()}"
+    report = OEReport(model=str(args.model), data=str(args.data), names=model.parameters.free_names, result=result,
+                      loop=f"{loop}, {how}", validation=validation)
+    say(report.text())
+    warn(result.warnings)
+    with commit_together():  # both outputs or neither
+        if args.json:
+            write_json(args.json, report.to_dict())
+        if args.plot:
+            save_figure(report.plot(), args.plot)
+    return _outcome(args.data, report.status)

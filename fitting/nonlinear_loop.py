@@ -130,6 +130,13 @@ def read_known_controller(path: str | Path, model: NonlinearModel) -> KnownContr
     return KnownController("rs", R=rs.R, S=rs.S, T=rs.T, u_max=u_max, delay=delay, source=str(path))
 
 
+def _shift(history, newest):
+    """[newest; history without its oldest] (an SX slice that leaves nothing is 1 × 0, which vertcat counts as a row)."""
+    if history.numel() == 0:
+        return ca.SX(0, 1)
+    return newest if history.numel() == 1 else ca.vertcat(newest, history[: history.numel() - 1])
+
+
 def _clip(u, u_max):
     return u if u_max is None else ca.fmin(ca.fmax(u, -ca.DM(u_max)), ca.DM(u_max))
 
@@ -201,14 +208,13 @@ def loop_step(model: NonlinearModel, controller: KnownController | None, excitat
         u_c = (T[0] * w[0] + sum(T[i] * rh[i - 1] for i in range(1, T.size)) - R[0] * y[0]
                - sum(R[i] * yh[i - 1] for i in range(1, R.size)) - sum(S[i] * uh[i - 1] for i in range(1, S.size))) / S[0]
         u = _clip(u_c, controller.u_max)
-        shift = lambda h, v: ca.vertcat(v, h[:-1]) if h.numel() else h  # noqa: E731
-        memory_next = ca.vertcat(shift(yh, y[0]), shift(uh, u), shift(rh, w[0]))
+        memory_next = ca.vertcat(_shift(yh, y[0]), _shift(uh, u), _shift(rh, w[0]))
     else:
         e = (w - y) if excitation == "reference" else -y
         xc = memory
         u_c = (ca.mtimes(ca.DM(Cc), xc) if xc.numel() else ca.SX.zeros(m)) + ca.mtimes(ca.DM(Dc), e)
         u = _clip(u_c + (w if excitation == "input" else 0), controller.u_max)
-        memory_next = ca.mtimes(ca.DM(Ac), xc) + ca.mtimes(ca.DM(Bc), e) if xc.numel() else xc
+        memory_next = ca.mtimes(ca.DM(Ac), xc) + ca.mtimes(ca.DM(Bc), e) if xc.numel() else ca.SX(0, 1)
     if controller.delay:
         s_next = ca.vertcat(x_next, memory_next, u)
     else:

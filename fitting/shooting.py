@@ -23,6 +23,7 @@ sampled matrices A(θ), B(θ), C(θ), D(θ) substituted (the step of a ``Paramet
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Callable
@@ -119,6 +120,14 @@ def parameter_statistics(E: np.ndarray, J: np.ndarray, n_theta: int, *, cond_lim
     return std, corr, True
 
 
+def _named(name: str, inputs: list, outputs: list) -> ca.Function:
+    """A Function whose name carries a hash of its graph: compiled libraries of different steps never share a
+    symbol name (the loader would resolve a later one's symbols to the first one loaded)."""
+    draft = ca.Function(name, inputs, outputs)
+    digest = hashlib.sha256(draft.serialize().encode()).hexdigest()[:12]
+    return ca.Function(f"{name}_{digest}", inputs, outputs)
+
+
 def _symbols(step: ca.Function):
     kind = ca.SX if step.is_a("SXFunction") else ca.MX
     return kind, (kind.sym("x", step.size1_in(0)), kind.sym("w", step.size1_in(1)), kind.sym("theta", step.size1_in(2)))
@@ -128,7 +137,7 @@ def value_step(step: ca.Function) -> ca.Function:
     """(a, w) ↦ (a_next, [y; x_next]) with a = [x; θ]: the step as a recursion of two column vectors (θ carried)."""
     _, (x, w, theta) = _symbols(step)
     x_next, y = step(x, w, theta)
-    return ca.Function("shoot_value", [ca.vertcat(x, theta), w], [ca.vertcat(x_next, theta), ca.vertcat(y, x_next)])
+    return _named("shoot_value", [ca.vertcat(x, theta), w], [ca.vertcat(x_next, theta), ca.vertcat(y, x_next)])
 
 
 def sensitivity_step(step: ca.Function, seeds: int) -> ca.Function:
@@ -141,8 +150,8 @@ def sensitivity_step(step: ca.Function, seeds: int) -> ca.Function:
     zeros = kind(nx, seeds)
     S_next = ca.mtimes(ca.jacobian(x_next, x), S) + ca.horzcat(ca.jacobian(x_next, theta), zeros)
     dy = ca.mtimes(ca.jacobian(y, x), S) + ca.horzcat(ca.jacobian(y, theta), kind(ny, seeds))
-    return ca.Function("shoot_sensitivity", [ca.vertcat(x, ca.vec(S), theta), w],
-                       [ca.vertcat(x_next, ca.vec(S_next), theta), ca.vertcat(y, ca.vec(dy))])
+    return _named("shoot_sensitivity", [ca.vertcat(x, ca.vec(S), theta), w],
+                  [ca.vertcat(x_next, ca.vec(S_next), theta), ca.vertcat(y, ca.vec(dy))])
 
 
 class _Recursion:

@@ -108,7 +108,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.controller.lower() == "none" and args.excitation == "reference":
         raise InputError("--controller none (open loop) needs the excitation at the input (--excitation input)")
     args.excitation = args.excitation or ("input" if args.controller.lower() == "none" else "reference")
-    if (code := route(args)) is not None:  # a nonlinear model file
+    if (code := route(args, _theta0, _outcome)) is not None:  # a nonlinear model file
         return code
     if is_batch(args.data):
         return _run_batch(args)

@@ -20,9 +20,10 @@ def add_arguments(group) -> None:
                        "(default one per 500 samples, at least 2)")
 
 
-def route(args: argparse.Namespace) -> int | None:
+def route(args: argparse.Namespace, theta0, outcome) -> int | None:
     """Run the nonlinear fit when the model file is nonlinear (its exit code); None for a linear model file, after
-    refusing the options only the nonlinear fit has."""
+    refusing the options only the nonlinear fit has. ``theta0(args, model)`` reads --theta0 and ``outcome(data,
+    status)`` turns the status into the exit code, as for the linear fits."""
     from greybox.errors import InputError
     from greybox.inputs import read_toml
     from greybox.nonlinear import is_nonlinear_file
@@ -32,7 +33,7 @@ def route(args: argparse.Namespace) -> int | None:
             raise InputError("--shooting multiple and --segments are for nonlinear model files (the linear fit "
                              "shoots once over the record)")
         return None
-    return _run(args)
+    return _run(args, theta0, outcome)
 
 
 def _refuse(args: argparse.Namespace) -> None:
@@ -67,7 +68,7 @@ def _record(path, model, controller, min_samples: int):
     return np.atleast_2d(data.r), np.atleast_2d(data.y)
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace, theta0, outcome) -> int:
     import dataclasses
 
     from greybox.fitting.nonlinear_fit import fit_nonlinear, validate_nonlinear
@@ -76,8 +77,6 @@ def _run(args: argparse.Namespace) -> int:
     from greybox.nonlinear import load_nonlinear
     from greybox.outputs import commit_together, save_figure, write_json
 
-    from .identify import _outcome, _theta0
-
     _refuse(args)
     args.data = args.data[0]
     closed = args.controller.lower() != "none"
@@ -85,7 +84,7 @@ def _run(args: argparse.Namespace) -> int:
     guard(inputs + ([args.validation] if args.validation else []), {"--json": args.json, "--plot": args.plot},
           ["--plot"])
     model = load_nonlinear(args.model)
-    start = _theta0(args, model)
+    start = theta0(args, model)
     if start is not None:
         model = dataclasses.replace(model, parameters=model.parameters.with_theta(start))
     controller = read_known_controller(args.controller, model) if closed else None
@@ -113,4 +112,4 @@ def _run(args: argparse.Namespace) -> int:
             write_json(args.json, report.to_dict())
         if args.plot:
             save_figure(report.plot(), args.plot)
-    return _outcome(args.data, report.status)
+    return outcome(args.data, report.status)

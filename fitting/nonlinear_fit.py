@@ -23,7 +23,7 @@ from greybox.nonlinear import NonlinearModel
 
 from .forms import loop_excitation
 from .nonlinear_loop import KnownController, loop_step
-from .oe_report import OEResult, fit_percent, simulation_summary
+from .oe_report import OEResult, bound_warnings, fit_percent, simulation_summary
 from .shooting import ShootingFit, parameter_statistics
 
 __all__ = ["fit_nonlinear", "simulate_nonlinear", "validate_nonlinear", "WEIGHTS", "RECURSIVE_REFUSAL"]
@@ -117,12 +117,7 @@ def fit_nonlinear(model: NonlinearModel, w: ArrayLike, y: ArrayLike, *, controll
     std, corr, determined = parameter_statistics(E, J, d0)
     theta = solution.theta
     warnings = []
-    lower, upper = model.parameters.bounds()
-    on_bound = [name for name, v, lo, hi in zip(model.parameters.free_names, theta, lower, upper)
-                if (np.isfinite(lo) and abs(v - lo) <= 1e-7 * max(1, abs(lo)))
-                or (np.isfinite(hi) and abs(v - hi) <= 1e-7 * max(1, abs(hi)))]
-    if on_bound:
-        warnings.append("θ̂ is on a bound of the model file: " + ", ".join(on_bound))
+    warnings += bound_warnings(model.parameters, theta)
     if solution.defect > 1e-6:
         warnings.append(f"multiple shooting ended with a continuity defect of {solution.defect:.2g} (relative)")
     y_hat, _ = problem.simulate(theta, solution.x0)

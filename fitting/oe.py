@@ -36,7 +36,16 @@ from greybox.statespace import ParametricStateSpace
 from greybox.validate import whole
 
 from .forms import loop_excitation
-from .oe_report import OEReport, OEResult, compare_figure, fit_percent, json_validation, split_record, validate_simulation
+from .oe_report import (
+    OEReport,
+    OEResult,
+    bound_warnings,
+    compare_figure,
+    fit_percent,
+    json_validation,
+    split_record,
+    validate_simulation,
+)
 from .oe_simulator import LoopSimulator
 
 __all__ = ["LoopSimulator", "OEResult", "OEReport", "OutputErrorFit", "fit_output_error", "fit_percent",
@@ -323,12 +332,7 @@ def _result(problem: OutputErrorFit, best: dict, runs: list, seconds: float) -> 
     else:
         std = np.sqrt(np.clip(np.diag(cov)[:d0], 0, None))
         corr = cov[:d0, :d0] / np.outer(std, std) if np.all(std > 0) else np.full((d0, d0), np.nan)
-    lower, upper = model.parameters.bounds()
-    on_bound = [name for name, v, lo, hi in zip(model.parameters.free_names, theta, lower, upper)
-                if (np.isfinite(lo) and abs(v - lo) <= 1e-7 * max(1, abs(lo)))
-                or (np.isfinite(hi) and abs(v - hi) <= 1e-7 * max(1, abs(hi)))]
-    if on_bound:
-        warnings.append("θ̂ is on a bound of the model file: " + ", ".join(on_bound))
+    warnings += bound_warnings(model.parameters, theta)
     y_hat = problem.sim.simulate_numeric(theta, problem.w, x0)
     failed = []
     if not best["success"]:

@@ -20,8 +20,8 @@ from greybox.statespace import ParametricStateSpace
 from .forms import loop_excitation
 from .oe_simulator import LoopSimulator
 
-__all__ = ["OEResult", "OEReport", "fit_percent", "validate_simulation", "simulation_summary", "json_validation",
-           "compare_figure", "split_record"]
+__all__ = ["OEResult", "OEReport", "fit_percent", "bound_warnings", "validate_simulation", "simulation_summary",
+           "json_validation", "compare_figure", "split_record"]
 
 
 def fit_percent(y: ArrayLike, y_hat: ArrayLike) -> list[float]:
@@ -42,6 +42,27 @@ def fit_percent(y: ArrayLike, y_hat: ArrayLike) -> list[float]:
         spread = np.linalg.norm(a - a.mean())
         out.append(float(100 * (1 - np.linalg.norm(a - b) / spread)) if spread > 0 else -math.inf)
     return out
+
+
+def bound_warnings(parameters, theta: ArrayLike) -> list[str]:
+    """The warning that θ̂ ended on a bound of the model file, naming those parameters (none when inside).
+
+    Parameters
+    ----------
+    parameters : ParameterSet
+        The free parameters' names and bounds.
+    theta : array_like
+        θ̂ (the free parameters).
+
+    Returns
+    -------
+    list of str
+    """
+    lower, upper = parameters.bounds()
+    on_bound = [name for name, v, lo, hi in zip(parameters.free_names, np.asarray(theta, float), lower, upper)
+                if (np.isfinite(lo) and abs(v - lo) <= 1e-7 * max(1, abs(lo)))
+                or (np.isfinite(hi) and abs(v - hi) <= 1e-7 * max(1, abs(hi)))]
+    return ["θ̂ is on a bound of the model file: " + ", ".join(on_bound)] if on_bound else []
 
 
 @dataclass(repr=False)

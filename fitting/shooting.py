@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike
 
 from greybox.compiled import ChunkRunners, compiled
 from greybox.errors import ComputationError, InputError
-from greybox.ipopt import IpoptSolver
+from greybox.ipopt import IpoptSolver, OracleCallback
 from greybox.limits import MAX_OE_SAMPLES, MAX_SOLVER_ITERATIONS, check_cap
 from greybox.validate import whole
 
@@ -237,15 +237,14 @@ class _ResidualJacobian(ca.Callback):
         return [ca.DM(self.fit._pattern[0][0], JE), ca.DM(self.fit._pattern[1][0], Jg)]
 
 
-class _GaussNewton(ca.Callback):
+class _GaussNewton(OracleCallback):
     """(z, p, λ_f, λ_g) ↦ triu(λ_f JᵀJ), the Gauss–Newton Hessian of the Lagrangian, by sparse products of the
     Jacobian's nonzeros (CasADi's own sparse MX product is two orders of magnitude slower on these shapes)."""
 
     def __init__(self, fit: ShootingFit):
-        ca.Callback.__init__(self)
-        self.fit = fit
         import scipy.sparse as sp
 
+        self.fit = fit
         pattern = fit._pattern[0][0]
         self._csc = lambda data: sp.csc_matrix((data, pattern.row(), pattern.colind()), shape=pattern.shape)
         ones = self._csc(np.ones(pattern.nnz()))
@@ -253,22 +252,7 @@ class _GaussNewton(ca.Callback):
         order = np.lexsort((H.row, H.col))
         self._rows, self._cols = H.row[order], H.col[order]
         self._sparsity = ca.Sparsity.triplet(fit.nz, fit.nz, self._rows.tolist(), self._cols.tolist())
-        self.construct("nlp_hess_l", {})
-
-    def get_n_in(self):
-        return 4
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ("x", "p", "lam_f", "lam_g")[i]
-
-    def get_name_out(self, i):
-        return "triu_hess_gamma_x_x"
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense((self.fit.nz, 0, 1, self.fit.ng)[i], 1)
+        super().__init__("hess_lag", (fit.nz, 0, 1, fit.ng), "nlp_hess_l")
 
     def get_sparsity_out(self, i):
         return self._sparsity
@@ -280,28 +264,12 @@ class _GaussNewton(ca.Callback):
         return [ca.DM(self._sparsity, values)]
 
 
-class _Derivative(ca.Callback):
+class _Derivative(OracleCallback):
     """(z, p) ↦ (f, ∇f) or (g, ∂g/∂z) from the native sensitivity runs (IPOPT's grad_f and jac_g)."""
 
     def __init__(self, fit: ShootingFit, which: str):
-        ca.Callback.__init__(self)
         self.fit, self.which = fit, which
-        self.construct(f"nlp_{which}", {})
-
-    def get_n_in(self):
-        return 2
-
-    def get_n_out(self):
-        return 2
-
-    def get_name_in(self, i):
-        return ("x", "p")[i]
-
-    def get_name_out(self, i):
-        return (("f", "grad_f_x") if self.which == "grad_f" else ("g", "jac_g_x"))[i]
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense((self.fit.nz, 0)[i], 1)
+        super().__init__(which, (fit.nz, 0))
 
     def get_sparsity_out(self, i):
         if self.which == "grad_f":

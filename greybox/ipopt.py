@@ -17,7 +17,8 @@ import casadi as ca
 
 from .interrupt import deferred_interrupt, stop_callback
 
-__all__ = ["QUIET", "SUCCESS", "IpoptOutcome", "IpoptSolver", "ipopt_options", "status_message", "succeeded"]
+__all__ = ["QUIET", "SUCCESS", "IpoptOutcome", "IpoptSolver", "OracleCallback", "ipopt_options", "status_message",
+           "succeeded"]
 
 QUIET = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes"}
 """The options every fit starts from: no IPOPT banner, no output, no timing table."""
@@ -236,3 +237,44 @@ class IpoptSolver:
         with self.interrupt:
             solution = self.solver(**arguments)
         return solution, IpoptOutcome.from_stats(self.solver.stats(), time.perf_counter() - t0, self.log)
+
+
+_ROLES = {"grad_f": (("x", "p"), ("f", "grad_f_x")), "jac_g": (("x", "p"), ("g", "jac_g_x")),
+          "hess_lag": (("x", "p", "lam_f", "lam_g"), ("triu_hess_gamma_x_x",))}
+
+
+class OracleCallback(ca.Callback):
+    """A CasADi Callback in the role of one of IPOPT's derivative functions (the nlpsol options ``grad_f``,
+    ``jac_g`` and ``hess_lag``): the role's input and output names and dense inputs of the given sizes. A subclass
+    sets its own attributes, calls this constructor, and defines ``get_sparsity_out`` and ``eval``.
+
+    Parameters
+    ----------
+    role : {"grad_f", "jac_g", "hess_lag"}
+        Inputs (x, p) or (x, p, lam_f, lam_g); outputs (f, grad_f_x), (g, jac_g_x) or (triu_hess_gamma_x_x,).
+    sizes : sequence of int
+        The sizes of the inputs, in order.
+    name : str, optional
+        The Function's name (``nlp_<role>`` by default).
+    """
+
+    def __init__(self, role: str, sizes, name: str | None = None):
+        ca.Callback.__init__(self)
+        self._names_in, self._names_out = _ROLES[role]
+        self._sizes = tuple(int(s) for s in sizes)
+        self.construct(name or f"nlp_{role}", {"enable_fd": False})
+
+    def get_n_in(self):
+        return len(self._names_in)
+
+    def get_n_out(self):
+        return len(self._names_out)
+
+    def get_name_in(self, i):
+        return self._names_in[i]
+
+    def get_name_out(self, i):
+        return self._names_out[i]
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self._sizes[i], 1)

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from greybox.ipopt import IpoptOutcome, IpoptSolver
+from greybox.ipopt import IpoptOutcome, IpoptSolver, OracleCallback
 from greybox.parameters import ParameterSet
 
 from ._scurve_residuals import _KnotResiduals, _Residuals
@@ -77,26 +77,10 @@ class _ObjJac(ca.Callback):
         return [g[None, :], np.full((1, self.n_all), np.nan)]
 
 
-class _GradF(ca.Callback):
+class _GradF(OracleCallback):
     def __init__(self, residuals: _Residuals, n_free: int, n_all: int):
-        ca.Callback.__init__(self)
         self.residuals, self.n_free, self.n_all = residuals, n_free, n_all
-        self.construct("nlp_grad_f", {"enable_fd": False})
-
-    def get_n_in(self):
-        return 2
-
-    def get_n_out(self):
-        return 2
-
-    def get_name_in(self, i):
-        return ("x", "p")[i]
-
-    def get_name_out(self, i):
-        return ("f", "grad")[i]
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense((self.n_free, self.n_all)[i], 1)
+        super().__init__("grad_f", (n_free, n_all))
 
     def get_sparsity_out(self, i):
         return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(self.n_free, 1)
@@ -106,28 +90,12 @@ class _GradF(ca.Callback):
         return [f, g]
 
 
-class _HessGN(ca.Callback):
+class _HessGN(OracleCallback):
     """Gauss–Newton Hessian of the Lagrangian, lam_f · w (JᵀJ + μ diag(JᵀJ)), upper triangle."""
 
     def __init__(self, residuals: _Residuals, n_free: int, n_all: int):
-        ca.Callback.__init__(self)
         self.residuals, self.n_free, self.n_all = residuals, n_free, n_all
-        self.construct("nlp_hess_l", {"enable_fd": False})
-
-    def get_n_in(self):
-        return 4
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ("x", "p", "lam_f", "lam_g")[i]
-
-    def get_name_out(self, i):
-        return "triu_hess_gamma_x_x"
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense((self.n_free, self.n_all, 1, 0)[i], 1)
+        super().__init__("hess_lag", (n_free, n_all, 1, 0), "nlp_hess_l")
 
     def get_sparsity_out(self, i):
         return ca.Sparsity.upper(self.n_free)

@@ -12,8 +12,9 @@ clip); :mod:`.shooting` fits θ through it. At sample k:
 
 The saturation is the exact clip min(max(u_c, −u_max), u_max), not a smooth imitation: the loop is simulated as it
 runs, and the cost stays continuous in θ (piecewise smooth; the derivative of a clipped sample is 0, exact almost
-everywhere). A smooth saturation would bias θ wherever the record saturates. The controller's memory of past inputs
-holds the applied (clipped) values, as an RS controller implemented with the saturation inside its loop does.
+everywhere). A smooth saturation would bias θ wherever the record saturates. An RS controller's memory of past
+inputs holds the applied (clipped) values, as one implemented with the saturation inside its loop does (no wind-up);
+a state-space controller's state runs on e whatever the clip does (it winds up, as such a controller does).
 
 Controller files are TOML ``[controller]`` with R, S (and T, u_max, delay, Ts; :func:`greybox.rs.load_controller`
 with ``running=True``), or A, B, C, D (a state-space controller e ↦ u, with the same u_max and delay keys).

@@ -103,3 +103,24 @@ def test_a_state_that_blows_up_names_the_sample_and_theta():
         fit_nonlinear(model, u, np.zeros((1, 200)))
     with pytest.raises(InputError, match="excitation rows"):
         fit_nonlinear(model, np.zeros((2, 200)), np.zeros((1, 200)))
+
+
+@pytest.mark.parametrize("excitation", ["reference", "input"])
+@pytest.mark.parametrize("delay", [0, 1])
+def test_an_rs_controller_and_its_state_space_realisation_run_the_same_loop(excitation, delay):
+    from greybox.fitting.forms import rs_state_space
+
+    doc = {"model": {"name": "pendulum", "time": "continuous", "Ts": 0.01, "integrator": "rk4", "substeps": 2},
+           "parameters": {"w": 3.0, "c": 0.4}, "inputs": {"names": ["u"]}, "states": {"names": ["p", "v"]},
+           "dynamics": {"dx": ["v", "-w**2*sin(p) - c*v + u"], "y": ["p"]}}
+    model = nonlinear_from_dict(doc, source="pendulum.toml")
+    R, S = np.array([6.0, -5.2]), np.array([1.0, -0.6])
+    # without saturation: with it the RS form's memory holds the clipped inputs (no wind-up), the state-space one not
+    rs = KnownController("rs", R=R, S=S, delay=delay)
+    A, B, C, D = rs_state_space(R, S)  # scipy's tf2ss of R/S: e ↦ u
+    ss = KnownController("ss", A=A, B=B, C=C, D=D, delay=delay)
+    r = np.sin(np.arange(400) * 0.05)[None, :] * 1.5
+    y_rs = simulate_nonlinear(model, [3.0, 0.4], r, controller=rs, excitation=excitation)
+    y_ss = simulate_nonlinear(model, [3.0, 0.4], r, controller=ss, excitation=excitation)
+    assert np.max(np.abs(y_rs)) > 0.1
+    assert np.max(np.abs(y_rs - y_ss)) < 1e-10, np.max(np.abs(y_rs - y_ss))

@@ -23,8 +23,9 @@ from greybox.nonlinear import NonlinearModel
 
 from .forms import loop_excitation
 from .nonlinear_loop import KnownController, loop_step
-from .oe_report import OEResult, bound_warnings, fit_percent, simulation_summary
-from .shooting import ShootingFit, parameter_statistics
+from .oe_report import OEResult, simulation_summary
+from .oe_shooting import shooting_result
+from .shooting import ShootingFit
 
 __all__ = ["fit_nonlinear", "simulate_nonlinear", "validate_nonlinear", "WEIGHTS", "RECURSIVE_REFUSAL"]
 
@@ -103,36 +104,9 @@ def fit_nonlinear(model: NonlinearModel, w: ArrayLike, y: ArrayLike, *, controll
         raise InputError(f"{model.source}: the model has no free parameters to fit")
     problem = _problem(model, w, y, controller, excitation, estimate_x0=estimate_x0, weights=weights,
                        shooting=shooting, segments=segments, max_iter=max_iter)
-    count = [0]
-
-    def tick() -> None:
-        count[0] += 1
-        if progress is not None:
-            progress(min(count[0], int(max_iter)), int(max_iter))
-
-    problem.on_iteration = tick
     start = model.parameters.theta() if theta0 is None else np.asarray(theta0, float).ravel()
-    solution = problem.solve(start)
-    E, J = problem.jacobian(solution.theta, solution.x0)
-    std, corr, determined = parameter_statistics(E, J, d0)
-    theta = solution.theta
-    warnings = []
-    warnings += bound_warnings(model.parameters, theta)
-    if solution.defect > 1e-6:
-        warnings.append(f"multiple shooting ended with a continuity defect of {solution.defect:.2g} (relative)")
-    y_hat, _ = problem.simulate(theta, solution.x0)
-    failed = [] if solution.success else [f"IPOPT stopped with {solution.status}"]
-    if not determined:
-        failed.append("JᵀWJ is singular (θ not determined)")
-    status = "converged" if not failed else "not converged: " + "; ".join(failed)
-    n = len(model.states)
-    return OEResult(theta=theta, theta_std=std, correlation=corr, x0=solution.x0[:n] if estimate_x0 else None,
-                    cost=solution.cost, rms=np.sqrt(np.mean((problem.y - y_hat) ** 2, axis=1)).tolist(),
-                    fit_percent=fit_percent(problem.y, y_hat), y_hat=y_hat,
-                    starts=[{"theta0": start.tolist(), "cost": solution.cost, "status": solution.status,
-                             "iterations": solution.iterations}],
-                    status=status, solver_status=solution.status, iterations=solution.iterations,
-                    seconds=time.perf_counter() - t0, warnings=warnings)
+    return shooting_result(problem, model.parameters, start, n_plant=len(model.states), estimate_x0=estimate_x0,
+                           max_iter=max_iter, progress=progress, started=t0)
 
 
 def simulate_nonlinear(model: NonlinearModel, theta: ArrayLike, w: ArrayLike, *,

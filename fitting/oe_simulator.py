@@ -113,6 +113,22 @@ class LoopSimulator:
                            [ca.vertcat(*parts) if parts else s, y])
         self.step = step
 
+    def theta_step(self) -> ca.Function:
+        """The loop's step with the sampled matrices substituted, (s, w, θ) ↦ (s_next, y), θ the free parameters
+        (the fixed ones at their values): the step :class:`~greybox.fitting.shooting.ShootingFit` takes. SX when the
+        matrices expand to SX, else MX (A(θ), B(θ), C(θ), D(θ) are then formed at every sample)."""
+        model = self.model
+        try:
+            matrices, kind = model._f_matrices.expand(), ca.SX
+        except RuntimeError:  # pragma: no cover - an operation with no SX form
+            matrices, kind = model._f_matrices, ca.MX
+        s, w, theta = kind.sym("s", self.size), kind.sym("w", self.w_rows), kind.sym("theta", model.d0)
+        p = kind(ca.DM(model.parameters.values()))
+        for k, i in enumerate(model.parameters.free_index):
+            p[int(i)] = theta[k]
+        s_next, y = self.step(s, w, *(ca.vec(v) for v in matrices(p)))
+        return ca.Function("linear_loop", [s, w, theta], [s_next, y], ["s", "w", "theta"], ["s_next", "y"])
+
     @cached_property
     def run(self) -> ca.Function:
         """The step accumulated over the N samples, for symbolic use (the fit's graph, x0's least squares): built on

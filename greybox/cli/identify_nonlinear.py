@@ -1,6 +1,7 @@
 """``greybox identify NONLINEAR.toml DATA --algorithm oe``: the offline output-error fit of a nonlinear model file
 (``[dynamics]``), open loop (``--controller none``) or in closed loop with a known controller as it runs (R, S, T,
-u_max, delay or A, B, C, D), by ``--shooting single`` or ``multiple`` (``--segments K``)."""
+u_max, delay or A, B, C, D), by ``--shooting single`` or ``multiple`` (``--segments K``; a linear model file takes
+``--shooting multiple`` too, in :mod:`.identify_oe`)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ __all__ = ["add_arguments", "route"]
 def add_arguments(group) -> None:
     """The shooting options of the output-error group."""
     group.add_argument("--shooting", choices=("single", "multiple"), default="single",
-                       help="the output-error NLP of a nonlinear model file: single shooting over the record, or "
-                       "multiple shooting over --segments segments (default single)")
+                       help="the output-error NLP: single shooting over the record, or multiple shooting over "
+                       "--segments segments, one start (default single)")
     group.add_argument("--segments", type=int, default=None, metavar="K", help="segments of --shooting multiple "
                        "(default one per 500 samples, at least 2)")
 
@@ -28,10 +29,12 @@ def route(args: argparse.Namespace, theta0, outcome) -> int | None:
     from greybox.inputs import read_toml
     from greybox.nonlinear import is_nonlinear_file
 
+    if args.segments is not None and args.shooting != "multiple":
+        raise InputError("--segments is for --shooting multiple")
     if not is_nonlinear_file(read_toml(args.model, what="model file")):
-        if args.shooting != "single" or args.segments is not None:
-            raise InputError("--shooting multiple and --segments are for nonlinear model files (the linear fit "
-                             "shoots once over the record)")
+        if args.shooting == "multiple" and (args.algorithm != "oe" or args.starts != 1):
+            raise InputError("--shooting multiple is an --algorithm oe fit with one start (from the model file's "
+                             "values or --theta0)")
         return None
     return _run(args, theta0, outcome)
 
@@ -46,8 +49,6 @@ def _refuse(args: argparse.Namespace) -> None:
         raise InputError(f"{args.model}: a nonlinear model (it has [dynamics]): {RECURSIVE_REFUSAL}")
     if len(args.data) > 1:
         raise InputError(f"{args.model}: a nonlinear model is fitted one record at a time")
-    if args.shooting == "single" and args.segments is not None:
-        raise InputError("--segments is for --shooting multiple")
     for flag, given in (("--starts", args.starts != 1), ("--remove-means", args.remove_means),
                         ("--compare/--resid/--baseline/--horizon", wanted(args)), ("--out-dir", bool(args.out_dir)),
                         ("--passes", args.passes != 1)):

@@ -65,9 +65,16 @@ def run_oe(args: argparse.Namespace, model, start) -> str:
     other = record(args.validation, model, controller, 10) if args.validation else None
     w, y, wv, yv = split_record(w, y, fraction=args.validate, validation=other, remove_means=args.remove_means)
     bar = DelayedProgress("fitting (IPOPT iterations over all starts)")
-    result = fit_output_error(model, w, y, controller=controller, excitation=excitation,
-                              estimate_x0=args.estimate_x0, starts=args.starts, seed=args.seed, weights=args.weights,
-                              max_iter=args.max_iter, progress=bar)
+    if args.shooting == "multiple":  # the generic shooting NLP (greybox.fitting.shooting), one start
+        from greybox.fitting.oe_shooting import fit_output_error_shooting
+
+        result = fit_output_error_shooting(model, w, y, controller=controller, excitation=excitation,
+                                           segments=args.segments, estimate_x0=args.estimate_x0,
+                                           weights=args.weights, max_iter=args.max_iter, progress=bar)
+    else:
+        result = fit_output_error(model, w, y, controller=controller, excitation=excitation,
+                                  estimate_x0=args.estimate_x0, starts=args.starts, seed=args.seed,
+                                  weights=args.weights, max_iter=args.max_iter, progress=bar)
     if wv is not None:
         source = args.validation or f"{args.data} (last {args.validate:g})"
         validation = validate_simulation(model, result.theta, wv, yv, controller=controller, excitation=excitation,

@@ -69,12 +69,24 @@ def test_the_emps_closed_loop_by_multiple_shooting(tmp_path):
     (["tanh.toml", "ol.csv", "--controller", "none", "--algorithm", "oe", "--shooting", "multiple", "--segments",
       "900"], ["900 segments"]),
     ([str(DATA / "seed_plant.toml"), str(DATA / "seed_record.csv"), "--controller", str(DATA / "seed_controller.toml"),
-      "--algorithm", "oe", "--shooting", "multiple"], ["are for nonlinear model files"]),
+      "--algorithm", "oe", "--shooting", "multiple", "--starts", "4"], ["one start"]),
     ([str(DATA / "seed_plant.toml"), str(DATA / "seed_record.csv"), "--controller", str(DATA / "emps_controller.toml")],
      ["[controller] T: only the nonlinear output-error fit"]),
 ])
 def test_bad_input_is_one_line_and_exit_2(open_loop, args, fragments):
     assert_one_line_error(run("identify", *args, cwd=open_loop), 2, *fragments)
+
+
+def test_the_linear_fit_by_multiple_shooting_is_the_single_shooting_one(tmp_path):
+    base = ["identify", DATA / "seed_plant.toml", DATA / "seed_record.csv", "--controller",
+            DATA / "seed_controller.toml", "--algorithm", "oe"]
+    assert run(*base, "--json", "single.json", cwd=tmp_path).returncode == 0
+    proc = run(*base, "--shooting", "multiple", "--segments", "6", "--json", "multiple.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    single, multiple = (json.loads((tmp_path / f).read_text()) for f in ("single.json", "multiple.json"))
+    for name, value in single["theta"].items():  # the linear fit's own NLP (fitting.oe) against the generic one
+        assert abs(multiple["theta"][name] / value - 1) < 1e-6, (name, value, multiple["theta"][name])
+        assert abs(multiple["theta_std"][name] / single["theta_std"][name] - 1) < 1e-4
 
 
 def test_a_bad_saturation_and_a_blow_up(open_loop):

@@ -539,8 +539,12 @@ class ShootingFit:
         E, g = self._callback(z)
         self._hessian = hess = _GaussNewton(self)
         # the bounds are physical and usually inactive: start the barrier small and keep the start where it is
-        # IPOPT's tolerances are absolute: scale the cost to 1 at θ(0), whatever the units of y
-        first = self.cost(theta0)
+        # IPOPT's tolerances are absolute: scale the cost to 1 at θ(0), whatever the units of y, but never by more
+        # than 10⁴/(the cost of the outputs' means, a 0 % fit): from a θ(0) already at the optimum the cost is at the
+        # noise floor, its gradient at the rounding level of the cost, and 1/cost would blow that up past the tolerance
+        # (IPOPT then ran its iteration limit at the optimum)
+        spread = 0.5 * float(np.sum(self.sw[:, None] ** 2 * (self.y - self.y.mean(axis=1, keepdims=True)) ** 2))
+        first = max(self.cost(theta0), 1e-4 * spread)
         self._derivatives = (_Derivative(self, "grad_f"), _Derivative(self, "jac_g"))
         opts = {"grad_f": self._derivatives[0], "jac_g": self._derivatives[1], "ipopt.tol": self.tol,
                 "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": self.max_iter,

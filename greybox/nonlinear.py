@@ -149,6 +149,21 @@ class NonlinearModel(Result):
     x0: np.ndarray
     source: str = "<model>"
 
+    @property
+    def n_states(self) -> int:
+        """The number of states."""
+        return len(self.states)
+
+    @property
+    def n_inputs(self) -> int:
+        """The number of inputs."""
+        return len(self.inputs)
+
+    @property
+    def n_outputs(self) -> int:
+        """The number of outputs."""
+        return int(self.g.shape[0])
+
     def summary(self) -> str:
         """States, inputs, outputs, parameters and the integration.
 

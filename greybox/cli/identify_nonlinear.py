@@ -57,18 +57,6 @@ def _refuse(args: argparse.Namespace) -> None:
                              "--theta0; the loop's means are part of the model)")
 
 
-def _record(path, model, controller, min_samples: int):
-    import numpy as np
-
-    from greybox.fitting.io import read_closed_loop_csv, read_open_loop_record
-
-    if controller is None:
-        data = read_open_loop_record(path, len(model.inputs), int(model.g.shape[0]), min_samples=min_samples)
-        return data.u, data.y
-    data = read_closed_loop_csv(path, min_samples=min_samples, Ts=model.Ts)
-    return np.atleast_2d(data.r), np.atleast_2d(data.y)
-
-
 def _run(args: argparse.Namespace, theta0, outcome) -> int:
     import dataclasses
 
@@ -77,6 +65,8 @@ def _run(args: argparse.Namespace, theta0, outcome) -> int:
     from greybox.fitting.oe_report import OEReport, split_record
     from greybox.nonlinear import load_nonlinear
     from greybox.outputs import commit_together, save_figure, write_json
+
+    from .identify_oe import record, record_columns
 
     _refuse(args)
     args.data = args.data[0]
@@ -89,8 +79,9 @@ def _run(args: argparse.Namespace, theta0, outcome) -> int:
     if start is not None:
         model = dataclasses.replace(model, parameters=model.parameters.with_theta(start))
     controller = read_known_controller(args.controller, model) if closed else None
-    w, y = _record(args.data, model, controller, 10)
-    other = _record(args.validation, model, controller, 10) if args.validation else None
+    columns = record_columns(args, controller)
+    w, y = record(args.data, model, controller, 10, columns=columns)
+    other = record(args.validation, model, controller, 10, columns=columns) if args.validation else None
     w, y, wv, yv = split_record(w, y, fraction=args.validate, validation=other)
     result = fit_nonlinear(model, w, y, controller=controller, excitation=args.excitation, shooting=args.shooting,
                            segments=args.segments, estimate_x0=args.estimate_x0, weights=args.weights,

@@ -92,6 +92,18 @@ def test_the_emps_axis_is_recovered_from_30_percent_off(axis):
     assert np.all(np.isfinite(result.theta_std)) and result.fit_percent[0] > 99.9
 
 
+def test_a_start_at_the_optimum_converges_at_once(axis):
+    """From the file's values (the published θ, next to this record's optimum) the cost starts at the noise floor:
+    the fit must stop in a few iterations, at the optimum it reaches from 30 % off (it ran IPOPT's 200-iteration
+    limit there when the cost was scaled to 1 at θ(0), which amplified the gradient's rounding)."""
+    model, controller = axis
+    data = read_closed_loop_csv(DATA / "emps_record.csv", Ts=model.Ts)
+    near = fit_nonlinear(model, data.r[None, :], data.y[None, :], controller=controller)
+    far = fit_nonlinear(model, data.r[None, :], data.y[None, :], controller=controller, theta0=REFERENCE * OFF)
+    assert near.converged and near.iterations <= 10, (near.status, near.iterations)
+    np.testing.assert_allclose(near.theta, far.theta, rtol=1e-6)
+
+
 def test_a_state_that_blows_up_names_the_sample_and_theta():
     doc = {"model": {"name": "cubic", "time": "discrete", "Ts": 1.0},
            "parameters": {"a": {"value": 0.5, "min": -10.0, "max": 10.0}}, "inputs": {"names": ["u"]},

@@ -126,7 +126,7 @@ PICKUP_PARAMETERS = (
     ("sum_offset", 0.0, -1e6, 1e6, "V", "electrical offset of the Σ signal", False, False),
 )
 N_PARAMETERS = len(PICKUP_PARAMETERS)
-MODELS = ("analytical", "gaussian")
+MODELS = ("analytical", "gaussian", "pupil")  # "pupil": greybox.dvd.optics_pupil
 
 # Gauss–Legendre panels on [0, 1], shrinking geometrically towards both ends, where the erf terms step at every spot
 # size: [0, 2^-5], [2^-5, 2^-4], ..., [1/4, 1/2], [1/2, 3/4], ..., [1 − 2^-5, 1]: 60 nodes, error below 5e-8 of the
@@ -143,8 +143,8 @@ def default_parameters(model: str = "gaussian") -> ParameterSet:
 
     Parameters
     ----------
-    model : {"gaussian", "analytical"}
-        The S-curve model whose default free set is freed.
+    model : {"gaussian", "analytical", "pupil"}
+        The S-curve model whose default free set is freed (the pupil model's is the Gaussian one's).
 
     Returns
     -------
@@ -279,8 +279,9 @@ class SCurveModel:
 
     Parameters
     ----------
-    kind : {"analytical", "gaussian"}
-        Uniform ellipse (closed form) or Gaussian beam (quadrature).
+    kind : {"analytical", "gaussian", "pupil"}
+        Uniform ellipse (closed form), Gaussian beam (quadrature), or the truncated beam with the aplanatic defocus
+        and per-plane diffraction floors (:mod:`greybox.dvd.optics_pupil`).
     parameters : ParameterSet, optional
         Values, bounds and the free set; :func:`default_parameters` when None.
 
@@ -322,8 +323,13 @@ class SCurveModel:
         h = named["detector_half_um"] * 1e-6
         w0 = named["beam_quality"] * named["wavelength_nm"] * 1e-9 * L / (np.pi * a)
         wx, wy = ca.sqrt(yx**2 + w0**2), ca.sqrt(yy**2 + w0**2)
-        fraction = uniform_quadrant_fraction if self.kind == "analytical" else gaussian_quadrant_fraction
-        f_ac, f_bd = 2 * fraction(wx, wy, h), 2 * fraction(wy, wx, h)
+        if self.kind == "pupil":
+            from .optics_pupil import pupil_pair_fractions
+
+            f_ac, f_bd = pupil_pair_fractions(shifted, named)
+        else:
+            fraction = uniform_quadrant_fraction if self.kind == "analytical" else gaussian_quadrant_fraction
+            f_ac, f_bd = 2 * fraction(wx, wy, h), 2 * fraction(wy, wx, h)
         kappa = named["imbalance"]
         e = named["gain"] * ((1 + kappa) * f_ac - (1 - kappa) * f_bd) + named["offset"]
         s = named["sum_gain"] * ca.fabs(named["gain"]) * ((1 + kappa) * f_ac + (1 - kappa) * f_bd) + named["sum_offset"]

@@ -54,6 +54,7 @@ __all__ = ["SCurveFit", "fit_scurve", "FittedParameter", "FittedParameters", "St
            "variable_scales", "OPTIONAL", "SELECTION_ALPHA", "CORRELATION_BOUND"]
 
 HESSIANS = ("exact", "gauss-newton")
+AUTO_MODELS = ("gaussian", "pupil")  # model="auto": the core fit of each; the smaller cost wins (same free set)
 COARSE_MAX_ITER = 60
 SELECTION_POINTS = 4000  # larger curves choose their free set on this many evenly spaced points
 KNOTS_ABOVE = 20_000  # Gauss–Newton fits on more rows evaluate the model on Hermite knots (_KnotResiduals)
@@ -227,7 +228,7 @@ def fit_scurve(
     *,
     unit: str = "um",
     sum: ArrayLike | None = None,
-    model: str = "gaussian",
+    model: str = "auto",
     free: list[str] | str | None = "auto",
     fix: dict[str, float] | None = None,
     starts: int = 4,
@@ -253,7 +254,12 @@ def fit_scurve(
         The unit of ``dz`` given as an array (µm by default; "µm" is accepted). An SCurveData carries its own.
     sum : array_like, optional
         A separately amplified sum signal Σ in volts, fitted with e_F (with its own ``sum_gain`` and ``sum_offset``).
-    model : {"gaussian", "analytical"}
+    model : {"auto", "gaussian", "pupil", "analytical"}
+        "auto" (the default): the core fit (the free set before the selection) with each of :data:`AUTO_MODELS`,
+        and the model of the smaller cost goes on (both have the same free parameters, so the cost decides; the
+        Gaussian beam of :mod:`greybox.dvd.optics`, or the truncated beam with the aplanatic defocus and per-plane
+        diffraction floors of :mod:`greybox.dvd.optics_pupil`, which has no parameter more). The choice is in
+        ``fit.model_choice``.
     free : "auto", list of str or None
         "auto" (or None): the identifiable core set (the model's default free set), then each optional parameter of
         :data:`OPTIONAL` kept only when an F-test of the nested models says so (:func:`_select`; on more than
@@ -291,7 +297,9 @@ def fit_scurve(
     auto = free is None or (isinstance(free, str) and free == "auto")
     if isinstance(free, str) and not auto:
         raise InputError(f"free must be 'auto' or a list of parameter names, got {free!r}")
-    params = default_parameters(model) if parameters is None else parameters
+    if model != "auto" and model not in ("gaussian", "pupil", "analytical"):
+        raise InputError(f"model must be one of auto, gaussian, pupil, analytical, got {model!r}")
+    params = default_parameters("gaussian" if model == "auto" else model) if parameters is None else parameters
     s, nuisance = _sum_channel(data, use_sum)
     fix = dict(fix or {})
     for name in fix:
@@ -319,7 +327,6 @@ def fit_scurve(
         check_product({"points (rows, × 2 with the sum)": full_size, "starts on all the points": 1 if big else starts},
                       MAX_SCURVE_EXACT, f"{data.source}: hessian = exact",
                       cost="up to about 1.7 ms per point and start; the Gauss–Newton Hessian takes a 17th of that")
-    candidates = start_values(data, model, params, starts)
     fit_data, s_fit, size = data, s, full_size
     if big:  # the core fit and the selection on evenly spaced points, then the chosen set on all the data
         keep = np.unique(np.linspace(0, data.dz.size - 1, SELECTION_POINTS).round().astype(int))
@@ -327,7 +334,19 @@ def fit_scurve(
         fit_data = SCurveData(dz=data.dz[keep], e=data.e[keep], sigma=s_fit, unit=data.unit, source=data.source,
                               sum_kind=data.sum_kind if s is not None else None)
         size = keep.size * (1 if s is None else 2)
-    sol = _fit_free_set(params, model, fit_data, s_fit, weights, hessian, starts, candidates=candidates)
+    model_choice = None
+    if model == "auto":
+        core = {}
+        for kind in AUTO_MODELS:
+            core[kind] = _fit_free_set(params, kind, fit_data, s_fit, weights, hessian, starts,
+                                       candidates=start_values(data, kind, params, starts))
+        model = min(AUTO_MODELS, key=lambda k: core[k].ssr)
+        sol = core[model]
+        model_choice = {"candidates": list(AUTO_MODELS), "costs": {k: core[k].ssr for k in AUTO_MODELS},
+                        "chosen": model}
+    else:
+        sol = _fit_free_set(params, model, fit_data, s_fit, weights, hessian, starts,
+                            candidates=start_values(data, model, params, starts))
     records = sol.records
     structure: list[dict] = []
     if optional and size > d0 + 1:
@@ -422,4 +441,5 @@ def fit_scurve(
         weights=(w_e, w_s) if s is not None else None,
         quadrant_gains=_quadrant_gains(data, model, fitted_params),
         tabulation=sol.tabulation,
+        model_choice=model_choice,
     )

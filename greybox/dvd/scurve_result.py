@@ -198,6 +198,8 @@ class SCurveFit(Result):
         1/σ of e_F and Σ in the joint fit.
     quadrant_gains : dict or None
         Per-quadrant gain, offset and relative gain when the data give VA..VD.
+    model_choice : dict or None
+        With ``model="auto"``: ``{candidates, costs, chosen}``, the weighted cost ‖r‖² of each model's core fit.
     tabulation : dict or None
         For a curve of more than :data:`~greybox.dvd.scurve_fit.KNOTS_ABOVE` rows: ``{knots, max_relative_error}``
         of the Hermite knots the final fit evaluated the model on (the error relative to the peak-to-peak, between
@@ -230,6 +232,7 @@ class SCurveFit(Result):
     weights: tuple[float, float] | None = None
     quadrant_gains: dict | None = None
     tabulation: dict | None = None
+    model_choice: dict | None = None
 
     def __post_init__(self):
         if not isinstance(self.parameters, FittedParameters):
@@ -300,6 +303,7 @@ class SCurveFit(Result):
                 "source": self.data.sum_kind, "rms_residual": self.sum_rms_residual,
                 "weights": {"e_F": self.weights[0], "sum": self.weights[1]}},
             "structure": list(self.structure),
+            "model_choice": _jsonable(self.model_choice),
             "fit_quality": _jsonable(self.fit_quality),
             "quadrant_gains": self.quadrant_gains,
             "features": {
@@ -340,6 +344,10 @@ class SCurveFit(Result):
             lines.append(f"  fitted together with Σ ({'VA + VB + VC + VD' if self.data.sum_kind == 'quadrants' else 'sum column'}"
                          f"): rms residual {self.sum_rms_residual:.4g}, weights 1/σ = {self.weights[0]:.4g}, "
                          f"{self.weights[1]:.4g} per V")
+        if self.model_choice:
+            costs = ", ".join(f"{k} {v:.6g}" for k, v in self.model_choice["costs"].items())
+            lines.append(f"  model chosen from the data (--model auto): {self.kind}, the smaller cost of the core fits "
+                         f"({costs})")
         if self.structure:
             lines += ["  " + line for line in self.structure.text().splitlines()]
         q = self.fit_quality

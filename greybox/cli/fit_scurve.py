@@ -35,8 +35,10 @@ def register(sub) -> None:
                        description="Fit the focus-error S-curve model to a CSV file (or, in batch mode, to many files "
                        "in parallel). Start values come from the curve; no initial values are needed.")
     p.add_argument("inputs", nargs="+", metavar="DATA.csv", help="CSV file(s), folder(s) or glob pattern(s)")
-    p.add_argument("--model", choices=("gaussian", "analytical"), default="gaussian",
-                   help="Gaussian beam (numerical) or uniform ellipse (closed form); default gaussian")
+    p.add_argument("--model", choices=("auto", "gaussian", "pupil", "analytical"), default="auto",
+                   help="auto (default): the core fit with the Gaussian beam and with the pupil model (a truncated "
+                   "beam, the aplanatic defocus, per-plane diffraction floors), the smaller cost goes on; or one of "
+                   "them, or the uniform ellipse (closed form)")
     p.add_argument("--free", metavar="auto|P1,P2", default="auto",
                    help="'auto' (default): the identifiable core set, plus each of beam_quality, imbalance, gap_mm and "
                    "detector_shift_um kept only when an F-test of the nested fits says so; or a comma-separated list "

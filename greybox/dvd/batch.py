@@ -173,7 +173,7 @@ def fit_files(
     paths: Iterable[str | Path],
     *,
     out_dir: str | Path,
-    model: str = "gaussian",
+    model: str = "auto",
     free: list[str] | str | None = "auto",
     fix: dict[str, float] | None = None,
     starts: int = 4,

@@ -5,14 +5,15 @@ Their best fits against the wave-optics reference, noise-free.
 
 For a grid of the beam's fill of the pupil (the truncation: the beam's 1/e² radius over the pupil radius; ∞ is a
 uniformly filled pupil) and of the detector's half-size h, the reference curve (greybox.dvd.wave, exact defocus, no
-aberration, 201 points on ±20 µm) is fitted by ``fit_scurve`` with its defaults (e_F and Σ, free set chosen by the
-F-test) once with the Gaussian model (``model="gaussian"``, the default before issue 30) and once with
+aberration, 201 points on ±20 µm) is fitted by ``fit_scurve`` with its defaults on e_F alone (free set chosen by
+the F-test; a noise-free Σ would be weighted by 1/σ of no noise, an arbitrary weight) once with the Gaussian
+model (``model="gaussian"``, the default before issue 30) and once with
 ``model="auto"`` (the default: the Gaussian or the pupil model, whichever core fit has the smaller cost). Each cell
 gives the rms residual of e_F as a percentage of the curve's peak, the fitted astigmatism's error (truth 1 mm) and
 the fitted beam quality M² (1 for a diffraction-limited beam; "p" marks the pupil model chosen). Ours: a
 reconstruction to map the models' error, no measurement.
 
-Run from the project root: python examples/scurve_wave_map.py [--plot docs/scurve_wave_map.png] (about 6 minutes on
+Run from the project root: python examples/scurve_wave_map.py [--plot docs/scurve_wave_map.png] (about 5 minutes on
 2 cores).
 """
 
@@ -42,11 +43,12 @@ def main() -> None:
             curve = wave_scurve(dz, WaveOptics(fill=fill, detector_half_um=h))
             peak = float(np.max(np.abs(curve.focus_error)))
             for model in ("gaussian", "auto"):
-                fit = fit_scurve(dz, curve.focus_error, unit="um", sum=curve.sum, model=model)
+                fit = fit_scurve(dz, curve.focus_error, unit="um", model=model)
                 rms[model][i, j] = 100 * fit.rms_residual / peak
                 astig = 100 * (float(fit.parameters["astigmatism_mm"]) - 1.0)
                 mark = "p, " if fit.kind == "pupil" else ""
-                cells.append(f"{rms[model][i, j]:.2f} % ({mark}Δa {astig:+.1f} %, M² {float(fit.parameters['beam_quality']):.2f})")
+                m2 = float(fit.parameters["beam_quality"])
+                cells.append(f"{rms[model][i, j]:.2f} % ({mark}Δa {astig:+.1f} %, M² {m2:.2f})")
         print(f"| {fill:g} | " + " | ".join(cells) + " |", flush=True)
     if args.plot:
         import matplotlib

@@ -95,7 +95,7 @@ def pupil_pair_fractions(shifted_dz, named: dict, fill: float = PUPIL_FILL, annu
         g_k = 1 / ca.sqrt(1 - (named["NA"] * r_mean) ** 2)
         rim = [a * (A - B * slope * g_k) for A, B in planes]
 
-        def disc(t, swap):
+        def disc(t, swap, rim=rim):
             wx, wy = (ca.sqrt((t * y) ** 2 + w0**2) for y, w0 in zip(rim, floors))
             return uniform_quadrant_fraction(wy, wx, h) if swap else uniform_quadrant_fraction(wx, wy, h)
 

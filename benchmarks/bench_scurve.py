@@ -6,9 +6,11 @@ same scaled variables and the same start (the first automatic start value); the 
 reach the final cost, which must agree. Ours is one IPOPT solve with the compiled residual and its AD gradient
 (Gauss–Newton Hessian). Two baselines: least_squares on the same natively compiled residual ("scipy C"), and on the
 residual run by CasADi's virtual machine, as one gets it without code generation ("scipy VM"). "full fit" is the
-complete ``fit_scurve`` call with the automatic free set (start values, 4 starts on a subsample, refinement, the F-test
+complete ``fit_scurve`` call with its defaults: ``model="auto"`` (the core fit with the Gaussian and with the pupil model,
+4 starts each on a subsample, refinement; the smaller cost goes on) and the automatic free set (the F-test
 selection of the optional parameters by nested warm-started fits, standard errors, the lack-of-fit verdict, features
-and sensitivities), against the 0.5 s goal; "core" is the same call with the core free set given (no selection).
+and sensitivities), against the 0.5 s goal (issue 30 allows 1 s); "core" is the same call with the core free set given
+(no selection, both models' core fits).
 
 Long curves: ``greybox fit-scurve`` on a seeded 10⁶-row CSV in a fresh process (reading, selection on 4000 points,
 the final fit on Hermite knots, covariance, verdict, JSON), against the 10 s goal; and, in process on 2·10⁵ rows, the

@@ -326,7 +326,7 @@ class SCurveModel:
         if self.kind == "pupil":
             from .optics_pupil import pupil_pair_fractions
 
-            f_ac, f_bd = pupil_pair_fractions(shifted, named)
+            f_ac, f_bd = pupil_pair_fractions(shifted, named, uniform_quadrant_fraction)
         else:
             fraction = uniform_quadrant_fraction if self.kind == "analytical" else gaussian_quadrant_fraction
             f_ac, f_bd = 2 * fraction(wx, wy, h), 2 * fraction(wy, wx, h)

@@ -31,8 +31,6 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .optics import uniform_quadrant_fraction
-
 __all__ = ["ANNULI", "PUPIL_FILL", "pupil_pair_fractions", "annulus_weights"]
 
 ANNULI = 10
@@ -59,7 +57,8 @@ def annulus_weights(fill: float = PUPIL_FILL, annuli: int = ANNULI) -> tuple[np.
     return edges, weights / weights.sum()
 
 
-def pupil_pair_fractions(shifted_dz, named: dict, fill: float = PUPIL_FILL, annuli: int = ANNULI):
+def pupil_pair_fractions(shifted_dz, named: dict, uniform_quadrant_fraction, fill: float = PUPIL_FILL,
+                         annuli: int = ANNULI):
     """(P_AC, P_BD): the beam power on the quadrant pairs A+C and B+D, for disc displacements Δz − Δz0 (m).
 
     Parameters
@@ -68,6 +67,9 @@ def pupil_pair_fractions(shifted_dz, named: dict, fill: float = PUPIL_FILL, annu
         Δz − Δz0 in metres.
     named : dict
         Parameter name → CasADi expression or number (units of :data:`greybox.dvd.optics.PICKUP_PARAMETERS`).
+    uniform_quadrant_fraction : callable
+        :func:`greybox.dvd.optics.uniform_quadrant_fraction` (passed in: :mod:`greybox.dvd.optics` imports this
+        module).
     fill : float
         The beam's 1/e² radius over the pupil radius.
     annuli : int

@@ -55,6 +55,12 @@ towards 0, where the erf steps (6 nodes on each of 10 panels; error below 5e-8 o
 5 h, tested
 against scipy's dblquad).
 
+Pupil model
+-----------
+``kind="pupil"`` (:mod:`greybox.dvd.optics_pupil`): the beam cut by the pupil at its 1/e² radius, as rings of
+uniform ellipses (the closed form above), each imaged with the aplanatic defocus slope of its radius, floored by each
+plane's own λB_p M²/(π a); the same parameters. What it adds against wave optics is measured in docs/scurve_fit.md.
+
 Output
 ------
 e_F(Δz) = gain·[(1 + κ)P_AC − (1 − κ)P_BD](Δz − Δz0) + offset, with κ (``imbalance``) the gain mismatch of the A+C and

@@ -336,14 +336,21 @@ def fit_scurve(
         size = keep.size * (1 if s is None else 2)
     model_choice = None
     if model == "auto":
-        core = {}
-        for kind in AUTO_MODELS:
-            core[kind] = _fit_free_set(params, kind, fit_data, s_fit, weights, hessian, starts,
-                                       candidates=start_values(data, kind, params, starts))
-        model = min(AUTO_MODELS, key=lambda k: core[k].ssr)
+        core, failures = {}, {}
+        for kind in AUTO_MODELS:  # a model whose core fit fails leaves the choice to the other
+            try:
+                core[kind] = _fit_free_set(params, kind, fit_data, s_fit, weights, hessian, starts,
+                                           candidates=start_values(data, kind, params, starts))
+            except ComputationError as exc:
+                if len(failures) == len(AUTO_MODELS) - 1:
+                    raise
+                failures[kind] = str(exc)
+        model = min(core, key=lambda k: core[k].ssr)
         sol = core[model]
-        model_choice = {"candidates": list(AUTO_MODELS), "costs": {k: core[k].ssr for k in AUTO_MODELS},
-                        "chosen": model}
+        model_choice = {"candidates": list(AUTO_MODELS), "costs": {k: v.ssr for k, v in core.items()},
+                        "chosen": model, "failed": failures}
+        warnings += [f"--model auto: the {kind} model's core fit failed ({why}); {model} goes on"
+                     for kind, why in failures.items()]
     else:
         sol = _fit_free_set(params, model, fit_data, s_fit, weights, hessian, starts,
                             candidates=start_values(data, model, params, starts))

@@ -83,10 +83,6 @@ gallery_not_run = {
     "dvd_focus_case_study.py": "it takes about 70 s and writes docs/dvd_case_study.md and docs/dvd_case_study/; "
     "its committed report is :doc:`/dvd_case_study`.",
 }
-_CD_ARM_DATA = ROOT.parent / "shared" / "data" / "daisy_cd_player_arm.dat"
-if not _CD_ARM_DATA.exists():
-    gallery_not_run["cd_arm.py"] = (f"its data, {_CD_ARM_DATA.name} (DaISy 96-007), is not on this machine "
-                                    "(../shared/data); its committed results are :doc:`/cd_arm`.")
 gallery_timeout_s = int(os.environ.get("GREYBOX_GALLERY_TIMEOUT", "600"))
 gallery_committed_figures = {
     "dvd_focus_case_study.py": ["dvd_case_study/fig_4_2_syp.png", "dvd_case_study/fig_4_3_psd_15hz.png",

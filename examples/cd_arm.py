@@ -4,9 +4,9 @@
 The grey-box model data/cd_arm.toml fitted by output error, against black-box baselines of equal or higher order
 (identification issue §4; the table and plot of docs/cd_arm.md).
 
-Data: ../shared/data/daisy_cd_player_arm.dat (2048 × [u1 u2 y1 y2], Ts unknown: 1). Training: the first 1500 samples,
-their means removed from everything; validation: the last 548, by simulation from the inputs alone with x0 by least
-squares on the validation data. Fit % = 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖) per output.
+Data: data/cd_arm_daisy.dat (DaISy 96-007, shipped with its source and terms in data/README.md; 2048 × [u1 u2 y1 y2],
+Ts unknown: 1). Training: the first 1500 samples, their means removed from everything; validation: the last 548, by
+simulation from the inputs alone with x0 by least squares on the validation data. Fit % = 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖) per output.
 
 Baselines: N4SID of order 2 and 4 (nfoursid, 10 block rows: its best settings on this record), and MIMO ARX with
 na = 2, nb = 3 (lags 0..2, the data have feedthrough) by least squares, each simulated the same way.
@@ -30,7 +30,7 @@ from greybox.fitting.oe import compare_figure, fit_output_error, fit_percent, sp
 from greybox.modelfile import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data" / "daisy_cd_player_arm.dat"
+DATA = ROOT / "data" / "cd_arm_daisy.dat"  # shipped: see data/README.md for its source and terms
 STAGES = [["D11", "D12", "D21", "D22"], ["a1", "k11", "k21", "a2", "k12", "k22"], ["w2", "z2", "p21", "p22", "c12"],
           ["w1", "z1", "p11", "p12", "c21"], ["v11", "v21", "v12", "v22"]]
 
@@ -121,8 +121,6 @@ def main() -> None:
     parser.add_argument("--plot")
     parser.add_argument("--json")
     args = parser.parse_args()
-    if not DATA.exists():
-        sys.exit(f"{DATA} is not here: the DaISy record lives in ../shared/data")
     ut, yt, uv, yv = records()
     rows = []
     for order in (2, 4):

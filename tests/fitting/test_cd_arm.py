@@ -1,6 +1,6 @@
 """The DaISy CD-player arm (identification issue §4): the grey-box model data/cd_arm.toml, refitted from its stored
-estimate, against N4SID (nfoursid, the test-only reference) and least-squares ARX computed here. Skips when
-../shared (the public reference data) is absent."""
+estimate, against N4SID (nfoursid, the test-only reference) and least-squares ARX computed here. The record is
+the shipped data/cd_arm_daisy.dat."""
 
 import importlib.util
 import json
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
-DATA = ROOT.parent / "shared" / "data" / "daisy_cd_player_arm.dat"
-pytestmark = pytest.mark.skipif(not DATA.exists(), reason="../shared/data is not here")
+DATA = ROOT / "data" / "cd_arm_daisy.dat"  # shipped (data/README.md)
+SHARED = ROOT.parent / "shared" / "data" / "daisy_cd_player_arm.dat"
 
 
 @pytest.fixture(scope="module")
@@ -19,6 +19,11 @@ def example():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+@pytest.mark.skipif(not SHARED.exists(), reason="../shared/data is not here")
+def test_the_shipped_record_is_the_daisy_file():
+    assert DATA.read_bytes() == SHARED.read_bytes()
 
 
 def test_the_daisy_reader_and_the_split(example):

@@ -36,11 +36,20 @@ from greybox.statespace import ParametricStateSpace
 from greybox.validate import whole
 
 from .forms import loop_excitation
-from .oe_report import OEReport, OEResult, compare_figure, fit_percent, json_validation, split_record, validate_simulation
+from .oe_report import (
+    OEReport,
+    OEResult,
+    compare_figure,
+    fit_percent,
+    json_validation,
+    split_record,
+    start_landscape,
+    validate_simulation,
+)
 from .oe_simulator import LoopSimulator
 
 __all__ = ["LoopSimulator", "OEResult", "OEReport", "OutputErrorFit", "fit_output_error", "fit_percent",
-           "validate_simulation", "json_validation", "compare_figure", "split_record", "WEIGHTS"]
+           "validate_simulation", "json_validation", "compare_figure", "split_record", "start_landscape", "WEIGHTS"]
 
 WEIGHTS = ("variance", "equal")
 
@@ -223,8 +232,11 @@ class OutputErrorFit:
 
 def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *, controller: tuple | None = None,
                      excitation: str | None = None, estimate_x0: bool = False, starts: int = 1, seed: int = 0,
-                     weights: str = "variance", max_iter: int = 200, progress: Callable | None = None) -> OEResult:
-    """Fit θ (and x0) by output error over the whole record, from ``starts`` starts; the best cost wins.
+                     weights: str = "variance", max_iter: int = 200, progress: Callable | None = None,
+                     strategy: str = "single", time_budget: float | None = None,
+                     design_starts: int | None = None) -> OEResult:
+    """Fit θ (and x0) by output error over the whole record, from ``starts`` starts or by the global strategy
+    (``strategy="auto"``, :mod:`.oe_strategy`); the best training cost wins.
 
     Parameters
     ----------
@@ -240,16 +252,26 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
     estimate_x0 : bool
         Estimate the plant's initial state.
     starts : int
-        Number of starts (1 … :data:`greybox.limits.MAX_STARTS`).
+        Number of IPOPT starts of ``strategy="single"`` (1 … :data:`greybox.limits.MAX_STARTS`): θ(0), then random
+        ones.
     seed : int
-        Seed of the random starts.
+        Seed of the random starts (of the Sobol design with ``auto``).
     weights : {"variance", "equal"}
         Output weights.
     max_iter : int
         IPOPT iterations per start.
     progress : callable, optional
         ``progress(done, total)`` at every IPOPT iteration and after each start, on a scale of ``starts × max_iter``
-        (a start that converges early jumps to its end).
+        (a start that converges early jumps to its end); with ``auto``, after each of its starts.
+    strategy : {"single", "auto"}
+        ``single``: ``starts`` IPOPT starts (the default here; the CLI's default is ``auto``). ``auto``: θ(0), a
+        black-box start (open loop) and a Sobol design in the bounds, each a fast Levenberg–Marquardt descent, the
+        best by training cost polished by IPOPT (``max_iter``), all within ``time_budget``; the result's
+        ``strategy`` says what ran, and its ``starts`` list every start's origin and cost.
+    time_budget : float, optional
+        Seconds for ``auto`` (default :data:`~greybox.fitting.oe_strategy.DEFAULT_TIME_BUDGET_S`).
+    design_starts : int, optional
+        Sobol starts of ``auto`` (default :data:`~greybox.fitting.oe_strategy.DEFAULT_DESIGN_STARTS`).
 
     Returns
     -------
@@ -262,6 +284,17 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
     ComputationError
         When no start produced a finite cost.
     """
+    from .oe_strategy import DEFAULT_DESIGN_STARTS, DEFAULT_TIME_BUDGET_S, STRATEGIES
+
+    if strategy not in STRATEGIES:
+        raise InputError(f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
+    if strategy == "auto":
+        design = DEFAULT_DESIGN_STARTS if design_starts is None else whole(design_starts, "design_starts", minimum=0)
+        check_cap(design + 2, MAX_STARTS, "starts")
+        budget = DEFAULT_TIME_BUDGET_S if time_budget is None else float(time_budget)
+        if not (math.isfinite(budget) and budget > 0):
+            raise InputError(f"time_budget must be a positive number of seconds, got {time_budget!r}")
+        starts = 1
     starts = whole(starts, "starts", minimum=1)
     check_cap(starts, MAX_STARTS, "starts")
     iterations = whole(max_iter, "max_iter", minimum=1)
@@ -272,6 +305,8 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
     t0 = time.perf_counter()
     problem = OutputErrorFit(model, w, y, controller=controller, excitation=excitation, estimate_x0=estimate_x0,
                              weights=weights, max_iter=max_iter)
+    if strategy == "auto":
+        return _fit_auto(problem, design, seed, budget, progress, t0)
     if not math.isfinite(problem.cost_at(model.parameters.theta())) and starts == 1:
         raise ComputationError("output-error fit: the model at θ(0) overflows on this record (strongly unstable "
                                "loop); give a θ(0) at which it is stable, or --starts > 1")
@@ -297,6 +332,56 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
         raise ComputationError("output-error fit: no start reached a finite cost (the model is unstable on the record "
                                "at every start?); give θ(0) closer to the data or tighter bounds")
     return _result(problem, best, runs, time.perf_counter() - t0)
+
+
+def _fit_auto(problem: OutputErrorFit, design: int, seed: int, budget: float, progress, t0: float) -> OEResult:
+    """The global strategy's starts (:func:`.oe_strategy.run_auto`), then IPOPT from the winner, stopped at the
+    budget's end (the winner's own point is kept then, as when IPOPT does not lower its cost)."""
+    from .oe_strategy import RELATIVE_TIE, run_auto
+
+    outcome = run_auto(problem, design=design, seed=seed, time_budget=budget, progress=progress)
+    d0 = problem.model.d0
+    x = outcome["best"]["x"]
+    best = {"x": x, "cost": outcome["best"]["cost"], "status": "not polished", "iterations": 0, "success": False}
+    polish = "not run: interrupted (Ctrl-C)" if outcome["interrupted"] else ""
+    deadline = outcome["deadline"]
+    if not outcome["interrupted"]:
+        if time.perf_counter() >= deadline:
+            polish = "not run: the time budget was spent"
+            outcome["cut_short"].append("polish")
+        else:
+            timed_out = [False]
+
+            def stop_at_deadline() -> None:
+                if time.perf_counter() > deadline and not timed_out[0]:
+                    timed_out[0] = True
+                    problem.solver.interrupt.requested = True  # IPOPT stops at its next iteration
+
+            problem.on_iteration = stop_at_deadline
+            try:
+                out = problem.solve_from(x[:d0] * problem.scale, x[d0:] if problem.estimate_x0 else None)
+                best = out
+                polish = f"IPOPT {out['status']} in {out['iterations']} iterations"
+            except KeyboardInterrupt:
+                if not timed_out[0]:
+                    outcome["interrupted"] = True
+                    polish = "stopped: interrupted (Ctrl-C)"
+                else:
+                    polish = "stopped at the end of the time budget"
+                    outcome["cut_short"].append("polish")
+            finally:
+                problem.on_iteration = None
+    runs = [{k: v for k, v in run.items() if k != "x"} for run in outcome["runs"]]
+    finite = [r["cost"] for r in runs if math.isfinite(r["cost"])]
+    low = min(finite + [best["cost"]])
+    info = {"name": "auto", "planned": outcome["planned"], "ran": len(runs), "time_budget_s": budget,
+            "cut_short": outcome["cut_short"], "interrupted": outcome["interrupted"], "polish": polish,
+            "reached_best": sum(1 for c in finite if c <= low * (1 + RELATIVE_TIE)), "tie_relative": RELATIVE_TIE}
+    result = _result(problem, best, runs, time.perf_counter() - t0)
+    result.strategy = info
+    if outcome["interrupted"]:
+        result.status = f"interrupted (Ctrl-C): the best of {len(runs)} start(s) so far"
+    return result
 
 
 def _result(problem: OutputErrorFit, best: dict, runs: list, seconds: float) -> OEResult:

@@ -21,7 +21,7 @@ from .forms import loop_excitation
 from .oe_simulator import LoopSimulator
 
 __all__ = ["OEResult", "OEReport", "fit_percent", "validate_simulation", "json_validation", "compare_figure",
-           "split_record"]
+           "split_record", "start_landscape"]
 
 
 def fit_percent(y: ArrayLike, y_hat: ArrayLike) -> list[float]:
@@ -78,6 +78,10 @@ class OEResult(Result):
         Wall time of all starts.
     warnings : list of str
         Notes (parameters on a bound, poorly determined directions).
+    strategy : dict or None
+        With ``strategy="auto"``: ``name``, ``planned`` (descents) and ``ran`` (starts), ``reached_best`` (starts
+        whose cost is within ``tie_relative`` of the best), ``time_budget_s``, ``cut_short`` (the phases the budget
+        cut), ``interrupted`` and ``polish`` (what IPOPT did from the winner).
     """
 
     theta: np.ndarray
@@ -94,6 +98,7 @@ class OEResult(Result):
     iterations: int
     seconds: float
     warnings: list = field(default_factory=list)
+    strategy: dict | None = None
 
     @property
     def converged(self) -> bool:
@@ -174,6 +179,45 @@ def validate_simulation(model: ParametricStateSpace, theta: ArrayLike, w: ArrayL
             "residual_autocorrelation": {"lags": list(range(1, lags + 1)), "values": acf,
                                          "bound": 2.17 / math.sqrt(y.shape[1])},
             "y": y, "y_hat": y_hat}
+
+
+def start_landscape(model: ParametricStateSpace, result: OEResult, w: ArrayLike | None, y: ArrayLike | None, *,
+                    controller: tuple | None = None, excitation: str | None = None,
+                    estimate_x0: bool = False) -> list[dict]:
+    """Every start of a fit with its training cost and, when validation data are given, the validation fit of the
+    point it ended at: the landscape a user sees. Only the training cost chose the winner.
+
+    Parameters
+    ----------
+    model : ParametricStateSpace
+        The model.
+    result : OEResult
+        The fit (its ``starts``).
+    w, y : array_like or None
+        The validation data (None: no validation column).
+    controller, excitation, estimate_x0
+        As for :func:`validate_simulation`.
+
+    Returns
+    -------
+    list of dict
+        Per start, by increasing cost: ``origin``, ``cost``, ``status``, ``iterations``, ``validation_fit`` (None
+        without validation data or where the simulation fails).
+    """
+    rows = []
+    for i, run in enumerate(result.starts):
+        fit = None
+        if w is not None and "theta" in run and math.isfinite(run["cost"]):
+            try:
+                with np.errstate(all="ignore"):
+                    fit = validate_simulation(model, run["theta"], w, y, controller=controller, excitation=excitation,
+                                              estimate_x0=estimate_x0)["fit_percent"]
+                fit = fit if all(math.isfinite(v) for v in fit) else None
+            except (ArithmeticError, np.linalg.LinAlgError, RuntimeError):
+                fit = None
+        rows.append({"origin": run.get("origin", f"start {i + 1}"), "cost": float(run["cost"]),
+                     "status": run.get("status", ""), "iterations": run.get("iterations"), "validation_fit": fit})
+    return sorted(rows, key=lambda r: r["cost"] if math.isfinite(r["cost"]) else math.inf)
 
 
 def json_validation(validation: dict | None) -> dict | None:
@@ -262,6 +306,8 @@ class OEReport(Result):
         "open loop" or a description of the controller.
     validation : dict or None
         From :func:`validate_simulation` (the training data's own when no validation data were given).
+    landscape : list of dict or None
+        From :func:`start_landscape` (the CLI gives it for ``--strategy auto``).
     """
 
     model: str
@@ -270,6 +316,7 @@ class OEReport(Result):
     result: OEResult
     loop: str
     validation: dict | None = None
+    landscape: list | None = None
 
     @property
     def status(self) -> str:
@@ -316,21 +363,34 @@ class OEReport(Result):
                 "x0": None if r.x0 is None else r.x0.tolist(), "cost": r.cost, "rms": r.rms,
                 "fit_percent": r.fit_percent, "validation": json_validation(self.validation), "starts": r.starts,
                 "solver_status": r.solver_status, "iterations": r.iterations, "seconds": r.seconds,
-                "status": r.status, "warnings": r.warnings}
+                "status": r.status, "warnings": r.warnings, "strategy": r.strategy,
+                "landscape": self.landscape}
 
     def text(self) -> str:
         """θ̂ ± σ, the fits, the status."""
         r = self.result
         fits = ", ".join(f"{v:.1f} %" for v in r.fit_percent)
         lines = [f"{self.data}: output-error fit ({self.loop}), {len(r.starts)} start(s), IPOPT {r.solver_status} "
-                 f"in {r.iterations} iterations, {r.seconds:.2f} s; status {r.status}",
-                 f"  training fit {fits}"]
+                 f"in {r.iterations} iterations, {r.seconds:.2f} s; status {r.status}"]
+        if r.strategy is not None:
+            st = r.strategy
+            cut = (f"; the {' and '.join(st['cut_short'])} hit the {st['time_budget_s']:g} s budget (a faster "
+                   "machine may find more)") if st["cut_short"] else ""
+            lines.append(f"  strategy auto: {st['ran']} starts{' (interrupted)' if st['interrupted'] else ''}, "
+                         f"{st['reached_best']} reached the best training cost within {100 * st['tie_relative']:g} %"
+                         f"{cut}; polish: {st['polish']}")
+        lines.append(f"  training fit {fits}")
         if self.validation is not None:
             v = self.validation
             lines.append(f"  validation fit ({v['data']}, {v['samples']} samples): "
                          + ", ".join(f"{x:.1f} %" for x in v["fit_percent"]))
         lines += [f"  {name:<16} = {value: .8g} ± {std:.3g}" for name, value, std in zip(self.names, r.theta,
                                                                                        r.theta_std)]
+        if self.landscape:
+            lines.append("  starts by training cost (the lowest wins; validation is shown, never used):")
+            for row in self.landscape:
+                fit = "—" if row["validation_fit"] is None else ", ".join(f"{v:.1f} %" for v in row["validation_fit"])
+                lines.append(f"    {row['cost']:<12.6g} validation {fit:<18} {row['origin']} ({row['status']})")
         return "\n".join(lines)
 
     def plot(self, ax: object = None) -> object:

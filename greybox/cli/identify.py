@@ -23,6 +23,7 @@ from .common import (
     warn,
 )
 from .identify_analyses import add_arguments, wanted
+from .identify_oe import add_strategy_arguments
 
 __all__ = ["register"]
 
@@ -72,7 +73,7 @@ def register(sub) -> None:
     p.add_argument("--settle-tol", type=float, default=0.01, metavar="TOL", help="θ̂ has settled when it moves less "
                    "than TOL relative over the last quarter of the last pass (default 0.01)")
     oe = p.add_argument_group("output-error fit (--algorithm oe) and validation")
-    oe.add_argument("--starts", type=int, default=1, help="IPOPT starts: θ̂(0), then random ones (default 1, at most 100)")
+    add_strategy_arguments(oe)
     oe.add_argument("--seed", type=int, default=0, help="seed of the random starts")
     oe.add_argument("--estimate-x0", action="store_true", help="estimate the initial state (on validation data too)")
     oe.add_argument("--weights", choices=("variance", "equal"), default="variance",
@@ -273,5 +274,8 @@ def _outcome(data, status: str) -> int:
 
     if status == "converged":
         return 0
+    if status.startswith("interrupted"):  # Ctrl-C in the oe strategy: the best so far was reported and written
+        print(f"greybox: interrupted: {data}: {status}", file=sys.stderr)
+        return 130
     print(f"greybox: error: {data}: {status}", file=sys.stderr)
     return 1

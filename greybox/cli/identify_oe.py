@@ -7,7 +7,34 @@ import argparse
 
 from .common import DelayedProgress, say, warn
 
-__all__ = ["run_oe", "record", "closed_loop_record", "loop_of"]
+__all__ = ["run_oe", "record", "closed_loop_record", "loop_of", "add_strategy_arguments", "strategy_of"]
+
+
+def add_strategy_arguments(group) -> None:
+    """``--strategy``, ``--starts`` and ``--time-budget`` of the output-error fit."""
+    from greybox.fitting.oe_strategy import DEFAULT_TIME_BUDGET_S
+
+    group.add_argument("--strategy", choices=("auto", "single"), default=None,
+                       help="auto (the default): θ̂(0), a black-box start (open loop) and a Sobol design in the "
+                       "bounds, each a fast local descent, the best by training cost polished by IPOPT, within "
+                       "--time-budget; single: one IPOPT start from θ̂(0)")
+    group.add_argument("--starts", type=int, default=None, metavar="N", help="N IPOPT starts instead of the "
+                       "strategy: θ̂(0), then random ones (at most 100)")
+    group.add_argument("--time-budget", type=float, default=None, metavar="S", help="seconds for --strategy auto "
+                       f"(default {DEFAULT_TIME_BUDGET_S:g})")
+
+
+def strategy_of(args: argparse.Namespace) -> dict:
+    """fit_output_error's strategy keywords from the flags: ``--starts N`` overrides the default ``auto``."""
+    from greybox.errors import InputError
+
+    if args.starts is not None and args.strategy == "auto":
+        raise InputError("--starts N runs N IPOPT starts instead of --strategy auto: give one of them")
+    if args.time_budget is not None and (args.starts is not None or args.strategy == "single"):
+        raise InputError("--time-budget is for --strategy auto")
+    if args.starts is not None or args.strategy == "single":
+        return {"strategy": "single", "starts": 1 if args.starts is None else args.starts}
+    return {"strategy": "auto", "time_budget": args.time_budget}
 
 
 def loop_of(args: argparse.Namespace, model, *, state_space: bool = False):
@@ -52,7 +79,7 @@ def closed_loop_record(path, model, min_samples: int):
 
 def run_oe(args: argparse.Namespace, model, start) -> str:
     """Fit, validate, print, write; returns the status."""
-    from greybox.fitting.oe import OEReport, fit_output_error, split_record, validate_simulation
+    from greybox.fitting.oe import OEReport, fit_output_error, split_record, start_landscape, validate_simulation
     from greybox.outputs import commit_together, save_figure, write_json
 
     from . import identify_analyses as analyses
@@ -64,10 +91,12 @@ def run_oe(args: argparse.Namespace, model, start) -> str:
     w, y = record(args.data, model, controller, min_samples=10)
     other = record(args.validation, model, controller, 10) if args.validation else None
     w, y, wv, yv = split_record(w, y, fraction=args.validate, validation=other, remove_means=args.remove_means)
-    bar = DelayedProgress("fitting (IPOPT iterations over all starts)")
+    strategy = strategy_of(args)
+    bar = DelayedProgress("fitting (starts of the strategy)" if strategy["strategy"] == "auto" else
+                          "fitting (IPOPT iterations over all starts)")
     result = fit_output_error(model, w, y, controller=controller, excitation=excitation,
-                              estimate_x0=args.estimate_x0, starts=args.starts, seed=args.seed, weights=args.weights,
-                              max_iter=args.max_iter, progress=bar)
+                              estimate_x0=args.estimate_x0, seed=args.seed, weights=args.weights,
+                              max_iter=args.max_iter, progress=bar, **strategy)
     if wv is not None:
         source = args.validation or f"{args.data} (last {args.validate:g})"
         validation = validate_simulation(model, result.theta, wv, yv, controller=controller, excitation=excitation,
@@ -76,8 +105,12 @@ def run_oe(args: argparse.Namespace, model, start) -> str:
         validation = validate_simulation(model, result.theta, w, y, controller=controller, excitation=excitation,
                                          estimate_x0=args.estimate_x0, source=f"{args.data} (training)")
     loop = "open loop" if controller is None else f"closed loop with {args.controller}, excitation at the {excitation}"
+    landscape = None
+    if result.strategy is not None:
+        landscape = start_landscape(model, result, wv, yv, controller=controller, excitation=excitation,
+                                    estimate_x0=args.estimate_x0)
     report = OEReport(model=str(args.model), data=str(args.data), names=model.parameters.free_names, result=result,
-                      loop=loop, validation=validation)
+                      loop=loop, validation=validation, landscape=landscape)
     say(report.text())
     warn(result.warnings)
     document = report.to_dict()

@@ -288,6 +288,17 @@ def compare_figure(validation: dict, title: str = "", ax: object = None):
     return fig
 
 
+def _json_finite(value):
+    """``value`` with every non-finite float (a start whose simulation overflowed: cost inf) as None."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_finite(v) for v in value]
+    return value
+
+
 @dataclass(repr=False)
 class OEReport(Result):
     """An output-error fit with its validation: a one-line ``repr``, ``str`` = :meth:`text`, ``theta`` as
@@ -361,10 +372,11 @@ class OEReport(Result):
                 "theta_std": dict(zip(names, map(finite, r.theta_std))),
                 "correlation": {"names": names, "matrix": [[finite(v) for v in row] for row in np.asarray(r.correlation)]},
                 "x0": None if r.x0 is None else r.x0.tolist(), "cost": r.cost, "rms": r.rms,
-                "fit_percent": r.fit_percent, "validation": json_validation(self.validation), "starts": r.starts,
+                "fit_percent": r.fit_percent, "validation": json_validation(self.validation),
+                "starts": _json_finite(r.starts),
                 "solver_status": r.solver_status, "iterations": r.iterations, "seconds": r.seconds,
                 "status": r.status, "warnings": r.warnings, "strategy": r.strategy,
-                "landscape": self.landscape}
+                "landscape": _json_finite(self.landscape)}
 
     def text(self) -> str:
         """θ̂ ± σ, the fits, the status."""

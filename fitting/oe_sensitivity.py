@@ -53,14 +53,15 @@ class SensitivityResidual:
         Y_x = ca.mtimes(ca.jacobian(y_k, s), S) + ca.mtimes(ca.jacobian(y_k, m), m_x)
         # the matrices ride along in the state (unchanged), so that the step is (state, w) -> (state⁺, output)
         state = ca.vertcat(s, ca.vec(S), m, ca.vec(m_x))
-        step = ca.Function("oe_sens_step", [state, w_k],
-                           [ca.vertcat(s_next, ca.vec(S_next), m, ca.vec(m_x)), ca.vertcat(y_k, ca.vec(Y_x))])
+        step = ca.Function("oe_sens_step", [state, w_k], [ca.densify(ca.vertcat(s_next, ca.vec(S_next), m, ca.vec(m_x))),
+                                                          ca.densify(ca.vertcat(y_k, ca.vec(Y_x)))])
         self.p = int(y_k.numel())
         loop = compiled_loop(step, N, optimize="-O1")
         self.run = loop if loop is not None else step.mapaccum(f"oe_sens_{N}", N)
         self.N = N
         start = np.zeros((self.size, self.nx))
-        start[: self.n, self.d0 :] = np.eye(self.nx - self.d0)  # ∂x(0)/∂x0 = I
+        if self.nx > self.d0:
+            start[: self.n, self.d0 :] = np.eye(self.nx - self.d0)  # ∂x(0)/∂x0 = I
         self._start = start
         self._cache: tuple | None = None
 
@@ -82,7 +83,8 @@ class SensitivityResidual:
         m, m_x = (np.array(v) for v in self.matrices(x[: self.d0]))
         m_x = np.hstack([m_x, np.zeros((self.n_m, self.nx - self.d0))])
         s0 = np.zeros(self.size)
-        s0[: self.n] = x[self.d0 :]
+        if self.nx > self.d0:
+            s0[: self.n] = x[self.d0 :]
         state0 = np.concatenate([s0, self._start.ravel(order="F"), m.ravel(), m_x.ravel(order="F")])
         _, out = self.run(state0, self.w)
         out = np.array(out)  # (p + p·nx) × N

@@ -11,11 +11,14 @@ simulation from the inputs alone with x0 by least squares on the validation data
 Baselines: N4SID of order 2 and 4 (nfoursid, 10 block rows: its best settings on this record), and MIMO ARX with
 na = 2, nb = 3 (lags 0..2, the data have feedthrough) by least squares, each simulated the same way.
 
-Grey box: by default refitted from docs/cd_arm_estimate.json (one IPOPT start, a few seconds); ``--staged`` fits it
-from the model file's physical start instead, freeing the parameters in five nested stages (static compliance,
-actuator lags, the high mode, the low mode, the velocity shapes), each warm-started from the last (minutes).
+Grey boxes: data/cd_arm.toml (24 parameters) and data/cd_arm_compact.toml (22), each fitted from its own file's
+values by the output-error fit's default global strategy (``strategy="auto"``: θ(0), an ARX start mapped to the grey
+box, a Sobol design in the bounds, the best by training cost polished by IPOPT), what ``greybox identify --algorithm
+oe`` does by default; about a minute each. ``--single`` fits from the file's values with one IPOPT start instead (the
+former default); ``--staged`` frees data/cd_arm.toml's parameters in five nested stages, each warm-started from the
+last (minutes).
 
-Run from the project root: python examples/cd_arm.py [--staged] [--plot docs/cd_arm.png]
+Run from the project root: python examples/cd_arm.py [--single | --staged] [--plot docs/cd_arm.png]
 """
 
 import argparse
@@ -97,12 +100,11 @@ def arx(ut, yt, uv, yv, na=2, nb=3):
     return simulate_ss(Ass, Bss, Css, Dss, uv, yv), theta.size
 
 
-def grey_box(ut, yt, staged: bool):
-    model = load_model(ROOT / "data" / "cd_arm.toml")
+def grey_box(ut, yt, path="cd_arm.toml", strategy="auto", staged=False):
+    """The grey box of data/PATH fitted from its file's values: (model, result)."""
+    model = load_model(ROOT / "data" / path)
     if not staged:
-        estimate = json.loads((ROOT / "docs" / "cd_arm_estimate.json").read_text())
-        model = model.with_parameters(model.parameters.with_values(estimate))
-        return model, fit_output_error(model, ut, yt, estimate_x0=True, max_iter=500)
+        return model, fit_output_error(model, ut, yt, estimate_x0=True, strategy=strategy)
     values = {**model.parameters.as_dict(), "p11": 0.01, "p12": 0.01, "p21": 0.01, "p22": 0.01}
     free: list[str] = []
     for k, stage in enumerate(STAGES):
@@ -117,7 +119,9 @@ def grey_box(ut, yt, staged: bool):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--staged", action="store_true")
+    how = parser.add_mutually_exclusive_group()
+    how.add_argument("--single", action="store_true", help="one IPOPT start from each file's values")
+    how.add_argument("--staged", action="store_true", help="data/cd_arm.toml in five nested stages")
     parser.add_argument("--plot")
     parser.add_argument("--json")
     args = parser.parse_args()
@@ -126,26 +130,34 @@ def main() -> None:
     for order in (2, 4):
         try:
             fits, count = n4sid(ut, yt, uv, yv, order)
-            rows.append((f"N4SID n = {order} (nfoursid)", order, count, fits))
+            rows.append((f"N4SID n = {order} (nfoursid)", order, count, fits, None))
         except ImportError:
             print("nfoursid is not installed: N4SID rows left out", file=sys.stderr)
             break
     fits, count = arx(ut, yt, uv, yv)
-    rows.append(("ARX na = 2, nb = 3 (least squares)", "na 2", count, fits))
-    model, result = grey_box(ut, yt, args.staged)
-    check = validate_simulation(model, result.theta, uv, yv, estimate_x0=True, source="last 548 samples")
-    rows.append(("grey box data/cd_arm.toml (output error, IPOPT)", model.n_states, model.d0, check["fit_percent"]))
-    print("| model | order | parameters | fit y1 % | fit y2 % |\n|---|---|---|---|---|")
-    for name, order, count, fits in rows:
-        print(f"| {name} | {order} | {count} | {fits[0]:.1f} | {fits[1]:.1f} |")
-    print(f"grey box: {result.status}, IPOPT {result.solver_status}, {result.seconds:.1f} s")
+    rows.append(("ARX na = 2, nb = 3 (least squares)", "na 2", count, fits, None))
+    how = "staged" if args.staged else ("1 start" if args.single else "strategy auto")
+    fitted = []
+    for path in ("cd_arm.toml",) if args.staged else ("cd_arm.toml", "cd_arm_compact.toml"):
+        model, result = grey_box(ut, yt, path, "single" if args.single else "auto", args.staged)
+        check = validate_simulation(model, result.theta, uv, yv, estimate_x0=True, source="last 548 samples")
+        rows.append((f"grey box data/{path} (oe, {how})", model.n_states, model.d0, check["fit_percent"],
+                     result.seconds))
+        fitted.append((path, result, check))
+    print("| model | order | parameters | fit y1 % | fit y2 % | fit s |\n|---|---|---|---|---|---|")
+    for name, order, count, fits, seconds in rows:
+        print(f"| {name} | {order} | {count} | {fits[0]:.1f} | {fits[1]:.1f} | "
+              f"{'' if seconds is None else f'{seconds:.0f}'} |")
+    for path, result, _ in fitted:
+        print(f"{path}: {result.status}, IPOPT {result.solver_status}, training cost {result.cost:.5f}, "
+              f"{result.seconds:.1f} s")
     if args.plot:
-        fig = compare_figure(check, "DaISy CD-player arm, validation: grey-box output-error model")
+        fig = compare_figure(fitted[0][2], f"DaISy CD-player arm, validation: grey box data/{fitted[0][0]} ({how})")
         fig.savefig(args.plot, dpi=110)
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": [{"model": r[0], "order": r[1], "parameters": r[2],
-                                                          "fit_percent": list(map(float, r[3]))} for r in rows]},
-                                              indent=1))
+                                                          "fit_percent": list(map(float, r[3])), "seconds": r[4]}
+                                                         for r in rows]}, indent=1))
 
 
 if __name__ == "__main__":

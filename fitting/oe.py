@@ -259,7 +259,8 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
     weights : {"variance", "equal"}
         Output weights.
     max_iter : int
-        IPOPT iterations per start.
+        IPOPT iterations per start (with ``auto``, of its polish: at most
+        :data:`~greybox.fitting.oe_strategy.AUTO_POLISH_ITERATIONS`).
     progress : callable, optional
         ``progress(done, total)`` at every IPOPT iteration and after each start, on a scale of ``starts × max_iter``
         (a start that converges early jumps to its end); with ``auto``, after each of its starts.
@@ -284,7 +285,7 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
     ComputationError
         When no start produced a finite cost.
     """
-    from .oe_strategy import DEFAULT_DESIGN_STARTS, DEFAULT_TIME_BUDGET_S, STRATEGIES
+    from .oe_strategy import AUTO_POLISH_ITERATIONS, DEFAULT_DESIGN_STARTS, DEFAULT_TIME_BUDGET_S, STRATEGIES
 
     if strategy not in STRATEGIES:
         raise InputError(f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
@@ -303,8 +304,9 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
     unknowns = model.d0 + (model.n_states if estimate_x0 else 0)
     check_oe_work("output-error fit", samples, outputs, unknowns, starts, iterations)
     t0 = time.perf_counter()
+    polish = min(int(max_iter), AUTO_POLISH_ITERATIONS) if strategy == "auto" else max_iter
     problem = OutputErrorFit(model, w, y, controller=controller, excitation=excitation, estimate_x0=estimate_x0,
-                             weights=weights, max_iter=max_iter)
+                             weights=weights, max_iter=polish)
     if strategy == "auto":
         return _fit_auto(problem, design, seed, budget, progress, t0)
     if not math.isfinite(problem.cost_at(model.parameters.theta())) and starts == 1:

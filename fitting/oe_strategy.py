@@ -32,7 +32,7 @@ import numpy as np
 from greybox.errors import ComputationError
 
 __all__ = ["STRATEGIES", "DEFAULT_TIME_BUDGET_S", "DEFAULT_DESIGN_STARTS", "design_starts", "black_box_start",
-           "run_auto"]
+           "run_auto", "AUTO_POLISH_ITERATIONS"]
 
 STRATEGIES = ("auto", "single")
 DEFAULT_TIME_BUDGET_S = 100.0
@@ -41,6 +41,9 @@ on 2 cores and ends within 120 s with the set-up). The screening stops at 60 % o
 85 %, the polish at 100 %; a phase cut short makes the result depend on the machine's speed, and the report says so."""
 DEFAULT_DESIGN_STARTS = 16
 """Space-filling starts of ``auto`` (besides θ(0) and the black-box start), as many as the time budget allows."""
+AUTO_POLISH_ITERATIONS = 100
+"""IPOPT's iterations in ``auto``'s polish at most: the descents have converged or nearly (IPOPT's iteration costs
+several of theirs)."""
 RELATIVE_TIE = 1e-3  # starts whose cost is within 0.1 % of the best "reached the best"
 
 
@@ -176,7 +179,7 @@ def _descend(residual, x_start: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, it
 
 
 def run_auto(problem, *, design: int = DEFAULT_DESIGN_STARTS, seed: int = 0, time_budget: float = DEFAULT_TIME_BUDGET_S,
-             descent_iterations: int = 40, refine: int = 3, refine_iterations: int = 200,
+             descent_iterations: int = 40, refine: int = 3, refine_iterations: int = 400,
              progress: Callable | None = None) -> dict:
     """The strategy's starts and descents on a built problem (the polish is the caller's).
 

@@ -29,7 +29,7 @@ def strategy_of(args: argparse.Namespace) -> dict:
     from greybox.errors import InputError
 
     if args.starts is not None and args.strategy == "auto":
-        raise InputError("--starts N runs N IPOPT starts instead of --strategy auto: give one of them")
+        raise InputError("--starts N and --strategy auto exclude each other: give one of them")
     if args.time_budget is not None and (args.starts is not None or args.strategy == "single"):
         raise InputError("--time-budget is for --strategy auto")
     if args.starts is not None or args.strategy == "single":

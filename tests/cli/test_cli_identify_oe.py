@@ -94,3 +94,53 @@ def test_an_undetermined_parameter_is_null_and_not_converged(open_loop):
     assert_one_line_error(proc, 1, "not converged", "JᵀWJ is singular")
     doc = json.loads((open_loop / "n.json").read_text())
     assert doc["theta_std"]["k"] is None and doc["status"].startswith("not converged")
+
+
+CD_ARM = ["identify", str(DATA / "cd_arm.toml"), str(DATA / "cd_arm_daisy.dat"), "--controller", "none", "--algorithm",
+          "oe", "--remove-means", "--validate", "548", "--estimate-x0"]
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_the_strategy_reports_and_writes_the_best_so_far(tmp_path):
+    """A real SIGINT once the strategy has finished a start: the best so far is printed and written, "interrupted",
+    exit 130."""
+    import signal
+    import subprocess
+    import time
+
+    from cli_helpers import greybox_script
+
+    proc = subprocess.Popen([greybox_script(), *CD_ARM, "--json", "cut.json"], cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    seen = ""
+    t0 = time.monotonic()
+    while "fitting (starts of the strategy)" not in seen and time.monotonic() - t0 < 200:
+        seen += proc.stderr.readline()  # the bar's first line comes after the first finished start
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted" in out and "greybox: interrupted" in err
+    doc = json.loads((tmp_path / "cut.json").read_text())
+    assert doc["status"].startswith("interrupted") and doc["strategy"]["interrupted"] and doc["starts"]
+    assert doc["cost"] == pytest.approx(min(s["cost"] for s in doc["starts"] if s["cost"] is not None))
+
+
+def test_starts_and_strategy_are_exclusive(open_loop):
+    proc = run("identify", "lag.toml", "ol.csv", "--controller", "none", "--algorithm", "oe", "--starts", "2",
+               "--strategy", "auto", cwd=open_loop)
+    assert_one_line_error(proc, 2, "--starts N and --strategy auto exclude each other")
+    proc = run("identify", "lag.toml", "ol.csv", "--controller", "none", "--algorithm", "oe", "--strategy", "single",
+               "--time-budget", "5", cwd=open_loop)
+    assert_one_line_error(proc, 2, "--time-budget is for --strategy auto")
+
+
+def test_the_default_is_the_strategy_with_its_landscape(open_loop):
+    proc = run("identify", "lag.toml", "ol.csv", "--controller", "none", "--algorithm", "oe", "--validate", "0.25",
+               "--json", "a.json", cwd=open_loop)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((open_loop / "a.json").read_text())
+    assert doc["strategy"]["name"] == "auto" and doc["strategy"]["ran"] == len(doc["starts"]) == 18
+    assert [r["cost"] for r in doc["landscape"]] == sorted(r["cost"] for r in doc["landscape"])
+    assert doc["landscape"][0]["cost"] == pytest.approx(min(s["cost"] for s in doc["starts"]))
+    assert all(len(r["validation_fit"]) == 1 for r in doc["landscape"])
+    assert "starts by training cost" in proc.stdout and "reached the best training cost within 0.1 %" in proc.stdout

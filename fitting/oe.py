@@ -270,7 +270,7 @@ def fit_output_error(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,
         best by training cost polished by IPOPT (``max_iter``), all within ``time_budget``; the result's
         ``strategy`` says what ran, and its ``starts`` list every start's origin and cost.
     time_budget : float, optional
-        Seconds for ``auto`` (default :data:`~greybox.fitting.oe_strategy.DEFAULT_TIME_BUDGET_S`).
+        Seconds of CPU time for ``auto`` (default :data:`~greybox.fitting.oe_strategy.DEFAULT_TIME_BUDGET_S`).
     design_starts : int, optional
         Sobol starts of ``auto`` (default :data:`~greybox.fitting.oe_strategy.DEFAULT_DESIGN_STARTS`).
 
@@ -344,18 +344,18 @@ def _fit_auto(problem: OutputErrorFit, design: int, seed: int, budget: float, pr
     outcome = run_auto(problem, design=design, seed=seed, time_budget=budget, progress=progress)
     d0 = problem.model.d0
     x = outcome["best"]["x"]
-    best = {"x": x, "cost": outcome["best"]["cost"], "status": "not polished", "iterations": 0, "success": False}
+    best = {"x": x, "cost": outcome["best"]["cost"], "status": "polish", "iterations": 0, "success": False}
     polish = "not run: interrupted (Ctrl-C)" if outcome["interrupted"] else ""
     deadline = outcome["deadline"]
     if not outcome["interrupted"]:
-        if time.perf_counter() >= deadline:
+        if time.process_time() >= deadline:
             polish = "not run: the time budget was spent"
             outcome["cut_short"].append("polish")
         else:
             timed_out = [False]
 
             def stop_at_deadline() -> None:
-                if time.perf_counter() > deadline and not timed_out[0]:
+                if time.process_time() > deadline and not timed_out[0]:
                     timed_out[0] = True
                     problem.solver.interrupt.requested = True  # IPOPT stops at its next iteration
 
@@ -419,7 +419,8 @@ def _result(problem: OutputErrorFit, best: dict, runs: list, seconds: float) -> 
     y_hat = problem.sim.simulate_numeric(theta, problem.w, x0)
     failed = []
     if not best["success"]:
-        failed.append(f"IPOPT stopped with {best['status']}")
+        failed.append("IPOPT's polish did not run to its end (time budget)" if best["status"] == "polish" else
+                      f"IPOPT stopped with {best['status']}")
     if cov is None:
         failed.append("JᵀWJ is singular (θ not determined)")
     status = "converged" if not failed else "not converged: " + "; ".join(failed)

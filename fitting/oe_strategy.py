@@ -17,8 +17,9 @@ Each start is a bounded Levenberg–Marquardt descent on the residuals and exact
 steps projected on the bounds), up to ``descent_iterations`` Jacobians; the ``refine`` best are then continued to
 convergence. The start with the lowest training cost wins (never a validation score: validation must stay
 independent) and IPOPT polishes it, exactly as a single start would be. A time budget
-bounds the whole: starts not reached are not run (the report says how many ran), a descent running at the deadline
-stops where it is. Ctrl-C stops the same way and returns the best so far, flagged ``interrupted``.
+bounds the whole, in the process's CPU time (so that a loaded machine gives the same result, later): starts not
+reached are not run (the report says how many ran), a descent running at the deadline stops where it is. Ctrl-C
+stops the same way and returns the best so far, flagged ``interrupted``.
 """
 
 from __future__ import annotations
@@ -147,7 +148,7 @@ def _descend(residual, x_start: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, it
     lam, status, k = 1e-3, "iteration limit", 0
     while k < iterations:
         k += 1
-        if time.perf_counter() > deadline:
+        if time.process_time() > deadline:
             status = "ran out of time"
             break
         g, H = J.T @ E, J.T @ J
@@ -192,7 +193,8 @@ def run_auto(problem, *, design: int = DEFAULT_DESIGN_STARTS, seed: int = 0, tim
     seed : int
         The design's seed.
     time_budget : float
-        Seconds for all starts (descents stop at it).
+        Seconds of the process's CPU time for all starts (descents stop at it): a loaded machine takes longer in
+        wall time but gives the same result.
     descent_iterations : int
         Jacobians per screening descent at most.
     refine : int
@@ -207,7 +209,7 @@ def run_auto(problem, *, design: int = DEFAULT_DESIGN_STARTS, seed: int = 0, tim
     dict
         ``best`` (x, cost), ``runs`` (per start: origin, θ(0), θ, x, cost, status, iterations, seconds),
         ``planned`` (descents planned: starts and continuations), ``interrupted`` (Ctrl-C), ``cut_short`` (the
-        phases the budget cut), ``deadline`` (the budget's end, ``time.perf_counter()`` seconds).
+        phases the budget cut), ``deadline`` (the budget's end, in :func:`time.process_time` seconds).
 
     Raises
     ------
@@ -216,9 +218,9 @@ def run_auto(problem, *, design: int = DEFAULT_DESIGN_STARTS, seed: int = 0, tim
     """
     from .oe_sensitivity import SensitivityResidual
 
-    t0 = time.perf_counter()
-    end = t0 + float(time_budget)
-    deadline = t0 + 0.6 * float(time_budget)  # the screening's; the continued descents' is set below
+    t0, c0 = time.perf_counter(), time.process_time()  # wall time for the report, CPU time for the budget
+    end = c0 + float(time_budget)
+    deadline = c0 + 0.6 * float(time_budget)  # the screening's; the continued descents' is set below
     d0 = problem.model.d0
     lbx, ubx = problem.lbx, problem.ubx
     residual = SensitivityResidual(problem)
@@ -265,21 +267,20 @@ def run_auto(problem, *, design: int = DEFAULT_DESIGN_STARTS, seed: int = 0, tim
 
     try:
         attempt("θ(0), the model file's values", problem.model.parameters.theta())
-        if problem.sim.kind == "open" and time.perf_counter() < deadline:
-            started = time.perf_counter()
+        if problem.sim.kind == "open" and time.process_time() < deadline:
             theta_bb = black_box_start(problem, descend)
-            if theta_bb is not None and time.perf_counter() < deadline:
-                attempt(f"black box: ARX Markov parameters ({time.perf_counter() - started:.1f} s)", theta_bb)
+            if theta_bb is not None and time.process_time() < deadline:
+                attempt("black box: ARX Markov parameters", theta_bb)
         for k, theta_start in enumerate(design_starts(problem, int(design), seed)):
-            if time.perf_counter() >= deadline:
+            if time.process_time() >= deadline:
                 break
             attempt(f"Sobol point {k + 1}", theta_start)
         if len(runs) < planned - int(refine) or any(r["status"] == "ran out of time" for r in runs):
             cut.append("screening")
         done[0] = planned - int(refine)
-        deadline = t0 + 0.85 * float(time_budget)
+        deadline = c0 + 0.85 * float(time_budget)
         for run in sorted((r for r in runs if math.isfinite(r["cost"])), key=lambda r: r["cost"])[: int(refine)]:
-            if time.perf_counter() >= deadline:
+            if time.process_time() >= deadline:
                 cut.append("continued descents")
                 break
             carry_on(run)

@@ -20,8 +20,8 @@ def add_strategy_arguments(group) -> None:
                        "--time-budget; single: one IPOPT start from θ̂(0)")
     group.add_argument("--starts", type=int, default=None, metavar="N", help="N IPOPT starts instead of the "
                        "strategy: θ̂(0), then random ones (at most 100)")
-    group.add_argument("--time-budget", type=float, default=None, metavar="S", help="seconds for --strategy auto "
-                       f"(default {DEFAULT_TIME_BUDGET_S:g})")
+    group.add_argument("--time-budget", type=float, default=None, metavar="S", help="seconds of CPU time for --strategy "
+                       f"auto (default {DEFAULT_TIME_BUDGET_S:g})")
 
 
 def strategy_of(args: argparse.Namespace) -> dict:

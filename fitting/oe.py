@@ -375,7 +375,7 @@ def _fit_auto(problem: OutputErrorFit, design: int, seed: int, budget: float, pr
                 problem.on_iteration = None
     runs = [{k: v for k, v in run.items() if k != "x"} for run in outcome["runs"]]
     finite = [r["cost"] for r in runs if math.isfinite(r["cost"])]
-    low = min(finite + [best["cost"]])
+    low = min(finite) if finite else best["cost"]  # the landscape's best: the polish only refines the winner
     info = {"name": "auto", "planned": outcome["planned"], "ran": len(runs), "time_budget_s": budget,
             "cut_short": outcome["cut_short"], "interrupted": outcome["interrupted"], "polish": polish,
             "reached_best": sum(1 for c in finite if c <= low * (1 + RELATIVE_TIE)), "tie_relative": RELATIVE_TIE}

@@ -117,7 +117,7 @@ def test_auto_finds_the_two_modes_where_one_start_fails():
         assert _frequencies_found(auto) and min(auto.fit_percent) > 98 and auto.converged, seed
         assert auto.cost <= single.cost * (1 + 1e-9) and not auto.strategy["interrupted"]
         costs = [s["cost"] for s in auto.starts]
-        assert auto.strategy["reached_best"] == sum(c <= min(costs + [auto.cost]) * 1.001 for c in costs) >= 1
+        assert auto.strategy["reached_best"] == sum(c <= min(costs) * 1.001 for c in costs) >= 1
     assert failed >= 6
 
 

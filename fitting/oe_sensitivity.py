@@ -6,7 +6,8 @@ differentiated once, symbolically: with S = ∂s/∂X (X = the scaled θ and the
 S⁺ = f_s S + f_M M_X and ∂y/∂X = g_s S + g_M M_X, where M_X = ∂M/∂X is formed once per iterate outside the recursion.
 The augmented step runs over the record in one compiled C loop (:func:`greybox.compiled.compiled_loop`); without
 a compiler it runs in CasADi's virtual machine (``mapaccum``). The numbers are those of
-:class:`~greybox.fitting.oe.OutputErrorFit`'s own AD graph (tested to 1e-9), in about a twentieth of its time.
+:class:`~greybox.fitting.oe.OutputErrorFit`'s own AD graph (tested to 1e-9), in about an eighth of its time (the
+CD arm's 3000 × 30 Jacobian: 30 ms against 250 ms).
 """
 
 from __future__ import annotations

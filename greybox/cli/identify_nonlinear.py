@@ -32,9 +32,9 @@ def route(args: argparse.Namespace, theta0, outcome) -> int | None:
     if args.segments is not None and args.shooting != "multiple":
         raise InputError("--segments is for --shooting multiple")
     if not is_nonlinear_file(read_toml(args.model, what="model file")):
-        if args.shooting == "multiple" and (args.algorithm != "oe" or args.starts != 1):
+        if args.shooting == "multiple" and args.algorithm != "oe":
             raise InputError("--shooting multiple is an --algorithm oe fit with one start (from the model file's "
-                             "values or --theta0)")
+                             "values or --theta0)")  # the oe route refuses --starts/--strategy with it
         return None
     return _run(args, theta0, outcome)
 
@@ -49,7 +49,8 @@ def _refuse(args: argparse.Namespace) -> None:
         raise InputError(f"{args.model}: a nonlinear model (it has [dynamics]): {RECURSIVE_REFUSAL}")
     if len(args.data) > 1:
         raise InputError(f"{args.model}: a nonlinear model is fitted one record at a time")
-    for flag, given in (("--starts", args.starts != 1), ("--remove-means", args.remove_means),
+    for flag, given in (("--starts", args.starts is not None), ("--strategy", args.strategy is not None),
+                        ("--time-budget", args.time_budget is not None), ("--remove-means", args.remove_means),
                         ("--compare/--resid/--baseline/--horizon", wanted(args)), ("--out-dir", bool(args.out_dir)),
                         ("--passes", args.passes != 1)):
         if given:

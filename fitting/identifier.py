@@ -231,7 +231,9 @@ class ClosedLoopIdentifier:
         return PAAResult(algorithm=self.algorithm, theta=theta, gamma=self.model.gamma(theta), samples=N,
                          passes=passes, eps_prior=eps, theta_history=thist, distance=distance,
                          final_eps_rms=rms_prior, final_eps_post_rms=rms_post, drift=monitor.drift(theta),
-                         bound_hits=bound_hits(self.model, x[slice(*self._offsets["hits"])]))
+                         bound_hits=bound_hits(self.model, x[slice(*self._offsets["hits"])]),
+                         law_state={key: x[slice(*self._offsets[key])].copy()
+                                    for key in self.law.blocks(self.n, self.d0, self.ny, self.nu)})
 
 
 def gain_bound(identifier: ClosedLoopIdentifier, r: ArrayLike, y: ArrayLike, theta0: ArrayLike | None = None

@@ -167,6 +167,8 @@ class PAAResult:
         Samples at which the projection onto the model file's bounds was active, per parameter (hit ones only).
     warnings : list of str
         Notes of the run.
+    law_state : dict
+        The law's own state blocks at the end (RLS-2: ``F``, the adaptation gain F(N), column-major), by name.
     """
 
     algorithm: str
@@ -182,6 +184,7 @@ class PAAResult:
     drift: float = math.nan
     bound_hits: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    law_state: dict = field(default_factory=dict)
 
 
 class RunMonitor:

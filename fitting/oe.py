@@ -36,6 +36,7 @@ from greybox.statespace import ParametricStateSpace
 from greybox.validate import whole
 
 from .forms import loop_excitation
+from .identifiability import identifiability
 from .oe_report import OEReport, OEResult, compare_figure, fit_percent, json_validation, split_record, validate_simulation
 from .oe_simulator import LoopSimulator
 
@@ -330,13 +331,26 @@ def _result(problem: OutputErrorFit, best: dict, runs: list, seconds: float) -> 
     if on_bound:
         warnings.append("θ̂ is on a bound of the model file: " + ", ".join(on_bound))
     y_hat = problem.sim.simulate_numeric(theta, problem.w, x0)
+    report = identifiability(_theta_information(H, d0) / max(sigma2, np.finfo(float).tiny), theta,
+                             model.parameters.free_names, source="JᵀWJ/σ̂²")
     failed = []
     if not best["success"]:
         failed.append(f"IPOPT stopped with {best['status']}")
     if cov is None:
         failed.append("JᵀWJ is singular (θ not determined)")
+    if not report.all_determined:
+        failed.append("the record does not determine θ: " + report.summary())
     status = "converged" if not failed else "not converged: " + "; ".join(failed)
     return OEResult(theta=theta, theta_std=std, correlation=corr, x0=x0, cost=best["cost"],
                     rms=np.sqrt(np.mean((problem.y - y_hat) ** 2, axis=1)).tolist(),
                     fit_percent=fit_percent(problem.y, y_hat), y_hat=y_hat, starts=runs, status=status,
-                    solver_status=best["status"], iterations=best["iterations"], seconds=seconds, warnings=warnings)
+                    solver_status=best["status"], iterations=best["iterations"], seconds=seconds, warnings=warnings,
+                    identifiability=report)
+
+
+def _theta_information(H: np.ndarray, d0: int) -> np.ndarray:
+    """θ's block of the information with the initial state (when estimated) eliminated: the Schur complement."""
+    if H.shape[0] == d0:
+        return H
+    Htt, Htx, Hxx = H[:d0, :d0], H[:d0, d0:], H[d0:, d0:]
+    return Htt - Htx @ np.linalg.pinv(Hxx) @ Htx.T

@@ -78,6 +78,8 @@ class OEResult(Result):
         Wall time of all starts.
     warnings : list of str
         Notes (parameters on a bound, poorly determined directions).
+    identifiability : Identifiability or None
+        What the record determines (:func:`greybox.fitting.identifiability.identifiability` of JᵀWJ/σ̂²).
     """
 
     theta: np.ndarray
@@ -94,6 +96,7 @@ class OEResult(Result):
     iterations: int
     seconds: float
     warnings: list = field(default_factory=list)
+    identifiability: object = None
 
     @property
     def converged(self) -> bool:
@@ -316,7 +319,8 @@ class OEReport(Result):
                 "x0": None if r.x0 is None else r.x0.tolist(), "cost": r.cost, "rms": r.rms,
                 "fit_percent": r.fit_percent, "validation": json_validation(self.validation), "starts": r.starts,
                 "solver_status": r.solver_status, "iterations": r.iterations, "seconds": r.seconds,
-                "status": r.status, "warnings": r.warnings}
+                "status": r.status, "warnings": r.warnings,
+                "identifiability": None if r.identifiability is None else r.identifiability.to_dict()}
 
     def text(self) -> str:
         """θ̂ ± σ, the fits, the status."""
@@ -331,6 +335,8 @@ class OEReport(Result):
                          + ", ".join(f"{x:.1f} %" for x in v["fit_percent"]))
         lines += [f"  {name:<16} = {value: .8g} ± {std:.3g}" for name, value, std in zip(self.names, r.theta,
                                                                                        r.theta_std)]
+        if r.identifiability is not None:
+            lines.append(r.identifiability.text())
         return "\n".join(lines)
 
     def plot(self, ax: object = None) -> object:

@@ -28,7 +28,7 @@ from greybox.statespace import ParametricStateSpace
 from .forms import as_controller
 from .sitb import _excitation_and_output, _loop_text, _Plant, _prepare, _simulate, _time_axis
 
-__all__ = ["simulate", "step", "bode", "output_error_covariance", "Response", "FrequencyResponse",
+__all__ = ["simulate", "step", "bode", "output_error_covariance", "output_error_information", "Response", "FrequencyResponse",
            "COVARIANCE_SAMPLES"]
 
 COVARIANCE_SAMPLES = 100_000  # output_error_covariance uses at most the last this many samples (scaled by M/N)
@@ -371,6 +371,40 @@ def bode(model: object, theta: object = None, *, f: ArrayLike | None = None, cov
                              label=f"{plant.name}, {what}")
 
 
+def output_error_information(model: ParametricStateSpace, theta: ArrayLike, record: object, controller: object = None,
+                             *, excitation: str | None = None, signals: tuple[str, str] | None = None,
+                             samples: int = COVARIANCE_SAMPLES) -> np.ndarray:
+    """θ̂'s Fisher information JᵀJ/σ̂² as an output-error estimate, the inverse of
+    :func:`output_error_covariance` (which documents J, σ̂² and ``samples``); it exists when JᵀJ is singular too.
+
+    Parameters
+    ----------
+    model, theta, record, controller, excitation, signals, samples
+        As for :func:`output_error_covariance`.
+
+    Returns
+    -------
+    numpy.ndarray
+        d0 × d0 (NaN when the simulation overflows).
+    """
+    JtJ, sigma2 = _gauss_newton(model, theta, record, controller, excitation, signals, samples)
+    return JtJ / max(sigma2, np.finfo(float).tiny)
+
+
+def _gauss_newton(model, theta, record, controller, excitation, signals, samples) -> tuple[np.ndarray, float]:
+    """JᵀJ and σ̂²·M/N of the output-error estimate (:func:`output_error_covariance`)."""
+    plant, rec, K, excitation = _prepare(model, theta, record, controller, excitation, signals)
+    _, _, w, y = _excitation_and_output(rec, K, signals, excitation)
+    scale = 1.0
+    if y.size > samples:
+        scale = samples / y.size
+        w, y = w[-samples:], y[-samples:]
+    J = _jacobian(lambda th: _simulate(plant, th, K, w, excitation), plant.theta, None)
+    e = y - _simulate(plant, None, K, w, excitation)
+    dof = max(y.size - plant.theta.size, 1)
+    return J.T @ J, scale * float(e @ e) / dof
+
+
 def output_error_covariance(model: ParametricStateSpace, theta: ArrayLike, record: object, controller: object = None, *,
                             excitation: str | None = None, signals: tuple[str, str] | None = None,
                             samples: int = COVARIANCE_SAMPLES) -> np.ndarray | None:
@@ -402,16 +436,7 @@ def output_error_covariance(model: ParametricStateSpace, theta: ArrayLike, recor
     numpy.ndarray or None
         d0 × d0; None when JᵀJ is singular (θ not determined by the data).
     """
-    plant, rec, K, excitation = _prepare(model, theta, record, controller, excitation, signals)
-    _, _, w, y = _excitation_and_output(rec, K, signals, excitation)
-    scale = 1.0
-    if y.size > samples:
-        scale = samples / y.size
-        w, y = w[-samples:], y[-samples:]
-    J = _jacobian(lambda th: _simulate(plant, th, K, w, excitation), plant.theta, None)
-    e = y - _simulate(plant, None, K, w, excitation)
-    dof = max(y.size - plant.theta.size, 1)
-    JtJ = J.T @ J
+    JtJ, sigma2 = _gauss_newton(model, theta, record, controller, excitation, signals, samples)
     if not np.all(np.isfinite(JtJ)) or np.linalg.cond(JtJ) > 1e14:
         return None
-    return scale * float(e @ e) / dof * np.linalg.inv(JtJ)
+    return sigma2 * np.linalg.inv(JtJ)

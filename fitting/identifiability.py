@@ -47,20 +47,22 @@ def combination_text(names, exponents) -> str:
     return "·".join(parts) if parts else "1"
 
 
-def _exponents(v: np.ndarray) -> np.ndarray:
-    """Readable exponents ∝ v: whole numbers (the smallest significant one ±1, up to a common denominator of 4) when
-    they are within 0.05 of v's ratios; else v scaled to its largest entry 1, to 3 digits. The first significant
-    entry is positive."""
+def _exponents(v: np.ndarray, spread=None, sigma: float = math.inf) -> np.ndarray:
+    """Readable exponents ∝ v: small whole numbers (at most 4, a common denominator up to 4 tried) when their
+    combination is determined nearly as well as v's (σ per unit length at most 3 × ``sigma``, by ``spread``); else v
+    scaled to its largest entry 1, to 2 decimals. Entries below 5 % of the largest are dropped; the first one kept is
+    positive."""
     big = np.max(np.abs(v))
     significant = np.abs(v) >= 0.05 * big
     v = np.where(significant, v, 0.0)
     v = v * np.sign(v[np.argmax(significant)])
     smallest = np.min(np.abs(v[significant]))
     for q in (1, 2, 3, 4):
-        e = v / smallest * q
-        if np.max(np.abs(e - np.round(e))) <= 0.05 * q and np.max(np.abs(np.round(e))) <= 12:
-            return np.round(e)
-    return np.round(v / big, 3)
+        e = np.round(v / smallest * q)
+        if np.max(np.abs(e)) <= 4 and e @ v / (np.linalg.norm(e) * np.linalg.norm(v)) >= 0.999 and (
+                spread is None or spread(e) / np.linalg.norm(e) <= 3 * sigma):
+            return e
+    return np.round(v / big, 2)
 
 
 @dataclass(repr=False)
@@ -191,7 +193,7 @@ def identifiability(information: ArrayLike, theta: ArrayLike, names, *, toleranc
     corr = cov / np.outer(sd, sd)
     directions = []
     for j in range(theta.size):
-        e = _exponents(V[:, j])
+        e = _exponents(V[:, j], spread, 1 / math.sqrt(lam[j]) if seen[j] else math.inf)
         directions.append({"eigenvalue": float(lam[j]), "vector": V[:, j].copy(), "exponents": e,
                            "combination": combination_text(names, e), "relative_std": spread(e)})
     determined = [n for n, s in zip(names, rel) if s <= tolerance]

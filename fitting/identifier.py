@@ -158,20 +158,21 @@ class ClosedLoopIdentifier:
                                                           compile_mx=samples >= MX_COMPILE_SAMPLES)
         return runners
 
-    def initial_state(self, theta0=None) -> np.ndarray:
+    def initial_state(self, theta0=None, blocks: dict | None = None) -> np.ndarray:
         """The step's state at k = 0: θ̂(0) (the model's values by default), λ1(0), empty histories, the law's own
-        initial blocks."""
+        initial blocks (``blocks`` replaces some of them, e.g. RLS-2's F(0) from a prior)."""
         x = np.zeros(self._size)
         lo, hi = self._offsets["theta"]
         x[lo:hi] = self.model.parameters.theta() if theta0 is None else np.asarray(theta0, dtype=float)
-        for key, value in self.law.initial_blocks(self.n, self.d0, self.ny, self.nu).items():
+        initial = {**self.law.initial_blocks(self.n, self.d0, self.ny, self.nu), **(blocks or {})}
+        for key, value in initial.items():
             lo, hi = self._offsets[key]
             x[lo:hi] = value
         x[self._offsets["lam"][0]] = self.law.initial_lambda()
         return x
 
     def run(self, r, y, *, theta0=None, passes: int = 1, history: bool = True, theta_true=None,
-            chunk: int = 8192, progress=None) -> PAAResult:
+            chunk: int = 8192, progress=None, blocks: dict | None = None) -> PAAResult:
         """Run the adaptation over the record (r, y), ``passes`` times.
 
         Parameters
@@ -190,6 +191,8 @@ class ClosedLoopIdentifier:
             Samples per call of the compiled fold.
         progress : callable, optional
             ``progress(done, total)`` after every chunk.
+        blocks : dict, optional
+            Initial values of the law's own state blocks (RLS-2: ``F``, column-major), replacing the law's.
 
         Returns
         -------
@@ -212,7 +215,7 @@ class ClosedLoopIdentifier:
         if not (np.all(np.isfinite(r)) and np.all(np.isfinite(y))):
             raise InputError("r and y must be finite")
         check_record(r, self.d0, predictor_memory(self.n, self.d, self.R, self.S), passes, order=self.order)
-        x = self.initial_state(theta0)
+        x = self.initial_state(theta0, blocks)
         lo, hi = self._offsets["theta"]
         monitor = RunMonitor(self.algorithm, r.size, passes, self.d0, 1 + np.linalg.norm(x[lo:hi]), self._in_Ds,
                              history)

@@ -369,9 +369,10 @@ def identify(model: ParametricStateSpace, record: object, controller: object = N
     check_identify_work(f"{source}: identify", model.delay, r.size, passes)
     check_step_work(f"{source}: identify", model.n_states, 1, 1, model.d0, r.size, passes)
     ident = ClosedLoopIdentifier(model, R, S, excitation=excitation, settings=settings)
+    theta0, blocks = _prior_start(model, ident, theta0, r, y, (R, S), excitation)
     bound = gain_bound(ident, r, y, theta0)
     try:
-        result = ident.run(r, y, theta0=theta0, passes=passes, history=history, progress=progress)
+        result = ident.run(r, y, theta0=theta0, passes=passes, history=history, progress=progress, blocks=blocks)
     except ComputationError as exc:
         if bound and bound["exceeded"]:
             raise ComputationError(f"{exc} ({bound['gain']} = {bound['value']:.4g} exceeds the stable-gain estimate "
@@ -393,9 +394,12 @@ def identify(model: ParametricStateSpace, record: object, controller: object = N
     if covariance and check["in_Ds"]:
         info = output_error_information(model, result.theta, {w_name: r, y_name: y}, K, excitation=excitation,
                                         signals=(w_name, y_name))
+        prior_sigma = model.parameters.priors()[1]
+        info = info + np.diag(1 / prior_sigma ** 2)  # the priors' information (0 where none)
         if np.all(np.isfinite(info)):
             identified = identifiability(info, result.theta, model.parameters.free_names,
-                                         source="output-error JᵀJ/σ̂² at θ̂")
+                                         source="output-error JᵀJ/σ̂² at θ̂" + (" with the priors"
+                                                                               if np.isfinite(prior_sigma).any() else ""))
             cov = np.linalg.inv(info) if np.linalg.cond(info) <= 1e14 else None
     status, checks = verdict(result, check["in_Ds"], check["uncorrelation"], _at_bounds(model, result.theta),
                              settle_tolerance=settle_tolerance, controller=match, identified=identified)
@@ -409,6 +413,31 @@ def identify(model: ParametricStateSpace, record: object, controller: object = N
                                 warnings=_run_warnings(result, bound), gain_bound=bound, covariance=cov,
                                 theta_true=truth, identifiability=identified,
                                 gain_identifiability=_gain_identifiability(model, result, ident.law))
+
+
+def _prior_start(model: ParametricStateSpace, ident: ClosedLoopIdentifier, theta0, r, y, controller, excitation):
+    """θ̂(0) and RLS-2's F(0) from the model file's priors: the parameters with a prior start at its mean, and
+    F(0)⁻¹ = I/f0 + σ̂² Γ'θ⁺ᵀ diag(1/σ_p²) Γ'θ⁺ (the prior's information carried to Γ, Γ'θ at θ̂(0); σ̂² the output
+    error's variance at θ̂(0), an upper bound on the noise), so that σ̂²F(0) is the prior's covariance of Γ. The gradient
+    laws have no gain matrix: they only start at the mean. (None, None) without priors."""
+    mean, sigma = model.parameters.priors()
+    has = np.isfinite(sigma)
+    if not has.any():
+        return theta0, None
+    start = model.parameters.theta() if theta0 is None else np.array(theta0, dtype=float)
+    start[has] = mean[has]
+    law = ident.law
+    if "F" not in law.blocks(model.n_states, model.d0, 1, 1):
+        return start, None
+    from .oe_simulator import LoopSimulator
+
+    y_hat = LoopSimulator(model, controller, excitation, r.size).simulate_numeric(start, r[None])[0]
+    noise = float(np.mean((y - y_hat) ** 2))
+    J = np.array(model.gamma_function(jacobian=True)(start)[1])
+    pinv = np.linalg.pinv(J)
+    info = pinv.T @ np.diag(np.where(has, 1 / np.where(has, sigma, 1.0) ** 2, 0.0)) @ pinv
+    F0 = np.linalg.inv(np.eye(J.shape[0]) / law.f0 + noise * info)
+    return start, {"F": (0.5 * (F0 + F0.T)).ravel(order="F")}
 
 
 def _gain_identifiability(model: ParametricStateSpace, result: PAAResult, law) -> Identifiability | None:

@@ -121,10 +121,19 @@ class OutputErrorFit:
         Y = sim.simulate(theta, ca.DM(self.w), x0)
         sw = ca.DM(np.sqrt(self.weight / self.N))
         E = ca.vec(ca.mtimes(ca.diag(sw), Y - ca.DM(self.y)))  # weighted residuals, column by column
+        self.data_rows = int(E.numel())
+        # priors (MAP): rows √v·(θ − mean)/σ, v the noise variance of one residual row (an NLP parameter, updated
+        # between solves), so that ½‖E‖² is the negative log-posterior times v
+        mean, sigma = model.parameters.priors()
+        self.prior = np.isfinite(sigma)
+        P = ca.MX.sym("p", 1 if self.prior.any() else 0)
+        if self.prior.any():
+            k = np.flatnonzero(self.prior)
+            E = ca.vertcat(E, ca.sqrt(P[0]) * (theta[k.tolist()] - ca.DM(mean[k])) / ca.DM(sigma[k]))
         J = ca.jacobian(E, X)
         f = 0.5 * ca.sumsqr(E)
-        self.residual = ca.Function("oe_residual", [X], [E, J])
-        lam_f, lam_g, P = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0), ca.MX.sym("p", 0)
+        self.residual = ca.Function("oe_residual", [X, P], [E, J])
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
         hess = ca.Function("nlp_hess_l", [X, P, lam_f, lam_g], [ca.triu(lam_f * ca.mtimes(J.T, J))],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         self.on_iteration = None  # set per solve for progress reports
@@ -132,7 +141,8 @@ class OutputErrorFit:
         opts = {"ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": self.max_iter, "hess_lag": hess,
                 "calc_lam_p": False, "ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8,
                 "show_eval_warnings": False}
-        self.solver = IpoptSolver("oe_fit", {"x": X, "f": f}, opts, on_iteration=self._iteration)
+        self.solver = IpoptSolver("oe_fit", {"x": X, "f": f, "p": P}, opts, on_iteration=self._iteration)
+        self.noise = 0.0  # v of the prior rows
         lower, upper = model.parameters.bounds()
         inf = np.full(n if self.estimate_x0 else 0, np.inf)
         self.lbx = np.concatenate([lower / self.scale, -inf])
@@ -161,16 +171,42 @@ class OutputErrorFit:
                                 np.zeros(self.model.n_states) if self.estimate_x0 and x0 is None else
                                 (np.asarray(x0, float) if self.estimate_x0 else np.zeros(0))])
         start[: self.model.d0] = np.clip(start[: self.model.d0], self.lbx[: self.model.d0], self.ubx[: self.model.d0])
-        sol, run = self.solver.solve(x0=start, lbx=self.lbx, ubx=self.ubx)
+        if not self.prior.any():
+            return self._solve(start)
+        # MAP: v from the residuals at the start, then at each solution until it settles (0.1 %, at most 8 solves,
+        # each started where the last ended)
+        self.noise = self._data_variance(start)
+        iterations = 0
+        for _ in range(8):
+            out = self._solve(start)
+            iterations += out["iterations"]
+            v = self._data_variance(out["x"])
+            settled = abs(v - self.noise) <= 1e-3 * self.noise
+            self.noise, start = v, out["x"]
+            if settled:
+                break
+        out = {**out, "iterations": iterations, "cost": self._cost(out["x"])}
+        return out
+
+    def _solve(self, start: np.ndarray) -> dict:
+        p = [self.noise] if self.prior.any() else []
+        sol, run = self.solver.solve(x0=start, lbx=self.lbx, ubx=self.ubx, p=p)
         x, cost = np.array(sol["x"]).ravel(), float(sol["f"])
         begin = self._cost(start)
         if not (cost <= begin):  # IPOPT can end above its start (restoration, iteration limit): keep the start
             x, cost = start, begin
         return {"x": x, "cost": cost, "status": run.status, "iterations": run.iterations, "success": run.success}
 
+    def _data_variance(self, x: np.ndarray) -> float:
+        """The noise variance of one residual row, Σ E²/(rows − unknowns) over the record's rows at x."""
+        with np.errstate(all="ignore"):
+            E = np.array(self.residual(x, [self.noise] if self.prior.any() else [])[0]).ravel()[: self.data_rows]
+            value = float(E @ E) / max(self.data_rows - self.nx, 1)
+        return value if math.isfinite(value) and value > 0 else np.finfo(float).tiny
+
     def _cost(self, x: np.ndarray) -> float:
         with np.errstate(all="ignore"):
-            E = np.array(self.residual(x)[0]).ravel()
+            E = np.array(self.residual(x, [self.noise] if self.prior.any() else [])[0]).ravel()
             value = 0.5 * float(E @ E)
         return value if math.isfinite(value) else math.inf
 
@@ -305,8 +341,8 @@ def _result(problem: OutputErrorFit, best: dict, runs: list, seconds: float) -> 
     x = best["x"]
     theta = x[:d0] * problem.scale
     x0 = x[d0:] if problem.estimate_x0 else None
-    E, J = (np.array(v) for v in problem.residual(x))
-    E = E.ravel()
+    E, J = (np.array(v) for v in problem.residual(x, [problem.noise] if problem.prior.any() else []))
+    E = E.ravel()[: problem.data_rows]  # J keeps the prior rows: JᵀJ/σ̂² is the posterior information
     dof = max(E.size - problem.nx, 1)
     sigma2 = float(E @ E) / dof
     scale = np.concatenate([problem.scale, np.ones(problem.nx - d0)])

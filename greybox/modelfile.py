@@ -41,7 +41,7 @@ __all__ = ["load_model", "model_from_dict", "model_to_toml"]
 
 _TOP_KEYS = {"model", "parameters", "matrices"}
 _MODEL_KEYS = {"name", "description", "time", "Ts", "discretization", "delay"}
-_PARAM_KEYS = {"value", "min", "max", "fixed", "unit", "description"}
+_PARAM_KEYS = {"value", "min", "max", "fixed", "unit", "description", "prior"}
 _MATRIX_KEYS = {"discrete": ("A", "B", "C", "D"), "continuous": ("F", "G", "C", "D")}
 
 
@@ -159,6 +159,22 @@ def model_from_dict(doc: Mapping, *, source: str = "<model>") -> ParametricState
     )
 
 
+def _prior(spec: object, value: object, where: str) -> tuple[float, float]:
+    """``prior = { sigma = S }`` or ``{ mean = M, sigma = S }`` (the mean defaults to the parameter's value)."""
+    if not isinstance(spec, Mapping):
+        raise InputError(f"{where} must be a table {{ mean = M, sigma = S }} (mean defaults to the value)")
+    check_keys(spec, {"mean", "sigma"}, where)
+    if "sigma" not in spec:
+        raise InputError(f"{where}: missing 'sigma'")
+    mean = spec.get("mean", value)
+    for key, v in (("mean", mean), ("sigma", spec["sigma"])):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise InputError(f"{where}: {key} must be a number, got {v!r}")
+    if not (math.isfinite(mean) and math.isfinite(spec["sigma"]) and spec["sigma"] > 0):
+        raise InputError(f"{where}: mean must be finite and sigma > 0, got mean {mean!r}, sigma {spec['sigma']!r}")
+    return float(mean), float(spec["sigma"])
+
+
 def _parameters(table: Mapping, source: str) -> ParameterSet:
     if not isinstance(table, Mapping):
         raise InputError(f"{source}: 'parameters' must be a table")
@@ -181,6 +197,8 @@ def _parameters(table: Mapping, source: str) -> ParameterSet:
                 raise InputError(f"{where}: {key} must be a string")
         if "fixed" in kwargs and not isinstance(kwargs["fixed"], bool):
             raise InputError(f"{where}: fixed must be true or false, got {kwargs['fixed']!r}")
+        if "prior" in kwargs:
+            kwargs["prior"] = _prior(kwargs["prior"], kwargs["value"], f"{where}: prior")
         try:
             params.append(Parameter(name, **kwargs))
         except InputError as exc:

@@ -37,6 +37,9 @@ class Parameter:
         A fixed parameter is not part of θ: it keeps its value and has no column in Γ'θ.
     unit, description : str
         Free text, for reports.
+    prior : (float, float) or None
+        A Gaussian prior (mean, σ) on the parameter, in its units: the output-error fit adds ((θ − mean)/σ)² to its
+        cost (a MAP estimate), the recursive laws start from the mean with F(0) set from σ.
     """
 
     name: str
@@ -46,6 +49,7 @@ class Parameter:
     fixed: bool = False
     unit: str = ""
     description: str = ""
+    prior: tuple | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.isidentifier() or self.name.startswith("__"):
@@ -72,6 +76,14 @@ class Parameter:
             )
         if not isinstance(self.fixed, bool):
             raise InputError(f"parameter {self.name}: fixed must be true or false, got {self.fixed!r}")
+        if self.prior is not None:
+            try:
+                mean, sigma = (float(v) for v in self.prior)
+            except (TypeError, ValueError):
+                raise InputError(f"parameter {self.name}: prior must be (mean, sigma), got {shorten(self.prior)}") from None
+            if not (math.isfinite(mean) and math.isfinite(sigma) and sigma > 0):
+                raise InputError(f"parameter {self.name}: prior needs a finite mean and sigma > 0, got {self.prior!r}")
+            object.__setattr__(self, "prior", (mean, sigma))
 
 
 class ParameterSet:
@@ -189,6 +201,13 @@ class ParameterSet:
             raise InputError(f"θ has non-finite entries: {vec.tolist()}")
         p[self.free_index] = vec
         return p
+
+    def priors(self) -> tuple[np.ndarray, np.ndarray]:
+        """(mean, σ) of the free parameters' priors; a parameter without one has σ = inf (its mean is its value)."""
+        free = [p for p in self._params if not p.fixed]
+        mean = np.array([p.prior[0] if p.prior else p.value for p in free], dtype=float)
+        sigma = np.array([p.prior[1] if p.prior else math.inf for p in free], dtype=float)
+        return mean, sigma
 
     def with_values(self, values: Mapping[str, float]) -> ParameterSet:
         """A copy with new values by name. Bounds are checked."""

@@ -102,10 +102,10 @@ def dvd():
 def test_dvd_locked_loop_record_is_the_oe_simulator_s_loop(dvd):
     """Issue 26's bug (an exactly sampled model's OE simulation over more than one chunk): greybox's closed-loop
     simulator of the ZOH actuator reproduces the scipy loop of the record to 1e-9 µm over all 52 920 samples."""
+    from conftest import DATA
+
     from greybox.dvd.actuator import load_actuator
     from greybox.fitting.oe import LoopSimulator
-
-    from conftest import DATA
 
     model = load_actuator(DATA / "dvd_focus_actuator.toml")
     sim = LoopSimulator(model, (dvd.controller.R, dvd.controller.S), "reference", dvd.r.size)
@@ -117,10 +117,10 @@ def test_dvd_locked_loop_record_is_the_oe_simulator_s_loop(dvd):
 def test_dvd_cramer_rao_bound_matches_an_independent_computation(dvd):
     """The identifiability of the locked-loop record at the truth: σ per parameter and of f0²·sens against the CRB
     (JᵀJ/σ̂²)⁻¹ with J by central differences of the scipy loop in log θ, σ̂² the residual variance at the truth."""
+    from conftest import DATA
+
     from greybox.dvd.actuator import load_actuator
     from greybox.fitting.responses import output_error_information
-
-    from conftest import DATA
 
     model = load_actuator(DATA / "dvd_focus_actuator.toml")
     theta = np.array([45.0, 0.1, 1.0])

@@ -147,3 +147,28 @@ def test_dvd_cramer_rao_bound_matches_an_independent_computation(dvd):
     assert report.undetermined == ["f0_hz", "zeta", "sens_mm_per_V"]
     assert report.warnings[0] == "f0_hz and sens_mm_per_V are not separately determined (ρ = −1.000)"
     assert any(w.startswith("f0_hz²·sens_mm_per_V is, σ") for w in report.warnings)
+
+
+@pytest.mark.slow
+def test_dvd_output_error_fit_stays_in_ds_and_pins_the_determined_combination(dvd):
+    """Without a prior, from 10 % off (sens·f0² 33 % off), 20 IPOPT iterations: θ̂ stays in D_s and off the model
+    file's bounds, sens·f0² within 0.5 % of the truth (1.0·45²), and the status names f0 and sens as not separately
+    determined instead of saying "converged"."""
+    from conftest import DATA
+
+    from greybox.dvd.actuator import load_actuator
+    from greybox.polynomials import is_stable
+    from greybox.rs import closed_loop_polynomial
+
+    plant = load_actuator(DATA / "dvd_focus_actuator.toml")
+    model = plant.with_parameters(plant.parameters.with_values({"f0_hz": 49.5, "zeta": 0.11, "sens_mm_per_V": 1.1}))
+    K = (dvd.controller.R, dvd.controller.S)
+    res = fit_output_error(model, dvd.r[None], dvd.y[None], controller=K, max_iter=20)
+    f0, zeta, sens = res.theta
+    assert abs(f0 ** 2 * sens / 45.0 ** 2 - 1) < 0.005
+    A, B = model.siso_polynomials(res.theta)
+    assert is_stable(closed_loop_polynomial(A, B, model.delay, *K))
+    lower, upper = model.parameters.bounds()
+    assert np.all(res.theta > 1.01 * lower) and np.all(res.theta < 0.99 * upper)
+    assert not res.converged and "f0_hz and sens_mm_per_V are not separately determined" in res.status
+    assert "f0_hz²·sens_mm_per_V is, σ" in res.status

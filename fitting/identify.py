@@ -7,8 +7,9 @@
 The verdict (:func:`verdict`): "converged" only when every check behind it passes — θ̂ in D_s (the estimated closed
 loop is stable), θ̂ settled (it moves less than ``settle_tolerance`` relative over the last quarter of the last
 pass), the uncorrelation test |RN(i)| ≤ 2.17/√N for i = 1 … n + d (every output), and no parameter ending on a bound
-of the model file, and, when the record holds the plant input u, the controller matching it (:func:`controller_match`).
-Otherwise the status names each failed check with its numbers, e.g.
+of the model file, and, when the record holds the plant input u, the controller matching it (:func:`controller_match`),
+and (SISO laws) every parameter determined by the record (:mod:`greybox.fitting.identifiability` of the output-error
+information at θ̂, the model file's priors included). Otherwise the status names each failed check with its numbers, e.g.
 ``not converged: uncorrelation test failed, max |RN| 0.65 > 0.040``.
 """
 

@@ -69,7 +69,8 @@ class OEResult(Result):
     starts : list of dict
         Per start: θ(0), the final cost, IPOPT's status and iterations.
     status : str
-        "converged" when IPOPT converged and JᵀWJ is non-singular, else "not converged: …".
+        "converged" when IPOPT converged, JᵀWJ is non-singular and the record determines every parameter (see
+        ``identifiability``), else "not converged: …".
     solver_status : str
         IPOPT's return status of the best start.
     iterations : int

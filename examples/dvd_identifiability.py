@@ -1,4 +1,5 @@
-"""The DVD focus actuator in its locked loop: what the record determines (issue 26).
+"""The DVD focus actuator in its locked loop: what the record determines
+=======================================================================
 
 Writes OUT/dvd_locked.csv (r, y, u: 52 920 samples at 88.2 kHz, PRBS ±1 µm at r, 0.02 µm noise on the lens position),
 OUT/k_act_lens.toml (K_act as seen from the lens position) and OUT/dvd_actuator_prior.toml (the actuator model with a

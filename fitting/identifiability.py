@@ -9,9 +9,12 @@ the product of powers Π θ_i^{v_ij}. The exponents are shown as small whole num
 (v ∝ (2, 0, 1) is f0²·sens), and the σ reported for a combination is computed for the exponents shown, c, as
 σ² = Σ_j (cᵀv_j)² / λ_j (infinite when c leans on a direction the record does not see).
 
-A parameter is *determined* when its relative σ is at most ``tolerance`` (10 % by default). Undetermined parameters
-that are correlated (|ρ| ≥ 0.99) are named in pairs, "a and b are not separately determined (ρ = −1.000)", and each
-well-determined direction that mixes several parameters is given as a combination with its σ. Correlations come from
+A parameter is *determined* when its relative σ is at most ``tolerance`` (10 % by default). Above it, parameters that
+are correlated (|ρ| ≥ 0.99) are named in pairs, "a and b are not separately determined (ρ = −1.000)"; such a pair, or
+a relative σ above ``limit`` (100 %: the record does not tell the parameter's size), makes a parameter *undetermined*,
+and a verdict built on the report is not "converged". A parameter in between is named as determined only to its σ (a
+note). The simplest products of the imprecise parameters that the record determines to ``tolerance`` are given with
+their σ. Correlations come from
 the covariance with the unseen directions regularised (λ ≥ 10⁻¹⁶ λ_max): a direction the record does not see at all
 makes the parameters along it correlated by ±1, which is the limit of a nearly singular 𝓘.
 
@@ -29,6 +32,7 @@ from numpy.typing import ArrayLike
 __all__ = ["Identifiability", "identifiability", "TOLERANCE", "CORRELATED", "combination_text"]
 
 TOLERANCE = 0.10  # a parameter is determined when σ/|θ̂| is at most this
+LIMIT = 1.0  # above this σ/|θ̂| the record does not tell the parameter's size: undetermined
 CORRELATED = 0.99  # undetermined parameters this correlated are named as a pair
 _SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
 
@@ -82,10 +86,15 @@ class Identifiability:
     directions : list of dict
         One per eigen-direction, best determined first: ``eigenvalue`` (of 𝓘_rel), ``vector`` (unit, in log θ),
         ``exponents`` (readable, ∝ vector), ``combination`` (its text), ``relative_std`` (of the combination shown).
-    determined, undetermined : list of str
-        The parameters whose relative σ is at most / above ``tolerance``.
+    determined : list of str
+        The parameters whose relative σ is at most ``tolerance``.
+    undetermined : list of str
+        The parameters the record does not determine: relative σ above ``limit``, or above ``tolerance`` and correlated
+        (|ρ| ≥ 0.99) with another such parameter.
+    imprecise : list of str
+        The parameters whose relative σ is above ``tolerance`` (the undetermined ones included).
     combinations : list of dict
-        The simplest products of powers of undetermined parameters that the record determines: ``combination``,
+        The simplest products of powers of imprecise parameters that the record determines: ``combination``,
         ``exponents``, ``relative_std``.
     warnings : list of str
         One line per undetermined pair or parameter, and what the record does determine.
@@ -102,6 +111,7 @@ class Identifiability:
     directions: list
     determined: list
     undetermined: list
+    imprecise: list = field(default_factory=list)
     combinations: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
     tolerance: float = TOLERANCE
@@ -113,8 +123,8 @@ class Identifiability:
         return not self.undetermined
 
     def summary(self) -> str:
-        """The undetermined parameters and the combinations the record determines, in one sentence ('' when all are
-        determined)."""
+        """The undetermined and imprecise parameters and the combinations the record determines, in one sentence ('' when
+        all are determined)."""
         return "; ".join(self.warnings)
 
     def text(self) -> str:
@@ -139,13 +149,14 @@ class Identifiability:
                                 "relative_std": finite(d["relative_std"]), "eigenvalue": float(d["eigenvalue"]),
                                 "vector": [float(v) for v in d["vector"]]} for d in self.directions],
                 "determined": list(self.determined), "undetermined": list(self.undetermined),
+                "imprecise": list(self.imprecise),
                 "combinations": [{"combination": c["combination"], "exponents": dict(zip(self.names, c["exponents"])),
                                   "relative_std": c["relative_std"]} for c in self.combinations],
                 "warnings": list(self.warnings)}
 
 
 def identifiability(information: ArrayLike, theta: ArrayLike, names, *, tolerance: float = TOLERANCE,
-                    source: str = "JᵀWJ") -> Identifiability:
+                    limit: float = LIMIT, source: str = "JᵀWJ") -> Identifiability:
     """The identifiability of θ from the information matrix of an estimate (see the module's docstring).
 
     Parameters
@@ -158,6 +169,8 @@ def identifiability(information: ArrayLike, theta: ArrayLike, names, *, toleranc
         The parameters' names.
     tolerance : float
         The largest relative σ of a determined parameter.
+    limit : float
+        The relative σ above which a parameter is undetermined on its own.
     source : str
         The information's name for the report.
 
@@ -197,40 +210,43 @@ def identifiability(information: ArrayLike, theta: ArrayLike, names, *, toleranc
         directions.append({"eigenvalue": float(lam[j]), "vector": V[:, j].copy(), "exponents": e,
                            "combination": combination_text(names, e), "relative_std": spread(e)})
     determined = [n for n, s in zip(names, rel) if s <= tolerance]
-    undetermined = [n for n, s in zip(names, rel) if not s <= tolerance]
-    combos = [] if not undetermined else [
+    imprecise = [n for n, s in zip(names, rel) if not s <= tolerance]
+    pairs = [(i, j) for i in range(theta.size) for j in range(i + 1, theta.size)
+             if names[i] in imprecise and names[j] in imprecise and abs(corr[i, j]) >= CORRELATED]
+    paired = {k for pair in pairs for k in pair}
+    undetermined = [n for i, n in enumerate(names) if n in imprecise and (i in paired or not rel[i] <= limit)]
+    combos = [] if not imprecise else [
         {"combination": combination_text(names, c), "exponents": [float(v) for v in c], "relative_std": sigma}
-        for c, sigma in _combinations(names, rel, directions, undetermined, tolerance)]
-    warnings = _warnings(names, rel, corr, undetermined, combos)
+        for c, sigma in _combinations(names, rel, directions, imprecise, tolerance)]
+    warnings = _warnings(names, rel, corr, imprecise, pairs, limit, combos)
     return Identifiability(names=names, theta=theta, relative_std=rel, correlation=corr, directions=directions,
-                           determined=determined, undetermined=undetermined, combinations=combos, warnings=warnings,
-                           tolerance=tolerance, source=source)
+                           determined=determined, undetermined=undetermined, imprecise=imprecise, combinations=combos,
+                           warnings=warnings, tolerance=tolerance, source=source)
 
 
-def _warnings(names, rel, corr, undetermined, combos) -> list[str]:
-    if not undetermined:
+def _warnings(names, rel, corr, imprecise, pairs, limit, combos) -> list[str]:
+    if not imprecise:
         return []
-    index = {n: i for i, n in enumerate(names)}
-    out, paired = [], set()
-    bad = [index[n] for n in undetermined]
-    for a in range(len(bad)):
-        for b in range(a + 1, len(bad)):
-            i, j = bad[a], bad[b]
-            if abs(corr[i, j]) >= CORRELATED:
-                rho = f"{corr[i, j]:.3f}".replace("-", "−")
-                out.append(f"{names[i]} and {names[j]} are not separately determined (ρ = {rho})")
-                paired.update((i, j))
-    pct = lambda s: "not seen" if not math.isfinite(s) else f"σ {100 * s:.2g} %"  # noqa: E731
-    for i in bad:
-        if i not in paired:
-            out.append(f"{names[i]} is not determined ({pct(rel[i])})")
+    out = []
+    for i, j in pairs:
+        rho = f"{corr[i, j]:.3f}".replace("-", "−")
+        out.append(f"{names[i]} and {names[j]} are not separately determined (ρ = {rho})")
+    paired = {k for pair in pairs for k in pair}
+    for i, name in enumerate(names):
+        if name in imprecise and i not in paired:
+            if not math.isfinite(rel[i]):
+                out.append(f"{name} is not determined (not seen)")
+            elif rel[i] > limit:
+                out.append(f"{name} is not determined (σ {100 * rel[i]:.2g} %)")
+            else:
+                out.append(f"{name} is determined only to σ {100 * rel[i]:.2g} %")
     for c in combos:
         out.append(f"{c['combination']} is, σ {100 * c['relative_std']:.2g} %")
     return out
 
 
 def _combinations(names, rel, directions, undetermined, tolerance) -> list[tuple[np.ndarray, float]]:
-    """The simplest products of powers (whole exponents −2 … 2) of undetermined parameters that the record determines
+    """The simplest products of powers (whole exponents −2 … 2) of imprecise parameters that the record determines
     (σ ≤ tolerance), independent of each other and of the determined parameters: as many as the determined directions
     allow. Candidates are taken simplest first (fewest parameters, smallest exponents); σ is the combination's own."""
     d0 = len(names)

@@ -411,7 +411,10 @@ def identify(model: ParametricStateSpace, record: object, controller: object = N
                                 parameter_names=model.parameters.free_names,
                                 gamma={"a": result.gamma[:n].tolist(), "b": result.gamma[n:].tolist()},
                                 validation=validation, status=status, checks=checks,
-                                warnings=_run_warnings(result, bound), gain_bound=bound, covariance=cov,
+                                warnings=_run_warnings(result, bound) + (
+                                    ["identifiability: " + identified.summary()]
+                                    if identified is not None and identified.all_determined and identified.warnings
+                                    else []), gain_bound=bound, covariance=cov,
                                 theta_true=truth, identifiability=identified,
                                 gain_identifiability=_gain_identifiability(model, result, ident.law))
 

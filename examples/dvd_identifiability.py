@@ -3,7 +3,10 @@
 
 Writes OUT/dvd_locked.csv (r, y, u: 52 920 samples at 88.2 kHz, PRBS ±1 µm at r, 0.02 µm noise on the lens position),
 OUT/k_act_lens.toml (K_act as seen from the lens position) and OUT/dvd_actuator_prior.toml (the actuator model with a
-datasheet prior f0 = 45 ± 0.9 Hz), then prints the Cramér–Rao identifiability of the record at the true θ.
+datasheet prior f0 = 45 ± 0.9 Hz), then prints the Cramér–Rao identifiability of the record at the true θ (OUT is a
+new temporary folder when not given).
+
+The commands of docs/identification.md::
 
     python examples/dvd_identifiability.py OUT
     greybox identify data/dvd_focus_actuator.toml OUT/dvd_locked.csv --controller OUT/k_act_lens.toml
@@ -12,6 +15,7 @@ datasheet prior f0 = 45 ± 0.9 Hz), then prints the Cramér–Rao identifiabilit
 """
 
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -44,4 +48,9 @@ def main(out: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1] if len(sys.argv) > 1 else "dvd_identifiability"))
+    if len(sys.argv) > 1:
+        main(Path(sys.argv[1]))
+    else:
+        folder = Path(tempfile.mkdtemp(prefix="dvd_identifiability_"))
+        main(folder)
+        print(f"files in {folder}")

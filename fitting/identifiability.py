@@ -127,6 +127,24 @@ class Identifiability:
         all are determined)."""
         return "; ".join(self.warnings)
 
+    def failures(self) -> str:
+        """What fails a verdict, in one sentence ('' when every parameter is determined): the undetermined parameters
+        and pairs, and the combinations of undetermined parameters the record does determine (the 'determined only
+        to' notes are left to the warnings)."""
+        if self.all_determined:
+            return ""
+        undetermined = set(self.undetermined)
+        keep = [w for w in self.warnings if "are not separately determined" in w or " is not determined (" in w]
+        for c in self.combinations:
+            if any(e != 0 and n in undetermined for n, e in zip(self.names, c["exponents"])):
+                keep.append(f"{c['combination']} is, σ {100 * c['relative_std']:.2g} %")
+        return "; ".join(keep)
+
+    def notes(self) -> str:
+        """The rest of :meth:`summary` once :meth:`failures` is taken out ('' when none)."""
+        failing = set(self.failures().split("; "))
+        return "; ".join(w for w in self.warnings if w not in failing)
+
     def text(self) -> str:
         """The report's identifiability lines: σ per parameter, the directions, the warnings."""
         pct = lambda s: "not seen" if not math.isfinite(s) else f"{100 * s:.3g} %"  # noqa: E731

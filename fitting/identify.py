@@ -140,7 +140,7 @@ def verdict(result: PAAResult, in_ds: bool, uncorrelation: dict, at_bounds: dict
     if at_bounds:
         failed.append("θ̂ ends on a bound of the model file: " + ", ".join(f"{k} = {v:.6g}" for k, v in at_bounds.items()))
     if identified is not None and not identified.all_determined:
-        failed.append("the record does not determine θ: " + identified.summary())
+        failed.append("the record does not determine θ: " + identified.failures())
     checks = {"converged": not failed, "in_Ds": bool(in_ds),
               "settled": {"drift": result.drift, "tolerance": settle_tolerance, "window_fraction": SETTLE_FRACTION,
                           "passed": settled},
@@ -412,9 +412,9 @@ def identify(model: ParametricStateSpace, record: object, controller: object = N
                                 gamma={"a": result.gamma[:n].tolist(), "b": result.gamma[n:].tolist()},
                                 validation=validation, status=status, checks=checks,
                                 warnings=_run_warnings(result, bound) + (
-                                    ["identifiability: " + identified.summary()]
-                                    if identified is not None and identified.all_determined and identified.warnings
-                                    else []), gain_bound=bound, covariance=cov,
+                                    ["identifiability: " + identified.notes()]
+                                    if identified is not None and identified.notes() else []),
+                                gain_bound=bound, covariance=cov,
                                 theta_true=truth, identifiability=identified,
                                 gain_identifiability=_gain_identifiability(model, result, ident.law))
 

@@ -375,9 +375,9 @@ def _result(problem: OutputErrorFit, best: dict, runs: list, seconds: float) -> 
     if cov is None:
         failed.append("JᵀWJ is singular (θ not determined)")
     if not report.all_determined:
-        failed.append("the record does not determine θ: " + report.summary())
-    elif report.warnings:
-        warnings.append("identifiability: " + report.summary())
+        failed.append("the record does not determine θ: " + report.failures())
+    if report.notes():
+        warnings.append("identifiability: " + report.notes())
     status = "converged" if not failed else "not converged: " + "; ".join(failed)
     return OEResult(theta=theta, theta_std=std, correlation=corr, x0=x0, cost=best["cost"],
                     rms=np.sqrt(np.mean((problem.y - y_hat) ** 2, axis=1)).tolist(),

@@ -146,6 +146,9 @@ def test_dvd_cramer_rao_bound_matches_an_independent_computation(dvd):
     assert sigma == pytest.approx(math.sqrt(c @ crb @ c), rel=0.01)
     assert report.undetermined == ["f0_hz", "sens_mm_per_V"] and report.imprecise == ["f0_hz", "zeta", "sens_mm_per_V"]
     assert "zeta is determined only to σ 16 %" in report.warnings
+    assert report.failures().startswith("f0_hz and sens_mm_per_V are not separately determined (ρ = −1.000); "
+                                        "f0_hz²·sens_mm_per_V is, σ 0.021 %") and "zeta is determined" not in \
+        report.failures() and report.notes() == "zeta is determined only to σ 16 %"
     assert report.warnings[0] == "f0_hz and sens_mm_per_V are not separately determined (ρ = −1.000)"
     assert any(w.startswith("f0_hz²·sens_mm_per_V is, σ") for w in report.warnings)
 

@@ -90,7 +90,8 @@ class OEResult(Result):
     starts : list of dict
         Per start: θ(0), the final cost, IPOPT's status and iterations.
     status : str
-        "converged" when IPOPT converged and JᵀWJ is non-singular, else "not converged: …".
+        "converged" when IPOPT converged, JᵀWJ is non-singular and the record determines every parameter (see
+        ``identifiability``), else "not converged: …".
     solver_status : str
         IPOPT's return status of the best start.
     iterations : int
@@ -103,6 +104,8 @@ class OEResult(Result):
         With ``strategy="auto"``: ``name``, ``planned`` (descents) and ``ran`` (starts), ``reached_best`` (starts
         whose cost is within ``tie_relative`` of the best), ``time_budget_s``, ``cut_short`` (the phases the budget
         cut), ``interrupted`` and ``polish`` (what IPOPT did from the winner).
+    identifiability : Identifiability or None
+        What the record determines (:func:`greybox.fitting.identifiability.identifiability` of JᵀWJ/σ̂²).
     """
 
     theta: np.ndarray
@@ -120,6 +123,7 @@ class OEResult(Result):
     seconds: float
     warnings: list = field(default_factory=list)
     strategy: dict | None = None
+    identifiability: object = None
 
     @property
     def converged(self) -> bool:
@@ -418,7 +422,8 @@ class OEReport(Result):
                 "starts": _json_finite(r.starts),
                 "solver_status": r.solver_status, "iterations": r.iterations, "seconds": r.seconds,
                 "status": r.status, "warnings": r.warnings, "strategy": r.strategy,
-                "landscape": _json_finite(self.landscape)}
+                "landscape": _json_finite(self.landscape),
+                "identifiability": None if r.identifiability is None else r.identifiability.to_dict()}
 
     def text(self) -> str:
         """θ̂ ± σ, the fits, the status."""
@@ -440,6 +445,8 @@ class OEReport(Result):
                          + ", ".join(f"{x:.1f} %" for x in v["fit_percent"]))
         lines += [f"  {name:<16} = {value: .8g} ± {std:.3g}" for name, value, std in zip(self.names, r.theta,
                                                                                        r.theta_std)]
+        if r.identifiability is not None:
+            lines.append(r.identifiability.text())
         if self.landscape:
             lines.append("  starts by training cost (the lowest wins; validation is shown, never used):")
             for row in self.landscape:

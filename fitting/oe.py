@@ -142,7 +142,7 @@ class OutputErrorFit:
             E = ca.vertcat(E, ca.sqrt(P[0]) * (theta[k.tolist()] - ca.DM(mean[k])) / ca.DM(sigma[k]))
         J = ca.jacobian(E, X)
         f = 0.5 * ca.sumsqr(E)
-        self.residual = ca.Function("oe_residual", [X, P], [E, J])
+        self._residual = ca.Function("oe_residual", [X, P], [E, J])
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
         hess = ca.Function("nlp_hess_l", [X, P, lam_f, lam_g], [ca.triu(lam_f * ca.mtimes(J.T, J))],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
@@ -162,6 +162,20 @@ class OutputErrorFit:
     def _iteration(self) -> None:
         if self.on_iteration is not None:
             self.on_iteration()
+
+    def residual(self, x: np.ndarray) -> tuple:
+        """The weighted residuals E (data rows, then the priors' rows) and ∂E/∂x at the scaled decision vector x
+        (θ/scale, then x0), as CasADi matrices.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+
+        Returns
+        -------
+        (casadi.DM, casadi.DM)
+        """
+        return self._residual(x, [self.noise] if self.prior.any() else [])
 
     def solve_from(self, theta0: np.ndarray, x0: np.ndarray | None = None) -> dict:
         """One IPOPT solve from θ(0) (and x0(0)); returns x, cost, status, iterations.
@@ -210,13 +224,13 @@ class OutputErrorFit:
     def _data_variance(self, x: np.ndarray) -> float:
         """The noise variance of one residual row, Σ E²/(rows − unknowns) over the record's rows at x."""
         with np.errstate(all="ignore"):
-            E = np.array(self.residual(x, [self.noise] if self.prior.any() else [])[0]).ravel()[: self.data_rows]
+            E = np.array(self.residual(x)[0]).ravel()[: self.data_rows]
             value = float(E @ E) / max(self.data_rows - self.nx, 1)
         return value if math.isfinite(value) and value > 0 else np.finfo(float).tiny
 
     def _cost(self, x: np.ndarray) -> float:
         with np.errstate(all="ignore"):
-            E = np.array(self.residual(x, [self.noise] if self.prior.any() else [])[0]).ravel()
+            E = np.array(self.residual(x)[0]).ravel()
             value = 0.5 * float(E @ E)
         return value if math.isfinite(value) else math.inf
 
@@ -429,7 +443,7 @@ def _result(problem: OutputErrorFit, best: dict, runs: list, seconds: float) -> 
     x = best["x"]
     theta = x[:d0] * problem.scale
     x0 = x[d0:] if problem.estimate_x0 else None
-    E, J = (np.array(v) for v in problem.residual(x, [problem.noise] if problem.prior.any() else []))
+    E, J = (np.array(v) for v in problem.residual(x))
     E = E.ravel()[: problem.data_rows]  # J keeps the prior rows: JᵀJ/σ̂² is the posterior information
     dof = max(E.size - problem.nx, 1)
     sigma2 = float(E @ E) / dof

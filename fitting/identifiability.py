@@ -150,8 +150,9 @@ class Identifiability:
         pct = lambda s: "not seen" if not math.isfinite(s) else f"{100 * s:.3g} %"  # noqa: E731
         lines = [f"  identifiability ({self.source}, relative σ; determined when ≤ {100 * self.tolerance:.3g} %): "
                  + ", ".join(f"{n} {pct(s)}" for n, s in zip(self.names, self.relative_std))]
-        for d in self.directions:
-            lines.append(f"    direction {d['combination']:<28} σ {pct(d['relative_std'])}")
+        if self.undetermined or self.imprecise:  # the directions say what the record sees; all determined: σ says it
+            for d in self.directions:
+                lines.append(f"    direction {d['combination']:<28} σ {pct(d['relative_std'])}")
         for w in self.warnings:
             lines.append(f"  warning: {w}")
         return "\n".join(lines)

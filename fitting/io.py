@@ -214,6 +214,7 @@ def read_open_loop_record(path: str | Path, n_inputs: int, n_outputs: int, *, mi
                 if len(names) != count:
                     want = prefix if count == 1 else f"{prefix}1..{prefix}{count}"
                     kind = "inputs" if prefix == "u" else "outputs"
+                    kind = kind[:-1] if count == 1 else kind  # "1 input"
                     raise InputError(f"{path}: the model has {count} {kind}: expected column{'s' if count > 1 else ''} "
                                      f"{want}, found {', '.join(names) or 'none'}, or say which column is which "
                                      f"(columns) ({_found(header)})")

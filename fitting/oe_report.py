@@ -439,8 +439,8 @@ class OEReport(Result):
                          f"{st['reached_best']} reached the best training cost within {100 * st['tie_relative']:g} %"
                          f"{cut}; polish: {st['polish']}")
         lines.append(f"  training fit {fits}")
-        if self.validation is not None:
-            v = self.validation
+        if self.validation is not None and not str(self.validation["data"]).endswith("(training)"):
+            v = self.validation  # (on the training record itself it repeats the training fit: not a validation)
             lines.append(f"  validation fit ({v['data']}, {v['samples']} samples): "
                          + ", ".join(f"{x:.1f} %" for x in v["fit_percent"]))
         lines += [f"  {name:<16} = {value: .8g} ± {std:.3g}" for name, value, std in zip(self.names, r.theta,
@@ -448,10 +448,19 @@ class OEReport(Result):
         if r.identifiability is not None:
             lines.append(r.identifiability.text())
         if self.landscape:
-            lines.append("  starts by training cost (the lowest wins; validation is shown, never used):")
+            shown = any(row["validation_fit"] is not None for row in self.landscape)
+            lines.append("  starts by training cost (the lowest wins" + ("; validation is shown, never used):" if shown
+                                                                       else "):"))
+            unstable = [row for row in self.landscape if not math.isfinite(row["cost"])]
             for row in self.landscape:
+                if not math.isfinite(row["cost"]):
+                    continue
                 fit = "—" if row["validation_fit"] is None else ", ".join(f"{v:.1f} %" for v in row["validation_fit"])
-                lines.append(f"    {row['cost']:<12.6g} validation {fit:<18} {row['origin']} ({row['status']})")
+                lines.append(f"    {row['cost']:<12.6g} " + (f"validation {fit:<18} " if shown else "")
+                             + f"{row['origin']} ({row['status']})")
+            if unstable:
+                lines.append(f"    {len(unstable)} start(s) not finite (the model overflows on the record there): "
+                             + ", ".join(row["origin"] for row in unstable))
         return "\n".join(lines)
 
     def plot(self, ax: object = None) -> object:
@@ -502,8 +511,9 @@ def split_record(w: ArrayLike, y: ArrayLike, *, fraction: float | None = None, v
             raise InputError(f"validate must be a fraction in (0, 1) or a whole number of samples, got {fraction!r}")
         cut = w.shape[1] - int(fraction) if whole else int(round(w.shape[1] * (1 - fraction)))
         if cut < 10 or w.shape[1] - cut < 10:
-            raise InputError(f"validate fraction {fraction} leaves {cut} training and {w.shape[1] - cut} validation "
-                             "samples; at least 10 each are needed")
+            held = f"{int(fraction)} samples" if whole else f"fraction {fraction:g}"
+            raise InputError(f"validate {held} leaves {cut} training and {w.shape[1] - cut} validation samples of "
+                             f"{w.shape[1]}; at least 10 each are needed")
         w, y, wv, yv = w[:, :cut], y[:, :cut], w[:, cut:], y[:, cut:]
     elif validation is not None:
         wv, yv = (np.atleast_2d(np.asarray(v, float)) for v in validation)

@@ -104,6 +104,10 @@ def _vector(rows: object, key: str, size: int | None, symbols, source: str) -> c
     return ca.vertcat(*(_smooth(e, symbols, f"{where}[{i}]") for i, e in enumerate(rows)))
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 @dataclass(frozen=True, repr=False)
 class NonlinearModel(Result):
     """A nonlinear grey-box model: its symbolic dynamics, output, parameters and sampling.
@@ -173,8 +177,8 @@ class NonlinearModel(Result):
         """
         how = (f"{self.integrator}" + (f", {self.substeps} substeps" if self.integrator == "rk4" else "")
                if self.time == "continuous" else "discrete")
-        return (f"nonlinear model {self.name!r}: {len(self.states)} states ({', '.join(self.states)}), "
-                f"{len(self.inputs)} inputs ({', '.join(self.inputs)}), {self.g.shape[0]} outputs, "
+        return (f"nonlinear model {self.name!r}: {_count(len(self.states), 'state')} ({', '.join(self.states)}), "
+                f"{_count(len(self.inputs), 'input')} ({', '.join(self.inputs)}), {_count(self.g.shape[0], 'output')}, "
                 f"{len(self.parameters)} parameters, Ts = {self.Ts:g} s, {how}")
 
     def to_dict(self) -> dict:

@@ -367,11 +367,13 @@ class Record(Result):
             check_unique_columns(names, path)
             wanted = (list(columns.values()) if isinstance(columns, Mapping) else list(columns)) if columns is not None \
                 else [n for n in names if n.lower() not in INDEX_COLUMNS]
+            raw = [str(c).strip().lower() for c in getattr(header, "raw", header)]
             chosen = []
-            for want in wanted:
-                if want.lower() not in lower:
+            for want in wanted:  # a name as written (with its unit) or without the unit
+                key = want.strip().lower()
+                if key not in raw and key not in lower:
                     raise InputError(f"{path}: no column {want!r}; the header is {', '.join(getattr(header, 'raw', header))}")
-                chosen.append(lower.index(want.lower()))
+                chosen.append(raw.index(key) if key in raw else lower.index(key))
             time = next((i for i, n in enumerate(lower) if n in TIME_COLUMNS), None)
             if columns is not None and time is not None and time not in chosen:
                 chosen.append(time)

@@ -33,6 +33,7 @@ __all__ = ["register"]
 FLAGS = {"passes": "--passes", "algorithm": "--algorithm", "schedule": "--schedule", "f0": "--f0", "lambda1": "--lambda1",
          "lambda0": "--lambda0", "lambda2": "--lambda2", "alpha": "--alpha", "alpha1": "--alpha1", "alpha2": "--alpha2",
          "guard": "--guard", "jobs": "--jobs", "max_iter": "--max-iter", "starts": "--starts",
+         "validate": "--validate", "time_budget": "--time-budget",
          "(columns)": "(--columns ROLE=NAME)"}
 # the adaptation laws' settings that have a flag: each flag's help names the laws that take it and their defaults
 GAINS = {"schedule": "gain schedule, one of %(choices)s", "lambda1": "forgetting factor λ1 (initial, for variable)",

@@ -108,8 +108,8 @@ class SCurveData:
 
     dz: np.ndarray
     e: np.ndarray
-    sigma: np.ndarray | None
-    unit: str
+    sigma: np.ndarray | None = None
+    unit: str = "m"
     source: str = "<data>"
     warnings: tuple[str, ...] = field(default=())
     quadrants: np.ndarray | None = None
@@ -124,9 +124,10 @@ class SCurveData:
     def __post_init__(self):
         unit = dz_unit(self.unit)
         object.__setattr__(self, "unit", unit)
-        hint = (f": SCurveData(dz=...) takes metres whatever unit={unit!r} says; for Δz in "
-                f"{unit_label(unit)} use SCurveData.from_arrays(dz, e, unit={unit!r}) or "
-                f"fit_scurve(dz, e, unit={unit!r})")
+        shown = unit if unit != "m" else "um"  # metres given as metres: the usual mistake is a µm column
+        hint = (": SCurveData(dz=...) takes metres" + (f" whatever unit={unit!r} says" if unit != "m" else "")
+                + f"; for Δz in {unit_label(shown)} use SCurveData.from_arrays(dz, e, unit={shown!r}) or "
+                f"fit_scurve(dz, e, unit={shown!r})")
         dz = _vector(self.source, "Δz", self.dz)
         e = _vector(self.source, "e_F", self.e, size=dz.size)
         sigma = None if self.sigma is None else _vector(self.source, "Σ", self.sigma, size=dz.size)

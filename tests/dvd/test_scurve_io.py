@@ -189,3 +189,13 @@ def test_repr_is_one_line():
     dz, e = curve(401)
     text = repr(read_scurve_csv.__globals__["SCurveData"].from_arrays(dz, e, unit="um", source="/x/line3.csv"))
     assert text == "<SCurveData: 401 points of line3.csv, Δz -20 … 20 µm, e_F>" and len(text) <= REPR_MAX
+
+
+def test_constructor_defaults_to_metres_and_its_hint_names_the_likely_unit():
+    """SCurveData(dz=..., e=...) with a µm column: refused, pointing at from_arrays(unit='um') (not at 'm')."""
+    from greybox.dvd.scurve_io import SCurveData
+
+    dz, e = curve(100)
+    with pytest.raises(InputError, match=r"takes metres; for Δz in µm use SCurveData.from_arrays\(dz, e, unit='um'\)"):
+        SCurveData(dz=dz, e=e)
+    assert SCurveData(dz=dz * 1e-6, e=e).unit == "m"

@@ -142,5 +142,8 @@ def test_from_csv_with_a_mapping_reads_and_renames(tmp_path):
     assert rec.names == ("r", "y") and rec.Ts == pytest.approx(1e-3) and rec.units["y"] == "um"
     np.testing.assert_array_equal(rec["r"], r)
     np.testing.assert_array_equal(rec["y"], y)
+    same = Record.from_csv(tmp_path / "log.csv", columns={"r": "setpoint", "y": "Position [um]"})  # as written
+    np.testing.assert_array_equal(same["y"], y)
+    assert same.units["y"] == "um"
     with pytest.raises(InputError, match="no column 'pos'"):
         Record.from_csv(tmp_path / "log.csv", columns={"y": "pos"})

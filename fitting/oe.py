@@ -481,7 +481,7 @@ def _result(problem: OutputErrorFit, best: dict, runs: list, seconds: float) -> 
                     rms=np.sqrt(np.mean((problem.y - y_hat) ** 2, axis=1)).tolist(),
                     fit_percent=fit_percent(problem.y, y_hat), y_hat=y_hat, starts=runs, status=status,
                     solver_status=best["status"], iterations=best["iterations"], seconds=seconds, warnings=warnings,
-                    identifiability=report)
+                    identifiability=report, names=list(model.parameters.free_names))
 
 
 def _theta_information(H: np.ndarray, d0: int) -> np.ndarray:

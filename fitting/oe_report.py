@@ -7,6 +7,7 @@ record (:func:`split_record`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -106,6 +107,8 @@ class OEResult(Result):
         cut), ``interrupted`` and ``polish`` (what IPOPT did from the winner).
     identifiability : Identifiability or None
         What the record determines (:func:`greybox.fitting.identifiability.identifiability` of JᵀWJ/σ̂²).
+    names : list of str or None
+        The free parameters' names (θ1, θ2, … when not given).
     """
 
     theta: np.ndarray
@@ -124,6 +127,7 @@ class OEResult(Result):
     warnings: list = field(default_factory=list)
     strategy: dict | None = None
     identifiability: object = None
+    names: list | None = None
 
     @property
     def converged(self) -> bool:
@@ -153,8 +157,34 @@ class OEResult(Result):
         -------
         str
         """
-        return "\n".join([self.summary()] + [f"  θ{i + 1} = {v: .8g} ± {s:.3g}" for i, (v, s) in
-                                              enumerate(zip(self.theta, self.theta_std))])
+        return "\n".join([self.summary()] + [f"  {name:<16} = {v: .8g} ± {s:.3g}" for name, v, s in
+                                              zip(self.parameter_names, self.theta, self.theta_std)])
+
+    @property
+    def parameter_names(self) -> list[str]:
+        """``names``, or θ1, θ2, … when the fit was not given them."""
+        return list(self.names) if self.names else [f"θ{i + 1}" for i in range(self.theta.size)]
+
+    def to_dict(self) -> dict:
+        """theta, theta_std, correlation, x0, cost, rms, fit_percent, samples, starts, solver_status, iterations,
+        seconds, status, warnings, strategy, identifiability, keyed by the parameters' names (undetermined standard
+        errors are null).
+
+        Returns
+        -------
+        dict
+        """
+        names = self.parameter_names
+        finite = lambda v: float(v) if math.isfinite(v) else None  # noqa: E731 - undetermined: null in the JSON
+        return {"samples": int(self.y_hat.shape[1]), "theta": dict(zip(names, map(float, self.theta))),
+                "theta_std": dict(zip(names, map(finite, self.theta_std))),
+                "correlation": {"names": names,
+                                "matrix": [[finite(v) for v in row] for row in np.asarray(self.correlation)]},
+                "x0": None if self.x0 is None else np.asarray(self.x0).tolist(), "cost": self.cost, "rms": self.rms,
+                "fit_percent": self.fit_percent, "starts": _json_finite(self.starts),
+                "solver_status": self.solver_status, "iterations": self.iterations, "seconds": self.seconds,
+                "status": self.status, "warnings": self.warnings, "strategy": self.strategy,
+                "identifiability": None if self.identifiability is None else self.identifiability.to_dict()}
 
 
 def validate_simulation(model: ParametricStateSpace, theta: ArrayLike, w: ArrayLike, y: ArrayLike, *,
@@ -410,20 +440,10 @@ class OEReport(Result):
     def to_dict(self) -> dict:
         """model, data, algorithm, loop, theta, theta_std, correlation, x0, fit_percent (training), validation,
         starts, solver_status, iterations, seconds, status, warnings (undetermined standard errors are null)."""
-        r = self.result
-        names = list(self.names)
-        finite = lambda v: float(v) if math.isfinite(v) else None  # noqa: E731 - undetermined: null in the JSON
-        return {"model": self.model, "data": self.data, "algorithm": "oe", "loop": self.loop,
-                "samples": int(r.y_hat.shape[1]), "theta": dict(zip(names, map(float, r.theta))),
-                "theta_std": dict(zip(names, map(finite, r.theta_std))),
-                "correlation": {"names": names, "matrix": [[finite(v) for v in row] for row in np.asarray(r.correlation)]},
-                "x0": None if r.x0 is None else r.x0.tolist(), "cost": r.cost, "rms": r.rms,
-                "fit_percent": r.fit_percent, "validation": json_validation(self.validation),
-                "starts": _json_finite(r.starts),
-                "solver_status": r.solver_status, "iterations": r.iterations, "seconds": r.seconds,
-                "status": r.status, "warnings": r.warnings, "strategy": r.strategy,
-                "landscape": _json_finite(self.landscape),
-                "identifiability": None if r.identifiability is None else r.identifiability.to_dict()}
+        result = dataclasses.replace(self.result, names=list(self.names))
+        out = {"model": self.model, "data": self.data, "algorithm": "oe", "loop": self.loop, **result.to_dict()}
+        out.update(validation=json_validation(self.validation), landscape=_json_finite(self.landscape))
+        return out
 
     def text(self) -> str:
         """θ̂ ± σ, the fits, the status."""

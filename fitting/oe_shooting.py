@@ -80,7 +80,7 @@ def shooting_result(problem: ShootingFit, parameters, start: np.ndarray, *, n_pl
                     starts=[{"theta0": np.asarray(start).tolist(), "cost": solution.cost, "status": solution.status,
                              "iterations": solution.iterations}],
                     status=status, solver_status=solution.status, iterations=solution.iterations,
-                    seconds=time.perf_counter() - t0, warnings=warnings)
+                    seconds=time.perf_counter() - t0, warnings=warnings, names=list(parameters.free_names))
 
 
 def fit_output_error_shooting(model: ParametricStateSpace, w: ArrayLike, y: ArrayLike, *,

@@ -29,3 +29,18 @@ def test_the_shooting_fit_is_the_linear_fit(shooting, segments):
     assert ours.converged and reference.converged
     assert np.max(np.abs(ours.theta / reference.theta - 1)) < 1e-6
     assert np.max(np.abs(ours.theta_std / reference.theta_std - 1)) < 1e-4
+
+
+def test_the_result_names_its_parameters_in_text_and_json():
+    """An OEResult (linear and shooting fits alike) prints and serialises θ by the model file's names."""
+    import json
+
+    model = load_model(DATA / "seed_plant.toml")
+    K = load_controller(DATA / "seed_controller.toml")
+    data = read_closed_loop_csv(DATA / "seed_record.csv")
+    for result in (fit_output_error(model, data.r[None, :], data.y[None, :], controller=(K.R, K.S)),
+                   fit_output_error_shooting(model, data.r[None, :], data.y[None, :], controller=(K.R, K.S))):
+        doc = json.loads(json.dumps(result.to_dict()))
+        assert list(doc["theta"]) == model.parameters.free_names == result.parameter_names
+        assert doc["theta"]["theta1"] == pytest.approx(float(result.theta[0]))
+        assert "  theta2           = " in str(result)

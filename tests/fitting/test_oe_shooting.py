@@ -41,6 +41,6 @@ def test_the_result_names_its_parameters_in_text_and_json():
     for result in (fit_output_error(model, data.r[None, :], data.y[None, :], controller=(K.R, K.S)),
                    fit_output_error_shooting(model, data.r[None, :], data.y[None, :], controller=(K.R, K.S))):
         doc = json.loads(json.dumps(result.to_dict()))
-        assert list(doc["theta"]) == model.parameters.free_names == result.parameter_names
+        assert list(doc["theta"]) == list(model.parameters.free_names) == result.parameter_names
         assert doc["theta"]["theta1"] == pytest.approx(float(result.theta[0]))
         assert "  theta2           = " in str(result)

@@ -89,6 +89,11 @@ class RSController:
         """max(nR, nS)."""
         return max(self.R.size, self.S.size) - 1
 
+    def __repr__(self) -> str:
+        poly = lambda p: "[" + ", ".join(f"{v:.4g}" for v in p[:6]) + (", …" if p.size > 6 else "") + "]"  # noqa: E731
+        T = "" if self.T is None else f", T = {poly(self.T)}"
+        return f"<RSController {self.name!r}: order {self.order}, R = {poly(self.R)}, S = {poly(self.S)}{T}, Ts {self.Ts:g} s>"
+
     def to_dict(self) -> dict:
         """JSON-ready fields: name, order, R, S, Ts, description (and T when it is given)."""
         out = {"name": self.name, "order": self.order, "R": self.R.tolist(), "S": self.S.tolist(), "Ts": self.Ts,

@@ -456,9 +456,11 @@ class SCurveFit(Result):
         bottom.set_xlabel(f"Δz ({unit})")
         bottom.set_ylabel("residual (V)")
         q = self.fit_quality
-        if q:
-            bottom.set_title(f"{q['verdict']}: rms/noise {q['rms_over_noise']:.3f}, residual autocorrelation p = "
-                             f"{q['residual_test']['p_value']:.2g}", fontsize="small")
+        if q:  # each signal's numbers: the verdict may come from Σ while e_F passes
+            signals = q.get("signals") or {"e_F": q}
+            parts = [f"{'Σ' if name == 'sum' else name} rms/noise {s['rms_over_noise']:.3f}, autocorrelation p = "
+                     f"{s['residual_test']['p_value']:.2g}" for name, s in signals.items()]
+            bottom.set_title(f"{q['verdict'].split(':')[0]}: " + "; ".join(parts), fontsize="small")
         bottom.legend(fontsize="x-small", loc="upper right", ncol=3)
         bottom.grid(alpha=0.3)
         if own:

@@ -79,3 +79,12 @@ def test_validate_names_the_value():
         with pytest.raises(InputError) as info:
             call()
         assert fragment in str(info.value)
+
+
+def test_repr_is_one_line_with_the_polynomials():
+    from greybox.results import REPR_MAX
+
+    K = RSController("K", np.array([0.8659, -1.2763, 0.5204]), np.array([1.0, -0.6283, -0.3717]), 1e-3)
+    assert repr(K) == "<RSController 'K': order 2, R = [0.8659, -1.276, 0.5204], S = [1, -0.6283, -0.3717], Ts 0.001 s>"
+    long = RSController("L", np.ones(40), np.r_[1.0, np.zeros(39)], 1.0)
+    assert "\n" not in repr(long) and len(repr(long)) <= REPR_MAX and "…" in repr(long)

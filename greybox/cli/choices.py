@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["Lazy", "law_names", "add_law_option"]
+__all__ = ["Lazy", "law_names", "add_law_option", "jobs_value"]
 
 
 class Lazy:
@@ -45,3 +45,16 @@ def add_law_option(parser: argparse.ArgumentParser, extra: tuple[str, ...] = (),
     may name them as %(choices)s)."""
     parser.add_argument("--algorithm", metavar="LAW", choices=Lazy(lambda: law_names() + extra),
                         default="rls2", help=help)
+
+
+def jobs_value(text: str) -> int:
+    """--jobs checked when parsed (a single-input run does not use it, but a wrong value is still wrong)."""
+    from greybox.limits import MAX_JOBS
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 1 <= value <= MAX_JOBS:
+        raise argparse.ArgumentTypeError(f"{value} is not in 1 to {MAX_JOBS}")
+    return value

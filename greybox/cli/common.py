@@ -14,6 +14,7 @@ from collections.abc import Iterable, Mapping
 
 from greybox.errors import ComputationError, InputError
 
+from .choices import jobs_value
 from .parser import DefaultsFormatter, Parser
 from .progress import DelayedProgress, LazyProgress, ProgressBar
 from .streams import quiet_streams
@@ -67,7 +68,7 @@ def add_outputs(parser: argparse.ArgumentParser, *, json_help: str = "write the 
 
 def add_parallel(parser: argparse.ArgumentParser, what: str) -> None:
     """--jobs N (local processes) and --scheduler ADDRESS (a Dask scheduler, or local:N for a LocalCluster)."""
-    parser.add_argument("--jobs", type=int, default=1, metavar="N",
+    parser.add_argument("--jobs", type=jobs_value, default=1, metavar="N",
                         help=f"parallel local processes for {what}, 1 to 256 (default 1)")
     parser.add_argument("--scheduler", metavar="ADDRESS", help=f"run {what} on Dask: tcp://host:8786, or local:N for a "
                         "LocalCluster of N workers started here (needs greybox-control[distributed])")

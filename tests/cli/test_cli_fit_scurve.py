@@ -184,3 +184,10 @@ def test_columns_option_reads_an_instruments_header_single_and_batch(tmp_path):
     assert batch.returncode == 0, batch.stderr
     with open(tmp_path / "out" / "summary.csv") as f:
         assert [r["status"] for r in csv.DictReader(f)] == ["ok", "ok"]
+
+
+def test_jobs_out_of_range_is_refused_for_a_single_file_too(tmp_path):
+    """--jobs is checked when parsed: a single-file run does not use it, but 0 or 300 is not silently accepted."""
+    for value, fragment in (("0", "0 is not in 1 to 256"), ("300", "300 is not in 1 to 256"),
+                            ("two", "'two' is not a whole number")):
+        assert_one_line_error(run("fit-scurve", EXAMPLE, "--jobs", value, cwd=tmp_path), 2, "--jobs", fragment)

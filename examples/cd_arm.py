@@ -149,7 +149,8 @@ def main() -> None:
         print(f"| {name} | {order} | {count} | {fits[0]:.1f} | {fits[1]:.1f} | "
               f"{'' if seconds is None else f'{seconds:.0f}'} |")
     for path, result, _ in fitted:
-        print(f"{path}: {result.status}, IPOPT {result.solver_status}, training cost {result.cost:.5f}, "
+        solver = "" if result.solver_status in result.status else f", IPOPT {result.solver_status}"
+        print(f"{path}: {result.status}{solver}, training cost {result.cost:.5f}, "
               f"{result.seconds:.1f} s")
     if args.plot:
         fig = compare_figure(fitted[0][2], f"DaISy CD-player arm, validation: grey box data/{fitted[0][0]} ({how})")

@@ -94,7 +94,8 @@ def register(sub) -> None:
     add_shooting(oe)
     add_arguments(p)
     add_outputs(p, json_help="write θ̂, Γ(θ̂), the validation, the status (and the --compare/--resid results) as JSON",
-                plot_help="parameter and ε° evolution (and the --compare/--resid panels)")
+                plot_help="the recursive laws: θ̂ and ε° evolution; oe: measured and simulated outputs and the "
+                "residuals (and the --compare/--resid panels)")
     p.add_argument("--out-dir", metavar="DIR", help="batch mode: folder for <record>.json and summary.csv, created "
                    "if missing (default identify_runs)")
     add_parallel(p, "batch mode")

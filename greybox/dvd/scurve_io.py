@@ -389,7 +389,9 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str |
         else:
             unit = dz_name[3:]
             if given is not None and DZ_UNITS[given] != DZ_UNITS[unit]:
-                raise InputError(f"{path}: dz_unit {dz_unit} contradicts the column name {header[index[dz_name]]!r}")
+                raise InputError(f"{path}: dz_unit {dz_unit} contradicts the column {header.raw[index[dz_name]]!r} "
+                                 f"(in {unit_label(unit)})" if hasattr(header, "raw") else
+                                 f"{path}: dz_unit {dz_unit} contradicts the column name {header[index[dz_name]]!r}")
 
         quadrants = ("va", "vb", "vc", "vd")
         if "e_f" in index or "ef" in index:

@@ -45,10 +45,10 @@ def main(argv: list[str] | None = None) -> int:
     entry = argv is None  # the console script: this process ends when main returns
     import signal
 
-    from greybox._startup import startup_interrupt
+    from greybox._startup import command_interrupt, startup_interrupt
 
-    if signal.getsignal(signal.SIGINT) is startup_interrupt:  # the imports are done: Python's Ctrl-C from here on
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if signal.getsignal(signal.SIGINT) is startup_interrupt:  # the imports are done: KeyboardInterrupt from here on
+        signal.signal(signal.SIGINT, command_interrupt)  # (Python's, but never inside an import: _startup)
     if entry:
         watch_sigint()
     try:

@@ -109,9 +109,10 @@ def test_ctrl_c_during_the_strategy_reports_and_writes_the_best_so_far(tmp_path)
     import time
 
     from cli_helpers import greybox_script
+    from conftest import as_at_a_terminal
 
     proc = subprocess.Popen([greybox_script(), *CD_ARM, "--json", "cut.json"], cwd=tmp_path, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=as_at_a_terminal)  # CI may ignore SIGINT
     seen = ""
     t0 = time.monotonic()
     while "fitting (starts of the strategy)" not in seen and time.monotonic() - t0 < 200:

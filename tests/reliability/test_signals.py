@@ -183,3 +183,32 @@ def test_an_error_a_library_raised_for_a_ctrl_c_is_reported_as_the_interruption(
                           preexec_fn=as_at_a_terminal)
     assert proc.stdout.split() == ["1", "130"], (proc.stdout, proc.stderr)
     assert proc.stderr.splitlines() == ["greybox: error: internal error: a bug", "greybox: interrupted"], proc.stderr
+
+
+def test_command_interrupt_is_deferred_out_of_the_import_machinery():
+    """The console script's Ctrl-C handler raises KeyboardInterrupt as Python's does, except inside importlib's frames
+    (an import lock's weakref callback only prints a KeyboardInterrupt as 'Exception ignored' and the command ran
+    on): there it re-arms a 5 ms SIGALRM and raises once the interrupted frame is outside the import."""
+    import sys
+
+    from greybox import _startup
+
+    namespace = {"sys": sys}
+    exec(compile("def frame():\n    return sys._getframe()\n", "<frozen importlib._bootstrap>", "exec"), namespace)
+    inside, outside = namespace["frame"](), sys._getframe()
+    previous = signal.getsignal(signal.SIGALRM)
+    try:
+        assert _startup.command_interrupt(signal.SIGINT, inside) is None  # deferred, not raised
+        assert _startup._pending[0] and signal.getitimer(signal.ITIMER_REAL)[0] > 0
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        assert _startup._retry(signal.SIGALRM, inside) is None and _startup._pending[0]  # still inside: again
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        with pytest.raises(KeyboardInterrupt):
+            _startup._retry(signal.SIGALRM, outside)
+        assert not _startup._pending[0]
+        with pytest.raises(KeyboardInterrupt):
+            _startup.command_interrupt(signal.SIGINT, outside)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+        _startup._pending[0] = False

@@ -470,6 +470,7 @@ def _identify_oe(model, record, controller, excitation, signals, theta0, model_s
 
     from .forms import as_controller, as_state_space, is_state_space
     from .oe import fit_output_error, validate_simulation
+    from .oe_report import training_source
 
     allowed = {"estimate_x0", "starts", "seed", "weights", "max_iter"}
     unknown = sorted(set(options) - allowed)
@@ -490,7 +491,7 @@ def _identify_oe(model, record, controller, excitation, signals, theta0, model_s
     w, y, source = _record_arrays(record, model, w_name, rows, y_name, data_source)
     result = fit_output_error(model, w, y, controller=loop, excitation=excitation, **options)
     validation = validate_simulation(model, result.theta, w, y, controller=loop, excitation=excitation,
-                                     estimate_x0=bool(options.get("estimate_x0", False)), source=f"{source} (training)")
+                                     estimate_x0=bool(options.get("estimate_x0", False)), source=training_source(source))
     return OEReport(model=model_source, data=source, names=model.parameters.free_names, result=result,
                     loop=description, validation=validation)
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from greybox.columns import check_roles, rename
 from greybox.errors import InputError
-from greybox.inputs import read_numeric_csv, read_toml, read_whitespace_table
+from greybox.inputs import describe_header, read_numeric_csv, read_toml, read_whitespace_table
 from greybox.limits import MAX_DIMENSION, MAX_RECORD, check_cap
 from greybox.record import check_sample_index, check_time_column, check_unique_columns
 from greybox.rs import read_controller
@@ -101,7 +101,7 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0, text: str | 
                 if name not in lower:
                     raise InputError(f"{path}: missing column {name!r}: expected columns r and y (optional u, k, t), "
                                      f"or r1.., y1.. for a MIMO record, or say which column is which (columns); "
-                                     f"{_found(header)}")
+                                     f"{describe_header(header)}")
             groups = {c: [c] for c in ("r", "y", "u") if c in lower}
         layout.update(mimo=bool(mimo), groups=groups, names=[c for names in groups.values() for c in names])
         extra = [c for c in ("k", "t") if c in lower]  # checked, not returned
@@ -126,11 +126,6 @@ def read_closed_loop_csv(path: str | Path, *, min_samples: int = 0, text: str | 
         return rows if layout["mimo"] else rows[0]
 
     return ClosedLoopData(stack("r"), stack("y"), stack("u"), str(path))
-
-
-def _found(header: list[str]) -> str:
-    """The header found, for a message (the reader's description of it and its dialect when it gives one)."""
-    return header.describe() if hasattr(header, "describe") else "the header has " + ", ".join(map(repr, header))
 
 
 def _numbered(path: Path, lower: list[str], prefix: str) -> list[str]:
@@ -217,7 +212,7 @@ def read_open_loop_record(path: str | Path, n_inputs: int, n_outputs: int, *, mi
                     kind = kind[:-1] if count == 1 else kind  # "1 input"
                     raise InputError(f"{path}: the model has {count} {kind}: expected column{'s' if count > 1 else ''} "
                                      f"{want}, found {', '.join(names) or 'none'}, or say which column is which "
-                                     f"(columns) ({_found(header)})")
+                                     f"(columns) ({describe_header(header)})")
                 chosen[prefix] = [header[lower.index(c)] for c in names]
             return chosen["u"] + chosen["y"]
 

@@ -22,7 +22,7 @@ from .forms import loop_excitation
 from .oe_simulator import LoopSimulator
 
 __all__ = ["OEResult", "OEReport", "fit_percent", "bound_warnings", "validate_simulation", "simulation_summary",
-           "json_validation", "compare_figure", "split_record", "start_landscape"]
+           "json_validation", "compare_figure", "split_record", "start_landscape", "training_source"]
 
 
 def fit_percent(y: ArrayLike, y_hat: ArrayLike) -> list[float]:
@@ -222,6 +222,25 @@ def validate_simulation(model: ParametricStateSpace, theta: ArrayLike, w: ArrayL
     theta = np.asarray(theta, float)
     x0 = sim.initial_state(theta, w, y) if estimate_x0 else None
     return simulation_summary(y, sim.simulate_numeric(theta, w, x0), source, x0)
+
+
+TRAINING = " (training)"  # the validation source's suffix when the "validation" is the training record itself
+
+
+def training_source(data: str) -> str:
+    """The validation source of a simulation on the training record (no held-out data): ``data (training)``; the
+    report then leaves the line out, as it would repeat the training fit.
+
+    Parameters
+    ----------
+    data : str
+        The training record.
+
+    Returns
+    -------
+    str
+    """
+    return f"{data}{TRAINING}"
 
 
 def simulation_summary(y: ArrayLike, y_hat: ArrayLike, source: str, x0: ArrayLike | None = None) -> dict:
@@ -459,7 +478,7 @@ class OEReport(Result):
                          f"{st['reached_best']} reached the best training cost within {100 * st['tie_relative']:g} %"
                          f"{cut}; polish: {st['polish']}")
         lines.append(f"  training fit {fits}")
-        if self.validation is not None and not str(self.validation["data"]).endswith("(training)"):
+        if self.validation is not None and not str(self.validation["data"]).endswith(TRAINING):
             v = self.validation  # (on the training record itself it repeats the training fit: not a validation)
             lines.append(f"  validation fit ({v['data']}, {v['samples']} samples): "
                          + ", ".join(f"{x:.1f} %" for x in v["fit_percent"]))

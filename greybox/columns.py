@@ -16,6 +16,7 @@ import re
 from collections.abc import Iterable, Mapping, Sequence
 
 from .errors import InputError
+from .inputs import describe_header
 
 __all__ = ["check_roles", "rename"]
 
@@ -89,7 +90,7 @@ def rename(header, columns: Mapping[str, str], path, *, families: Mapping[str, I
     """
     names = [str(c).lower() for c in header]
     raw = list(getattr(header, "raw", header))
-    found = header.describe() if hasattr(header, "describe") else "the header has " + ", ".join(map(repr, raw))
+    found = describe_header(header)
     mapped: dict[int, str] = {}
     for role, wanted in columns.items():
         hits = [i for i, c in enumerate(raw) if wanted.lower() in (str(c).strip().lower(), names[i])]

@@ -21,8 +21,8 @@ from .limits import MAX_ARCHIVE_BYTES, MAX_CELL, MAX_CSV_BYTES, MAX_TOML_BYTES
 from .validate import shorten
 
 __all__ = ["read_bytes", "byte_cap", "decode_text", "read_text", "read_toml", "read_json", "read_document", "read_csv_table",
-           "CsvHeader", "split_unit", "csv_number", "read_numeric_csv", "read_whitespace_table", "read_state_space",
-           "collect_inputs"]
+           "CsvHeader", "describe_header", "split_unit", "csv_number", "read_numeric_csv", "read_whitespace_table",
+           "read_state_space", "collect_inputs"]
 
 
 def read_bytes(path: str | Path, *, what: str = "file", cap: int | None = None) -> bytes:
@@ -269,6 +269,22 @@ class CsvHeader(list):
         kind = _DELIMITER_NAMES[self.delimiter] + ("; decimal commas" if self.decimal == "," else "")
         count = f"{len(self.raw)} column{'s' if len(self.raw) != 1 else ''}"
         return f"the header (line {self.line}, {kind}) has {count}: {cells}"
+
+
+def describe_header(header) -> str:
+    """The header found, for a message: :meth:`CsvHeader.describe` (with its dialect), or the names of a plain list.
+
+    Parameters
+    ----------
+    header : CsvHeader or list of str
+
+    Returns
+    -------
+    str
+    """
+    if hasattr(header, "describe"):
+        return header.describe()
+    return "the header has " + ", ".join(map(repr, getattr(header, "raw", header)))
 
 
 _DELIMITER_NAMES = {",": "comma-separated", ";": "semicolon-separated", "\t": "tab-separated",

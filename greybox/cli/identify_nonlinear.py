@@ -63,7 +63,7 @@ def _run(args: argparse.Namespace, theta0, outcome) -> int:
 
     from greybox.fitting.nonlinear_fit import fit_nonlinear, validate_nonlinear
     from greybox.fitting.nonlinear_loop import read_known_controller
-    from greybox.fitting.oe_report import OEReport, split_record
+    from greybox.fitting.oe_report import OEReport, split_record, training_source
     from greybox.nonlinear import load_nonlinear
     from greybox.outputs import commit_together, save_figure, write_json
 
@@ -91,7 +91,7 @@ def _run(args: argparse.Namespace, theta0, outcome) -> int:
         source = args.validation or f"{args.data} (last {args.validate:g})"
         x0 = None  # the validation record starts from the model file's x0 (its own x0 is not estimated)
     else:
-        source, wv, yv, x0 = f"{args.data} (training)", w, y, result.x0
+        source, wv, yv, x0 = training_source(args.data), w, y, result.x0
     validation = validate_nonlinear(model, result.theta, wv, yv, controller=controller, excitation=args.excitation,
                                     x0=x0, source=source)
     how = "single shooting" if args.shooting == "single" else f"multiple shooting ({args.segments or 'default'} segments)"

@@ -97,6 +97,7 @@ def closed_loop_record(path, model, min_samples: int, *, columns=None):
 def run_oe(args: argparse.Namespace, model, start) -> str:
     """Fit, validate, print, write; returns the status."""
     from greybox.fitting.oe import OEReport, fit_output_error, split_record, start_landscape, validate_simulation
+    from greybox.fitting.oe_report import training_source
     from greybox.outputs import commit_together, save_figure, write_json
 
     from . import identify_analyses as analyses
@@ -133,7 +134,7 @@ def run_oe(args: argparse.Namespace, model, start) -> str:
                                          estimate_x0=args.estimate_x0, source=source)
     else:
         validation = validate_simulation(model, result.theta, w, y, controller=controller, excitation=excitation,
-                                         estimate_x0=args.estimate_x0, source=f"{args.data} (training)")
+                                         estimate_x0=args.estimate_x0, source=training_source(args.data))
     loop = "open loop" if controller is None else f"closed loop with {args.controller}, excitation at the {excitation}"
     landscape = None
     if result.strategy is not None:

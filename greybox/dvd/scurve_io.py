@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 
 from greybox.columns import check_roles, rename
 from greybox.errors import InputError
-from greybox.inputs import read_numeric_csv
+from greybox.inputs import describe_header, read_numeric_csv
 from greybox.limits import MAX_SCURVE_POINTS
 
 __all__ = ["SCurveData", "read_scurve_csv", "COLUMN_ROLES", "column_roles", "noise_level", "check_curve", "dz_unit",
@@ -356,7 +356,7 @@ def read_scurve_csv(path: str | Path, *, dz_unit: str | None = None, text: str |
     def select(header) -> list[str]:
         names = rename(header, roles, path, families=_ROLE_FAMILY, label={r.lower(): r for r in COLUMN_ROLES})
         units = list(getattr(header, "units", [None] * len(header)))
-        found = header.describe() if hasattr(header, "describe") else "header " + ", ".join(map(repr, header))
+        found = describe_header(header)
         index = {}
         for i, name in enumerate(names):
             if not name:
